@@ -1,0 +1,1 @@
+//! Sources and sinks (DESIGN.md §2 "Edges"): the only impure code.

@@ -1,0 +1,299 @@
+//! The lockstep executor: one thread, virtual clock, as fast as the CPU allows.
+
+use crate::block::{Block, BuildContext, Context, Io};
+use crate::graph::{Graph, GraphError};
+use crate::msg::{AnySlot, Message, Slot, fnv1a};
+use crate::registry::MAX_INPUTS;
+use crate::time::Tick;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Sees every publication (recorders, replay comparison, live displays).
+pub trait Observer {
+    fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot);
+}
+
+impl Observer for () {
+    fn published(&mut self, _: Tick, _: usize, _: &dyn AnySlot) {}
+}
+
+/// A sample fed from outside (a log on replay): CDR bytes published on `channel` at `tick`.
+pub struct Injection {
+    pub tick: Tick,
+    pub channel: usize,
+    pub bytes: Vec<u8>,
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RunEnd {
+    /// Reached the requested end tick.
+    Duration { tick: Tick },
+    /// A block asked to stop (mission complete) during the release at `tick`.
+    Stopped { tick: Tick, reason: String },
+}
+
+impl RunEnd {
+    pub fn tick(&self) -> Tick {
+        match self {
+            Self::Duration { tick } | Self::Stopped { tick, .. } => *tick,
+        }
+    }
+}
+
+/// A block could not be built from its parameters.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{0}")]
+pub struct BuildError(pub GraphError);
+
+struct Node {
+    block: Box<dyn Block>,
+    period: Tick,
+    deadline: Tick,
+    next_release: Tick,
+    k: u64,
+    prev_release: Option<Tick>,
+    inputs: Vec<Option<usize>>,
+    outputs: Vec<usize>,
+    pending: Vec<Box<dyn AnySlot>>,
+    pending_at: Option<Tick>,
+    rng: ChaCha8Rng,
+    /// Fed from outside instead of being stepped (replayed sources).
+    replaced: bool,
+    steps: u64,
+    rate_hz: u32,
+}
+
+/// A built graph: blocks, wire slots and the logical clock.
+pub struct Runtime {
+    pub graph: Graph,
+    nodes: Vec<Node>,
+    channels: Vec<Box<dyn AnySlot>>,
+    /// (block, output port) of each channel.
+    channel_owner: Vec<(usize, usize)>,
+    injections: std::collections::VecDeque<Injection>,
+    /// The next tick not yet processed.
+    now: Tick,
+    stop: Option<String>,
+    pub injection_errors: u64,
+}
+
+impl Runtime {
+    /// Builds every block of a checked graph. `seed` seeds each block's generator
+    /// (mixed with the block's name, so adding a block changes no other stream).
+    pub fn new(graph: Graph, seed: u64) -> Result<Self, BuildError> {
+        let mut channels = Vec::new();
+        let mut channel_owner = Vec::new();
+        let mut nodes = Vec::new();
+        for (bi, b) in graph.blocks.iter().enumerate() {
+            let ctx = BuildContext {
+                name: b.name.clone(),
+                rate_hz: b.rate_hz,
+                base_hz: graph.time.base_hz,
+            };
+            let block = (b.spec.build)(&b.params, &ctx).map_err(|e| {
+                BuildError(GraphError {
+                    loc: Some(b.loc.clone()),
+                    message: format!("block `{}` ({}): {e}", b.name, b.kind),
+                })
+            })?;
+            let mut outputs = Vec::new();
+            let mut pending = Vec::new();
+            for (pi, p) in b.spec.outputs.iter().enumerate() {
+                outputs.push(channels.len());
+                channels.push(p.msg.new_slot());
+                channel_owner.push((bi, pi));
+                pending.push(p.msg.new_slot());
+            }
+            nodes.push(Node {
+                block,
+                period: b.period_ticks(&graph.time),
+                deadline: b.deadline_ticks,
+                next_release: 0,
+                k: 0,
+                prev_release: None,
+                inputs: vec![None; b.spec.inputs.len()],
+                outputs,
+                pending,
+                pending_at: None,
+                rng: ChaCha8Rng::seed_from_u64(seed ^ fnv1a(b.name.as_bytes())),
+                replaced: false,
+                steps: 0,
+                rate_hz: b.rate_hz,
+            });
+        }
+        for w in &graph.wires {
+            let ch = nodes[w.from].outputs[w.from_port];
+            nodes[w.to].inputs[w.to_port] = Some(ch);
+        }
+        Ok(Self {
+            graph,
+            nodes,
+            channels,
+            channel_owner,
+            injections: Default::default(),
+            now: 0,
+            stop: None,
+            injection_errors: 0,
+        })
+    }
+
+    /// Channel index of output `block.port`.
+    pub fn channel(&self, name: &str) -> Option<usize> {
+        let (b, p) = name.split_once('.')?;
+        let bi = self.graph.block(b)?;
+        let (pi, _) = self.graph.blocks[bi].spec.output(p)?;
+        Some(self.nodes[bi].outputs[pi])
+    }
+
+    pub fn channel_count(&self) -> usize {
+        self.channels.len()
+    }
+
+    /// `block.port` of a channel.
+    pub fn channel_name(&self, ch: usize) -> String {
+        let (b, p) = self.channel_owner[ch];
+        self.graph.output_name(b, p)
+    }
+
+    /// (block index, output port index) of a channel.
+    pub fn channel_owner(&self, ch: usize) -> (usize, usize) {
+        self.channel_owner[ch]
+    }
+
+    /// The published slot of a channel.
+    pub fn slot(&self, ch: usize) -> &dyn AnySlot {
+        &*self.channels[ch]
+    }
+
+    /// Latest published value of a channel, with its tick (tools, tests, the simulator's report).
+    pub fn read<T: Message>(&self, ch: usize) -> Option<(&T, Tick)> {
+        let s = self.channels.get(ch)?.as_any().downcast_ref::<Slot<T>>()?;
+        Some((&s.value, s.tick?))
+    }
+
+    /// Stops stepping `block` and feeds its outputs from injections instead.
+    pub fn replace_with_feed(&mut self, block: usize) {
+        self.nodes[block].replaced = true;
+    }
+
+    /// Queues samples to publish at their ticks (must be sorted by tick).
+    pub fn inject(&mut self, injections: impl IntoIterator<Item = Injection>) {
+        self.injections.extend(injections);
+    }
+
+    /// The next tick to be processed.
+    pub fn now(&self) -> Tick {
+        self.now
+    }
+
+    /// Number of steps each block has taken.
+    pub fn step_counts(&self) -> Vec<u64> {
+        self.nodes.iter().map(|n| n.steps).collect()
+    }
+
+    fn next_event(&self) -> Tick {
+        let mut t = self.injections.front().map_or(Tick::MAX, |i| i.tick);
+        for n in &self.nodes {
+            if !n.replaced {
+                t = t.min(n.next_release);
+            }
+            if let Some(p) = n.pending_at {
+                t = t.min(p);
+            }
+        }
+        t
+    }
+
+    /// Runs until tick `end` (exclusive) or until a block requests a stop.
+    pub fn run_until(&mut self, end: Tick, obs: &mut dyn Observer) -> RunEnd {
+        loop {
+            let t = self.next_event().max(self.now);
+            if t >= end {
+                self.now = end;
+                return RunEnd::Duration { tick: end };
+            }
+            self.process_tick(t, obs);
+            self.now = t + 1;
+            if let Some(reason) = self.stop.take() {
+                return RunEnd::Stopped { tick: t, reason };
+            }
+        }
+    }
+
+    fn process_tick(&mut self, t: Tick, obs: &mut dyn Observer) {
+        self.publish_pending(t, obs);
+        self.publish_injections(t, obs);
+        self.release(t);
+    }
+
+    fn publish_pending(&mut self, t: Tick, obs: &mut dyn Observer) {
+        for n in &mut self.nodes {
+            if n.pending_at != Some(t) {
+                continue;
+            }
+            n.pending_at = None;
+            for (slot, &ch) in n.pending.iter_mut().zip(&n.outputs) {
+                if !slot.written() {
+                    continue;
+                }
+                // swap, not copy: large messages move by pointer
+                std::mem::swap(slot, &mut self.channels[ch]);
+                slot.set_written(false);
+                let published = &mut self.channels[ch];
+                published.set_written(false);
+                published.set_tick(Some(t));
+                obs.published(t, ch, &**published);
+            }
+        }
+    }
+
+    fn publish_injections(&mut self, t: Tick, obs: &mut dyn Observer) {
+        while self.injections.front().is_some_and(|i| i.tick <= t) {
+            let Some(inj) = self.injections.pop_front() else {
+                break;
+            };
+            let Some(slot) = self.channels.get_mut(inj.channel) else {
+                self.injection_errors += 1;
+                continue;
+            };
+            if slot.decode(&inj.bytes).is_err() {
+                self.injection_errors += 1;
+                continue;
+            }
+            slot.set_tick(Some(t));
+            obs.published(t, inj.channel, &**slot);
+        }
+    }
+
+    fn release(&mut self, t: Tick) {
+        let base_hz = self.graph.time.base_hz;
+        for n in self.nodes.iter_mut() {
+            if n.replaced || n.next_release != t {
+                continue;
+            }
+            let mut refs: [Option<&dyn AnySlot>; MAX_INPUTS] = [None; MAX_INPUTS];
+            for (r, ch) in refs.iter_mut().zip(&n.inputs) {
+                *r = ch.map(|c| &*self.channels[c]);
+            }
+            let inputs = &refs[..n.inputs.len()];
+            let mut io = Io::new(inputs, &mut n.pending, n.prev_release);
+            let mut ctx = Context {
+                tick: t,
+                k: n.k,
+                base_hz,
+                rate_hz: n.rate_hz,
+                rng: &mut n.rng,
+                stop: &mut self.stop,
+            };
+            n.block.step(&mut io, &mut ctx);
+            n.steps += 1;
+            if n.pending.iter().any(|s| s.written()) {
+                n.pending_at = Some(t + n.deadline);
+            }
+            n.prev_release = Some(t);
+            n.k += 1;
+            n.next_release = t + n.period;
+        }
+    }
+}

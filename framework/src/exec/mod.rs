@@ -1,0 +1,14 @@
+//! Executors. [`Runtime`] holds the built blocks and the wire slots and implements
+//! the logical-execution-time rules once (DESIGN.md §2 "Semantics"):
+//!
+//! * a block released at tick `t` reads, on each input, the latest sample published
+//!   at a tick `<= t`;
+//! * what it writes is published at `t + deadline` (default: one period);
+//! * at a tick, all publications happen before any release, so a sample published
+//!   at `t` is visible to a release at `t`.
+//!
+//! Results therefore depend on neither block order nor step duration.
+
+mod lockstep;
+
+pub use lockstep::{BuildError, Injection, Observer, RunEnd, Runtime};

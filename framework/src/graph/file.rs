@@ -1,0 +1,78 @@
+//! One graph file as written, before includes are merged. Every value is kept as
+//! the RON text it was written with (a `RawValue` borrowed from the file), so that
+//! each error can point at its exact line and column.
+//!
+//! ```ron
+//! (
+//!     include: ["base.ron"],
+//!     blocks: {
+//!         "imu":    (kind: "sim_imu", rate: 200),
+//!         "fusion": (kind: "madgwick", rate: 200, params: (beta: 0.05)),
+//!     },
+//!     wires: ["imu.sample -> fusion.imu"],
+//!     remove: ["logger"],
+//! )
+//! ```
+
+use ron::value::RawValue;
+use serde::Deserialize;
+use serde::de::{Deserializer, MapAccess, Visitor};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, rename = "Graph")]
+pub struct RawFile<'a> {
+    #[serde(default, borrow)]
+    pub include: Vec<&'a RawValue>,
+    #[serde(default, borrow)]
+    pub blocks: Entries<'a, &'a RawValue, RawBlock<'a>>,
+    #[serde(default, borrow)]
+    pub wires: Vec<&'a RawValue>,
+    #[serde(default, borrow)]
+    pub remove: Vec<&'a RawValue>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, rename = "Block")]
+pub struct RawBlock<'a> {
+    #[serde(default, borrow)]
+    pub kind: Option<&'a RawValue>,
+    #[serde(default, borrow)]
+    pub rate: Option<&'a RawValue>,
+    #[serde(default, borrow)]
+    pub deadline: Option<&'a RawValue>,
+    #[serde(default, borrow)]
+    pub process: Option<&'a RawValue>,
+    #[serde(default, borrow)]
+    pub params: Option<Entries<'a, &'a str, &'a RawValue>>,
+}
+
+/// The entries of a RON map `{k: v}` or struct `(k: v)`, in file order, duplicates
+/// kept (so that they can be reported).
+pub struct Entries<'a, K, V>(pub Vec<(K, V)>, std::marker::PhantomData<&'a ()>);
+
+impl<K, V> Default for Entries<'_, K, V> {
+    fn default() -> Self {
+        Self(Vec::new(), std::marker::PhantomData)
+    }
+}
+
+impl<'de: 'a, 'a, K: Deserialize<'de>, V: Deserialize<'de>> Deserialize<'de> for Entries<'a, K, V> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V2<'a, K, V>(std::marker::PhantomData<(&'a (), K, V)>);
+        impl<'de, 'a, K: Deserialize<'de>, V: Deserialize<'de>> Visitor<'de> for V2<'a, K, V> {
+            type Value = Entries<'a, K, V>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a map `{ name: value, ... }` or struct `( name: value, ... )`")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Self::Value, A::Error> {
+                let mut v = Vec::new();
+                while let Some(k) = m.next_key::<K>()? {
+                    v.push((k, m.next_value::<V>()?));
+                }
+                Ok(Entries(v, std::marker::PhantomData))
+            }
+        }
+        // `deserialize_struct` with no declared fields accepts both `(a: 1)` and `{"a": 1}`
+        d.deserialize_struct("Params", &[], V2(std::marker::PhantomData))
+    }
+}

@@ -1,0 +1,25 @@
+//! DART framework core (see `shared/DESIGN.md` §2).
+//!
+//! * [`block`]: the [`Block`] trait, typed ports, the step [`Context`].
+//! * [`msg`]: plain `#[repr(C)]` messages, their field walker and CDR codec.
+//! * [`param`]: parameter schemas and validated parameter values.
+//! * [`graph`]: RON graph files with includes, checked against the [`Registry`].
+//! * [`time`]: integer tick time base (LCM of the graph's rates).
+//! * [`exec`]: the lockstep executor with logical-execution-time semantics.
+//! * [`record`]: MCAP record and bit-exact replay.
+
+pub mod block;
+pub mod exec;
+pub mod graph;
+pub mod msg;
+pub mod param;
+pub mod record;
+pub mod registry;
+pub mod time;
+
+pub use block::{Block, BlockSpec, Context, In, Io, Out, PortSpec, RateSpec};
+pub use graph::{Graph, GraphError, GraphSource};
+pub use msg::{Message, MsgType};
+pub use param::{ParamKind, ParamSpec, Params};
+pub use registry::Registry;
+pub use time::{Tick, TimeBase};

@@ -1,0 +1,286 @@
+//! A tiny reflection of message fields: every message is a tree of named fields
+//! whose leaves are fixed-size scalars (or fixed byte arrays). One walker gives the
+//! CDR codec, CSV columns, schema text and human-readable dumps, so no message
+//! needs hand-written encoders.
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector2, Vector3};
+
+/// A read-only view of one leaf.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Leaf<'a> {
+    F64(f64),
+    F32(f32),
+    U8(u8),
+    U16(u16),
+    U32(u32),
+    U64(u64),
+    I32(i32),
+    I64(i64),
+    Bool(bool),
+    Bytes(&'a [u8]),
+}
+
+/// A mutable view of one leaf.
+pub enum LeafMut<'a> {
+    F64(&'a mut f64),
+    F32(&'a mut f32),
+    U8(&'a mut u8),
+    U16(&'a mut u16),
+    U32(&'a mut u32),
+    U64(&'a mut u64),
+    I32(&'a mut i32),
+    I64(&'a mut i64),
+    Bool(&'a mut bool),
+    Bytes(&'a mut [u8]),
+}
+
+/// Visits fields in declaration order.
+pub trait Walker {
+    fn enter(&mut self, name: &str);
+    fn leave(&mut self);
+    fn leaf(&mut self, leaf: Leaf<'_>);
+}
+
+/// Visits fields in declaration order, mutably.
+pub trait WalkerMut {
+    fn enter(&mut self, name: &str);
+    fn leave(&mut self);
+    fn leaf(&mut self, leaf: LeafMut<'_>);
+}
+
+/// A value made of named fields with scalar leaves.
+pub trait Fields {
+    fn walk(&self, w: &mut dyn Walker);
+    fn walk_mut(&mut self, w: &mut dyn WalkerMut);
+}
+
+macro_rules! scalar {
+    ($t:ty, $v:ident) => {
+        impl Fields for $t {
+            fn walk(&self, w: &mut dyn Walker) {
+                w.leaf(Leaf::$v(*self));
+            }
+            fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
+                w.leaf(LeafMut::$v(self));
+            }
+        }
+    };
+}
+scalar!(f64, F64);
+scalar!(f32, F32);
+scalar!(u8, U8);
+scalar!(u16, U16);
+scalar!(u32, U32);
+scalar!(u64, U64);
+scalar!(i32, I32);
+scalar!(i64, I64);
+scalar!(bool, Bool);
+
+/// Fixed byte buffers (image rows, serial frames) are one leaf, not N.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(C)]
+pub struct Bytes<const N: usize>(pub [u8; N]);
+
+impl<const N: usize> Default for Bytes<N> {
+    fn default() -> Self {
+        Self([0; N])
+    }
+}
+
+impl<const N: usize> Fields for Bytes<N> {
+    fn walk(&self, w: &mut dyn Walker) {
+        w.leaf(Leaf::Bytes(&self.0));
+    }
+    fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
+        w.leaf(LeafMut::Bytes(&mut self.0));
+    }
+}
+
+/// Arrays of fields are named by index: `corners.0.x`.
+impl<T: Fields, const N: usize> Fields for [T; N] {
+    fn walk(&self, w: &mut dyn Walker) {
+        for (i, item) in self.iter().enumerate() {
+            w.enter(INDEX_NAMES.get(i).copied().unwrap_or("n"));
+            item.walk(w);
+            w.leave();
+        }
+    }
+    fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
+        for (i, item) in self.iter_mut().enumerate() {
+            w.enter(INDEX_NAMES.get(i).copied().unwrap_or("n"));
+            item.walk_mut(w);
+            w.leave();
+        }
+    }
+}
+
+const INDEX_NAMES: [&str; 32] = [
+    "0", "1", "2", "3", "4", "5", "6", "7", "8", "9", "10", "11", "12", "13", "14", "15", "16",
+    "17", "18", "19", "20", "21", "22", "23", "24", "25", "26", "27", "28", "29", "30", "31",
+];
+
+fn walk_named(w: &mut dyn Walker, names: &[&str], values: &[f64]) {
+    for (n, v) in names.iter().zip(values) {
+        w.enter(n);
+        w.leaf(Leaf::F64(*v));
+        w.leave();
+    }
+}
+
+fn walk_named_mut(w: &mut dyn WalkerMut, names: &[&str], values: &mut [&mut f64]) {
+    for (n, v) in names.iter().zip(values.iter_mut()) {
+        w.enter(n);
+        w.leaf(LeafMut::F64(v));
+        w.leave();
+    }
+}
+
+impl Fields for Vector3<f64> {
+    fn walk(&self, w: &mut dyn Walker) {
+        walk_named(w, &["x", "y", "z"], self.as_slice());
+    }
+    fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
+        let [x, y, z] = self.as_mut_slice() else {
+            return;
+        };
+        walk_named_mut(w, &["x", "y", "z"], &mut [x, y, z]);
+    }
+}
+
+impl Fields for Vector2<f64> {
+    fn walk(&self, w: &mut dyn Walker) {
+        walk_named(w, &["x", "y"], self.as_slice());
+    }
+    fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
+        let [x, y] = self.as_mut_slice() else {
+            return;
+        };
+        walk_named_mut(w, &["x", "y"], &mut [x, y]);
+    }
+}
+
+/// Quaternions are walked as `w, x, y, z` (scalar first, as the thesis writes them).
+impl Fields for Quaternion<f64> {
+    fn walk(&self, w: &mut dyn Walker) {
+        walk_named(w, &["w", "x", "y", "z"], &[self.w, self.i, self.j, self.k]);
+    }
+    fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
+        let c = &mut self.coords; // storage order i, j, k, w
+        let [i, j, k, s] = c.as_mut_slice() else {
+            return;
+        };
+        walk_named_mut(w, &["w", "x", "y", "z"], &mut [s, i, j, k]);
+    }
+}
+
+impl Fields for UnitQuaternion<f64> {
+    fn walk(&self, w: &mut dyn Walker) {
+        self.as_ref().walk(w);
+    }
+    fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
+        self.as_mut_unchecked().walk_mut(w);
+    }
+}
+
+/// Implements [`Fields`] for a struct by listing its fields in order.
+///
+/// ```ignore
+/// impl_fields!(ImuSample { gyro, accel });
+/// ```
+#[macro_export]
+macro_rules! impl_fields {
+    ($t:ty { $($f:ident),* $(,)? }) => {
+        impl $crate::msg::Fields for $t {
+            fn walk(&self, w: &mut dyn $crate::msg::Walker) {
+                $( w.enter(stringify!($f)); $crate::msg::Fields::walk(&self.$f, w); w.leave(); )*
+            }
+            fn walk_mut(&mut self, w: &mut dyn $crate::msg::WalkerMut) {
+                $( w.enter(stringify!($f)); $crate::msg::Fields::walk_mut(&mut self.$f, w); w.leave(); )*
+            }
+        }
+    };
+}
+
+/// Dotted leaf names (`gyro.x`) with their values, for CSV and dumps.
+pub fn leaves<T: Fields + ?Sized>(value: &T) -> Vec<(String, LeafValue)> {
+    struct Collect {
+        path: Vec<String>,
+        out: Vec<(String, LeafValue)>,
+    }
+    impl Walker for Collect {
+        fn enter(&mut self, name: &str) {
+            self.path.push(name.to_string());
+        }
+        fn leave(&mut self) {
+            self.path.pop();
+        }
+        fn leaf(&mut self, leaf: Leaf<'_>) {
+            self.out.push((self.path.join("."), LeafValue::from(leaf)));
+        }
+    }
+    let mut c = Collect {
+        path: Vec::new(),
+        out: Vec::new(),
+    };
+    value.walk(&mut c);
+    c.out
+}
+
+/// An owned leaf value, for dumps and comparisons outside the hot path.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LeafValue {
+    Float(f64),
+    Int(i128),
+    Bool(bool),
+    Bytes(Vec<u8>),
+}
+
+impl From<Leaf<'_>> for LeafValue {
+    fn from(l: Leaf<'_>) -> Self {
+        match l {
+            Leaf::F64(v) => Self::Float(v),
+            Leaf::F32(v) => Self::Float(f64::from(v)),
+            Leaf::U8(v) => Self::Int(v.into()),
+            Leaf::U16(v) => Self::Int(v.into()),
+            Leaf::U32(v) => Self::Int(v.into()),
+            Leaf::U64(v) => Self::Int(v.into()),
+            Leaf::I32(v) => Self::Int(v.into()),
+            Leaf::I64(v) => Self::Int(v.into()),
+            Leaf::Bool(v) => Self::Bool(v),
+            Leaf::Bytes(b) => Self::Bytes(b.to_vec()),
+        }
+    }
+}
+
+impl std::fmt::Display for LeafValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Float(v) => write!(f, "{v:?}"),
+            Self::Int(v) => write!(f, "{v}"),
+            Self::Bool(v) => write!(f, "{v}"),
+            Self::Bytes(b) => write!(f, "<{} bytes, fnv1a {:016x}>", b.len(), fnv1a(b)),
+        }
+    }
+}
+
+impl LeafValue {
+    /// The value as a CSV cell.
+    pub fn as_f64(&self) -> f64 {
+        match self {
+            Self::Float(v) => *v,
+            Self::Int(v) => *v as f64,
+            Self::Bool(v) => f64::from(u8::from(*v)),
+            Self::Bytes(_) => f64::NAN,
+        }
+    }
+}
+
+/// FNV-1a, 64 bit: stable across platforms and Rust releases (unlike `DefaultHasher`).
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}

@@ -1,0 +1,78 @@
+//! A published sample with its publication tick, type-erased for the executor.
+
+use super::{DecodeError, LeafValue, Message, cdr, leaves};
+use crate::time::Tick;
+use std::any::Any;
+
+/// One sample of a wire: the value and the tick at which it was published.
+#[derive(Default)]
+pub struct Slot<T> {
+    pub value: T,
+    /// Publication tick, `None` before the first publication.
+    pub tick: Option<Tick>,
+    /// Set by the producer's step when it wrote this (pending) sample.
+    pub written: bool,
+}
+
+impl<T: Message> Slot<T> {
+    pub fn boxed() -> Box<dyn AnySlot> {
+        Box::new(Slot::<T>::default())
+    }
+}
+
+/// The executor's view of a slot of any message type.
+pub trait AnySlot: Send + Sync {
+    fn as_any(&self) -> &dyn Any;
+    fn as_any_mut(&mut self) -> &mut dyn Any;
+    fn tick(&self) -> Option<Tick>;
+    fn set_tick(&mut self, tick: Option<Tick>);
+    fn written(&self) -> bool;
+    fn set_written(&mut self, written: bool);
+    /// CDR encoding of the value (header included), appended to `out`.
+    fn encode(&self, out: &mut Vec<u8>);
+    /// Replaces the value by a decoded CDR payload.
+    fn decode(&mut self, bytes: &[u8]) -> Result<(), DecodeError>;
+    /// Dotted leaf names and values, for divergence reports and CSV.
+    fn leaves(&self) -> Vec<(String, LeafValue)>;
+    /// Copies the value of a slot of the same type; false on a type mismatch.
+    fn copy_value_from(&mut self, other: &dyn AnySlot) -> bool;
+}
+
+impl<T: Message> AnySlot for Slot<T> {
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
+    fn tick(&self) -> Option<Tick> {
+        self.tick
+    }
+    fn set_tick(&mut self, tick: Option<Tick>) {
+        self.tick = tick;
+    }
+    fn written(&self) -> bool {
+        self.written
+    }
+    fn set_written(&mut self, written: bool) {
+        self.written = written;
+    }
+    fn encode(&self, out: &mut Vec<u8>) {
+        cdr::encode(&self.value, out);
+    }
+    fn decode(&mut self, bytes: &[u8]) -> Result<(), DecodeError> {
+        cdr::decode(bytes, &mut self.value)
+    }
+    fn leaves(&self) -> Vec<(String, LeafValue)> {
+        leaves(&self.value)
+    }
+    fn copy_value_from(&mut self, other: &dyn AnySlot) -> bool {
+        match other.as_any().downcast_ref::<Slot<T>>() {
+            Some(o) => {
+                self.value = o.value;
+                true
+            }
+            None => false,
+        }
+    }
+}

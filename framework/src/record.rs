@@ -1,0 +1,508 @@
+//! Record and replay (DESIGN.md §2 "Record and replay").
+//!
+//! A log is one MCAP file: a channel per recorded wire (`block.port`, CDR encoding,
+//! flat `ros2msg` schema, so Foxglove and PlotJuggler open and plot it), every
+//! publication with its tick (log time = tick in ns, exactly invertible), and a
+//! `dart` metadata record holding the merged graph text, seed and base rate, plus a
+//! `dart.end` record with the tick and reason the run ended.
+//!
+//! Replay rebuilds the graph from the log, feeds the recorded outputs of the source
+//! blocks back at their ticks, re-executes in lockstep and compares every other
+//! recorded publication bit for bit.
+
+use crate::exec::{Injection, Observer, RunEnd, Runtime};
+use crate::graph::{self, GraphError, MemSource, Override};
+use crate::msg::AnySlot;
+use crate::registry::Registry;
+use crate::time::{Tick, TimeBase};
+use std::collections::{BTreeMap, VecDeque};
+use std::io::{BufWriter, Seek, Write};
+
+/// Why recording or reading a log failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a readable DART log: {message}")]
+    Corrupt { path: String, message: String },
+    #[error("mcap: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error("{0}")]
+    Graph(String),
+}
+
+/// Writes publications of selected channels to an MCAP file.
+pub struct McapRecorder<W: Write + Seek> {
+    writer: Option<mcap::Writer<W>>,
+    /// Runtime channel -> (mcap channel id, sequence counter)
+    map: Vec<Option<(u16, u32)>>,
+    time: TimeBase,
+    buf: Vec<u8>,
+    error: Option<mcap::McapError>,
+    pub messages: u64,
+}
+
+impl McapRecorder<BufWriter<std::fs::File>> {
+    /// Creates `path` and records the channels of `rt` listed in `wires`
+    /// (`block.port`; all outputs when empty; source outputs are always included).
+    pub fn create(path: &str, rt: &Runtime, seed: u64, wires: &[String]) -> Result<Self, LogError> {
+        let file = std::fs::File::create(path).map_err(|source| LogError::Io {
+            path: path.to_string(),
+            source,
+        })?;
+        Self::new(BufWriter::new(file), rt, seed, wires)
+    }
+}
+
+impl<W: Write + Seek> McapRecorder<W> {
+    pub fn new(w: W, rt: &Runtime, seed: u64, wires: &[String]) -> Result<Self, LogError> {
+        for name in wires {
+            if rt.channel(name).is_none() {
+                return Err(LogError::Graph(format!(
+                    "--wires: no output `{name}` in the graph"
+                )));
+            }
+        }
+        let mut writer = mcap::WriteOptions::new()
+            .profile("dart")
+            .library(concat!("dart ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Lz4))
+            .create(w)?;
+        let sources = rt.graph.sources();
+        let mut schemas: BTreeMap<&str, u16> = BTreeMap::new();
+        let mut map = vec![None; rt.channel_count()];
+        for (ch, slot) in map.iter_mut().enumerate() {
+            let (b, p) = rt.channel_owner(ch);
+            let name = rt.channel_name(ch);
+            if !(wires.is_empty() || wires.contains(&name) || sources.contains(&b)) {
+                continue;
+            }
+            let block = &rt.graph.blocks[b];
+            let msg = block.spec.outputs[p].msg;
+            let schema = match schemas.get(msg.name) {
+                Some(id) => *id,
+                None => {
+                    let id = writer.add_schema(msg.name, "ros2msg", msg.schema().as_bytes())?;
+                    schemas.insert(msg.name, id);
+                    id
+                }
+            };
+            let meta = BTreeMap::from([
+                ("block".to_string(), block.name.clone()),
+                ("kind".to_string(), block.kind.clone()),
+                ("type".to_string(), msg.name.to_string()),
+            ]);
+            *slot = Some((writer.add_channel(schema, &name, "cdr", &meta)?, 0));
+        }
+        writer.write_metadata(&mcap::records::Metadata {
+            name: "dart".into(),
+            metadata: BTreeMap::from([
+                ("graph".to_string(), rt.graph.text.clone()),
+                ("seed".to_string(), seed.to_string()),
+                ("base_hz".to_string(), rt.graph.time.base_hz.to_string()),
+                ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+            ]),
+        })?;
+        Ok(Self {
+            writer: Some(writer),
+            map,
+            time: rt.graph.time,
+            buf: Vec::with_capacity(1024),
+            error: None,
+            messages: 0,
+        })
+    }
+
+    /// Writes the end record and closes the file. Reports any write error of the run.
+    pub fn finish(&mut self, end: &RunEnd) -> Result<(), LogError> {
+        if let Some(e) = self.error.take() {
+            return Err(e.into());
+        }
+        let Some(mut w) = self.writer.take() else {
+            return Ok(());
+        };
+        let reason = match end {
+            RunEnd::Duration { .. } => "duration".to_string(),
+            RunEnd::Stopped { reason, .. } => reason.clone(),
+        };
+        w.write_metadata(&mcap::records::Metadata {
+            name: "dart.end".into(),
+            metadata: BTreeMap::from([
+                ("end_tick".to_string(), end.tick().to_string()),
+                ("reason".to_string(), reason),
+                (
+                    "stopped".to_string(),
+                    matches!(end, RunEnd::Stopped { .. }).to_string(),
+                ),
+            ]),
+        })?;
+        w.finish()?;
+        let mut inner = w.into_inner();
+        inner.flush().map_err(|source| LogError::Io {
+            path: "log".into(),
+            source,
+        })?;
+        Ok(())
+    }
+}
+
+impl<W: Write + Seek> Observer for McapRecorder<W> {
+    fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
+        let (Some(Some((id, seq))), Some(w)) = (self.map.get_mut(channel), self.writer.as_mut())
+        else {
+            return;
+        };
+        self.buf.clear();
+        slot.encode(&mut self.buf);
+        let ns = self.time.nanos(tick);
+        let header = mcap::records::MessageHeader {
+            channel_id: *id,
+            sequence: *seq,
+            log_time: ns,
+            publish_time: ns,
+        };
+        *seq = seq.wrapping_add(1);
+        if let Err(e) = w.write_to_known_channel(&header, &self.buf) {
+            self.error.get_or_insert(e);
+        }
+        self.messages += 1;
+    }
+}
+
+/// One recorded publication.
+#[derive(Clone, Debug)]
+pub struct LogMessage {
+    pub topic: usize,
+    pub tick: Tick,
+    pub bytes: Vec<u8>,
+}
+
+/// The decoded contents of a log.
+#[derive(Clone, Debug)]
+pub struct Log {
+    pub graph_text: String,
+    pub seed: u64,
+    pub base_hz: u64,
+    pub end_tick: Tick,
+    pub end_reason: String,
+    pub stopped: bool,
+    /// Topic names (`block.port`) by index.
+    pub topics: Vec<String>,
+    pub messages: Vec<LogMessage>,
+}
+
+impl Log {
+    pub fn read_file(path: &str) -> Result<Self, LogError> {
+        let buf = std::fs::read(path).map_err(|source| LogError::Io {
+            path: path.to_string(),
+            source,
+        })?;
+        Self::parse(&buf).map_err(|message| LogError::Corrupt {
+            path: path.to_string(),
+            message,
+        })
+    }
+
+    /// Parses a log held in memory; any damage is an error, never a panic.
+    pub fn parse(buf: &[u8]) -> Result<Self, String> {
+        use mcap::records::Record;
+        let mut meta: Option<BTreeMap<String, String>> = None;
+        let mut end: Option<BTreeMap<String, String>> = None;
+        let mut topics = Vec::new();
+        let mut ids: BTreeMap<u16, usize> = BTreeMap::new();
+        let mut raw = Vec::new();
+        let mut footer = false;
+        let reader = mcap::read::ChunkFlattener::new(buf).map_err(|e| e.to_string())?;
+        for rec in reader {
+            match rec.map_err(|e| format!("{e} (truncated or damaged file?)"))? {
+                Record::Metadata(m) if m.name == "dart" => meta = Some(m.metadata),
+                Record::Metadata(m) if m.name == "dart.end" => end = Some(m.metadata),
+                Record::Channel(c) => {
+                    ids.insert(c.id, topics.len());
+                    topics.push(c.topic.clone());
+                }
+                Record::Message { header, data } => raw.push((header, data.into_owned())),
+                Record::Footer(_) => footer = true,
+                _ => {}
+            }
+        }
+        if !footer {
+            return Err("the file ends without an MCAP footer (truncated?)".into());
+        }
+        let meta = meta.ok_or("no `dart` metadata record: not written by `dart run --record`")?;
+        let end = end.ok_or("no `dart.end` record: the recording did not finish")?;
+        let get = |m: &BTreeMap<String, String>, k: &str| -> Result<String, String> {
+            m.get(k).cloned().ok_or(format!("metadata `{k}` missing"))
+        };
+        let num = |m: &BTreeMap<String, String>, k: &str| -> Result<u64, String> {
+            get(m, k)?
+                .parse::<u64>()
+                .map_err(|e| format!("metadata `{k}`: {e}"))
+        };
+        let base_hz = num(&meta, "base_hz")?;
+        if base_hz == 0 || base_hz >= 1_000_000_000 {
+            return Err(format!("metadata base_hz {base_hz} out of range"));
+        }
+        let time = TimeBase { base_hz };
+        let mut messages = Vec::with_capacity(raw.len());
+        for (h, data) in raw {
+            let topic = *ids
+                .get(&h.channel_id)
+                .ok_or(format!("message on undeclared channel {}", h.channel_id))?;
+            messages.push(LogMessage {
+                topic,
+                tick: time.tick_from_nanos(h.log_time),
+                bytes: data,
+            });
+        }
+        messages.sort_by_key(|m| m.tick); // stable: keeps publication order within a tick
+        Ok(Self {
+            graph_text: get(&meta, "graph")?,
+            seed: num(&meta, "seed")?,
+            base_hz,
+            end_tick: num(&end, "end_tick")?,
+            end_reason: get(&end, "reason")?,
+            stopped: get(&end, "stopped")? == "true",
+            topics,
+            messages,
+        })
+    }
+}
+
+/// The first difference between a recorded and a replayed run.
+#[derive(Clone, Debug)]
+pub struct Divergence {
+    pub tick: Tick,
+    pub block: String,
+    pub port: String,
+    pub expected: Option<Vec<(String, String)>>,
+    pub actual: Option<Vec<(String, String)>>,
+}
+
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "tick {} block {} port {}",
+            self.tick, self.block, self.port
+        )?;
+        match (&self.expected, &self.actual) {
+            (Some(e), Some(a)) => {
+                for ((name, ev), (_, av)) in e.iter().zip(a) {
+                    if ev != av {
+                        writeln!(f, "  {name}: expected {ev}, actual {av}")?;
+                    }
+                }
+                Ok(())
+            }
+            (Some(e), None) => {
+                writeln!(f, "  expected a publication, none happened; expected:")?;
+                e.iter().try_for_each(|(n, v)| writeln!(f, "    {n} = {v}"))
+            }
+            (None, Some(a)) => {
+                writeln!(
+                    f,
+                    "  unexpected publication (none recorded at this tick); actual:"
+                )?;
+                a.iter().try_for_each(|(n, v)| writeln!(f, "    {n} = {v}"))
+            }
+            (None, None) => Ok(()),
+        }
+    }
+}
+
+/// What a replay found.
+#[derive(Debug)]
+pub struct ReplayReport {
+    pub compared: u64,
+    pub fed: u64,
+    pub end: RunEnd,
+    pub divergence: Option<Divergence>,
+}
+
+struct Comparator {
+    /// Per runtime channel: expected (tick, bytes), or None when not compared.
+    expected: Vec<Option<VecDeque<(Tick, Vec<u8>)>>>,
+    first: Option<(Tick, usize, Option<Vec<u8>>, Option<Vec<u8>>)>,
+    compared: u64,
+    buf: Vec<u8>,
+}
+
+impl Comparator {
+    fn note(&mut self, tick: Tick, ch: usize, exp: Option<Vec<u8>>, act: Option<Vec<u8>>) {
+        if self.first.as_ref().is_none_or(|f| tick < f.0) {
+            self.first = Some((tick, ch, exp, act));
+        }
+    }
+
+    /// Records missing publications on every channel up to and including `upto`.
+    fn flush_missing(&mut self, upto: Tick) {
+        for ch in 0..self.expected.len() {
+            while let Some(q) = self.expected[ch].as_mut() {
+                match q.front() {
+                    Some((t, _)) if *t <= upto => {
+                        let (t, b) = q.pop_front().unwrap_or_default();
+                        self.note(t, ch, Some(b), None);
+                    }
+                    _ => break,
+                }
+            }
+        }
+    }
+}
+
+impl Observer for Comparator {
+    fn published(&mut self, tick: Tick, ch: usize, slot: &dyn AnySlot) {
+        let Some(Some(q)) = self.expected.get_mut(ch) else {
+            return;
+        };
+        self.buf.clear();
+        slot.encode(&mut self.buf);
+        let mut missing = Vec::new();
+        while q.front().is_some_and(|(t, _)| *t < tick) {
+            missing.extend(q.pop_front());
+        }
+        let outcome = match q.front() {
+            Some((t, b)) if *t == tick => {
+                let same = *b == self.buf;
+                let exp = q.pop_front().map(|(_, b)| b);
+                (!same).then_some(exp)
+            }
+            _ => Some(None),
+        };
+        self.compared += 1;
+        for (t, b) in missing {
+            self.note(t, ch, Some(b), None);
+        }
+        if let Some(exp) = outcome {
+            let act = Some(self.buf.clone());
+            self.note(tick, ch, exp, act);
+        }
+    }
+}
+
+fn describe(rt: &Runtime, ch: usize, bytes: &[u8]) -> Vec<(String, String)> {
+    let (b, p) = rt.channel_owner(ch);
+    let mut slot = rt.graph.blocks[b].spec.outputs[p].msg.new_slot();
+    match slot.decode(bytes) {
+        Ok(()) => slot
+            .leaves()
+            .into_iter()
+            .map(|(n, v)| (n, v.to_string()))
+            .collect(),
+        Err(e) => vec![("<undecodable>".into(), e.to_string())],
+    }
+}
+
+/// Replays a log: sources (blocks without inputs, or those named in `sources`) are
+/// fed from the log; every other recorded wire is compared bit for bit.
+pub fn replay(
+    log: &Log,
+    registry: &Registry,
+    overrides: &[Override],
+    sources: &[String],
+) -> Result<ReplayReport, LogError> {
+    let src = MemSource {
+        files: vec![("<log>/graph.ron".into(), log.graph_text.clone())],
+    };
+    let graph =
+        graph::load_checked(&src, "<log>/graph.ron", registry, overrides).map_err(|es| {
+            LogError::Graph(
+                es.iter()
+                    .map(GraphError::to_string)
+                    .collect::<Vec<_>>()
+                    .join("\n"),
+            )
+        })?;
+    if graph.time.base_hz != log.base_hz {
+        return Err(LogError::Graph(format!(
+            "the graph's base rate {} Hz differs from the log's {} Hz",
+            graph.time.base_hz, log.base_hz
+        )));
+    }
+    let mut rt = Runtime::new(graph, log.seed).map_err(|e| LogError::Graph(e.to_string()))?;
+    let feed: Vec<usize> = if sources.is_empty() {
+        rt.graph.sources()
+    } else {
+        sources
+            .iter()
+            .map(|s| {
+                rt.graph
+                    .block(s)
+                    .ok_or_else(|| LogError::Graph(format!("--sources: no block `{s}`")))
+            })
+            .collect::<Result<_, _>>()?
+    };
+    let topic_channel: Vec<usize> = log
+        .topics
+        .iter()
+        .map(|t| {
+            rt.channel(t)
+                .ok_or_else(|| LogError::Graph(format!("log wire `{t}` is not in the graph")))
+        })
+        .collect::<Result<_, _>>()?;
+    let mut expected: Vec<Option<VecDeque<(Tick, Vec<u8>)>>> = vec![None; rt.channel_count()];
+    for &ch in &topic_channel {
+        if !feed.contains(&rt.channel_owner(ch).0) {
+            expected[ch] = Some(VecDeque::new());
+        }
+    }
+    for &b in &feed {
+        for p in 0..rt.graph.blocks[b].spec.outputs.len() {
+            let name = rt.graph.output_name(b, p);
+            if !log.topics.contains(&name) {
+                return Err(LogError::Graph(format!(
+                    "source output `{name}` was not recorded"
+                )));
+            }
+        }
+        rt.replace_with_feed(b);
+    }
+    let mut injections = Vec::new();
+    for m in &log.messages {
+        let ch = topic_channel[m.topic];
+        match expected[ch].as_mut() {
+            Some(q) => q.push_back((m.tick, m.bytes.clone())),
+            None => injections.push(Injection {
+                tick: m.tick,
+                channel: ch,
+                bytes: m.bytes.clone(),
+            }),
+        }
+    }
+    let fed = injections.len() as u64;
+    rt.inject(injections);
+    let mut cmp = Comparator {
+        expected,
+        first: None,
+        compared: 0,
+        buf: Vec::new(),
+    };
+    let end = rt.run_until(log.end_tick + 1, &mut cmp);
+    cmp.flush_missing(end.tick());
+    if rt.injection_errors > 0 {
+        return Err(LogError::Graph(format!(
+            "{} recorded source samples did not decode as their wire's type",
+            rt.injection_errors
+        )));
+    }
+    let divergence = cmp.first.take().map(|(tick, ch, exp, act)| {
+        let (b, p) = rt.channel_owner(ch);
+        Divergence {
+            tick,
+            block: rt.graph.blocks[b].name.clone(),
+            port: rt.graph.blocks[b].spec.outputs[p].name.to_string(),
+            expected: exp.map(|e| describe(&rt, ch, &e)),
+            actual: act.map(|a| describe(&rt, ch, &a)),
+        }
+    });
+    Ok(ReplayReport {
+        compared: cmp.compared,
+        fed,
+        end,
+        divergence,
+    })
+}
