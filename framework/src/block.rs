@@ -171,7 +171,26 @@ pub struct Context<'a> {
     pub(crate) stop: &'a mut Option<String>,
 }
 
-impl Context<'_> {
+impl<'a> Context<'a> {
+    /// A context for tools that step one block outside an executor (`dart block`,
+    /// benches, tests): release `k` at `tick` of a base rate equal to `rate_hz`.
+    pub fn for_tool(
+        tick: Tick,
+        k: u64,
+        rate_hz: u32,
+        rng: &'a mut ChaCha8Rng,
+        stop: &'a mut Option<String>,
+    ) -> Self {
+        Self {
+            tick,
+            k,
+            base_hz: u64::from(rate_hz),
+            rate_hz,
+            rng,
+            stop,
+        }
+    }
+
     /// Logical time of this release in seconds, derived from the tick.
     pub fn seconds(&self) -> f64 {
         self.tick as f64 / self.base_hz as f64

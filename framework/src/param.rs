@@ -166,7 +166,14 @@ fn parse<T: DeserializeOwned>(name: &str, text: &str, what: &str) -> Result<T, P
 fn parse_f64(name: &str, text: &str) -> Result<f64, ParamError> {
     match ron::from_str::<f64>(text) {
         Ok(v) => Ok(v),
-        Err(_) => parse::<i64>(name, text, "a number").map(|v| v as f64),
+        Err(e) => match ron::from_str::<i64>(text) {
+            Ok(v) => Ok(v as f64),
+            Err(_) => Err(ParamError {
+                param: name.to_string(),
+                message: format!("expected a number, found `{}`", text.trim()),
+                offset: Some(offset_of(text, e.span.start)),
+            }),
+        },
     }
 }
 

@@ -116,13 +116,14 @@ impl<W: Write + Seek> McapRecorder<W> {
         })
     }
 
-    /// Writes the end record and closes the file. Reports any write error of the run.
-    pub fn finish(&mut self, end: &RunEnd) -> Result<(), LogError> {
+    /// Writes the end record and closes the file; returns the underlying writer.
+    /// Reports any write error of the run.
+    pub fn finish(&mut self, end: &RunEnd) -> Result<Option<W>, LogError> {
         if let Some(e) = self.error.take() {
             return Err(e.into());
         }
         let Some(mut w) = self.writer.take() else {
-            return Ok(());
+            return Ok(None);
         };
         let reason = match end {
             RunEnd::Duration { .. } => "duration".to_string(),
@@ -145,7 +146,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             path: "log".into(),
             source,
         })?;
-        Ok(())
+        Ok(Some(inner))
     }
 }
 
@@ -215,9 +216,26 @@ impl Log {
         let mut ids: BTreeMap<u16, usize> = BTreeMap::new();
         let mut raw = Vec::new();
         let mut footer = false;
-        let reader = mcap::read::ChunkFlattener::new(buf).map_err(|e| e.to_string())?;
-        for rec in reader {
-            match rec.map_err(|e| format!("{e} (truncated or damaged file?)"))? {
+        prevalidate(buf)?;
+        let limit = buf.len().saturating_mul(300).clamp(1 << 16, 256 << 20);
+        let opts = mcap::sans_io::LinearReaderOptions::default()
+            .with_record_length_limit(limit)
+            .with_prevalidate_chunk_crcs(true);
+        let mut reader = mcap::sans_io::LinearReader::new_with_options(opts);
+        let mut rest = buf;
+        while let Some(event) = reader.next_event() {
+            let event = event.map_err(|e| format!("{e} (truncated or damaged file?)"))?;
+            let (opcode, data) = match event {
+                mcap::sans_io::LinearReadEvent::ReadRequest(need) => {
+                    let n = need.min(rest.len());
+                    reader.insert(n).copy_from_slice(&rest[..n]);
+                    reader.notify_read(n);
+                    rest = &rest[n..];
+                    continue;
+                }
+                mcap::sans_io::LinearReadEvent::Record { opcode, data } => (opcode, data),
+            };
+            match mcap::parse_record(opcode, data).map_err(|e| format!("{e} (damaged record)"))? {
                 Record::Metadata(m) if m.name == "dart" => meta = Some(m.metadata),
                 Record::Metadata(m) if m.name == "dart.end" => end = Some(m.metadata),
                 Record::Channel(c) => {
@@ -270,6 +288,50 @@ impl Log {
             messages,
         })
     }
+}
+
+/// Walks the top-level MCAP records and checks every length against the file and
+/// every chunk's declared uncompressed size against a sane bound, so that a damaged
+/// length field becomes an error instead of a huge allocation in the reader.
+fn prevalidate(buf: &[u8]) -> Result<(), String> {
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    const MAX_CHUNK: u64 = 256 << 20;
+    let body = buf
+        .strip_prefix(MAGIC)
+        .ok_or("missing MCAP magic: not an MCAP file")?;
+    let u64_at = |b: &[u8], at: usize| -> Option<u64> {
+        b.get(at..at + 8)
+            .and_then(|s| s.try_into().ok())
+            .map(u64::from_le_bytes)
+    };
+    let mut pos = 0usize;
+    while pos < body.len() {
+        if body.len() - pos == MAGIC.len() && &body[pos..] == MAGIC {
+            return Ok(());
+        }
+        let op = body[pos];
+        let len = u64_at(body, pos + 1).ok_or("truncated record header")?;
+        let start = pos + 9;
+        let remaining = (body.len() - start.min(body.len())) as u64;
+        if len > remaining {
+            return Err(format!(
+                "record at byte {} claims {len} bytes, only {remaining} left (truncated or damaged)",
+                pos + MAGIC.len()
+            ));
+        }
+        if op == 0x06 {
+            // chunk: start u64, end u64, uncompressed_size u64, ...
+            let size = u64_at(body, start + 16).ok_or("truncated chunk header")?;
+            if size > MAX_CHUNK || size > len.saturating_mul(300).max(1 << 16) {
+                return Err(format!(
+                    "chunk at byte {} declares an implausible size {size}",
+                    pos + MAGIC.len()
+                ));
+            }
+        }
+        pos = start + len as usize;
+    }
+    Err("the file ends without the closing MCAP magic (truncated?)".into())
 }
 
 /// The first difference between a recorded and a replayed run.
@@ -481,8 +543,14 @@ pub fn replay(
         compared: 0,
         buf: Vec::new(),
     };
-    let end = rt.run_until(log.end_tick + 1, &mut cmp);
-    cmp.flush_missing(end.tick());
+    // a duration end is exclusive, a stop happened during its tick
+    let until = if log.stopped {
+        log.end_tick + 1
+    } else {
+        log.end_tick
+    };
+    let end = rt.run_until(until, &mut cmp);
+    cmp.flush_missing(until.saturating_sub(1));
     if rt.injection_errors > 0 {
         return Err(LogError::Graph(format!(
             "{} recorded source samples did not decode as their wire's type",

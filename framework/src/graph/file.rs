@@ -24,7 +24,7 @@ pub struct RawFile<'a> {
     #[serde(default, borrow)]
     pub include: Vec<&'a RawValue>,
     #[serde(default, borrow)]
-    pub blocks: Entries<'a, &'a RawValue, RawBlock<'a>>,
+    pub blocks: Entries<'a, &'a RawValue, RawBlock<'a>, true>,
     #[serde(default, borrow)]
     pub wires: Vec<&'a RawValue>,
     #[serde(default, borrow)]
@@ -43,26 +43,34 @@ pub struct RawBlock<'a> {
     #[serde(default, borrow)]
     pub process: Option<&'a RawValue>,
     #[serde(default, borrow)]
-    pub params: Option<Entries<'a, &'a str, &'a RawValue>>,
+    pub params: Option<Entries<'a, &'a str, &'a RawValue, false>>,
 }
 
-/// The entries of a RON map `{k: v}` or struct `(k: v)`, in file order, duplicates
-/// kept (so that they can be reported).
-pub struct Entries<'a, K, V>(pub Vec<(K, V)>, std::marker::PhantomData<&'a ()>);
+/// The entries of a RON map `{k: v}` (`MAP`) or struct `(k: v)`, in file order,
+/// duplicates kept (so that they can be reported).
+pub struct Entries<'a, K, V, const MAP: bool>(pub Vec<(K, V)>, std::marker::PhantomData<&'a ()>);
 
-impl<K, V> Default for Entries<'_, K, V> {
+impl<K, V, const MAP: bool> Default for Entries<'_, K, V, MAP> {
     fn default() -> Self {
         Self(Vec::new(), std::marker::PhantomData)
     }
 }
 
-impl<'de: 'a, 'a, K: Deserialize<'de>, V: Deserialize<'de>> Deserialize<'de> for Entries<'a, K, V> {
+impl<'de: 'a, 'a, K: Deserialize<'de>, V: Deserialize<'de>, const MAP: bool> Deserialize<'de>
+    for Entries<'a, K, V, MAP>
+{
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V2<'a, K, V>(std::marker::PhantomData<(&'a (), K, V)>);
-        impl<'de, 'a, K: Deserialize<'de>, V: Deserialize<'de>> Visitor<'de> for V2<'a, K, V> {
-            type Value = Entries<'a, K, V>;
+        struct V2<'a, K, V, const M: bool>(std::marker::PhantomData<(&'a (), K, V)>);
+        impl<'de, 'a, K: Deserialize<'de>, V: Deserialize<'de>, const M: bool> Visitor<'de>
+            for V2<'a, K, V, M>
+        {
+            type Value = Entries<'a, K, V, M>;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("a map `{ name: value, ... }` or struct `( name: value, ... )`")
+                if M {
+                    f.write_str("a map `{ \"name\": (...), ... }`")
+                } else {
+                    f.write_str("a struct `( name: value, ... )`")
+                }
             }
             fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Self::Value, A::Error> {
                 let mut v = Vec::new();
@@ -72,7 +80,11 @@ impl<'de: 'a, 'a, K: Deserialize<'de>, V: Deserialize<'de>> Deserialize<'de> for
                 Ok(Entries(v, std::marker::PhantomData))
             }
         }
-        // `deserialize_struct` with no declared fields accepts both `(a: 1)` and `{"a": 1}`
-        d.deserialize_struct("Params", &[], V2(std::marker::PhantomData))
+        if MAP {
+            d.deserialize_map(V2::<K, V, MAP>(std::marker::PhantomData))
+        } else {
+            // `deserialize_struct` with no declared fields yields the `(name: value)` pairs
+            d.deserialize_struct("params", &[], V2::<K, V, MAP>(std::marker::PhantomData))
+        }
     }
 }

@@ -151,7 +151,9 @@ fn load_into(
         name: Arc::from(display.as_str()),
         text: &text,
     };
-    let raw: RawFile = ron::from_str(&text).map_err(|e| GraphError {
+    let opts =
+        ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
+    let raw: RawFile = opts.from_str(&text).map_err(|e| GraphError {
         loc: Some(Loc {
             file: ctx.name.clone(),
             line: e.span.start.line,

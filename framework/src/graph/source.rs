@@ -77,7 +77,7 @@ impl GraphSource for MemSource {
         let base = name.rsplit('/').next().unwrap_or(name);
         self.files
             .iter()
-            .find(|(n, _)| n == name || n == base)
+            .find(|(n, _)| n == name || n == base || n.strip_suffix(".ron") == Some(base))
             .map(|(n, t)| (n.clone(), t.clone()))
             .ok_or_else(|| format!("no graph named `{name}`"))
     }

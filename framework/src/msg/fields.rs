@@ -284,3 +284,53 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     }
     h
 }
+
+/// Sets every numeric leaf from `get(dotted name)`; returns the names `get` had no
+/// value for (those leaves keep their value). Byte buffers are skipped.
+pub fn set_leaves<T: Fields + ?Sized>(
+    value: &mut T,
+    get: &mut dyn FnMut(&str) -> Option<f64>,
+) -> Vec<String> {
+    struct Set<'g> {
+        path: Vec<String>,
+        get: &'g mut dyn FnMut(&str) -> Option<f64>,
+        missing: Vec<String>,
+    }
+    impl WalkerMut for Set<'_> {
+        fn enter(&mut self, name: &str) {
+            self.path.push(name.to_string());
+        }
+        fn leave(&mut self) {
+            self.path.pop();
+        }
+        fn leaf(&mut self, leaf: LeafMut<'_>) {
+            if let LeafMut::Bytes(_) = leaf {
+                return;
+            }
+            let name = self.path.join(".");
+            let Some(v) = (self.get)(&name) else {
+                self.missing.push(name);
+                return;
+            };
+            match leaf {
+                LeafMut::F64(x) => *x = v,
+                LeafMut::F32(x) => *x = v as f32,
+                LeafMut::U8(x) => *x = v as u8,
+                LeafMut::U16(x) => *x = v as u16,
+                LeafMut::U32(x) => *x = v as u32,
+                LeafMut::U64(x) => *x = v as u64,
+                LeafMut::I32(x) => *x = v as i32,
+                LeafMut::I64(x) => *x = v as i64,
+                LeafMut::Bool(x) => *x = v != 0.0,
+                LeafMut::Bytes(_) => {}
+            }
+        }
+    }
+    let mut s = Set {
+        path: Vec::new(),
+        get,
+        missing: Vec::new(),
+    };
+    value.walk_mut(&mut s);
+    s.missing
+}

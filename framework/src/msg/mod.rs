@@ -13,7 +13,9 @@ pub mod slot;
 
 pub use self::core::*;
 pub use cdr::DecodeError;
-pub use fields::{Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves};
+pub use fields::{
+    Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves, set_leaves,
+};
 pub use slot::{AnySlot, Slot};
 
 use std::any::TypeId;

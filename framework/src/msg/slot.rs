@@ -1,6 +1,6 @@
 //! A published sample with its publication tick, type-erased for the executor.
 
-use super::{DecodeError, LeafValue, Message, cdr, leaves};
+use super::{DecodeError, LeafValue, Message, cdr, fields::set_leaves, leaves};
 use crate::time::Tick;
 use std::any::Any;
 
@@ -36,6 +36,8 @@ pub trait AnySlot: Send + Sync {
     fn leaves(&self) -> Vec<(String, LeafValue)>;
     /// Copies the value of a slot of the same type; false on a type mismatch.
     fn copy_value_from(&mut self, other: &dyn AnySlot) -> bool;
+    /// Sets numeric leaves by dotted name (CSV input); returns the names not found.
+    fn set_leaves(&mut self, get: &mut dyn FnMut(&str) -> Option<f64>) -> Vec<String>;
 }
 
 impl<T: Message> AnySlot for Slot<T> {
@@ -74,5 +76,8 @@ impl<T: Message> AnySlot for Slot<T> {
             }
             None => false,
         }
+    }
+    fn set_leaves(&mut self, get: &mut dyn FnMut(&str) -> Option<f64>) -> Vec<String> {
+        set_leaves(&mut self.value, get)
     }
 }

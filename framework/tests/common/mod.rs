@@ -1,0 +1,220 @@
+//! Small blocks for testing the framework without the thesis's algorithms.
+#![allow(dead_code)]
+
+use dart_framework::block::BuildContext;
+use dart_framework::graph::{self, MemSource};
+use dart_framework::msg::{Attitude, Scalar};
+use dart_framework::param::ParamError;
+use dart_framework::{
+    Block, BlockSpec, Context, Graph, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec, Registry,
+};
+use rand::Rng;
+
+const X: In<Scalar> = In::new(0);
+const Y: Out<Scalar> = Out::new(0);
+const SEEN: Out<Scalar> = Out::new(1);
+
+/// `counter`: no inputs; publishes its release index k (plus optional noise).
+pub const COUNTER: BlockSpec = BlockSpec {
+    kind: "counter",
+    doc: "test source: publishes k (+ noise)",
+    inputs: &[],
+    outputs: &[Y.spec("y", "k")],
+    params: &[ParamSpec::new(
+        "noise",
+        ParamKind::Float {
+            min: 0.0,
+            max: 10.0,
+        },
+        "1",
+    )
+    .default("0.0")],
+    rates: RateSpec::Range {
+        min: 1,
+        max: 10_000,
+    },
+    default_rate: 200,
+    build: |p, _| {
+        Ok(Box::new(Counter {
+            noise: p.f64("noise")?,
+        }))
+    },
+};
+struct Counter {
+    noise: f64,
+}
+impl Block for Counter {
+    fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
+        let n = if self.noise > 0.0 {
+            self.noise * ctx.rng.random::<f64>()
+        } else {
+            0.0
+        };
+        io.write(
+            Y,
+            Scalar {
+                value: ctx.k as f64 + n,
+            },
+        );
+    }
+}
+
+/// `probe`: publishes the value it read and the publication tick it saw.
+pub const PROBE: BlockSpec = BlockSpec {
+    kind: "probe",
+    doc: "test: echoes its input and the tick it was published at",
+    inputs: &[X.spec("x", true, "any scalar")],
+    outputs: &[
+        Y.spec("y", "x as read"),
+        SEEN.spec("seen", "publication tick of x"),
+    ],
+    params: &[],
+    rates: RateSpec::Range {
+        min: 1,
+        max: 10_000,
+    },
+    default_rate: 30,
+    build: |_, _| Ok(Box::new(Probe)),
+};
+struct Probe;
+impl Block for Probe {
+    fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
+        let (v, t) = match io.read_stamped(X) {
+            Some((v, t)) => (v.value, t as f64),
+            None => (-1.0, -1.0),
+        };
+        io.write(Y, Scalar { value: v });
+        io.write(SEEN, Scalar { value: t });
+    }
+}
+
+/// `gain`: y = k * x (+ x's previous output when `feedback` is wired).
+pub const GAIN: BlockSpec = BlockSpec {
+    kind: "gain",
+    doc: "test: y = k x",
+    inputs: &[
+        X.spec("x", true, "input"),
+        In::<Scalar>::new(1).spec("fb", false, "added"),
+    ],
+    outputs: &[Y.spec("y", "k x + fb")],
+    params: &[
+        ParamSpec::new(
+            "k",
+            ParamKind::Float {
+                min: -100.0,
+                max: 100.0,
+            },
+            "1",
+        ),
+        ParamSpec::new(
+            "mode",
+            ParamKind::Str {
+                choices: &["plain", "twice"],
+            },
+            "-",
+        )
+        .default("\"plain\""),
+    ],
+    rates: RateSpec::List(&[20, 22, 30, 44, 200]),
+    default_rate: 200,
+    build: build_gain,
+};
+fn build_gain(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
+    let twice = p.string("mode")? == "twice";
+    Ok(Box::new(Gain {
+        k: p.f64("k")? * if twice { 2.0 } else { 1.0 },
+    }))
+}
+struct Gain {
+    k: f64,
+}
+impl Block for Gain {
+    fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
+        let x = io.read(X).map_or(0.0, |s| s.value);
+        let fb = io.read(In::<Scalar>::new(1)).map_or(0.0, |s| s.value);
+        io.write(
+            Y,
+            Scalar {
+                value: self.k * x + 0.5 * fb,
+            },
+        );
+    }
+}
+
+/// `stop_after`: requests a stop at release `n`.
+pub const STOP_AFTER: BlockSpec = BlockSpec {
+    kind: "stop_after",
+    doc: "test: stops the run at release n",
+    inputs: &[],
+    outputs: &[],
+    params: &[ParamSpec::new(
+        "n",
+        ParamKind::Int {
+            min: 0,
+            max: 1_000_000,
+        },
+        "releases",
+    )],
+    rates: RateSpec::Range { min: 1, max: 1000 },
+    default_rate: 20,
+    build: |p, _| {
+        Ok(Box::new(StopAfter {
+            n: p.i64("n")? as u64,
+        }))
+    },
+};
+struct StopAfter {
+    n: u64,
+}
+impl Block for StopAfter {
+    fn step(&mut self, _: &mut Io<'_>, ctx: &mut Context<'_>) {
+        if ctx.k == self.n {
+            ctx.request_stop("done");
+        }
+    }
+}
+
+/// `att_sink`: takes an Attitude (for type-mismatch tests).
+pub const ATT_SINK: BlockSpec = BlockSpec {
+    kind: "att_sink",
+    doc: "test: consumes an attitude",
+    inputs: &[In::<Attitude>::new(0).spec("q", true, "attitude")],
+    outputs: &[],
+    params: &[],
+    rates: RateSpec::List(&[200]),
+    default_rate: 200,
+    build: |_, _| Ok(Box::new(AttSink)),
+};
+struct AttSink;
+impl Block for AttSink {
+    fn step(&mut self, _: &mut Io<'_>, _: &mut Context<'_>) {}
+}
+
+pub fn registry() -> Registry {
+    Registry::new().with(&[COUNTER, PROBE, GAIN, STOP_AFTER, ATT_SINK])
+}
+
+/// Files in memory for a test: the first one is the graph.
+pub fn mem(files: &[(&str, &str)]) -> MemSource {
+    MemSource {
+        files: files
+            .iter()
+            .map(|(n, t)| (n.to_string(), t.to_string()))
+            .collect(),
+    }
+}
+
+pub fn load(files: &[(&str, &str)]) -> Result<Graph, Vec<graph::GraphError>> {
+    graph::load_checked(&mem(files), files[0].0, &registry(), &[])
+}
+
+/// The single error of a graph that must fail, as `file:line:col: error: message`.
+pub fn error_of(files: &[(&str, &str)]) -> String {
+    match load(files) {
+        Ok(_) => panic!("graph unexpectedly valid"),
+        Err(es) => {
+            assert_eq!(es.len(), 1, "expected one error, got {es:#?}");
+            es[0].to_string()
+        }
+    }
+}

@@ -1,0 +1,84 @@
+//! Sub-commands of `dart`.
+
+mod block_csv;
+mod blocks;
+mod graph;
+mod replay;
+mod run;
+
+use clap::{Parser, Subcommand};
+use dart_framework::Registry;
+use dart_framework::graph::{FsSource, GraphError, MemSource, Override};
+use std::process::ExitCode;
+
+/// DART: a deterministic dataflow navigation stack for small autonomous quadrotors.
+///
+/// Every algorithm is a pure block with a declared rate, wired by a RON graph file.
+/// Graphs run in lockstep (virtual clock, bit-exact, as fast as the CPU allows); a run
+/// can be recorded to MCAP and replayed as a regression test.
+///
+/// Start with `dart blocks` (what exists), `dart graph check FILE` (is my graph
+/// right?), `dart run FILE --lockstep --duration 10 --record run.mcap` and
+/// `dart replay run.mcap`.
+#[derive(Parser)]
+#[command(name = "dart", version, about, long_about, max_term_width = 100)]
+pub struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a graph (lockstep: virtual clock, bit-exact).
+    Run(run::RunArgs),
+    /// Re-execute a recorded log and compare every recorded wire bit for bit.
+    Replay(replay::ReplayArgs),
+    /// Check graph files or draw them.
+    #[command(subcommand)]
+    Graph(graph::GraphCmd),
+    /// List the block kinds compiled into this binary, with ports, parameters, rates.
+    Blocks(blocks::BlocksArgs),
+    /// Run one block over a CSV file, one row per release (columns `port.field`).
+    Block(block_csv::BlockArgs),
+}
+
+pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
+    match cli.cmd {
+        Cmd::Run(a) => run::run(a),
+        Cmd::Replay(a) => replay::replay(a),
+        Cmd::Graph(g) => graph::graph(g),
+        Cmd::Blocks(a) => blocks::blocks(a),
+        Cmd::Block(a) => block_csv::block(a),
+    }
+}
+
+/// Every block kind of the binary.
+pub fn registry() -> Registry {
+    Registry::new().with(&dart_blocks::all())
+}
+
+/// The graph files compiled into the binary (`graphs/files/`).
+pub fn builtin_graphs() -> MemSource {
+    MemSource {
+        files: dart_graphs::FILES
+            .iter()
+            .map(|(n, t)| (n.to_string(), t.to_string()))
+            .collect(),
+    }
+}
+
+/// Loads and checks a graph file (falling back to a built-in graph of that name).
+pub fn load_graph(path: &str, overrides: &[Override]) -> Result<dart_framework::Graph, String> {
+    let builtin = builtin_graphs();
+    let src = FsSource {
+        builtin: Some(&builtin),
+    };
+    dart_framework::graph::load_checked(&src, path, &registry(), overrides).map_err(join_errors)
+}
+
+pub fn join_errors(es: Vec<GraphError>) -> String {
+    es.iter()
+        .map(|e| e.to_string())
+        .collect::<Vec<_>>()
+        .join("\n")
+}

@@ -1,0 +1,68 @@
+//! `dart run`.
+
+use super::load_graph;
+use clap::Args;
+use dart_framework::exec::{RunEnd, Runtime};
+use dart_framework::graph::Override;
+use dart_framework::record::McapRecorder;
+use std::process::ExitCode;
+
+#[derive(Args)]
+pub struct RunArgs {
+    /// Graph file (RON), or the name of a built-in graph (see `graphs/files/`).
+    pub graph: String,
+    /// Lockstep execution: one thread, virtual clock, as fast as possible, bit-exact.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Logical duration in seconds (the run also ends when a block signals mission end).
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// Seed of every block's random generator.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Record to this MCAP log (every output wire, or those of --wires).
+    #[arg(long, value_name = "LOG")]
+    pub record: Option<String>,
+    /// Comma-separated outputs to record (`block.port`); source outputs are always recorded.
+    #[arg(long, value_delimiter = ',')]
+    pub wires: Vec<String>,
+    /// Override a parameter: BLOCK.NAME=VALUE (VALUE in RON syntax), repeatable.
+    #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
+    pub params: Vec<Override>,
+}
+
+pub fn run(a: RunArgs) -> Result<ExitCode, String> {
+    if !a.lockstep {
+        return Err("only the lockstep executor is available in this build: add --lockstep".into());
+    }
+    if !(a.duration.is_finite() && a.duration > 0.0) {
+        return Err(format!(
+            "--duration {} must be a positive number of seconds",
+            a.duration
+        ));
+    }
+    let graph = load_graph(&a.graph, &a.params)?;
+    let end_tick = graph.time.ticks_ceil(a.duration);
+    let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
+    let started = std::time::Instant::now();
+    let end = match &a.record {
+        Some(path) => {
+            let mut rec =
+                McapRecorder::create(path, &rt, a.seed, &a.wires).map_err(|e| e.to_string())?;
+            let end = rt.run_until(end_tick, &mut rec);
+            rec.finish(&end).map_err(|e| e.to_string())?;
+            eprintln!("recorded {} messages to {path}", rec.messages);
+            end
+        }
+        None => rt.run_until(end_tick, &mut ()),
+    };
+    let wall = started.elapsed().as_secs_f64();
+    let sim = rt.graph.time.seconds(end.tick());
+    match &end {
+        RunEnd::Duration { .. } => eprintln!("ran {sim:.3} s of logical time in {wall:.3} s"),
+        RunEnd::Stopped { reason, .. } => {
+            eprintln!("stopped at {sim:.3} s ({reason}) after {wall:.3} s")
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
