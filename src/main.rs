@@ -1,6 +1,7 @@
 //! `dart`: the command line of the DART navigation stack.
 
 mod cli;
+mod sim;
 
 use clap::Parser;
 use std::process::ExitCode;

@@ -32,8 +32,8 @@ pub const SPEC: BlockSpec = BlockSpec {
         ParamSpec::new(
             "psi",
             ParamKind::Float {
-                min: -3.1416,
-                max: 3.1416,
+                min: -std::f64::consts::PI,
+                max: std::f64::consts::PI,
             },
             "rad",
         )

@@ -130,6 +130,9 @@ impl BuildContext {
     }
 }
 
+/// Builds a block instance from its validated parameters.
+pub type BuildFn = fn(&Params, &BuildContext) -> Result<Box<dyn Block>, ParamError>;
+
 /// Everything the registry and the graph checker know about a block kind.
 #[derive(Clone, Copy)]
 pub struct BlockSpec {
@@ -141,7 +144,7 @@ pub struct BlockSpec {
     pub params: &'static [ParamSpec],
     pub rates: RateSpec,
     pub default_rate: u32,
-    pub build: fn(&Params, &BuildContext) -> Result<Box<dyn Block>, ParamError>,
+    pub build: BuildFn,
 }
 
 impl BlockSpec {
@@ -215,6 +218,8 @@ pub struct Io<'a> {
     pub(crate) outputs: &'a mut [Box<dyn AnySlot>],
     /// Tick of the previous release of this block (for freshness).
     pub(crate) prev_release: Option<Tick>,
+    /// Bit i set when output i was written during this release.
+    written: u64,
 }
 
 impl<'a> Io<'a> {
@@ -228,7 +233,13 @@ impl<'a> Io<'a> {
             inputs,
             outputs,
             prev_release,
+            written: 0,
         }
+    }
+
+    /// Bit i is set when output i was written during this release (at most 64 outputs).
+    pub fn written_mask(&self) -> u64 {
+        self.written
     }
 
     fn slot<T: Message>(&self, port: In<T>) -> Option<&Slot<T>> {
@@ -272,7 +283,7 @@ impl<'a> Io<'a> {
     pub fn output_mut<T: Message>(&mut self, port: Out<T>) -> Option<&mut T> {
         let s = self.outputs.get_mut(port.0)?;
         let s = s.as_any_mut().downcast_mut::<Slot<T>>()?;
-        s.written = true;
+        self.written |= 1u64.checked_shl(port.0 as u32).unwrap_or(0);
         Some(&mut s.value)
     }
 }

@@ -66,7 +66,7 @@ impl std::fmt::Display for ParamKind {
             Self::Float { min, max } => write!(f, "float in [{min}, {max}]"),
             Self::Int { min, max } => write!(f, "int in [{min}, {max}]"),
             Self::Bool => write!(f, "bool"),
-            Self::Str { choices } if choices.is_empty() => write!(f, "string"),
+            Self::Str { choices: [] } => write!(f, "string"),
             Self::Str { choices } => write!(f, "one of {}", choices.join("|")),
             Self::Vec3 { min, max } => write!(f, "(x, y, z), each in [{min}, {max}]"),
             Self::FloatList {

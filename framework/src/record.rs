@@ -385,10 +385,15 @@ pub struct ReplayReport {
     pub divergence: Option<Divergence>,
 }
 
+/// Expected publications of one channel: (tick, CDR bytes).
+type Expected = VecDeque<(Tick, Vec<u8>)>;
+/// (tick, channel, expected bytes, actual bytes) of a divergence.
+type Found = (Tick, usize, Option<Vec<u8>>, Option<Vec<u8>>);
+
 struct Comparator {
     /// Per runtime channel: expected (tick, bytes), or None when not compared.
-    expected: Vec<Option<VecDeque<(Tick, Vec<u8>)>>>,
-    first: Option<(Tick, usize, Option<Vec<u8>>, Option<Vec<u8>>)>,
+    expected: Vec<Option<Expected>>,
+    first: Option<Found>,
     compared: u64,
     buf: Vec<u8>,
 }
@@ -506,7 +511,7 @@ pub fn replay(
                 .ok_or_else(|| LogError::Graph(format!("log wire `{t}` is not in the graph")))
         })
         .collect::<Result<_, _>>()?;
-    let mut expected: Vec<Option<VecDeque<(Tick, Vec<u8>)>>> = vec![None; rt.channel_count()];
+    let mut expected: Vec<Option<Expected>> = vec![None; rt.channel_count()];
     for &ch in &topic_channel {
         if !feed.contains(&rt.channel_owner(ch).0) {
             expected[ch] = Some(VecDeque::new());

@@ -60,6 +60,9 @@ impl Registry {
             if s.inputs.len() > MAX_INPUTS {
                 return Err(format!("{}: more than {MAX_INPUTS} inputs", s.kind));
             }
+            if s.outputs.len() > 64 {
+                return Err(format!("{}: more than 64 outputs", s.kind));
+            }
             if !s.rates.allows(s.default_rate) {
                 return Err(format!("{}: default rate not allowed", s.kind));
             }

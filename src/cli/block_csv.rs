@@ -8,9 +8,8 @@
 use super::registry;
 use clap::Args;
 use dart_framework::block::BuildContext;
-use dart_framework::graph::{self};
 use dart_framework::msg::AnySlot;
-use dart_framework::{Context, Io, Params};
+use dart_framework::{Io, Params};
 use rand::SeedableRng;
 use std::process::ExitCode;
 
@@ -157,7 +156,7 @@ pub fn block(a: BlockArgs) -> Result<ExitCode, String> {
                     a.input
                 ));
             }
-            let _ = missing; // absent fields keep their default value
+            drop(missing); // absent fields keep their default value
             port.slot.set_tick(Some(k as u64));
         }
         let refs: Vec<Option<&dyn AnySlot>> = inputs
@@ -170,11 +169,10 @@ pub fn block(a: BlockArgs) -> Result<ExitCode, String> {
             k as u64, k as u64, rate_hz, &mut rng, &mut stop,
         );
         blk.step(&mut io, &mut cx);
-        let _: Option<&mut Context> = None;
+        let mask = io.written_mask();
         let mut row = Vec::with_capacity(out_header.len());
-        for (i, s) in outputs.iter_mut().enumerate() {
-            ever[i] |= s.written();
-            s.set_written(false);
+        for (i, s) in outputs.iter().enumerate() {
+            ever[i] |= mask & (1 << i) != 0;
             for (_, v) in s.leaves() {
                 row.push(if ever[i] {
                     format!("{}", v.as_f64())
@@ -186,6 +184,5 @@ pub fn block(a: BlockArgs) -> Result<ExitCode, String> {
         wtr.write_record(&row).map_err(|e| e.to_string())?;
     }
     wtr.flush().map_err(|e| e.to_string())?;
-    let _ = graph::Loc::command_line();
     Ok(ExitCode::SUCCESS)
 }

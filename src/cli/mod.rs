@@ -40,6 +40,9 @@ enum Cmd {
     Blocks(blocks::BlocksArgs),
     /// Run one block over a CSV file, one row per release (columns `port.field`).
     Block(block_csv::BlockArgs),
+    /// Fly a simulated mission (default: the DART-2 three-gate mission at 0.8 m/s) and
+    /// print the thesis-style table of tracking errors.
+    Sim(crate::sim::SimArgs),
 }
 
 pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
@@ -49,6 +52,7 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
         Cmd::Graph(g) => graph::graph(g),
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),
+        Cmd::Sim(a) => crate::sim::sim(a),
     }
 }
 

@@ -56,6 +56,8 @@ struct Node {
     inputs: Vec<Option<usize>>,
     outputs: Vec<usize>,
     pending: Vec<Box<dyn AnySlot>>,
+    /// Outputs written by the last release (bit per output), published at `pending_at`.
+    pending_mask: u64,
     pending_at: Option<Tick>,
     rng: ChaCha8Rng,
     /// Fed from outside instead of being stepped (replayed sources).
@@ -115,6 +117,7 @@ impl Runtime {
                 inputs: vec![None; b.spec.inputs.len()],
                 outputs,
                 pending,
+                pending_mask: 0,
                 pending_at: None,
                 rng: ChaCha8Rng::seed_from_u64(seed ^ fnv1a(b.name.as_bytes())),
                 replaced: false,
@@ -206,7 +209,7 @@ impl Runtime {
     }
 
     /// Runs until tick `end` (exclusive) or until a block requests a stop.
-    pub fn run_until(&mut self, end: Tick, obs: &mut dyn Observer) -> RunEnd {
+    pub fn run_until<O: Observer + ?Sized>(&mut self, end: Tick, obs: &mut O) -> RunEnd {
         loop {
             let t = self.next_event().max(self.now);
             if t >= end {
@@ -221,34 +224,33 @@ impl Runtime {
         }
     }
 
-    fn process_tick(&mut self, t: Tick, obs: &mut dyn Observer) {
+    fn process_tick<O: Observer + ?Sized>(&mut self, t: Tick, obs: &mut O) {
         self.publish_pending(t, obs);
         self.publish_injections(t, obs);
         self.release(t);
     }
 
-    fn publish_pending(&mut self, t: Tick, obs: &mut dyn Observer) {
+    fn publish_pending<O: Observer + ?Sized>(&mut self, t: Tick, obs: &mut O) {
         for n in &mut self.nodes {
             if n.pending_at != Some(t) {
                 continue;
             }
             n.pending_at = None;
-            for (slot, &ch) in n.pending.iter_mut().zip(&n.outputs) {
-                if !slot.written() {
+            let mask = std::mem::take(&mut n.pending_mask);
+            for (i, (slot, &ch)) in n.pending.iter_mut().zip(&n.outputs).enumerate() {
+                if mask & (1 << i) == 0 {
                     continue;
                 }
                 // swap, not copy: large messages move by pointer
                 std::mem::swap(slot, &mut self.channels[ch]);
-                slot.set_written(false);
                 let published = &mut self.channels[ch];
-                published.set_written(false);
                 published.set_tick(Some(t));
                 obs.published(t, ch, &**published);
             }
         }
     }
 
-    fn publish_injections(&mut self, t: Tick, obs: &mut dyn Observer) {
+    fn publish_injections<O: Observer + ?Sized>(&mut self, t: Tick, obs: &mut O) {
         while self.injections.front().is_some_and(|i| i.tick <= t) {
             let Some(inj) = self.injections.pop_front() else {
                 break;
@@ -287,8 +289,9 @@ impl Runtime {
                 stop: &mut self.stop,
             };
             n.block.step(&mut io, &mut ctx);
+            n.pending_mask = io.written_mask();
             n.steps += 1;
-            if n.pending.iter().any(|s| s.written()) {
+            if n.pending_mask != 0 {
                 n.pending_at = Some(t + n.deadline);
             }
             n.prev_release = Some(t);

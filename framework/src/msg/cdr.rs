@@ -225,3 +225,126 @@ fn field_ident(name: &str) -> String {
         format!("f_{name}")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::{GrayFrame, ImuSample, MarkerDetections, MarkerPose, Pose, RcChannels};
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    #[test]
+    fn layout_is_plain_little_endian_cdr() {
+        let imu = ImuSample {
+            gyro: Vector3::new(1.0, 2.0, 3.0),
+            accel: Vector3::new(-1.5, 0.0, 9.81),
+        };
+        let mut out = Vec::new();
+        encode(&imu, &mut out);
+        assert_eq!(out.len(), 4 + 6 * 8);
+        assert_eq!(&out[..4], &ENCAPSULATION);
+        assert_eq!(&out[4..12], &1.0f64.to_le_bytes());
+        assert_eq!(&out[44..52], &9.81f64.to_le_bytes());
+    }
+
+    #[test]
+    fn alignment_pads_to_field_size() {
+        // RcChannels: 16 x u16 (32 bytes), u8 count, bool failsafe
+        let rc = RcChannels::default();
+        let mut out = Vec::new();
+        encode(&rc, &mut out);
+        assert_eq!(out.len(), 4 + 32 + 1 + 1);
+        // Pose ends with f64 psi then a bool: no padding before the bool
+        let mut p = Vec::new();
+        encode(&Pose::default(), &mut p);
+        assert_eq!(p.len(), 4 + (3 + 3 + 4 + 1) * 8 + 1);
+        // MarkerDetections: u64, u32, then MarkerPose{u32, f64...}: the f64 after the
+        // second u32 is aligned to 8
+        let mut d = MarkerDetections::default();
+        d.push(MarkerPose {
+            id: 7,
+            p_marker_cam: Vector3::new(0.1, 0.2, 3.0),
+            q_cam_marker: UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+        });
+        let mut out = Vec::new();
+        encode(&d, &mut out);
+        assert_eq!(out[4 + 8..4 + 12], 1u32.to_le_bytes());
+        assert_eq!(out[4 + 12..4 + 16], 7u32.to_le_bytes());
+        assert_eq!(out[4 + 16..4 + 24], 0.1f64.to_le_bytes());
+    }
+
+    #[test]
+    fn round_trips_every_bit() {
+        let mut d = MarkerDetections {
+            capture_tick: 123_456_789,
+            ..Default::default()
+        };
+        for i in 0..5 {
+            d.push(MarkerPose {
+                id: i,
+                p_marker_cam: Vector3::new(f64::from(i), -0.0, f64::MIN_POSITIVE),
+                q_cam_marker: UnitQuaternion::from_euler_angles(0.3, -0.2, f64::from(i)),
+            });
+        }
+        let mut out = Vec::new();
+        encode(&d, &mut out);
+        let mut back = MarkerDetections::default();
+        decode(&out, &mut back).unwrap();
+        assert_eq!(back, d);
+        let mut again = Vec::new();
+        encode(&back, &mut again);
+        assert_eq!(again, out);
+    }
+
+    #[test]
+    fn large_frames_round_trip() {
+        let mut f = GrayFrame::default();
+        f.pixels.0[12345] = 200;
+        f.capture_tick = 9;
+        let mut out = Vec::new();
+        encode(&f, &mut out);
+        let mut back = GrayFrame::default();
+        decode(&out, &mut back).unwrap();
+        assert_eq!(back.pixels.0[12345], 200);
+        assert_eq!(back.capture_tick, 9);
+    }
+
+    #[test]
+    fn damaged_payloads_are_errors() {
+        let mut out = Vec::new();
+        encode(&RcChannels::default(), &mut out);
+        let mut v = RcChannels::default();
+        assert!(matches!(
+            decode(&out[..10], &mut v),
+            Err(DecodeError::Truncated { .. })
+        ));
+        assert!(matches!(
+            decode(&out[..2], &mut v),
+            Err(DecodeError::Truncated { .. })
+        ));
+        let mut bad = out.clone();
+        bad[0] = 1;
+        assert!(matches!(decode(&bad, &mut v), Err(DecodeError::Header(_))));
+        let mut bad = out.clone();
+        *bad.last_mut().unwrap() = 2;
+        assert!(matches!(decode(&bad, &mut v), Err(DecodeError::Bool(2, _))));
+        let mut long = out.clone();
+        long.extend([1u8; 9]);
+        assert!(matches!(
+            decode(&long, &mut v),
+            Err(DecodeError::Trailing(9))
+        ));
+    }
+
+    #[test]
+    fn schema_is_flat_ros2msg() {
+        let s = ros2msg_schema(&ImuSample::default());
+        assert_eq!(
+            s,
+            "float64 gyro_x\nfloat64 gyro_y\nfloat64 gyro_z\nfloat64 accel_x\nfloat64 accel_y\nfloat64 accel_z\n"
+        );
+        let s = ros2msg_schema(&GrayFrame::default());
+        assert!(s.ends_with("uint8[435600] pixels\n"), "{s}");
+        let s = ros2msg_schema(&RcChannels::default());
+        assert!(s.starts_with("uint16 us_0\n"), "{s}");
+    }
+}

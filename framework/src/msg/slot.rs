@@ -10,8 +10,6 @@ pub struct Slot<T> {
     pub value: T,
     /// Publication tick, `None` before the first publication.
     pub tick: Option<Tick>,
-    /// Set by the producer's step when it wrote this (pending) sample.
-    pub written: bool,
 }
 
 impl<T: Message> Slot<T> {
@@ -26,8 +24,6 @@ pub trait AnySlot: Send + Sync {
     fn as_any_mut(&mut self) -> &mut dyn Any;
     fn tick(&self) -> Option<Tick>;
     fn set_tick(&mut self, tick: Option<Tick>);
-    fn written(&self) -> bool;
-    fn set_written(&mut self, written: bool);
     /// CDR encoding of the value (header included), appended to `out`.
     fn encode(&self, out: &mut Vec<u8>);
     /// Replaces the value by a decoded CDR payload.
@@ -52,12 +48,6 @@ impl<T: Message> AnySlot for Slot<T> {
     }
     fn set_tick(&mut self, tick: Option<Tick>) {
         self.tick = tick;
-    }
-    fn written(&self) -> bool {
-        self.written
-    }
-    fn set_written(&mut self, written: bool) {
-        self.written = written;
     }
     fn encode(&self, out: &mut Vec<u8>) {
         cdr::encode(&self.value, out);

@@ -1,0 +1,316 @@
+//! `dart sim`: fly a DART variant in the built-in simulator (lockstep, seeded, bit-exact)
+//! and print the thesis-style table of tracking errors.
+
+pub mod metrics;
+pub mod report;
+
+use crate::cli::load_graph;
+use clap::{Args, ValueEnum};
+use dart_framework::Tick;
+use dart_framework::exec::{Observer, RunEnd, Runtime};
+use dart_framework::graph::Override;
+use dart_framework::msg::AnySlot;
+use dart_framework::record::McapRecorder;
+use metrics::{Channels, Figures, Tracker};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Scenario {
+    /// Chapter 4 (4.6): hover 4 m from the marker, straight line with a triangular
+    /// velocity profile towards it, hover again at 1.5 m.
+    Line,
+    /// Chapter 5 (5.2, 5.8): three gates of unknown pose crossed in a given order.
+    Gates,
+}
+
+struct ScenarioDefaults {
+    graph: &'static str,
+    estimate: &'static str,
+    setpoint: &'static str,
+    status: &'static str,
+    speed_param: &'static str,
+    speed: f64,
+}
+
+impl Scenario {
+    fn defaults(self) -> ScenarioDefaults {
+        match self {
+            Self::Line => ScenarioDefaults {
+                graph: "dart12_scf_mf_3dof.ron",
+                estimate: "estimator.pose",
+                setpoint: "trajectory.setpoint",
+                status: "trajectory.status",
+                speed_param: "trajectory.max_speed",
+                speed: 0.1,
+            },
+            Self::Gates => ScenarioDefaults {
+                graph: "dart2_gates.ron",
+                estimate: "t265.pose",
+                setpoint: "planner.setpoint",
+                status: "planner.status",
+                speed_param: "planner.speed",
+                speed: 0.8,
+            },
+        }
+    }
+}
+
+#[derive(Args)]
+pub struct SimArgs {
+    /// Graph file or built-in graph name (default: the scenario's DART variant).
+    pub graph: Option<String>,
+    /// Mission to fly.
+    #[arg(long, value_enum, default_value = "gates")]
+    pub scenario: Scenario,
+    /// Cruise speed in m/s (gates: 0.8 or 0.1 in the thesis; line: peak speed, 0.1).
+    #[arg(long)]
+    pub speed: Option<f64>,
+    /// Seed of every random generator (sensor noise, dropouts).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Maximum logical duration in seconds; the run ends earlier when the mission completes.
+    #[arg(long, default_value_t = 600.0)]
+    pub duration: f64,
+    /// Record every wire to this MCAP log (replay it with `dart replay`).
+    #[arg(long, value_name = "LOG")]
+    pub record: Option<String>,
+    /// Write CSV samples and PNG plots (3-D trajectory, axes over time) into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+    /// Print the summary as JSON (for scripts) instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Override a parameter: BLOCK.NAME=VALUE (RON), repeatable.
+    #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
+    pub params: Vec<Override>,
+    /// Seconds after the start before the tracking statistics begin.
+    #[arg(long, default_value_t = 5.0)]
+    pub settle: f64,
+    /// Truth channel (the plant's state).
+    #[arg(long, default_value = "plant.state")]
+    pub truth: String,
+    /// Estimate channel (default: the scenario's estimator pose).
+    #[arg(long)]
+    pub estimate: Option<String>,
+    /// Set-point channel (default: the scenario's trajectory generator).
+    #[arg(long)]
+    pub setpoint: Option<String>,
+    /// Mission status channel.
+    #[arg(long)]
+    pub status: Option<String>,
+}
+
+/// The summary of a simulated mission (`--json`).
+#[derive(serde::Serialize)]
+pub struct Summary {
+    pub completed: bool,
+    pub gates_crossed: Vec<u32>,
+    pub sigma_truth_cm: Xyz,
+    pub sigma_truth_yaw_deg: f64,
+    pub sigma_estimate_cm: Xyz,
+    pub sigma_estimate_yaw_deg: f64,
+    pub estimator_rms_error_cm: f64,
+    pub sim_seconds: f64,
+    pub wall_seconds: f64,
+    pub samples: usize,
+    pub graph: String,
+    pub seed: u64,
+}
+
+#[derive(serde::Serialize)]
+pub struct Xyz {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// Feeds every publication to the tracker and, optionally, the recorder.
+struct Both<'a, R: Observer> {
+    tracker: &'a mut Tracker,
+    rec: Option<&'a mut R>,
+}
+
+impl<R: Observer> Observer for Both<'_, R> {
+    fn published(&mut self, tick: Tick, ch: usize, slot: &dyn AnySlot) {
+        self.tracker.published(tick, ch, slot);
+        if let Some(r) = self.rec.as_mut() {
+            r.published(tick, ch, slot);
+        }
+    }
+}
+
+fn channel(rt: &Runtime, name: &str, what: &str) -> Result<usize, String> {
+    rt.channel(name).ok_or_else(|| {
+        format!("{what} channel `{name}` is not an output of the graph (see --{what})")
+    })
+}
+
+/// Runs a simulated mission and returns its summary and samples.
+pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> {
+    let d = a.scenario.defaults();
+    let graph_name = a.graph.clone().unwrap_or_else(|| d.graph.to_string());
+    let mut overrides = a.params.clone();
+    let speed = a.speed.unwrap_or(d.speed);
+    if !(speed.is_finite() && speed > 0.0) {
+        return Err(format!("--speed {speed} must be positive"));
+    }
+    if let Ok(o) = format!("{}={speed:?}", d.speed_param).parse::<Override>()
+        && !overrides
+            .iter()
+            .any(|x| x.block == o.block && x.param == o.param)
+    {
+        overrides.insert(0, o);
+    }
+    if !(a.duration.is_finite() && a.duration > 0.0) {
+        return Err(format!("--duration {} must be positive", a.duration));
+    }
+    let graph = load_graph(&graph_name, &overrides)?;
+    let end_tick = graph.time.ticks_ceil(a.duration);
+    let base_hz = graph.time.base_hz;
+    let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
+    let ch = Channels {
+        truth: channel(&rt, &a.truth, "truth")?,
+        estimate: channel(&rt, a.estimate.as_deref().unwrap_or(d.estimate), "estimate")?,
+        setpoint: channel(&rt, a.setpoint.as_deref().unwrap_or(d.setpoint), "setpoint")?,
+        status: rt.channel(a.status.as_deref().unwrap_or(d.status)),
+    };
+    let mut tracker = Tracker::new(ch, base_hz);
+    let mut rec = match &a.record {
+        Some(p) => Some(McapRecorder::create(p, &rt, a.seed, &[]).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let bar = progress_bar(a, end_tick, base_hz);
+    let wall = std::time::Instant::now();
+    let chunk = base_hz; // one logical second per chunk
+    let mut end = RunEnd::Duration { tick: 0 };
+    let linger = 3.0; // seconds of hover recorded after mission complete
+    while rt.now() < end_tick {
+        let until = (rt.now() + chunk).min(end_tick);
+        let mut obs = Both {
+            tracker: &mut tracker,
+            rec: rec.as_mut(),
+        };
+        end = rt.run_until(until, &mut obs);
+        if let Some(b) = &bar {
+            b.set_position(rt.now() / base_hz);
+        }
+        let done_long_ago = tracker
+            .complete_at
+            .is_some_and(|t| rt.now() as f64 / base_hz as f64 >= t + linger);
+        if matches!(end, RunEnd::Stopped { .. }) || done_long_ago {
+            break;
+        }
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if let Some(r) = rec.as_mut() {
+        r.finish(&end).map_err(|e| e.to_string())?;
+    }
+    let sim_seconds = end.tick() as f64 / base_hz as f64;
+    let to = tracker.complete_at.unwrap_or(sim_seconds);
+    let f: Figures = metrics::figures(&tracker.samples, a.settle, to);
+    let summary = Summary {
+        completed: tracker.status.complete,
+        gates_crossed: tracker.crossed.clone(),
+        sigma_truth_cm: Xyz {
+            x: f.truth.x,
+            y: f.truth.y,
+            z: f.truth.z,
+        },
+        sigma_truth_yaw_deg: f.truth.yaw_deg,
+        sigma_estimate_cm: Xyz {
+            x: f.estimate.x,
+            y: f.estimate.y,
+            z: f.estimate.z,
+        },
+        sigma_estimate_yaw_deg: f.estimate.yaw_deg,
+        estimator_rms_error_cm: f.estimator_rms_cm,
+        sim_seconds,
+        wall_seconds: wall.elapsed().as_secs_f64(),
+        samples: f.samples,
+        graph: graph_name,
+        seed: a.seed,
+    };
+    Ok((summary, tracker.samples))
+}
+
+fn progress_bar(a: &SimArgs, end_tick: Tick, base_hz: u64) -> Option<indicatif::ProgressBar> {
+    if a.json || !std::io::stdout().is_terminal() {
+        return None;
+    }
+    let b = indicatif::ProgressBar::new(end_tick / base_hz);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} simulated {pos}/{len} s {wide_bar} {elapsed}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    Some(b)
+}
+
+fn table(s: &Summary) -> String {
+    let mut t = String::new();
+    t.push_str(&format!(
+        "DART simulated mission: {} (seed {}), {:.1} s simulated in {:.2} s\n",
+        s.graph, s.seed, s.sim_seconds, s.wall_seconds
+    ));
+    t.push_str(&format!(
+        "outcome: {}; gates crossed in order: {:?}\n\n",
+        if s.completed {
+            "mission complete"
+        } else {
+            "NOT complete"
+        },
+        s.gates_crossed
+    ));
+    t.push_str("standard deviation of the tracking error (4.22), against the set-point\n");
+    t.push_str("                     x horiz. (cm)  y alt. (cm)  z dist. (cm)  yaw (deg)\n");
+    t.push_str(&format!(
+        "estimate - setpoint  {:>13.3}  {:>11.3}  {:>12.3}  {:>9.3}\n",
+        s.sigma_estimate_cm.x,
+        s.sigma_estimate_cm.y,
+        s.sigma_estimate_cm.z,
+        s.sigma_estimate_yaw_deg
+    ));
+    t.push_str(&format!(
+        "truth - setpoint     {:>13.3}  {:>11.3}  {:>12.3}  {:>9.3}\n",
+        s.sigma_truth_cm.x, s.sigma_truth_cm.y, s.sigma_truth_cm.z, s.sigma_truth_yaw_deg
+    ));
+    t.push_str(&format!(
+        "estimator RMS error against truth: {:.3} cm over {} samples\n",
+        s.estimator_rms_error_cm, s.samples
+    ));
+    t
+}
+
+pub fn sim(a: SimArgs) -> Result<ExitCode, String> {
+    let (summary, samples) = simulate(&a)?;
+    if let Some(dir) = &a.report {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        report::write_csv(&dir.join("samples.csv"), &samples)?;
+        report::plot_3d(&dir.join("trajectory_3d.png"), &samples, &summary.graph)
+            .map_err(|e| e.to_string())?;
+        report::plot_axes(&dir.join("axes.png"), &samples).map_err(|e| e.to_string())?;
+        let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+        std::fs::write(dir.join("summary.json"), json).map_err(|e| e.to_string())?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{}", table(&summary));
+        if let Some(dir) = &a.report {
+            println!("report written to {}", dir.display());
+        }
+    }
+    Ok(if summary.completed {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
