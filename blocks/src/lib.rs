@@ -4,11 +4,14 @@
 
 use dart_framework::BlockSpec;
 
+pub mod camera_model;
+pub mod complementary_attitude;
 pub mod hover;
+pub mod madgwick;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![hover::SPEC]
+    vec![hover::SPEC, madgwick::SPEC, complementary_attitude::SPEC]
 }
 
 #[cfg(test)]
