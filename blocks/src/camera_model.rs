@@ -386,6 +386,9 @@ mod tests {
             c.pixel_to_ray(&Vector2::new(330.0 + 500.0 * rdmax * 1.01, 330.0)),
             None
         );
+        let d = CameraModel::default();
+        assert!(d.contains(&Vector2::new(0.0, 659.0)) && d.contains(&Vector2::new(659.5, -0.5)));
+        assert!(!d.contains(&Vector2::new(-0.6, 5.0)) && !d.contains(&Vector2::new(5.0, 660.0)));
         assert!(CameraModel::default().validate().is_ok());
         assert!(
             CameraModel {
