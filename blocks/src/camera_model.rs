@@ -23,9 +23,10 @@
 //! of `k_ud`, since the cubic is convex for `k_ud > 0` and concave for `k_ud < 0` on
 //! `r_d ≥ 0`), to a step below 1e-12 within 50 iterations, and scales `d = n r_d / r_n`.
 //!
+//! Sign: `k_ud > 0` is barrel distortion (the image of a ray lies nearer the centre than
+//! the pinhole image, r_d < r_n), `k_ud < 0` pincushion.
 //! The map is one-to-one only while `dr_n/dr_d = 1 + 3 k_ud r_d² > 0`. For `k_ud < 0`
-//! (the usual barrel lens of this model, which *magnifies* the periphery of the ray
-//! bundle) pixels beyond `r_d² = −1/(3 k_ud)` fold back; `pixel_to_ray` returns `None`
+//! pixels beyond `r_d² = −1/(3 k_ud)` fold back; `pixel_to_ray` returns `None`
 //! there, and `project` returns `None` for rays with `r_n > (2/3) r_d,max`, the largest
 //! reachable radius. Both return `None` for non-finite input, and `project` for points on
 //! or behind the camera plane (`z ≤ 0`).
