@@ -175,11 +175,11 @@ pub struct Context<'a> {
 }
 
 impl<'a> Context<'a> {
-    /// A context for tools that step one block outside an executor (`dart block`,
-    /// benches, tests): release `k` at `tick` of a base rate equal to `rate_hz`.
-    pub fn for_tool(
+    /// A context outside an executor (tests, benches, tools): release `k` at `tick`.
+    pub fn new(
         tick: Tick,
         k: u64,
+        base_hz: u64,
         rate_hz: u32,
         rng: &'a mut ChaCha8Rng,
         stop: &'a mut Option<String>,
@@ -187,11 +187,23 @@ impl<'a> Context<'a> {
         Self {
             tick,
             k,
-            base_hz: u64::from(rate_hz),
+            base_hz,
             rate_hz,
             rng,
             stop,
         }
+    }
+
+    /// A context for tools that step one block at its own rate (`dart block`):
+    /// release `k` at tick `k`, base rate = block rate.
+    pub fn for_tool(
+        tick: Tick,
+        k: u64,
+        rate_hz: u32,
+        rng: &'a mut ChaCha8Rng,
+        stop: &'a mut Option<String>,
+    ) -> Self {
+        Self::new(tick, k, u64::from(rate_hz), rate_hz, rng, stop)
     }
 
     /// Logical time of this release in seconds, derived from the tick.
