@@ -4,11 +4,14 @@
 
 use dart_framework::BlockSpec;
 
+pub mod gate_endpoints;
 pub mod hover;
+pub mod planner_core;
+pub mod update_map;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![hover::SPEC]
+    vec![hover::SPEC, planner_core::SPEC]
 }
 
 #[cfg(test)]
