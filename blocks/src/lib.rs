@@ -6,12 +6,20 @@ use dart_framework::BlockSpec;
 
 pub mod camera_model;
 pub mod complementary_attitude;
+pub mod gate_endpoints;
 pub mod hover;
 pub mod madgwick;
+pub mod planner_core;
+pub mod update_map;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![hover::SPEC, madgwick::SPEC, complementary_attitude::SPEC]
+    vec![
+        hover::SPEC,
+        madgwick::SPEC,
+        complementary_attitude::SPEC,
+        planner_core::SPEC,
+    ]
 }
 
 #[cfg(test)]

@@ -714,17 +714,15 @@ mod tests {
                 s.value = v;
                 s.tick = Some(self.k);
             }
-            if let Some(o) = self.output[0].as_any_mut().downcast_mut::<Slot<Attitude>>() {
-                o.written = false;
-            }
             let inputs = [Some(self.input.as_ref())];
             let prev = self.k.checked_sub(1);
             let mut io = Io::new(&inputs, &mut self.output, prev);
             let mut ctx = Context::new(self.k, self.k, 200, 200, &mut self.rng, &mut self.stop);
             b.step(&mut io, &mut ctx);
+            let written = io.written_mask() & 1 != 0;
             self.k += 1;
             let o = self.output[0].as_any().downcast_ref::<Slot<Attitude>>()?;
-            o.written.then_some(o.value)
+            written.then_some(o.value)
         }
     }
 
