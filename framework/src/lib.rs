@@ -15,6 +15,7 @@ pub mod msg;
 pub mod param;
 pub mod record;
 pub mod registry;
+pub mod testing;
 pub mod time;
 
 pub use block::{Block, BlockSpec, Context, In, Io, Out, PortSpec, RateSpec};
