@@ -76,7 +76,7 @@ fn main() -> ExitCode {
             cargo(&a)
         }),
         Some("test") => setup().and_then(|_| {
-            let mut a = vec!["test", "--workspace", "--release"];
+            let mut a = vec!["test", "--workspace", "--profile", "ci"];
             a.extend(&rest);
             cargo(&a)
         }),
