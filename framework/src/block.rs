@@ -171,7 +171,28 @@ pub struct Context<'a> {
     pub(crate) stop: &'a mut Option<String>,
 }
 
-impl Context<'_> {
+impl<'a> Context<'a> {
+    /// A context for driving a block outside an executor (unit tests, benches, tools):
+    /// release `k` at `tick` of a `base_hz` time base, block rate `rate_hz`. A stop
+    /// request lands in `stop`.
+    pub fn new(
+        tick: Tick,
+        k: u64,
+        base_hz: u64,
+        rate_hz: u32,
+        rng: &'a mut ChaCha8Rng,
+        stop: &'a mut Option<String>,
+    ) -> Self {
+        Self {
+            tick,
+            k,
+            base_hz,
+            rate_hz,
+            rng,
+            stop,
+        }
+    }
+
     /// Logical time of this release in seconds, derived from the tick.
     pub fn seconds(&self) -> f64 {
         self.tick as f64 / self.base_hz as f64
