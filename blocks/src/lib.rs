@@ -4,11 +4,16 @@
 
 use dart_framework::BlockSpec;
 
+pub mod control_routine;
+pub mod go_to_point;
 pub mod hover;
+pub mod line_trajectory;
+pub mod pid;
+pub mod pid3d;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![hover::SPEC]
+    vec![hover::SPEC, control_routine::SPEC, line_trajectory::SPEC]
 }
 
 #[cfg(test)]

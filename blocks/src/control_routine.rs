@@ -1,0 +1,876 @@
+//! `control_routine`: the position/heading controller of the cyber-pilot, the top
+//! level (level 1) of the control thread of Fig. 5.3 (the thesis's `controlRoutine()`
+//! class, 4.3, 4.4.2, 5.4). It turns the pose error into the attitude command of an
+//! angle-mode flight controller: four decoupled PIDs C_x, C_y, C_z, C_ψ (Fig. 4.2),
+//! held by [`Pid3d`] (level 2), each a [`crate::pid::Pid`] (level 3). Default 22 Hz,
+//! half the 44 Hz PPM frame rate (4.4.2).
+//!
+//! # Equations
+//!
+//! Error in the fixed frame (x horizontal, y altitude up, z distance from the marker):
+//! e^f = Q̄ − Q (set-point minus estimated position), heading error
+//! e_ψ = wrap(ψ_d^f − ψ_b^f) ∈ (−π, π] (`frames::wrap_pi`).
+//!
+//! Heading mixing (5.1): e^b = R_y(ψ_b^f)⁻¹ e^f, where R_y(ψ) is the rotation by ψ
+//! about +y_fixed (`frames::rot_heading`) and the inverse is its transpose:
+//!
+//! ```text
+//! e^b_x = e^f_x cos ψ − e^f_z sin ψ
+//! e^b_y = e^f_y
+//! e^b_z = e^f_x sin ψ + e^f_z cos ψ
+//! ```
+//!
+//! e^b is the error in the *heading frame*: the fixed frame turned by ψ about the
+//! altitude axis, so that x^b is the body's right, y^b up and z^b the body's back
+//! (at ψ = 0 it is the fixed frame itself: body x forward = −z_fixed, right = +x_fixed).
+//!
+//! **Thesis sign.** (5.2) prints R_y(ψ)⁻¹ as `[[c, 0, s], [0, 1, 0], [−s, 0, c]]` and
+//! (5.3) follows from it (e^b_x = e_x c + e_z s, e^b_z = e_z c − e_x s). In a right-handed
+//! frame with y up that matrix is R_y(+ψ), not its inverse, so with our ψ
+//! (counter-clockwise seen from above, `frames.rs`) (5.3) as printed mixes the error
+//! with the wrong sign of ψ: at ψ = π/2 (nose towards −x_fixed) a set-point at +x_fixed
+//! (behind the drone) would give e^b_z = −1, a nose-down pitch, flying away from it;
+//! the loop diverges for |ψ| > π/2 and is degraded for any ψ ≠ 0. (5.3) is right only
+//! if ψ is measured clockwise from above (like the flight controller's yaw about body
+//! z down). We follow the mathematics, i.e. (5.1) with the true inverse, which is
+//! (5.3) with ψ → −ψ; at ψ = 0 both reduce to chapter 4's controller. The test
+//! `thesis_5_3_as_printed_is_the_mirror_heading` pins this.
+//!
+//! Controller outputs and the signs each command needs (brief conventions: roll + =
+//! right side down, pitch + = nose up, yaw_rate + = nose right about body z down,
+//! thrust 0..1):
+//!
+//! * roll = C_x(e^b_x): a set-point to the body's right (e^b_x > 0) needs right side
+//!   down, positive roll — positive gains, no sign flip;
+//! * pitch = C_z(e^b_z): a set-point behind the body (e^b_z > 0, e.g. farther from the
+//!   marker at ψ = 0) needs nose up, positive pitch — no sign flip; towards the marker
+//!   (e^b_z < 0) gives nose down, as required;
+//! * thrust = hover_thrust + C_y(e^b_y): higher set-point, more thrust;
+//! * yaw_rate = −C_ψ(e_ψ): ψ grows counter-clockwise seen from above while a positive
+//!   yaw rate turns the nose right (clockwise), dψ/dt ≈ −yaw_rate; so a positive e_ψ
+//!   needs a negative yaw rate. This is the one sign flip.
+//!
+//! The small-angle horizontal acceleration g (roll · right − pitch · forward) is then
+//! g k (e^f_x, 0, e^f_z) for equal x/z gains k at every heading (test
+//! `acceleration_points_at_the_setpoint_at_any_heading`).
+//!
+//! Limits: roll, pitch ∈ [−max_angle, max_angle]; yaw_rate ∈ [−max_yaw_rate,
+//! max_yaw_rate]; thrust ∈ [thrust_min, thrust_max] (the C_y limits are these minus
+//! hover_thrust). Each PID clamps its integral to its output range and stops
+//! integrating into saturation (anti-windup, see `pid.rs`).
+//!
+//! The D terms act on the filtered derivative of the (mixed) error, as in the thesis;
+//! neither the pose's velocity `v_fixed` nor the set-point's feed-forward velocity is
+//! used separately. With a moving set-point the error derivative is v_d − v, so the
+//! D term already carries the feed-forward velocity of the trajectory.
+//!
+//! # Flight modes (4.4.2)
+//!
+//! `mode.autonomous` gates the controller: "the control samples are computed only when
+//! the autonomous flight mode is activated", and the integrals are enabled only in
+//! autonomous mode and reset when it is switched on (no wind-up discontinuity). While
+//! not autonomous the block outputs the neutral command (roll = pitch = yaw_rate = 0,
+//! thrust = hover_thrust) and does not step the PIDs: the mixer passes the pilot's
+//! sticks through in that mode anyway, and should anything still use the command it
+//! levels the drone instead of cutting the motors. When `mode` is not wired the
+//! block is always autonomous (the first release counts as the switch-on); when it is
+//! wired but nothing has been published yet, the block is not autonomous.
+//!
+//! # Safe behaviour
+//!
+//! If the pose is missing, `valid == false`, or its position or heading is non-finite,
+//! or the set-point is missing or non-finite, the controller holds ("if the marker is
+//! lost the controller holds", DESIGN.md §4): roll = pitch = yaw_rate = 0 and hover
+//! thrust, where hover thrust is `hover_thrust` plus the C_y integral (the trim the
+//! controller has learned, clamped to the thrust limits; zero right after a
+//! switch-on), so the drone neither tilts nor sinks. The PIDs do not integrate during
+//! the hold and their derivative memories are cleared, so the return of the pose does
+//! not produce a derivative kick. Each held step is counted in
+//! [`ControlRoutine::held_steps`], non-finite inputs also in
+//! [`ControlRoutine::nonfinite_inputs`].
+//!
+//! # Ports
+//!
+//! * in `pose` ([`Pose`], required): estimated state, fixed frame;
+//! * in `setpoint` ([`Setpoint`], required): Q̄ and ψ_d^f, fixed frame;
+//! * in `mode` ([`FlightMode`], optional): the RC switches;
+//! * out `command` ([`AttitudeCommand`]).
+//!
+//! # Parameters
+//!
+//! `kp_x ki_x kd_x`, `kp_z ki_z kd_z` (rad/m, rad/(m·s), rad/(m/s)), `kp_y ki_y kd_y`
+//! (1/m, 1/(m·s), 1/(m/s) of normalised thrust), `kp_psi ki_psi kd_psi` ((rad/s)/rad,
+//! 1/s², 1), `tau_d` (s, derivative filter), `max_angle` (rad), `max_yaw_rate` (rad/s),
+//! `thrust_min`, `thrust_max`, `hover_thrust` (0..1). Default gains suit a 1-1.4 kg
+//! quadrotor on an angle-mode FC: horizontally a ≈ g θ, so kp 0.3 rad/m and kd
+//! 0.25 rad/(m/s) give ω_n = √(g·0.3) ≈ 1.7 rad/s, ζ ≈ 0.7; vertically, with a thrust to
+//! weight ratio near 3, a ≈ 3 g Δthrust, so kp_y 0.1 /m, kd_y 0.08 /(m/s) give the same
+//! dynamics. They are starting points for tuning in the graph file.
+
+use crate::pid::{Pid, PidError, PidGains};
+use crate::pid3d::{Pid3d, Pid3dOutput};
+use dart_framework::block::BuildContext;
+use dart_framework::msg::frames::{rot_heading, wrap_pi};
+use dart_framework::msg::{AttitudeCommand, FlightMode, Pose, Setpoint};
+use dart_framework::param::ParamError;
+use dart_framework::{
+    Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
+};
+use nalgebra::Vector3;
+
+const POSE: In<Pose> = In::new(0);
+const SETPOINT: In<Setpoint> = In::new(1);
+const MODE: In<FlightMode> = In::new(2);
+const COMMAND: Out<AttitudeCommand> = Out::new(0);
+
+const GAIN: ParamKind = ParamKind::Float {
+    min: 0.0,
+    max: 20.0,
+};
+const UNIT: ParamKind = ParamKind::Float { min: 0.0, max: 1.0 };
+
+pub const SPEC: BlockSpec = BlockSpec {
+    kind: "control_routine",
+    doc: "Position/heading controller (4.3, 5.4, Fig. 4.2, 5.3): four decoupled PIDs on the \
+          heading-mixed error e^b = R_y(psi)^-1 e^f (5.1; (5.3) as printed has the sign of psi \
+          reversed) give roll, pitch, thrust and yaw rate for an angle-mode FC; integrals only \
+          in autonomous mode, reset at switch-on; holds level at hover thrust on an invalid pose.",
+    inputs: &[
+        POSE.spec("pose", true, "estimated pose, fixed frame"),
+        SETPOINT.spec("setpoint", true, "set-point Q̄, ψ_d, fixed frame"),
+        MODE.spec("mode", false, "flight modes; unwired: always autonomous"),
+    ],
+    outputs: &[COMMAND.spec("command", "attitude/thrust command to the mixer")],
+    params: &[
+        ParamSpec::new("kp_x", GAIN, "rad/m")
+            .default("0.3")
+            .doc("C_x proportional gain (roll per metre of error to the right)"),
+        ParamSpec::new("ki_x", GAIN, "rad/(m s)")
+            .default("0.05")
+            .doc("C_x integral gain"),
+        ParamSpec::new("kd_x", GAIN, "rad/(m/s)")
+            .default("0.25")
+            .doc("C_x derivative gain"),
+        ParamSpec::new("kp_y", GAIN, "1/m")
+            .default("0.1")
+            .doc("C_y proportional gain (normalised thrust per metre of altitude error)"),
+        ParamSpec::new("ki_y", GAIN, "1/(m s)")
+            .default("0.03")
+            .doc("C_y integral gain"),
+        ParamSpec::new("kd_y", GAIN, "1/(m/s)")
+            .default("0.08")
+            .doc("C_y derivative gain"),
+        ParamSpec::new("kp_z", GAIN, "rad/m")
+            .default("0.3")
+            .doc("C_z proportional gain (pitch per metre of error behind the body)"),
+        ParamSpec::new("ki_z", GAIN, "rad/(m s)")
+            .default("0.05")
+            .doc("C_z integral gain"),
+        ParamSpec::new("kd_z", GAIN, "rad/(m/s)")
+            .default("0.25")
+            .doc("C_z derivative gain"),
+        ParamSpec::new("kp_psi", GAIN, "1/s")
+            .default("1.0")
+            .doc("C_psi proportional gain (yaw rate per radian of heading error)"),
+        ParamSpec::new("ki_psi", GAIN, "1/s^2")
+            .default("0.0")
+            .doc("C_psi integral gain"),
+        ParamSpec::new("kd_psi", GAIN, "1")
+            .default("0.0")
+            .doc("C_psi derivative gain"),
+        ParamSpec::new("tau_d", ParamKind::Float { min: 0.0, max: 2.0 }, "s")
+            .default("0.05")
+            .doc("time constant of the first-order filter on every derivative"),
+        ParamSpec::new("max_angle", ParamKind::Float { min: 0.0, max: 1.2 }, "rad")
+            .default("0.5235987755982988")
+            .doc("roll and pitch limit (30 deg)"),
+        ParamSpec::new(
+            "max_yaw_rate",
+            ParamKind::Float {
+                min: 0.0,
+                max: 10.0,
+            },
+            "rad/s",
+        )
+        .default("1.0")
+        .doc("yaw-rate limit"),
+        ParamSpec::new("thrust_min", UNIT, "1")
+            .default("0.1")
+            .doc("lowest thrust command"),
+        ParamSpec::new("thrust_max", UNIT, "1")
+            .default("0.9")
+            .doc("highest thrust command"),
+        ParamSpec::new("hover_thrust", UNIT, "1")
+            .default("0.4")
+            .doc("thrust that holds the drone's weight; C_y acts around it"),
+    ],
+    rates: RateSpec::Range { min: 1, max: 1000 },
+    default_rate: 22,
+    build,
+};
+
+/// Limits and trims of the control routine (SI units, see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlConfig {
+    pub x: PidGains,
+    pub y: PidGains,
+    pub z: PidGains,
+    pub psi: PidGains,
+    pub tau_d: f64,
+    pub max_angle: f64,
+    pub max_yaw_rate: f64,
+    pub thrust_min: f64,
+    pub thrust_max: f64,
+    pub hover_thrust: f64,
+}
+
+impl Default for ControlConfig {
+    /// The parameter defaults.
+    fn default() -> Self {
+        Self {
+            x: PidGains::new(0.3, 0.05, 0.25),
+            y: PidGains::new(0.1, 0.03, 0.08),
+            z: PidGains::new(0.3, 0.05, 0.25),
+            psi: PidGains::new(1.0, 0.0, 0.0),
+            tau_d: 0.05,
+            max_angle: 30f64.to_radians(),
+            max_yaw_rate: 1.0,
+            thrust_min: 0.1,
+            thrust_max: 0.9,
+            hover_thrust: 0.4,
+        }
+    }
+}
+
+/// The mixed error of (5.1): e^b = R_y(ψ)⁻¹ e^f, in the heading frame (x right, y up,
+/// z back of the body). See the module doc for why this is not (5.3) as printed.
+pub fn error_heading_from_fixed(e_fixed: &Vector3<f64>, psi: f64) -> Vector3<f64> {
+    rot_heading(psi).inverse() * e_fixed
+}
+
+/// The neutral command: level, no yaw rate, hover thrust.
+pub fn neutral(hover_thrust: f64) -> AttitudeCommand {
+    AttitudeCommand {
+        roll: 0.0,
+        pitch: 0.0,
+        yaw_rate: 0.0,
+        thrust: hover_thrust,
+    }
+}
+
+/// The control routine (level 1).
+pub struct ControlRoutine {
+    pids: Pid3d,
+    hover_thrust: f64,
+    thrust_min: f64,
+    thrust_max: f64,
+    was_autonomous: bool,
+    held_steps: u64,
+    nonfinite_inputs: u64,
+    switch_ons: u64,
+}
+
+fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
+    let g = |axis: &str| -> Result<PidGains, ParamError> {
+        Ok(PidGains::new(
+            p.f64(&format!("kp_{axis}"))?,
+            p.f64(&format!("ki_{axis}"))?,
+            p.f64(&format!("kd_{axis}"))?,
+        ))
+    };
+    let cfg = ControlConfig {
+        x: g("x")?,
+        y: g("y")?,
+        z: g("z")?,
+        psi: g("psi")?,
+        tau_d: p.f64("tau_d")?,
+        max_angle: p.f64("max_angle")?,
+        max_yaw_rate: p.f64("max_yaw_rate")?,
+        thrust_min: p.f64("thrust_min")?,
+        thrust_max: p.f64("thrust_max")?,
+        hover_thrust: p.f64("hover_thrust")?,
+    };
+    if cfg.thrust_min > cfg.thrust_max {
+        return Err(ParamError::new(
+            "thrust_min",
+            format!(
+                "thrust_min {} is above thrust_max {}",
+                cfg.thrust_min, cfg.thrust_max
+            ),
+        ));
+    }
+    if !(cfg.thrust_min..=cfg.thrust_max).contains(&cfg.hover_thrust) {
+        return Err(ParamError::new(
+            "hover_thrust",
+            format!(
+                "hover_thrust {} is outside [thrust_min, thrust_max] = [{}, {}]",
+                cfg.hover_thrust, cfg.thrust_min, cfg.thrust_max
+            ),
+        ));
+    }
+    ControlRoutine::new(&cfg)
+        .map(|c| Box::new(c) as Box<dyn Block>)
+        .map_err(|e| ParamError::new("tau_d", e.to_string()))
+}
+
+impl ControlRoutine {
+    pub fn new(cfg: &ControlConfig) -> Result<Self, PidError> {
+        let a = cfg.max_angle;
+        let r = cfg.max_yaw_rate;
+        let h = cfg.hover_thrust;
+        let tau = cfg.tau_d;
+        let pids = Pid3d::new(
+            Pid::new(cfg.x, tau, -a, a)?,
+            Pid::new(cfg.y, tau, cfg.thrust_min - h, cfg.thrust_max - h)?,
+            Pid::new(cfg.z, tau, -a, a)?,
+            Pid::new(cfg.psi, tau, -r, r)?,
+        );
+        Ok(Self {
+            pids,
+            hover_thrust: h,
+            thrust_min: cfg.thrust_min,
+            thrust_max: cfg.thrust_max,
+            was_autonomous: false,
+            held_steps: 0,
+            nonfinite_inputs: 0,
+            switch_ons: 0,
+        })
+    }
+
+    /// Steps in autonomous mode that held (pose or set-point missing, invalid or non-finite).
+    pub fn held_steps(&self) -> u64 {
+        self.held_steps
+    }
+
+    /// Steps in autonomous mode whose pose or set-point held a NaN or infinity.
+    pub fn nonfinite_inputs(&self) -> u64 {
+        self.nonfinite_inputs
+    }
+
+    /// How many times autonomous mode was switched on (integrals reset).
+    pub fn switch_ons(&self) -> u64 {
+        self.switch_ons
+    }
+
+    /// The controllers (levels 2 and 3), for inspection.
+    pub fn pids(&self) -> &Pid3d {
+        &self.pids
+    }
+
+    /// The hold command: level, hover thrust including the learned C_y trim.
+    fn hold(&self) -> AttitudeCommand {
+        let thrust =
+            (self.hover_thrust + self.pids.y.integral()).clamp(self.thrust_min, self.thrust_max);
+        neutral(thrust)
+    }
+
+    /// One release: `autonomous` from the mode switch, the latest pose and set-point
+    /// (if any), sample time `dt` s. Returns the command.
+    pub fn update(
+        &mut self,
+        autonomous: bool,
+        pose: Option<&Pose>,
+        setpoint: Option<&Setpoint>,
+        dt: f64,
+    ) -> AttitudeCommand {
+        if !autonomous {
+            self.was_autonomous = false;
+            self.pids.set_integral_enabled(false);
+            return neutral(self.hover_thrust);
+        }
+        if !self.was_autonomous {
+            // switch-on (4.4.2): clear and enable the integrals
+            self.was_autonomous = true;
+            self.switch_ons += 1;
+            self.pids.reset();
+            self.pids.set_integral_enabled(true);
+        }
+        let pose_ok = pose.filter(|p| p.p_fixed.iter().all(|v| v.is_finite()) && p.psi.is_finite());
+        let sp_ok =
+            setpoint.filter(|s| s.p_fixed.iter().all(|v| v.is_finite()) && s.psi.is_finite());
+        let nonfinite =
+            (pose.is_some() && pose_ok.is_none()) || (setpoint.is_some() && sp_ok.is_none());
+        let (Some(pose), Some(sp)) = (pose_ok.filter(|p| p.valid), sp_ok) else {
+            self.held_steps += 1;
+            if nonfinite {
+                self.nonfinite_inputs += 1;
+            }
+            self.pids.reset_derivative();
+            return self.hold();
+        };
+        let e_fixed = sp.p_fixed - pose.p_fixed;
+        let e_b = error_heading_from_fixed(&e_fixed, pose.psi);
+        let e_psi = wrap_pi(sp.psi - pose.psi);
+        let Pid3dOutput { u, u_psi } = self.pids.step(&e_b, e_psi, dt);
+        AttitudeCommand {
+            roll: u.x,
+            pitch: u.z,
+            yaw_rate: -u_psi,
+            thrust: (self.hover_thrust + u.y).clamp(self.thrust_min, self.thrust_max),
+        }
+    }
+}
+
+impl Block for ControlRoutine {
+    fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
+        let autonomous = if io.is_wired(MODE) {
+            io.read(MODE).is_some_and(|m| m.autonomous)
+        } else {
+            true
+        };
+        let cmd = self.update(autonomous, io.read(POSE), io.read(SETPOINT), ctx.period_s());
+        io.write(COMMAND, cmd);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use dart_framework::msg::frames::q_fixed_body_level;
+    use dart_framework::msg::{AnySlot, MsgType, Slot};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+
+    const DT: f64 = 1.0 / 22.0;
+
+    /// P-only gains (kp_x = kp_z = 0.3, kp_y = 0.1, kp_psi = 1), wide limits.
+    fn p_only() -> ControlConfig {
+        ControlConfig {
+            x: PidGains::new(0.3, 0.0, 0.0),
+            y: PidGains::new(0.1, 0.0, 0.0),
+            z: PidGains::new(0.3, 0.0, 0.0),
+            psi: PidGains::new(1.0, 0.0, 0.0),
+            max_angle: 1.0,
+            max_yaw_rate: 5.0,
+            thrust_min: 0.0,
+            thrust_max: 1.0,
+            hover_thrust: 0.4,
+            ..ControlConfig::default()
+        }
+    }
+
+    fn pose(p: Vector3<f64>, psi: f64) -> Pose {
+        Pose {
+            p_fixed: p,
+            psi,
+            q_fixed_body: q_fixed_body_level(psi),
+            valid: true,
+            ..Pose::default()
+        }
+    }
+
+    fn sp(p: Vector3<f64>, psi: f64) -> Setpoint {
+        Setpoint {
+            p_fixed: p,
+            v_fixed: Vector3::zeros(),
+            psi,
+        }
+    }
+
+    /// One P-only step with the drone at the origin, heading ψ, set-point `e_f`.
+    fn cmd_for(e_f: Vector3<f64>, psi: f64, psi_d: f64) -> AttitudeCommand {
+        let mut c = ControlRoutine::new(&p_only()).unwrap();
+        c.update(
+            true,
+            Some(&pose(Vector3::zeros(), psi)),
+            Some(&sp(e_f, psi_d)),
+            DT,
+        )
+    }
+
+    /// (5.3) exactly as printed in the thesis.
+    fn eq_5_3_as_printed(e: &Vector3<f64>, psi: f64) -> Vector3<f64> {
+        Vector3::new(
+            e.x * psi.cos() + e.z * psi.sin(),
+            e.y,
+            e.z * psi.cos() - e.x * psi.sin(),
+        )
+    }
+
+    #[test]
+    fn heading_zero_is_chapter_4() {
+        // set-point 0.2 m right, 0.1 m up, 0.5 m towards the marker
+        let c = cmd_for(Vector3::new(0.2, 0.1, -0.5), 0.0, 0.0);
+        assert_relative_eq!(c.roll, 0.06, epsilon = 1e-15); // right side down
+        assert_relative_eq!(c.pitch, -0.15, epsilon = 1e-15); // nose down: towards −z
+        assert_relative_eq!(c.thrust, 0.41, epsilon = 1e-15);
+        assert_eq!(c.yaw_rate, 0.0);
+    }
+
+    #[test]
+    fn heading_quarter_turn_left() {
+        // ψ = π/2: nose towards −x_fixed, right towards −z_fixed, back towards +x_fixed
+        let c = cmd_for(Vector3::new(1.0, 0.0, 0.0), FRAC_PI_2, FRAC_PI_2);
+        assert_relative_eq!(c.roll, 0.0, epsilon = 1e-15);
+        assert_relative_eq!(c.pitch, 0.3, epsilon = 1e-15); // behind: nose up
+        let c = cmd_for(Vector3::new(0.0, 0.0, -1.0), FRAC_PI_2, FRAC_PI_2);
+        assert_relative_eq!(c.roll, 0.3, epsilon = 1e-15); // to the right
+        assert_relative_eq!(c.pitch, 0.0, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn heading_minus_eighth_turn() {
+        // ψ = −π/4: forward (√½, 0, −√½), right (√½, 0, √½). A set-point at +x is
+        // half forward, half right: roll +0.3·√½, pitch −0.3·√½.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let c = cmd_for(Vector3::new(1.0, 0.0, 0.0), -FRAC_PI_4, -FRAC_PI_4);
+        assert_relative_eq!(c.roll, 0.3 * h, epsilon = 1e-15);
+        assert_relative_eq!(c.pitch, -0.3 * h, epsilon = 1e-15);
+        // a set-point at +z (away from the marker) is behind-right: roll +, pitch +
+        let c = cmd_for(Vector3::new(0.0, 0.0, 2.0), -FRAC_PI_4, -FRAC_PI_4);
+        assert_relative_eq!(c.roll, 0.6 * h, epsilon = 1e-15);
+        assert_relative_eq!(c.pitch, 0.6 * h, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn thesis_5_3_as_printed_is_the_mirror_heading() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for _ in 0..100 {
+            let e = Vector3::new(
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+            );
+            let psi = rng.random_range(-PI..PI);
+            let ours = error_heading_from_fixed(&e, psi);
+            assert!((ours - eq_5_3_as_printed(&e, -psi)).norm() < 1e-12);
+            assert!((eq_5_3_as_printed(&e, 0.0) - e).norm() < 1e-15);
+        }
+        // at ψ = π/2 the printed form would pitch nose-down away from a set-point behind
+        let printed = eq_5_3_as_printed(&Vector3::new(1.0, 0.0, 0.0), FRAC_PI_2);
+        assert_relative_eq!(printed.z, -1.0, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn acceleration_points_at_the_setpoint_at_any_heading() {
+        // small-angle model: horizontal thrust = g (roll · right − pitch · forward),
+        // right and forward from frames.rs, independent of the mixing formula
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..200 {
+            let e = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                0.0,
+                rng.random_range(-1.0..1.0),
+            );
+            let psi = rng.random_range(-PI..PI);
+            let c = cmd_for(e, psi, psi);
+            let q = q_fixed_body_level(psi);
+            let a = (q * Vector3::y()) * c.roll - (q * Vector3::x()) * c.pitch;
+            assert!((a - 0.3 * e).norm() < 1e-12, "psi {psi} e {e:?} a {a:?}");
+        }
+    }
+
+    #[test]
+    fn mirrored_error_mirrors_roll() {
+        // mirror about the x = 0 plane: e_x → −e_x, ψ → −ψ, ψ_d → −ψ_d
+        let e = Vector3::new(0.4, -0.2, 0.7);
+        let m = Vector3::new(-0.4, -0.2, 0.7);
+        for psi in [0.0, 0.7, -2.0] {
+            let a = cmd_for(e, psi, psi + 0.3);
+            let b = cmd_for(m, -psi, -psi - 0.3);
+            assert_relative_eq!(a.roll, -b.roll, epsilon = 1e-15);
+            assert_relative_eq!(a.pitch, b.pitch, epsilon = 1e-15);
+            assert_relative_eq!(a.thrust, b.thrust, epsilon = 1e-15);
+            assert_relative_eq!(a.yaw_rate, -b.yaw_rate, epsilon = 1e-15);
+            assert!(a.roll.abs() > 0.01);
+        }
+    }
+
+    #[test]
+    fn yaw_rate_sign_and_wrap() {
+        // ψ_d above ψ: ψ must grow (counter-clockwise), i.e. nose left, negative yaw rate
+        let c = cmd_for(Vector3::zeros(), 0.1, 0.4);
+        assert_relative_eq!(c.yaw_rate, -0.3, epsilon = 1e-15);
+        // across ±π: from 3.0 to −3.0 is +0.283 rad the short way
+        let c = cmd_for(Vector3::zeros(), 3.0, -3.0);
+        assert_relative_eq!(c.yaw_rate, -(2.0 * PI - 6.0), epsilon = 1e-12);
+        // and dψ/dt = −yaw_rate reduces |e_ψ| (one small Euler step)
+        let psi1 = 3.0 - c.yaw_rate * 0.01;
+        assert!(wrap_pi(-3.0 - psi1).abs() < wrap_pi(-3.0 - 3.0).abs());
+    }
+
+    #[test]
+    fn limits_hold() {
+        let cfg = ControlConfig::default();
+        let mut c = ControlRoutine::new(&cfg).unwrap();
+        let out = c.update(
+            true,
+            Some(&pose(Vector3::zeros(), 0.0)),
+            Some(&sp(Vector3::new(100.0, 100.0, -100.0), 3.0)),
+            DT,
+        );
+        assert_eq!(out.roll, cfg.max_angle);
+        assert_eq!(out.pitch, -cfg.max_angle);
+        assert_eq!(out.thrust, cfg.thrust_max);
+        assert_eq!(out.yaw_rate, -cfg.max_yaw_rate);
+        let out = c.update(
+            true,
+            Some(&pose(Vector3::zeros(), 0.0)),
+            Some(&sp(Vector3::new(-100.0, -100.0, 100.0), -3.0)),
+            DT,
+        );
+        assert_eq!(out.roll, -cfg.max_angle);
+        assert_eq!(out.pitch, cfg.max_angle);
+        assert_eq!(out.thrust, cfg.thrust_min);
+        assert_eq!(out.yaw_rate, cfg.max_yaw_rate);
+    }
+
+    fn cfg_integral() -> ControlConfig {
+        ControlConfig {
+            x: PidGains::new(0.3, 0.1, 0.0),
+            y: PidGains::new(0.1, 0.2, 0.0),
+            ..p_only()
+        }
+    }
+
+    #[test]
+    fn integral_resets_when_autonomous_switches_on() {
+        let mut c = ControlRoutine::new(&cfg_integral()).unwrap();
+        let p = pose(Vector3::zeros(), 0.0);
+        let s = sp(Vector3::new(0.1, 0.05, 0.0), 0.0);
+        let mut out = AttitudeCommand::default();
+        for _ in 0..20 {
+            out = c.update(true, Some(&p), Some(&s), DT);
+        }
+        // roll = kp e + ki e N T
+        assert_relative_eq!(out.roll, 0.03 + 0.1 * 0.1 * 20.0 * DT, epsilon = 1e-12);
+        assert_relative_eq!(
+            out.thrust,
+            0.4 + 0.005 + 0.2 * 0.05 * 20.0 * DT,
+            epsilon = 1e-12
+        );
+        // pilot mode: neutral, integrals not charged
+        for _ in 0..50 {
+            assert_eq!(c.update(false, Some(&p), Some(&s), DT), neutral(0.4));
+        }
+        assert_relative_eq!(
+            c.pids().integrals()[0],
+            0.1 * 0.1 * 20.0 * DT,
+            epsilon = 1e-12
+        );
+        // switch-on: integrals start again from zero
+        let out = c.update(true, Some(&p), Some(&s), DT);
+        assert_relative_eq!(out.roll, 0.03 + 0.1 * 0.1 * DT, epsilon = 1e-12);
+        assert_relative_eq!(out.thrust, 0.4 + 0.005 + 0.2 * 0.05 * DT, epsilon = 1e-12);
+        assert_eq!(c.switch_ons(), 2);
+    }
+
+    #[test]
+    fn holds_level_on_an_invalid_pose() {
+        let mut c = ControlRoutine::new(&cfg_integral()).unwrap();
+        let s = sp(Vector3::new(0.1, 0.05, 0.0), 0.0);
+        for _ in 0..10 {
+            c.update(true, Some(&pose(Vector3::zeros(), 0.0)), Some(&s), DT);
+        }
+        let i = c.pids().integrals();
+        let trim = 0.4 + i[1];
+        assert!(i[1] > 0.0);
+        let lost = Pose {
+            valid: false,
+            ..pose(Vector3::new(5.0, 5.0, 5.0), 1.0)
+        };
+        let nan = pose(Vector3::new(f64::NAN, 0.0, 0.0), 0.0);
+        let inf_psi = pose(Vector3::zeros(), f64::INFINITY);
+        for p in [Some(&lost), Some(&nan), Some(&inf_psi), None] {
+            let out = c.update(true, p, Some(&s), DT);
+            assert_eq!((out.roll, out.pitch, out.yaw_rate), (0.0, 0.0, 0.0));
+            assert_relative_eq!(out.thrust, trim, epsilon = 1e-15);
+        }
+        // a NaN set-point holds too
+        let bad_sp = sp(Vector3::new(0.0, f64::NAN, 0.0), 0.0);
+        let out = c.update(true, Some(&pose(Vector3::zeros(), 0.0)), Some(&bad_sp), DT);
+        assert_relative_eq!(out.thrust, trim, epsilon = 1e-15);
+        assert_eq!(c.held_steps(), 5);
+        assert_eq!(c.nonfinite_inputs(), 3);
+        assert_eq!(c.pids().integrals(), i, "no integration while holding");
+        // the pose returns: P + I with one more increment, and no derivative kick
+        let out = c.update(true, Some(&pose(Vector3::zeros(), 0.0)), Some(&s), DT);
+        assert_relative_eq!(out.roll, 0.03 + i[0] + 0.1 * 0.1 * DT, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn derivative_uses_the_filtered_error_rate() {
+        // error shrinking at 0.5 m/s along x (drone flying towards the set-point)
+        let cfg = ControlConfig {
+            x: PidGains::new(0.0, 0.0, 0.25),
+            tau_d: 0.0,
+            ..p_only()
+        };
+        let mut c = ControlRoutine::new(&cfg).unwrap();
+        let s = sp(Vector3::new(1.0, 0.0, 0.0), 0.0);
+        c.update(true, Some(&pose(Vector3::zeros(), 0.0)), Some(&s), DT);
+        let out = c.update(
+            true,
+            Some(&pose(Vector3::new(0.5 * DT, 0.0, 0.0), 0.0)),
+            Some(&s),
+            DT,
+        );
+        assert_relative_eq!(out.roll, -0.125, epsilon = 1e-12); // kd · (−0.5 m/s): braking
+    }
+
+    #[test]
+    fn thrust_limits_are_checked_at_build() {
+        let bad = Params::resolve(SPEC.params, &[("hover_thrust", "0.95")]).unwrap();
+        let ctx = BuildContext {
+            name: "c".into(),
+            rate_hz: 22,
+            base_hz: 6600,
+        };
+        let e = (SPEC.build)(&bad, &ctx).err().unwrap();
+        assert_eq!(e.param, "hover_thrust");
+        let bad = Params::resolve(SPEC.params, &[("thrust_min", "0.95")]).unwrap();
+        assert_eq!((SPEC.build)(&bad, &ctx).err().unwrap().param, "thrust_min");
+        let ok = Params::resolve(SPEC.params, &[]).unwrap();
+        assert!((SPEC.build)(&ok, &ctx).is_ok());
+    }
+
+    #[test]
+    fn defaults_match_the_spec() {
+        let p = Params::resolve(SPEC.params, &[]).unwrap();
+        let d = ControlConfig::default();
+        assert_eq!(p.f64("kp_x").unwrap(), d.x.kp);
+        assert_eq!(p.f64("kd_z").unwrap(), d.z.kd);
+        assert_eq!(p.f64("ki_y").unwrap(), d.y.ki);
+        assert_eq!(p.f64("max_angle").unwrap(), d.max_angle);
+        assert_eq!(p.f64("hover_thrust").unwrap(), d.hover_thrust);
+    }
+
+    /// Drives the block through `step` (ports, mode wiring).
+    struct Harness {
+        block: Box<dyn Block>,
+        inputs: Vec<Box<dyn AnySlot>>,
+        outputs: Vec<Box<dyn AnySlot>>,
+        rng: ChaCha8Rng,
+        k: u64,
+    }
+
+    impl Harness {
+        fn new(params: &[(&str, &str)]) -> Self {
+            let p = Params::resolve(SPEC.params, params).unwrap();
+            let ctx = BuildContext {
+                name: "ctl".into(),
+                rate_hz: 22,
+                base_hz: 6600,
+            };
+            Self {
+                block: (SPEC.build)(&p, &ctx).unwrap(),
+                inputs: SPEC.inputs.iter().map(|s| s.msg.new_slot()).collect(),
+                outputs: SPEC.outputs.iter().map(|s| s.msg.new_slot()).collect(),
+                rng: ChaCha8Rng::seed_from_u64(0),
+                k: 0,
+            }
+        }
+
+        fn set<T: dart_framework::Message>(&mut self, i: usize, v: T) {
+            let s = self.inputs[i]
+                .as_any_mut()
+                .downcast_mut::<Slot<T>>()
+                .unwrap();
+            s.value = v;
+            s.tick = Some(0);
+        }
+
+        fn step(&mut self, wire_mode: bool) -> AttitudeCommand {
+            let ins: Vec<Option<&dyn AnySlot>> = self
+                .inputs
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (i != 2 || wire_mode).then_some(&**s))
+                .collect();
+            let mut stop = None;
+            let tick = self.k * 300;
+            let mut ctx = Context::new(tick, self.k, 6600, 22, &mut self.rng, &mut stop);
+            let mut io = Io::new(&ins, &mut self.outputs, None);
+            self.block.step(&mut io, &mut ctx);
+            self.k += 1;
+            let out = self.outputs[0]
+                .as_any()
+                .downcast_ref::<Slot<AttitudeCommand>>();
+            out.unwrap().value
+        }
+    }
+
+    #[test]
+    fn mode_wiring() {
+        assert_eq!(MsgType::of::<FlightMode>(), SPEC.inputs[2].msg);
+        let mut h = Harness::new(&[("ki_x", "0"), ("kd_x", "0")]);
+        h.set(0, pose(Vector3::zeros(), 0.0));
+        h.set(1, sp(Vector3::new(0.5, 0.0, 0.0), 0.0));
+        // unwired mode: autonomous
+        assert_relative_eq!(h.step(false).roll, 0.15, epsilon = 1e-15);
+        // wired but not yet published: not autonomous, neutral command
+        assert_eq!(h.step(true), neutral(0.4));
+        h.set(
+            2,
+            FlightMode {
+                autonomous: true,
+                mission: false,
+            },
+        );
+        assert_relative_eq!(h.step(true).roll, 0.15, epsilon = 1e-15);
+        h.set(2, FlightMode::default());
+        assert_eq!(h.step(true), neutral(0.4));
+    }
+
+    /// Closed loop with a toy model per axis: horizontal double integrators driven by
+    /// g·tilt (small angles) plus a constant wind, a vertical one driven by
+    /// 3 g (thrust − true hover thrust) with a hover-thrust error, heading ψ' = −yaw_rate.
+    fn fly(cfg: &ControlConfig, seconds: f64) -> (Vector3<f64>, f64, AttitudeCommand) {
+        let g = 9.81;
+        let hover_true = 0.45; // the parameter says 0.4
+        let wind = Vector3::new(0.3, 0.0, -0.2); // m/s², fixed frame
+        let mut c = ControlRoutine::new(cfg).unwrap();
+        let mut p = Vector3::new(0.8, -0.5, 5.0);
+        let mut v = Vector3::zeros();
+        let mut psi: f64 = 0.6;
+        let target = sp(Vector3::new(0.0, 0.0, 4.0), -0.3);
+        let sub = 20;
+        let h = DT / f64::from(sub);
+        let mut cmd = AttitudeCommand::default();
+        let steps = (seconds / DT) as u64;
+        for _ in 0..steps {
+            cmd = c.update(true, Some(&pose(p, psi)), Some(&target), DT);
+            for _ in 0..sub {
+                let q = q_fixed_body_level(psi);
+                let mut a = ((q * Vector3::y()) * cmd.roll - (q * Vector3::x()) * cmd.pitch) * g;
+                a.y = 3.0 * g * (cmd.thrust - hover_true);
+                a += wind;
+                v += a * h;
+                p += v * h;
+                psi = wrap_pi(psi - cmd.yaw_rate * h);
+            }
+        }
+        (p - target.p_fixed, wrap_pi(target.psi - psi), cmd)
+    }
+
+    #[test]
+    fn closed_loop_converges_without_steady_state_error() {
+        let (e, e_psi, cmd) = fly(&ControlConfig::default(), 150.0);
+        assert!(e.norm() < 1e-3, "position error {e:?}");
+        assert!(e_psi.abs() < 1e-6, "heading error {e_psi}");
+        // the integrals have learned the true hover thrust and the wind trim
+        assert_relative_eq!(cmd.thrust, 0.45, epsilon = 1e-4);
+        // without integral action the same loop keeps an offset
+        let no_i = ControlConfig {
+            x: PidGains {
+                ki: 0.0,
+                ..ControlConfig::default().x
+            },
+            y: PidGains {
+                ki: 0.0,
+                ..ControlConfig::default().y
+            },
+            z: PidGains {
+                ki: 0.0,
+                ..ControlConfig::default().z
+            },
+            ..ControlConfig::default()
+        };
+        let (e, _, _) = fly(&no_i, 150.0);
+        // vertical offset = (0.45 − 0.4) / kp_y = 0.5 m below
+        assert_relative_eq!(e.y, -0.5, epsilon = 1e-3);
+        assert!(e.x.abs() > 0.05 && e.z.abs() > 0.03, "{e:?}");
+    }
+}
