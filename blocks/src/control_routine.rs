@@ -29,8 +29,9 @@
 //! frame with y up that matrix is R_y(+ψ), not its inverse, so with our ψ
 //! (counter-clockwise seen from above, `frames.rs`) (5.3) as printed mixes the error
 //! with the wrong sign of ψ: at ψ = π/2 (nose towards −x_fixed) a set-point at +x_fixed
-//! (behind the drone) would give e^b_z = −1, a nose-down pitch, flying away from it;
-//! the loop diverges for |ψ| > π/2 and is degraded for any ψ ≠ 0. (5.3) is right only
+//! (behind the drone) would give e^b_z = −1, a nose-down pitch, flying away from it.
+//! In general the commanded acceleration is the set-point direction turned by 2ψ:
+//! degraded for any ψ ≠ 0, pointing away for |ψ| > π/4. (5.3) is right only
 //! if ψ is measured clockwise from above (like the flight controller's yaw about body
 //! z down). We follow the mathematics, i.e. (5.1) with the true inverse, which is
 //! (5.3) with ψ → −ψ; at ψ = 0 both reduce to chapter 4's controller. The test
@@ -537,6 +538,13 @@ mod tests {
             let ours = error_heading_from_fixed(&e, psi);
             assert!((ours - eq_5_3_as_printed(&e, -psi)).norm() < 1e-12);
             assert!((eq_5_3_as_printed(&e, 0.0) - e).norm() < 1e-15);
+            // used as printed, the commanded horizontal acceleration is the set-point
+            // direction turned by 2ψ
+            let b = eq_5_3_as_printed(&e, psi);
+            let q = q_fixed_body_level(psi);
+            let a = (q * Vector3::y()) * b.x - (q * Vector3::x()) * b.z;
+            let e_h = Vector3::new(e.x, 0.0, e.z);
+            assert!((a - rot_heading(2.0 * psi) * e_h).norm() < 1e-12);
         }
         // at ψ = π/2 the printed form would pitch nose-down away from a set-point behind
         let printed = eq_5_3_as_printed(&Vector3::new(1.0, 0.0, 0.0), FRAC_PI_2);
