@@ -745,6 +745,46 @@ mod tests {
         assert_eq!(p.f64("hover_thrust").unwrap(), d.hover_thrust);
     }
 
+    fn any_f64() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            4 => -1e3f64..1e3,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(f64::NEG_INFINITY),
+            1 => Just(f64::MAX),
+            1 => Just(-f64::MAX),
+        ]
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn garbage_gives_finite_commands_within_limits(
+            v in proptest::collection::vec(any_f64(), 8 * 12),
+            flags in proptest::collection::vec(proptest::bool::ANY, 2 * 12),
+        ) {
+            let cfg = ControlConfig::default();
+            let mut c = ControlRoutine::new(&cfg).unwrap();
+            for (k, w) in v.chunks(8).enumerate() {
+                let p = Pose {
+                    p_fixed: Vector3::new(w[0], w[1], w[2]),
+                    psi: w[3],
+                    valid: flags[2 * k],
+                    ..Pose::default()
+                };
+                let s = sp(Vector3::new(w[4], w[5], w[6]), w[7]);
+                let out = c.update(flags[2 * k + 1] || k % 3 != 0, Some(&p), Some(&s), DT);
+                for x in [out.roll, out.pitch, out.yaw_rate, out.thrust] {
+                    proptest::prop_assert!(x.is_finite());
+                }
+                proptest::prop_assert!(out.roll.abs() <= cfg.max_angle);
+                proptest::prop_assert!(out.pitch.abs() <= cfg.max_angle);
+                proptest::prop_assert!(out.yaw_rate.abs() <= cfg.max_yaw_rate);
+                proptest::prop_assert!((cfg.thrust_min..=cfg.thrust_max).contains(&out.thrust));
+            }
+        }
+    }
+
     /// Drives the block through `step` (ports, mode wiring).
     struct Harness {
         block: Box<dyn Block>,

@@ -22,8 +22,9 @@
 //! soon as the error changes sign.
 //!
 //! Units: the gains carry the units of the loop (e.g. rad/m for a position → angle
-//! loop); T and τ_d in s. Non-finite errors or sample times leave the state untouched
-//! and return the previous output.
+//! loop); T and τ_d in s. Non-finite errors or sample times, and finite errors so
+//! extreme that a term overflows, leave the state untouched and return the previous
+//! output (so the output is always finite and inside the limits).
 
 use dart_framework::msg::frames::wrap_pi;
 
@@ -172,32 +173,40 @@ impl Pid {
         }
         let PidGains { kp, ki, kd } = self.gains;
         let p = kp * error;
-        if let Some(prev) = self.prev_error {
-            let alpha = self.tau_d / (self.tau_d + dt);
-            let de = if angle {
-                wrap_pi(error - prev)
-            } else {
-                error - prev
-            };
-            self.d_filt = alpha * self.d_filt + (1.0 - alpha) * de / dt;
-        } else {
-            self.d_filt = 0.0;
-        }
-        self.prev_error = Some(error);
-        let d = kd * self.d_filt;
+        let d_filt = match self.prev_error {
+            Some(prev) => {
+                let alpha = self.tau_d / (self.tau_d + dt);
+                let de = if angle {
+                    wrap_pi(error - prev)
+                } else {
+                    error - prev
+                };
+                alpha * self.d_filt + (1.0 - alpha) * de / dt
+            }
+            None => 0.0,
+        };
+        let d = kd * d_filt;
+        let mut integral = self.integral;
         if self.integral_enabled {
             let inc = ki * error * dt;
-            let cand = (self.integral + inc).clamp(self.out_min, self.out_max);
+            let cand = (integral + inc).clamp(self.out_min, self.out_max);
             let u_try = p + cand + d;
             let winds_up =
                 (u_try > self.out_max && inc > 0.0) || (u_try < self.out_min && inc < 0.0);
-            if !winds_up {
-                self.integral = cand;
+            if !winds_up && cand.is_finite() {
+                integral = cand;
             }
         }
-        let i = self.integral;
-        self.terms = PidTerms { p, i, d };
-        self.output = (p + i + d).clamp(self.out_min, self.out_max);
+        let u = p + integral + d;
+        if !(u.is_finite() && d_filt.is_finite()) {
+            // overflow of an extreme (finite) error: treat it as garbage, keep the state
+            return self.output;
+        }
+        self.d_filt = d_filt;
+        self.prev_error = Some(error);
+        self.integral = integral;
+        self.terms = PidTerms { p, i: integral, d };
+        self.output = u.clamp(self.out_min, self.out_max);
         self.output
     }
 }
@@ -350,6 +359,19 @@ mod tests {
         assert_eq!(c.step(0.3, 0.0), u);
         assert_eq!(c.step(0.3, -T), u);
         assert_eq!(c, before);
+    }
+
+    #[test]
+    fn overflowing_errors_are_garbage_too() {
+        let mut c = pid(1.0, 1.0, 1.0, 0.05);
+        let u = c.step(0.3, T);
+        assert_eq!(c.step(f64::MAX, T), u); // kp·e fine, (e − 0.3)/T overflows
+        assert_eq!(c.step(f64::MAX, T), u);
+        assert_eq!(c.step(-f64::MAX, T), u);
+        // and the state was kept: the next ordinary step continues from e = 0.3
+        let mut d = pid(1.0, 1.0, 1.0, 0.05);
+        d.step(0.3, T);
+        assert_eq!(c.step(0.2, T), d.step(0.2, T));
     }
 
     #[test]
