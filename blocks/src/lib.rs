@@ -6,9 +6,14 @@ use dart_framework::BlockSpec;
 
 pub mod camera_model;
 pub mod complementary_attitude;
+pub mod control_routine;
 pub mod gate_endpoints;
+pub mod go_to_point;
 pub mod hover;
+pub mod line_trajectory;
 pub mod madgwick;
+pub mod pid;
+pub mod pid3d;
 pub mod planner_core;
 pub mod update_map;
 
@@ -19,6 +24,8 @@ pub fn all() -> Vec<BlockSpec> {
         madgwick::SPEC,
         complementary_attitude::SPEC,
         planner_core::SPEC,
+        control_routine::SPEC,
+        line_trajectory::SPEC,
     ]
 }
 
