@@ -4,11 +4,24 @@
 
 use dart_framework::BlockSpec;
 
+pub mod fcf_cf;
+pub mod fcf_mf;
 pub mod hover;
+pub mod latency_filter;
+pub mod position_common;
+pub mod scf_mf_2dof;
+pub mod scf_mf_3dof;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![hover::SPEC]
+    vec![
+        hover::SPEC,
+        fcf_cf::SPEC,
+        fcf_mf::SPEC,
+        scf_mf_2dof::SPEC,
+        scf_mf_3dof::SPEC,
+        latency_filter::SPEC,
+    ]
 }
 
 #[cfg(test)]

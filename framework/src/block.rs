@@ -171,6 +171,28 @@ pub struct Context<'a> {
     pub(crate) stop: &'a mut Option<String>,
 }
 
+impl<'a> Context<'a> {
+    /// A context for driving a block outside an executor (unit tests, benches, tools).
+    /// `stop` receives the reason of [`Context::request_stop`].
+    pub fn new(
+        tick: Tick,
+        k: u64,
+        base_hz: u64,
+        rate_hz: u32,
+        rng: &'a mut ChaCha8Rng,
+        stop: &'a mut Option<String>,
+    ) -> Self {
+        Self {
+            tick,
+            k,
+            base_hz,
+            rate_hz,
+            rng,
+            stop,
+        }
+    }
+}
+
 impl Context<'_> {
     /// Logical time of this release in seconds, derived from the tick.
     pub fn seconds(&self) -> f64 {

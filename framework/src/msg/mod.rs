@@ -7,12 +7,14 @@
 
 pub mod cdr;
 pub mod core;
+pub mod estimators;
 pub mod fields;
 pub mod frames;
 pub mod slot;
 
 pub use self::core::*;
 pub use cdr::DecodeError;
+pub use estimators::*;
 pub use fields::{Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves};
 pub use slot::{AnySlot, Slot};
 
