@@ -54,7 +54,8 @@
 //!
 //! Until the calibration ends the output is the vision pose unfiltered
 //! (`status.calibrating = true`). Non-finite accelerations, attitudes or vision positions
-//! are rejected and counted; the filter then does not advance and holds its last output.
+//! (and absurd ones: specific force above 1e4 m/s², position above 1e5 m, which also keeps
+//! the calibration sum and the filter state finite) are rejected and counted; the filter then does not advance and holds its last output.
 //! Without an IMU sample or attitude the filter does not advance either. While the input
 //! pose is invalid the output is invalid and held; when it becomes valid again the filter
 //! restarts from the vision position (as after calibration), so an old state does not
@@ -67,7 +68,13 @@ use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
 };
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+
+/// Larger specific forces (about 1000 g) are sensor garbage, rejected like NaN; the bound
+/// also keeps the calibration sum and the filter state finite.
+const MAX_ACCEL: f64 = 1e4;
+/// Larger vision positions (m) are garbage, rejected like NaN.
+const MAX_POSITION: f64 = 1e5;
 
 const IMU: In<ImuSample> = In::new(0);
 const ATTITUDE: In<Attitude> = In::new(1);
@@ -265,10 +272,12 @@ impl LatencyFilter {
         let imu = io.fresh(IMU)?;
         let q = io.read(ATTITUDE)?.q;
         let ok_q = q.coords.iter().all(|v| v.is_finite()) && (q.coords.norm() - 1.0).abs() < 1e-3;
-        if !ok_q || !imu.accel.iter().all(|v| v.is_finite()) {
+        let ok_a = imu.accel.norm() <= MAX_ACCEL; // false for NaN too
+        if !ok_q || !ok_a {
             self.reject();
             return None;
         }
+        let q = UnitQuaternion::new_normalize(q.into_inner());
         let r: Rotation3<f64> = r_fixed_ned();
         Some(r * (q * imu.accel))
     }
@@ -279,7 +288,7 @@ impl Block for LatencyFilter {
         let a_f = self.accel_fixed(io);
         let vision = io.read(POSE_IN).copied();
         let vision = match vision {
-            Some(v) if v.p_fixed.iter().all(|c| c.is_finite()) => Some(v),
+            Some(v) if v.p_fixed.norm() <= MAX_POSITION => Some(v),
             Some(_) => {
                 self.reject();
                 None
@@ -331,7 +340,7 @@ mod tests {
     use super::*;
     use crate::position_common::testkit::{Harness, q_ned};
     use dart_framework::msg::frames::q_fixed_body_from_ned;
-    use nalgebra::{Complex, UnitQuaternion};
+    use nalgebra::Complex;
 
     const A: f64 = 0.8796;
     const B: f64 = 0.3948;

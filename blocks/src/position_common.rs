@@ -211,8 +211,9 @@ pub fn phi_from_vision(q_cam_marker: &UnitQuaternion<f64>) -> Vector3<f64> {
 /// The body attitude in the fixed frame of a body-fixed camera with angles Φ:
 /// `R_fixed_body = R_fixed_t · R_xyz(Φ) · R_cam_body`.
 pub fn q_fixed_body_from_phi(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
+    // a product of rotation matrices: orthonormal to rounding, no re-orthogonalisation needed
     let m = r_fixed_thesis() * r_xyz(phi) * r_cam_body().matrix();
-    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&m))
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m))
 }
 
 /// Ω of (4.6-4.7): rates of Φ = (φ, θ, ψ) for a camera turning at `omega_cam` (rad/s,
@@ -349,12 +350,12 @@ impl PositionEstimator {
     }
 
     fn sighting(&mut self, io: &Io<'_>) -> Option<MarkerPose> {
-        let m = *io.fresh(MARKERS)?.find(self.cfg.marker_id)?;
-        let q = m.q_cam_marker.quaternion();
+        let mut m = *io.fresh(MARKERS)?.find(self.cfg.marker_id)?;
         if m.p_marker_cam.iter().all(|v| v.is_finite())
-            && q.coords.iter().all(|v| v.is_finite())
+            && finite_quat(&m.q_cam_marker)
             && m.p_marker_cam.norm() > 0.0
         {
+            m.q_cam_marker = UnitQuaternion::new_normalize(m.q_cam_marker.into_inner());
             Some(m)
         } else {
             self.rejected = self.rejected.saturating_add(1);
@@ -394,8 +395,9 @@ impl Block for PositionEstimator {
             AttitudeSource::Madgwick => {
                 if let Some(att) = io.fresh(ATTITUDE) {
                     if finite_quat(&att.q) {
-                        self.q_ned_body = Some(att.q);
-                        self.phi_hat = Some(phi_from_ned(&att.q));
+                        let q = UnitQuaternion::new_normalize(att.q.into_inner());
+                        self.q_ned_body = Some(q);
+                        self.phi_hat = Some(phi_from_ned(&q));
                     } else {
                         self.rejected = self.rejected.saturating_add(1);
                     }
@@ -694,6 +696,47 @@ mod tests {
                 "{:12} fixed {:.3e}  2dof {:.3e}  3dof {:.3e}",
                 spec.kind, row[0], row[1], row[2]
             );
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Garbage on every input never panics and never puts a non-finite number out.
+        #[test]
+        fn garbage_never_panics(vals in proptest::collection::vec(
+            proptest::prop_oneof![
+                proptest::num::f64::ANY,
+                -10.0..10.0f64,
+            ], 15 * 20), ids in proptest::collection::vec(0u32..3, 20)) {
+            use dart_framework::msg::{Attitude, ImuSample, MarkerDetections, MarkerPose, Pose};
+            use dart_framework::msg::LatencyFilterStatus;
+            use nalgebra::Quaternion;
+            for spec in [&crate::fcf_cf::SPEC, &crate::fcf_mf::SPEC, &crate::scf_mf_2dof::SPEC,
+                         &crate::scf_mf_3dof::SPEC, &crate::latency_filter::SPEC] {
+                let params: &[(&str, &str)] =
+                    if spec.kind == "latency_filter" { &[("calib_samples", "3")] } else { &[] };
+                let mut h = Harness::new(spec, params, 200);
+                for (k, v) in vals.chunks(15).enumerate() {
+                    let v3 = |i: usize| Vector3::new(v[i], v[i + 1], v[i + 2]);
+                    let q = UnitQuaternion::new_unchecked(Quaternion::new(v[6], v[7], v[8], v[9]));
+                    h.put(0, ImuSample { gyro: v3(0), accel: v3(3) });
+                    h.put(1, Attitude { q });
+                    if spec.kind == "latency_filter" {
+                        h.put(2, Pose { p_fixed: v3(10), valid: v[13] > 0.0, ..Default::default() });
+                        let p = h.step::<Pose>(0);
+                        let _ = h.output::<LatencyFilterStatus>(1);
+                        proptest::prop_assert!(p.p_fixed.iter().all(|c| c.is_finite()), "{:?}", p);
+                    } else {
+                        let mut d = MarkerDetections::default();
+                        d.push(MarkerPose { id: ids[k], p_marker_cam: v3(10), q_cam_marker: q });
+                        d.count = (v[14].abs() as u32).min(9);
+                        h.put(2, d);
+                        let p = h.step::<Pose>(0);
+                        proptest::prop_assert!(p.p_fixed.iter().all(|c| c.is_finite()), "{:?}", p);
+                        proptest::prop_assert!(p.psi.is_finite());
+                    }
+                }
+            }
         }
     }
 
