@@ -741,6 +741,39 @@ mod tests {
     }
 
     #[test]
+    fn the_four_kinds_swap_by_kind_alone() {
+        let specs = [
+            crate::fcf_cf::SPEC,
+            crate::fcf_mf::SPEC,
+            crate::scf_mf_2dof::SPEC,
+            crate::scf_mf_3dof::SPEC,
+        ];
+        let ports = |s: &dart_framework::BlockSpec| -> Vec<(&str, &str, bool)> {
+            s.inputs
+                .iter()
+                .chain(s.outputs)
+                .map(|p| (p.name, p.msg.name, p.required))
+                .collect()
+        };
+        let params = |s: &dart_framework::BlockSpec| -> Vec<(&str, Option<&str>)> {
+            s.params.iter().map(|p| (p.name, p.default)).collect()
+        };
+        for s in &specs[1..] {
+            assert_eq!(ports(s), ports(&specs[0]), "{}", s.kind);
+            assert_eq!(params(s), params(&specs[0]), "{}", s.kind);
+        }
+        assert_eq!(
+            ports(&specs[0]),
+            vec![
+                ("imu", "ImuSample", true),
+                ("attitude", "Attitude", false),
+                ("markers", "MarkerDetections", true),
+                ("pose", "Pose", false),
+            ]
+        );
+    }
+
+    #[test]
     fn r_xyz_is_the_printed_product_of_axis_rotations() {
         // (4.9) = Rz(−φ) Ry(−ψ) Rx(−θ): checked entry by entry against nalgebra's rotations
         for (f, t, p) in ANGLES {
