@@ -19,7 +19,6 @@ fn published<T: Message>(v: T) -> Box<dyn AnySlot> {
     Box::new(Slot {
         value: v,
         tick: Some(0),
-        written: false,
     })
 }
 

@@ -1,32 +1,44 @@
 //! The DART navigation stack's algorithms as pure blocks (thesis chapters 3-5), one
-//! file per algorithm, named after it. Each file exports `pub const SPEC: BlockSpec`
-//! and is listed in [`all`].
+//! file per algorithm, named after it. Each block file exports a `pub const SPEC:
+//! BlockSpec` (or several) and is listed in [`all`].
 
 use dart_framework::BlockSpec;
 
 pub mod camera_model;
 pub mod complementary_attitude;
 pub mod control_routine;
+pub mod fcf_cf;
+pub mod fcf_mf;
 pub mod gate_endpoints;
 pub mod go_to_point;
 pub mod hover;
+pub mod latency_filter;
 pub mod line_trajectory;
 pub mod madgwick;
 pub mod pid;
 pub mod pid3d;
 pub mod planner_core;
+pub mod position_common;
+pub mod scf_mf_2dof;
+pub mod scf_mf_3dof;
 pub mod update_map;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![
-        hover::SPEC,
-        madgwick::SPEC,
+    let v = vec![
         complementary_attitude::SPEC,
-        planner_core::SPEC,
         control_routine::SPEC,
+        fcf_cf::SPEC,
+        fcf_mf::SPEC,
+        hover::SPEC,
+        latency_filter::SPEC,
         line_trajectory::SPEC,
-    ]
+        madgwick::SPEC,
+        planner_core::SPEC,
+        scf_mf_2dof::SPEC,
+        scf_mf_3dof::SPEC,
+    ];
+    v
 }
 
 #[cfg(test)]
