@@ -5,10 +5,25 @@
 use dart_framework::BlockSpec;
 
 pub mod hover;
+pub mod hybrid_mixer;
+pub mod mixer_link;
+pub mod ppm;
+pub mod rc_encoding;
+pub mod sbus;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![hover::SPEC]
+    vec![
+        hover::SPEC,
+        rc_encoding::SPEC,
+        hybrid_mixer::SPEC,
+        ppm::ENCODE_SPEC,
+        ppm::DECODE_SPEC,
+        sbus::ENCODE_SPEC,
+        sbus::DECODE_SPEC,
+        mixer_link::ENCODE_SPEC,
+        mixer_link::DECODE_SPEC,
+    ]
 }
 
 #[cfg(test)]

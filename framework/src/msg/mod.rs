@@ -9,11 +9,13 @@ pub mod cdr;
 pub mod core;
 pub mod fields;
 pub mod frames;
+pub mod rc;
 pub mod slot;
 
 pub use self::core::*;
 pub use cdr::DecodeError;
 pub use fields::{Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves};
+pub use rc::*;
 pub use slot::{AnySlot, Slot};
 
 use std::any::TypeId;
