@@ -84,7 +84,8 @@ pub struct LinkStats {
     pub length_errors: u64,
     /// Mixer link: unknown message type or malformed payload.
     pub type_errors: u64,
-    /// SBUS: frames with the frame-lost flag (bit 2).
+    /// SBUS: frames with the frame-lost flag (bit 2); mixer link: messages missing
+    /// from the per-type sequence numbers.
     pub frame_lost: u64,
     /// SBUS: frames with the failsafe flag (bit 3).
     pub failsafe_frames: u64,
