@@ -12,13 +12,18 @@ pub mod fcf_mf;
 pub mod gate_endpoints;
 pub mod go_to_point;
 pub mod hover;
+pub mod hybrid_mixer;
 pub mod latency_filter;
 pub mod line_trajectory;
 pub mod madgwick;
+pub mod mixer_link;
 pub mod pid;
 pub mod pid3d;
 pub mod planner_core;
 pub mod position_common;
+pub mod ppm;
+pub mod rc_encoding;
+pub mod sbus;
 pub mod scf_mf_2dof;
 pub mod scf_mf_3dof;
 pub mod update_map;
@@ -31,10 +36,18 @@ pub fn all() -> Vec<BlockSpec> {
         fcf_cf::SPEC,
         fcf_mf::SPEC,
         hover::SPEC,
+        hybrid_mixer::SPEC,
         latency_filter::SPEC,
         line_trajectory::SPEC,
         madgwick::SPEC,
+        mixer_link::ENCODE_SPEC,
+        mixer_link::DECODE_SPEC,
         planner_core::SPEC,
+        ppm::ENCODE_SPEC,
+        ppm::DECODE_SPEC,
+        rc_encoding::SPEC,
+        sbus::ENCODE_SPEC,
+        sbus::DECODE_SPEC,
         scf_mf_2dof::SPEC,
         scf_mf_3dof::SPEC,
     ];

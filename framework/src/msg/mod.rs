@@ -10,6 +10,7 @@ pub mod core;
 pub mod estimators;
 pub mod fields;
 pub mod frames;
+pub mod rc;
 pub mod slot;
 
 pub use self::core::*;
@@ -18,6 +19,7 @@ pub use estimators::*;
 pub use fields::{
     Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves, set_leaves,
 };
+pub use rc::*;
 pub use slot::{AnySlot, Slot};
 
 use std::any::TypeId;
