@@ -5,10 +5,19 @@
 use dart_framework::BlockSpec;
 
 pub mod hover;
+pub mod sim;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![hover::SPEC]
+    vec![
+        hover::SPEC,
+        sim::quadrotor::SPEC,
+        sim::flight_controller::SPEC,
+        sim::imu_sensor::SPEC,
+        sim::marker_camera::SPEC,
+        sim::t265::SPEC,
+        sim::pilot::SPEC,
+    ]
 }
 
 #[cfg(test)]

@@ -9,9 +9,11 @@ pub mod cdr;
 pub mod core;
 pub mod fields;
 pub mod frames;
+pub mod sim;
 pub mod slot;
 
 pub use self::core::*;
+pub use self::sim::*;
 pub use cdr::DecodeError;
 pub use fields::{
     Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves, set_leaves,

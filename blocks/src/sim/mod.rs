@@ -1,0 +1,201 @@
+//! The built-in simulator: pure, seeded blocks so that a simulated mission runs in
+//! lockstep and replays bit-exactly (docs/simulator.md).
+//!
+//! * [`quadrotor`]: 6-DOF rigid-body plant with rotor lag, RK4 at >= 1 kHz.
+//! * [`flight_controller`]: a commercial flight controller in angle mode.
+//! * [`imu_sensor`]: gyro and accelerometer with white noise, bias walk, vibration.
+//! * [`marker_camera`]: marker/gate-tag detections with gimbal, FOV, noise, latency.
+//! * [`t265`]: the RealSense T265 pose with latency, white noise and drift.
+//! * [`pilot`]: the human pilot: sticks centred, hover throttle, mode switches.
+//! * [`world`]: the world description (markers and gates) shared by the above.
+//!
+//! The world frame is the fixed frame of `frames.rs`; gravity is (0, −9.81, 0).
+
+pub mod airframe;
+pub mod delay;
+pub mod flight_controller;
+pub mod imu_sensor;
+pub mod marker_camera;
+pub mod pilot;
+pub mod quadrotor;
+pub mod t265;
+pub mod world;
+
+/// A standard normal sample from the block's generator.
+pub(crate) fn gauss(rng: &mut impl rand::Rng) -> f64 {
+    rng.sample::<f64, _>(rand_distr::StandardNormal)
+}
+
+/// A 3-vector of independent standard normal samples.
+pub(crate) fn gauss3(rng: &mut impl rand::Rng) -> nalgebra::Vector3<f64> {
+    let x = gauss(rng);
+    let y = gauss(rng);
+    let z = gauss(rng);
+    nalgebra::Vector3::new(x, y, z)
+}
+
+/// The finite check every block applies to its inputs.
+pub(crate) fn finite_state(s: &dart_framework::msg::BodyState) -> bool {
+    s.p_fixed.iter().all(|v| v.is_finite())
+        && s.v_fixed.iter().all(|v| v.is_finite())
+        && s.q_fixed_body.coords.iter().all(|v| v.is_finite())
+        && s.w_body.iter().all(|v| v.is_finite())
+        && s.f_body.iter().all(|v| v.is_finite())
+        && s.rotor_speed.iter().all(|v| v.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use dart_framework::exec::{Observer, Runtime};
+    use dart_framework::graph::{MemSource, load_checked};
+    use dart_framework::msg::{AnySlot, BodyState, MarkerDetections, Pose, fnv1a};
+    use dart_framework::{Registry, Tick};
+
+    /// A hovering DART-2 with every simulator block (no RC link blocks: the pilot
+    /// feeds the FC directly).
+    pub(crate) const HOVER_GRAPH: &str = r#"(
+        blocks: {
+            "pilot": (kind: "pilot", rate: 44),
+            "fc": (kind: "flight_controller", rate: 500),
+            "plant": (kind: "quadrotor", rate: 1000),
+            "imu": (kind: "imu_sensor", rate: 200),
+            "camera": (kind: "marker_camera", rate: 60, params: (gimbal: "3dof")),
+            "t265": (kind: "t265", rate: 200),
+        },
+        wires: [
+            "pilot.rc -> fc.rc",
+            "plant.state -> fc.state",
+            "fc.motors -> plant.motors",
+            "plant.state -> imu.state",
+            "plant.state -> camera.state",
+            "plant.state -> t265.state",
+        ],
+    )"#;
+
+    struct Hash(u64, u64, Vec<u8>);
+    impl Observer for Hash {
+        fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
+            self.2.clear();
+            slot.encode(&mut self.2);
+            self.0 = self.0.rotate_left(5) ^ fnv1a(&self.2) ^ tick ^ (channel as u64);
+            self.1 += 1;
+        }
+    }
+
+    fn run(seed: u64, seconds: u64) -> (u64, u64, Runtime) {
+        let reg = Registry::new().with(&crate::all());
+        let src = MemSource {
+            files: vec![("hover.ron".into(), HOVER_GRAPH.into())],
+        };
+        let g = load_checked(&src, "hover.ron", &reg, &[]).unwrap_or_else(|e| {
+            panic!("{:?}", e.iter().map(|e| e.to_string()).collect::<Vec<_>>())
+        });
+        assert_eq!(g.time.base_hz, 33_000);
+        let mut rt = Runtime::new(g, seed).unwrap();
+        let mut h = Hash(0, 0, Vec::new());
+        rt.run_until(seconds * 33_000, &mut h);
+        (h.0, h.1, rt)
+    }
+
+    #[test]
+    fn simulated_hover_is_deterministic_and_stays_put() {
+        let (a, n, rt) = run(1, 2);
+        let (b, m, _) = run(1, 2);
+        assert_eq!((a, n), (b, m), "same seed, same bits");
+        let (c, _, _) = run(2, 2);
+        assert_ne!(a, c, "the seed reaches the noise");
+        let (s, _) = rt
+            .read::<BodyState>(rt.channel("plant.state").unwrap())
+            .unwrap();
+        // open-loop hover through the RC quantisation: within a few cm after 2 s
+        assert!(
+            (s.p_fixed - nalgebra::Vector3::new(0.0, 0.0, 4.0)).norm() < 0.05,
+            "{:?}",
+            s.p_fixed
+        );
+        let (m, tick) = rt
+            .read::<MarkerDetections>(rt.channel("camera.markers").unwrap())
+            .unwrap();
+        assert_eq!(tick - m.capture_tick, 4950, "0.15 s at 33 kHz");
+        assert!(m.count == 1 || m.count == 0);
+        let (p, _) = rt.read::<Pose>(rt.channel("t265.pose").unwrap()).unwrap();
+        assert!(p.valid && (p.p_fixed - s.p_fixed).norm() < 0.02);
+    }
+
+    #[test]
+    fn latency_that_is_not_whole_periods_is_a_build_error() {
+        let reg = Registry::new().with(&crate::all());
+        let text = HOVER_GRAPH.replace(
+            r#"rate: 60, params: (gimbal: "3dof")"#,
+            r#"rate: 30, params: (gimbal: "3dof")"#,
+        );
+        let src = MemSource {
+            files: vec![("hover.ron".into(), text)],
+        };
+        let g = load_checked(&src, "hover.ron", &reg, &[]).unwrap_or_else(|_| panic!("graph"));
+        let e = Runtime::new(g, 1)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("latency") && e.contains("4.500 periods"), "{e}");
+    }
+
+    /// Prints the parameter tables of docs/simulator.md
+    /// (`cargo test -p dart-blocks param_tables -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn param_tables() {
+        for s in crate::all().iter().filter(|s| {
+            [
+                "quadrotor",
+                "flight_controller",
+                "imu_sensor",
+                "marker_camera",
+                "t265",
+                "pilot",
+            ]
+            .contains(&s.kind)
+        }) {
+            println!(
+                "\n#### `{}` (default rate {} Hz, allowed {})\n",
+                s.kind, s.default_rate, s.rates
+            );
+            for (dir, ports) in [("in", s.inputs), ("out", s.outputs)] {
+                for p in ports {
+                    let cols = p.msg.columns();
+                    let shown: Vec<_> = cols
+                        .iter()
+                        .take(6)
+                        .map(|c| format!("`{}.{c}`", p.name))
+                        .collect();
+                    println!(
+                        "- {dir} `{}`: `{}`{} — {}; columns {}{}",
+                        p.name,
+                        p.msg.name,
+                        if p.required { " (required)" } else { "" },
+                        p.doc,
+                        shown.join(", "),
+                        if cols.len() > 6 {
+                            format!(", … ({} columns)", cols.len())
+                        } else {
+                            String::new()
+                        }
+                    );
+                }
+            }
+            println!("\n| parameter | unit | default | range | meaning |\n|---|---|---|---|---|");
+            for p in s.params {
+                let d = p.default.unwrap_or("required");
+                let d = if d.len() > 40 { "see text" } else { d };
+                println!(
+                    "| `{}` | {} | `{}` | {} | {} |",
+                    p.name,
+                    p.unit,
+                    d,
+                    p.kind.to_string().replace('|', "\\|"),
+                    p.doc
+                );
+            }
+        }
+    }
+}
