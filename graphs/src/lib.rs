@@ -3,7 +3,10 @@
 //! `dart graph check graphs/files/*.ron`.
 
 /// (file name, text) of every built-in graph.
-pub const FILES: &[(&str, &str)] = &[(
-    "example_hover.ron",
-    include_str!("../files/example_hover.ron"),
-)];
+pub const FILES: &[(&str, &str)] = &[
+    (
+        "example_hover.ron",
+        include_str!("../files/example_hover.ron"),
+    ),
+    ("sim_hover.ron", include_str!("../files/sim_hover.ron")),
+];
