@@ -573,6 +573,44 @@ mod tests {
     }
 
     #[test]
+    fn rc_frames_at_44_hz_are_held_between_frames() {
+        // the stick moves at t = 0.1 s but the PPM frame carrying it starts at the
+        // next 44 Hz boundary, 5/44 = 0.1136 s, first seen by the FC release at
+        // 0.114 s: the response is the same, 14 ms later
+        let af = DART2;
+        let h = af.hover_throttle();
+        let target = 167.0 / 500.0 * 30f64.to_radians();
+        let response = |framed: bool| {
+            let frame = move |t: f64| if framed { (t * 44.0).floor() / 44.0 } else { t };
+            let mut first_move = None;
+            let mut at = 0.0;
+            closed_loop(
+                af,
+                FcConfig::default(),
+                |t| rc(if frame(t) >= 0.1 { 1.0 / 3.0 } else { 0.0 }, 0.0, h, 0.0),
+                0.7,
+                |t, s| {
+                    let (roll, _, _) = roll_of(s);
+                    if first_move.is_none() && roll > 1e-4 {
+                        first_move = Some(t);
+                    }
+                    if (t - 0.65).abs() < 1e-9 {
+                        at = roll;
+                    }
+                },
+            );
+            (first_move.unwrap_or(1.0), at)
+        };
+        let (t_direct, _) = response(false);
+        let (t_framed, at) = response(true);
+        assert!(
+            (t_framed - t_direct - 0.014).abs() < 1.5e-3,
+            "{t_direct} {t_framed}"
+        );
+        assert!((at - target).abs() < 0.05 * target, "{}", at.to_degrees());
+    }
+
+    #[test]
     fn positive_roll_moves_right_and_nose_down_moves_towards_the_marker() {
         let af = DART2;
         let h = af.hover_throttle();

@@ -371,7 +371,9 @@ impl Quadrotor {
 
 impl Block for Quadrotor {
     fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
-        if let Some(m) = io.read(MOTORS) {
+        // each command sample is applied (or rejected and counted) once; between
+        // samples the rotor-speed commands hold
+        if let Some(m) = io.fresh(MOTORS) {
             let u = m.throttle;
             self.set_throttle(&u);
         }
