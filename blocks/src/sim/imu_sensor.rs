@@ -249,7 +249,12 @@ impl ImuSensor {
     }
 
     fn vib(&self, amp: &Vector3<f64>) -> Vector3<f64> {
-        Vector3::from_fn(|i, _| amp[i] * (self.phase + AXIS_PHASE[i]).sin())
+        let [a, b, c] = AXIS_PHASE;
+        Vector3::new(
+            amp.x * (self.phase + a).sin(),
+            amp.y * (self.phase + b).sin(),
+            amp.z * (self.phase + c).sin(),
+        )
     }
 
     /// One sample from the truth `s`; `None` before the first good state.
