@@ -11,9 +11,11 @@ pub mod estimators;
 pub mod fields;
 pub mod frames;
 pub mod rc;
+pub mod sim;
 pub mod slot;
 
 pub use self::core::*;
+pub use self::sim::*;
 pub use cdr::DecodeError;
 pub use estimators::*;
 pub use fields::{
