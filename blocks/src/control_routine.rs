@@ -204,6 +204,23 @@ pub const SPEC: BlockSpec = BlockSpec {
         ParamSpec::new("hover_thrust", UNIT, "1")
             .default("0.4")
             .doc("thrust that holds the drone's weight; C_y acts around it"),
+        ParamSpec::new(
+            "kff_v",
+            ParamKind::Float { min: 0.0, max: 2.0 },
+            "rad/(m/s)",
+        )
+        .default("0.0")
+        .doc("tilt feed-forward of the set-point velocity (drag / (m g)); 0 = thesis PID only"),
+        ParamSpec::new("kff_psi", ParamKind::Float { min: 0.0, max: 1.0 }, "1")
+            .default("0.0")
+            .doc("fraction of the set-point's heading rate fed forward to the yaw rate"),
+        ParamSpec::new(
+            "kff_a",
+            ParamKind::Float { min: 0.0, max: 1.0 },
+            "rad/(m/s^2)",
+        )
+        .default("0.0")
+        .doc("tilt feed-forward of the set-point acceleration (1/g = 0.102); 0 = thesis PID only"),
     ],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 22,
@@ -223,6 +240,13 @@ pub struct ControlConfig {
     pub thrust_min: f64,
     pub thrust_max: f64,
     pub hover_thrust: f64,
+    /// Tilt feed-forward of the set-point velocity, rad per m/s (0: the thesis's pure PID).
+    pub kff_v: f64,
+    /// Fraction of the set-point's heading rate fed forward to the yaw rate (0..1).
+    pub kff_psi: f64,
+    /// Tilt feed-forward of the set-point acceleration, rad per m/s² (1/g = 0.102 is exact
+    /// for small angles); the vertical part scales the hover thrust the same way.
+    pub kff_a: f64,
 }
 
 impl Default for ControlConfig {
@@ -239,6 +263,9 @@ impl Default for ControlConfig {
             thrust_min: 0.1,
             thrust_max: 0.9,
             hover_thrust: 0.4,
+            kff_v: 0.0,
+            kff_psi: 0.0,
+            kff_a: 0.0,
         }
     }
 }
@@ -262,6 +289,14 @@ pub fn neutral(hover_thrust: f64) -> AttitudeCommand {
 /// The control routine (level 1).
 pub struct ControlRoutine {
     pids: Pid3d,
+    max_angle: f64,
+    max_yaw_rate: f64,
+    kff_v: f64,
+    kff_psi: f64,
+    kff_a: f64,
+    /// Heading and velocity of the previous set-point, for the rate feed-forwards.
+    prev_psi_d: Option<f64>,
+    prev_v_d: Option<Vector3<f64>>,
     hover_thrust: f64,
     thrust_min: f64,
     thrust_max: f64,
@@ -290,6 +325,9 @@ fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         thrust_min: p.f64("thrust_min")?,
         thrust_max: p.f64("thrust_max")?,
         hover_thrust: p.f64("hover_thrust")?,
+        kff_v: p.f64("kff_v")?,
+        kff_psi: p.f64("kff_psi")?,
+        kff_a: p.f64("kff_a")?,
     };
     if cfg.thrust_min > cfg.thrust_max {
         return Err(ParamError::new(
@@ -328,6 +366,13 @@ impl ControlRoutine {
         );
         Ok(Self {
             pids,
+            max_angle: a,
+            max_yaw_rate: r,
+            kff_v: cfg.kff_v,
+            kff_psi: cfg.kff_psi,
+            kff_a: cfg.kff_a,
+            prev_psi_d: None,
+            prev_v_d: None,
             hover_thrust: h,
             thrust_min: cfg.thrust_min,
             thrust_max: cfg.thrust_max,
@@ -375,6 +420,8 @@ impl ControlRoutine {
         dt: f64,
     ) -> AttitudeCommand {
         if !autonomous {
+            self.prev_psi_d = None;
+            self.prev_v_d = None;
             self.was_autonomous = false;
             self.pids.set_integral_enabled(false);
             return neutral(self.hover_thrust);
@@ -397,17 +444,39 @@ impl ControlRoutine {
                 self.nonfinite_inputs += 1;
             }
             self.pids.reset_derivative();
+            self.prev_psi_d = None;
+            self.prev_v_d = None;
             return self.hold();
         };
         let e_fixed = sp.p_fixed - pose.p_fixed;
         let e_b = error_heading_from_fixed(&e_fixed, pose.psi);
         let e_psi = wrap_pi(sp.psi - pose.psi);
         let Pid3dOutput { u, u_psi } = self.pids.step(&e_b, e_psi, dt);
+        // feed-forward (not in the thesis): the tilt that holds the set-point's velocity
+        // against drag, mixed like the error, and the set-point's own heading rate
+        let v_b = error_heading_from_fixed(&sp.v_fixed, pose.psi);
+        let psi_rate_d = match self.prev_psi_d.replace(sp.psi) {
+            Some(prev) if dt > 0.0 && sp.v_fixed.iter().all(|v| v.is_finite()) => {
+                wrap_pi(sp.psi - prev) / dt
+            }
+            _ => 0.0,
+        };
+        let acc_d = match self.prev_v_d.replace(sp.v_fixed) {
+            Some(prev) if dt > 0.0 => (sp.v_fixed - prev) / dt,
+            _ => Vector3::zeros(),
+        };
+        let a_b = error_heading_from_fixed(&acc_d, pose.psi);
+        let (a, r) = (self.max_angle, self.max_yaw_rate);
+        let ff = |x: f64| if x.is_finite() { x } else { 0.0 };
+        let tilt_x = self.kff_v * v_b.x + self.kff_a * a_b.x;
+        let tilt_z = self.kff_v * v_b.z + self.kff_a * a_b.z;
+        let thrust_ff = self.hover_thrust * self.kff_a * a_b.y;
         AttitudeCommand {
-            roll: u.x,
-            pitch: u.z,
-            yaw_rate: -u_psi,
-            thrust: (self.hover_thrust + u.y).clamp(self.thrust_min, self.thrust_max),
+            roll: (u.x + ff(tilt_x)).clamp(-a, a),
+            pitch: (u.z + ff(tilt_z)).clamp(-a, a),
+            yaw_rate: (-u_psi - ff(self.kff_psi * psi_rate_d)).clamp(-r, r),
+            thrust: (self.hover_thrust + u.y + ff(thrust_ff))
+                .clamp(self.thrust_min, self.thrust_max),
         }
     }
 }
@@ -488,6 +557,52 @@ mod tests {
             e.y,
             e.z * psi.cos() - e.x * psi.sin(),
         )
+    }
+
+    #[test]
+    fn feed_forward_of_setpoint_velocity_and_heading_rate() {
+        let cfg = ControlConfig {
+            kff_v: 0.1,
+            kff_psi: 1.0,
+            ..p_only()
+        };
+        let mut c = ControlRoutine::new(&cfg).unwrap();
+        let moving = |psi: f64, psi_d: f64| Setpoint {
+            p_fixed: Vector3::new(0.0, 0.0, 4.0),
+            v_fixed: Vector3::new(1.0, 0.0, 0.0),
+            psi: psi_d,
+        };
+        // zero error, set-point moving right at 1 m/s, facing the marker: roll 0.1 rad
+        let p0 = pose(Vector3::new(0.0, 0.0, 4.0), 0.0);
+        let cmd = c.update(true, Some(&p0), Some(&moving(0.0, 0.0)), DT);
+        assert_relative_eq!(cmd.roll, 0.1, epsilon = 1e-12);
+        assert_relative_eq!(cmd.pitch, 0.0, epsilon = 1e-12);
+        // heading set-point turning by 0.05 rad per release: yaw rate -(0.05 * 22) rad/s
+        // (dψ/dt = -yaw_rate); the P part sees the 0.05 rad error: -1.0 * 0.05
+        let cmd = c.update(true, Some(&p0), Some(&moving(0.0, 0.05)), DT);
+        assert_relative_eq!(cmd.yaw_rate, -0.05 * 22.0 - 0.05, epsilon = 1e-9);
+        // set-point accelerating towards the marker (-z) by 0.5 m/s² over one release:
+        // nose down by kff_a * 0.5 on top of the velocity term
+        let cfg_a = ControlConfig { kff_a: 0.1, ..cfg };
+        let mut ca = ControlRoutine::new(&cfg_a).unwrap();
+        let still = Setpoint {
+            v_fixed: Vector3::zeros(),
+            ..moving(0.0, 0.0)
+        };
+        ca.update(true, Some(&p0), Some(&still), DT);
+        let accel = Setpoint {
+            v_fixed: Vector3::new(0.0, 0.0, -0.5 * DT),
+            ..still
+        };
+        let cmd = ca.update(true, Some(&p0), Some(&accel), DT);
+        assert_relative_eq!(cmd.pitch, -0.1 * 0.5 - 0.1 * 0.5 * DT, epsilon = 1e-12);
+        // nose towards -x (ψ = π/2): the same set-point velocity is behind the body,
+        // feed-forward is nose-up pitch
+        let mut c = ControlRoutine::new(&cfg).unwrap();
+        let p1 = pose(Vector3::new(0.0, 0.0, 4.0), FRAC_PI_2);
+        let cmd = c.update(true, Some(&p1), Some(&moving(FRAC_PI_2, FRAC_PI_2)), DT);
+        assert_relative_eq!(cmd.pitch, 0.1, epsilon = 1e-12);
+        assert_relative_eq!(cmd.roll, 0.0, epsilon = 1e-12);
     }
 
     #[test]

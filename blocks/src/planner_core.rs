@@ -82,6 +82,7 @@
 //! target starts from the current reference.
 
 use crate::gate_endpoints::{BodyPose, CameraMount, gate_endpoints};
+use crate::go_to_point::{GoToPoint, Trapezoid};
 use crate::update_map::{MAP_CAPACITY, MissionMap, Norm};
 use dart_framework::block::BuildContext;
 use dart_framework::msg::frames::wrap_pi;
@@ -194,6 +195,26 @@ pub const SPEC: BlockSpec = BlockSpec {
         )
         .default("0.5")
         .doc("turn-in-place rate before each segment"),
+        ParamSpec::new(
+            "accel",
+            ParamKind::Float {
+                min: 0.01,
+                max: 20.0,
+            },
+            "m/s^2",
+        )
+        .default("0.5")
+        .doc("acceleration and deceleration of the straight segments (trapezoidal profile)"),
+        ParamSpec::new(
+            "yaw_accel",
+            ParamKind::Float {
+                min: 0.01,
+                max: 50.0,
+            },
+            "rad/s^2",
+        )
+        .default("1.0")
+        .doc("angular acceleration of the turns in place"),
         ParamSpec::new("hover", ParamKind::Vec3 { min: -F, max: F }, "m")
             .default("(0.0, 1.0, 0.0)")
             .doc("hover point (fixed frame) while the mission is off"),
@@ -259,46 +280,60 @@ pub struct Reference {
     pub done: bool,
 }
 
-/// goToPoint: turn in place from `psi0` to `psi1` (shortest way) at `yaw_rate`, then
-/// go from `p0` to `p1` in a straight line at `speed`, then hold; evaluated
-/// `elapsed_s` seconds after the segment started. `speed`, `yaw_rate` > 0.
+/// Speed and acceleration limits of one straight segment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Motion {
+    /// Cruise speed, m/s (> 0).
+    pub speed: f64,
+    /// Acceleration and deceleration, m/s² (> 0).
+    pub accel: f64,
+    /// Turn rate, rad/s (> 0).
+    pub yaw_rate: f64,
+    /// Angular acceleration of the turn, rad/s² (> 0).
+    pub yaw_accel: f64,
+}
+
+/// goToPoint (5.6.1): turn in place from `psi0` to `psi1` (shortest way), then go from
+/// `p0` to `p1` in a straight line, then hold; evaluated `elapsed_s` seconds after the
+/// segment started. Both the turn and the line follow the trapezoidal speed profile of
+/// [`crate::go_to_point`] (cruise rate, acceleration), so the reference has no velocity
+/// steps that the controller could not follow.
 pub fn straight_line(
     p0: &Vector3<f64>,
     p1: &Vector3<f64>,
     psi0: f64,
     psi1: f64,
-    speed: f64,
-    yaw_rate: f64,
+    m: &Motion,
     elapsed_s: f64,
 ) -> Reference {
     let dpsi = wrap_pi(psi1 - psi0);
-    let t_turn = dpsi.abs() / yaw_rate;
-    if elapsed_s < t_turn {
+    let turn = Trapezoid::new(dpsi.abs(), m.yaw_rate, m.yaw_accel);
+    if elapsed_s < turn.duration() {
+        let (a, _) = turn.at(elapsed_s);
         return Reference {
             p: *p0,
             v: Vector3::zeros(),
-            psi: wrap_pi(psi0 + dpsi.signum() * yaw_rate * elapsed_s),
+            psi: wrap_pi(psi0 + dpsi.signum() * a),
             done: false,
         };
     }
-    let d = p1 - p0;
-    let len = d.norm();
-    let s = (elapsed_s - t_turn) * speed;
     let psi = wrap_pi(psi1);
-    if s >= len {
-        Reference {
-            p: *p1,
+    let sample = GoToPoint::new(*p0, psi, *p1, psi, m.speed, m.accel)
+        .map(|g| g.at(elapsed_s - turn.duration()));
+    match sample {
+        Ok(s) => Reference {
+            p: s.setpoint.p_fixed,
+            v: s.setpoint.v_fixed,
+            psi,
+            done: s.complete,
+        },
+        // non-finite end points: hold the start
+        Err(_) => Reference {
+            p: *p0,
             v: Vector3::zeros(),
-            psi,
+            psi: wrap_pi(psi0),
             done: true,
-        }
-    } else {
-        Reference {
-            p: p0 + d * (s / len),
-            v: d * (speed / len),
-            psi,
-            done: false,
-        }
+        },
     }
 }
 
@@ -342,8 +377,7 @@ pub struct PlannerCore {
     o1: Vector3<f64>,
     o2: Vector3<f64>,
     mount: CameraMount,
-    speed: f64,
-    yaw_rate: f64,
+    motion: Motion,
     hover: Vector3<f64>,
     hover_psi: f64,
     cross_radius: f64,
@@ -418,8 +452,12 @@ impl PlannerCore {
             o1: p.vec3("o1")?,
             o2: p.vec3("o2")?,
             mount: CameraMount::forward(p.vec3("q_cb")?),
-            speed: p.f64("speed")?,
-            yaw_rate: p.f64("yaw_rate")?,
+            motion: Motion {
+                speed: p.f64("speed")?,
+                accel: p.f64("accel")?,
+                yaw_rate: p.f64("yaw_rate")?,
+                yaw_accel: p.f64("yaw_accel")?,
+            },
             hover,
             hover_psi,
             cross_radius: p.f64("cross_radius")?,
@@ -463,15 +501,7 @@ impl PlannerCore {
     fn reference(&self, tick: Tick, base_hz: u64) -> Reference {
         let elapsed = tick.saturating_sub(self.seg.start) as f64 / base_hz.max(1) as f64;
         let s = &self.seg;
-        straight_line(
-            &s.p0,
-            &s.p1,
-            s.psi0,
-            s.psi1,
-            self.speed,
-            self.yaw_rate,
-            elapsed,
-        )
+        straight_line(&s.p0, &s.p1, s.psi0, s.psi1, &self.motion, elapsed)
     }
 
     fn take_pose(&mut self, pose: &Pose, t: Tick) {
@@ -959,6 +989,8 @@ mod tests {
             &[
                 ("sequence", "[4]"),
                 ("speed", "0.5"),
+                ("accel", "20.0"),
+                ("yaw_accel", "50.0"),
                 ("eta", "0.05"),
                 ("hover", "(0.0, 1.0, 0.0)"),
             ],
@@ -1032,21 +1064,41 @@ mod tests {
     fn straight_line_profile() {
         let p0 = Vector3::new(0.0, 1.0, 0.0);
         let p1 = Vector3::new(3.0, 1.0, -4.0); // 5 m
-        // turn 1 rad at 0.5 rad/s: 2 s in place, then 5 m at 1 m/s
-        let r = straight_line(&p0, &p1, 0.0, 1.0, 1.0, 0.5, 1.0);
+        let m = Motion {
+            speed: 1.0,
+            accel: 1.0,
+            yaw_rate: 0.5,
+            yaw_accel: 1.0,
+        };
+        // turn 1 rad: 0.5 s accelerating to 0.5 rad/s (0.125 rad), 1.5 s cruise, 0.5 s
+        // braking: 2.5 s in place; at 1 s the heading is 0.125 + 0.5 * 0.5 = 0.375
+        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 1.0);
         assert_eq!(r.p, p0);
-        assert!((r.psi - 0.5).abs() < 1e-15 && !r.done);
-        let r = straight_line(&p0, &p1, 0.0, 1.0, 1.0, 0.5, 4.5);
-        assert!(close(&r.p, &Vector3::new(1.5, 1.0, -2.0), 1e-12));
+        assert!((r.psi - 0.375).abs() < 1e-15 && !r.done, "{}", r.psi);
+        // then 5 m: 1 s to 1 m/s (0.5 m), 4 s cruise, 1 s braking; at 4.5 s (2 s into
+        // the line) s = 0.5 + 1.0 = 1.5 m along (0.6, 0, -0.8)
+        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 4.5);
+        assert!(
+            close(&r.p, &Vector3::new(0.9, 1.0, -1.2), 1e-12),
+            "{:?}",
+            r.p
+        );
         assert!(close(&r.v, &Vector3::new(0.6, 0.0, -0.8), 1e-12));
         assert_eq!(r.psi, 1.0);
-        let r = straight_line(&p0, &p1, 0.0, 1.0, 1.0, 0.5, 7.0);
+        // braking: 0.5 s before the end (2.5 + 6 s) s = 5 - 0.5 * 0.25
+        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 8.0);
+        assert!(
+            close(&r.p, &(p0 + Vector3::new(0.6, 0.0, -0.8) * 4.875), 1e-12) && !r.done,
+            "{r:?}"
+        );
+        assert!(close(&r.v, &Vector3::new(0.3, 0.0, -0.4), 1e-12));
+        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 8.5);
         assert!(r.done && r.p == p1 && r.v == Vector3::zeros());
         // shortest turn across ±π
-        let r = straight_line(&p0, &p0, 3.0, -3.0, 1.0, 0.1, 1.0);
-        assert!((wrap_pi(r.psi - 3.1)).abs() < 1e-12, "{}", r.psi);
+        let r = straight_line(&p0, &p0, 3.0, -3.0, &m, 1.0);
+        assert!(wrap_pi(r.psi - 3.0) > 0.0 && !r.done, "{}", r.psi);
         // zero-length segment without turn is done at once
-        assert!(straight_line(&p0, &p0, 0.2, 0.2, 1.0, 1.0, 0.0).done);
+        assert!(straight_line(&p0, &p0, 0.2, 0.2, &m, 0.0).done);
     }
 
     #[test]
@@ -1096,7 +1148,15 @@ mod tests {
     #[test]
     fn mission_off_glides_back_to_hover_and_bad_params_fail() {
         let gate = gates()[0];
-        let mut h = Harness::new(&[("sequence", "[0]"), ("speed", "1.0")], true);
+        let mut h = Harness::new(
+            &[
+                ("sequence", "[0]"),
+                ("speed", "1.0"),
+                ("accel", "20.0"),
+                ("yaw_accel", "50.0"),
+            ],
+            true,
+        );
         let mut sp = Setpoint::default();
         for t in 0..400u64 {
             let p = if t == 0 {

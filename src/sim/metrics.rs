@@ -161,6 +161,14 @@ fn sigmas(samples: &[&Sample], f: impl Fn(&Sample) -> (Vector3<f64>, f64)) -> Si
     }
 }
 
+/// Whether the run ended where it should: the last truth sample within `tol` metres of
+/// its set-point (a mission that "completes" while the drone drifts away has failed).
+pub fn ended_on_target(samples: &[Sample], tol: f64) -> bool {
+    samples.last().is_some_and(|s| {
+        (s.truth - s.setpoint).norm() <= tol && s.truth.iter().all(|v| v.is_finite())
+    })
+}
+
 /// The figures of a run over the samples in `[from, to]` seconds.
 #[derive(Clone, Copy, Debug)]
 pub struct Figures {

@@ -213,7 +213,8 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     let to = tracker.complete_at.unwrap_or(sim_seconds);
     let f: Figures = metrics::figures(&tracker.samples, a.settle, to);
     let summary = Summary {
-        completed: tracker.status.complete,
+        // complete per the mission status, and physically there at the end
+        completed: tracker.status.complete && metrics::ended_on_target(&tracker.samples, 0.5),
         gates_crossed: tracker.crossed.clone(),
         sigma_truth_cm: Xyz {
             x: f.truth.x,
