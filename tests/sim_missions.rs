@@ -1,0 +1,155 @@
+//! Every DART variant flies its scenario in the built-in simulator (issue: simulator),
+//! with the thesis's result tables as bounds, and a recorded mission replays bit-exactly.
+
+use serde_json::Value;
+use std::process::Command;
+
+fn sim(args: &[&str]) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_dart"))
+        .arg("sim")
+        .args(args)
+        .arg("--json")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{e}: {text}\n{}", String::from_utf8_lossy(&out.stderr)))
+}
+
+fn f(v: &Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for p in path {
+        x = &x[*p];
+    }
+    x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
+}
+
+#[test]
+fn gate_mission_at_0_8_tracks_better_than_the_real_flights() {
+    let s = sim(&[]); // the default: DART-2, three gates, 0.8 m/s
+    assert_eq!(s["completed"], true, "{s}");
+    assert_eq!(s["gates_crossed"], serde_json::json!([0, 1, 2]));
+    // thesis 5.8, real flights at 0.8 m/s: x 4.144, y 1.944, z 4.319 cm, yaw 2.217 deg
+    assert!(f(&s, &["sigma_truth_cm", "x"]) < 4.144, "{s}");
+    assert!(f(&s, &["sigma_truth_cm", "y"]) < 1.944, "{s}");
+    assert!(f(&s, &["sigma_truth_cm", "z"]) < 4.319, "{s}");
+    assert!(f(&s, &["sigma_truth_yaw_deg"]) < 2.217, "{s}");
+    assert!(f(&s, &["sigma_estimate_cm", "z"]) < 4.319, "{s}");
+    // the T265 model: sub-centimetre
+    assert!(f(&s, &["estimator_rms_error_cm"]) < 1.0, "{s}");
+    assert!(
+        f(&s, &["sim_seconds"]) > 20.0 && f(&s, &["sim_seconds"]) < 90.0,
+        "{s}"
+    );
+}
+
+#[test]
+fn gate_mission_at_0_1_tracks_better_than_the_real_flights() {
+    let s = sim(&["--speed", "0.1", "--seed", "2"]);
+    assert_eq!(s["completed"], true, "{s}");
+    assert_eq!(s["gates_crossed"], serde_json::json!([0, 1, 2]));
+    // thesis 5.8, real flights at 0.1 m/s: x 2.996, y 1.253, z 4.364 cm, yaw 0.6427 deg
+    assert!(f(&s, &["sigma_truth_cm", "x"]) < 2.996, "{s}");
+    assert!(f(&s, &["sigma_truth_cm", "y"]) < 1.253, "{s}");
+    assert!(f(&s, &["sigma_truth_cm", "z"]) < 4.364, "{s}");
+    assert!(f(&s, &["sigma_truth_yaw_deg"]) < 0.6427, "{s}");
+}
+
+fn line(graph: &str) -> Value {
+    let s = sim(&[graph, "--scenario", "line"]);
+    assert_eq!(s["completed"], true, "{graph}: {s}");
+    // a straight line of 2.5 m at 0.1 m/s peak, tracked within centimetres
+    for axis in ["x", "y", "z"] {
+        assert!(
+            f(&s, &["sigma_truth_cm", axis]) < 5.0,
+            "{graph} {axis}: {s}"
+        );
+    }
+    s
+}
+
+#[test]
+fn chapter_4_variants_fly_the_line_with_the_thesis_ordering() {
+    let cf = line("dart10_fcf_cf");
+    let mf = line("dart10_fcf_mf");
+    let s2 = line("dart11_scf_mf_2dof");
+    let s3 = line("dart12_scf_mf_3dof");
+    let y = |s: &Value| f(s, &["sigma_truth_cm", "y"]);
+    let x = |s: &Value| f(s, &["sigma_truth_cm", "x"]);
+    // table of 4.6.2: SCF-MF-2DOF beats FCF-MF and FCF-CF along y (altitude) ...
+    assert!(
+        y(&s2) < y(&mf) && y(&s2) < y(&cf),
+        "y: cf {} mf {} 2dof {}",
+        y(&cf),
+        y(&mf),
+        y(&s2)
+    );
+    // ... and SCF-MF-3DOF beats SCF-MF-2DOF along x (yaw no longer enters)
+    assert!(x(&s3) < x(&s2), "x: 2dof {} 3dof {}", x(&s2), x(&s3));
+    // the estimate-based figure of (4.22) shows the same ordering along y
+    let ye = |s: &Value| f(s, &["sigma_estimate_cm", "y"]);
+    assert!(ye(&s2) < ye(&mf) && ye(&s2) < ye(&cf));
+}
+
+#[test]
+fn same_seed_same_mission_other_seed_other_noise() {
+    let a = sim(&["--seed", "5"]);
+    let b = sim(&["--seed", "5"]);
+    let c = sim(&["--seed", "6"]);
+    let key = |s: &Value| {
+        (
+            s["sigma_truth_cm"].to_string(),
+            s["sim_seconds"].to_string(),
+        )
+    };
+    assert_eq!(key(&a), key(&b));
+    assert_ne!(key(&a), key(&c));
+}
+
+#[test]
+fn a_recorded_simulated_mission_replays_bit_exactly() {
+    let dir = std::env::temp_dir().join(format!("dart-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("gates.mcap");
+    let log = log.to_str().unwrap();
+    let s = sim(&["--record", log, "--duration", "12"]);
+    assert!(f(&s, &["sim_seconds"]) >= 12.0 - 1e-9, "{s}");
+    let out = Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args(["replay", log])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.starts_with("replay ok"), "{text}");
+    // changing the controller changes exactly what it feeds: the first divergence is
+    // a control command
+    let out = Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args(["replay", log, "--param", "control.kp_x=0.5"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    assert!(text.contains("block control port command"), "{text}");
+}
+
+#[test]
+fn report_writes_csv_and_plots() {
+    let dir = std::env::temp_dir().join(format!("dart-report-{}", std::process::id()));
+    let s = sim(&["--report", dir.to_str().unwrap(), "--duration", "8"]);
+    assert!(s["sim_seconds"].as_f64().is_some());
+    for f in [
+        "samples.csv",
+        "trajectory_3d.png",
+        "axes.png",
+        "summary.json",
+    ] {
+        let len = std::fs::metadata(dir.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 300, "{f}: {len} bytes");
+    }
+    let png = std::fs::read(dir.join("axes.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
