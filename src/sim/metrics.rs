@@ -6,7 +6,7 @@
 use dart_framework::Tick;
 use dart_framework::exec::Observer;
 use dart_framework::msg::frames::{heading_fixed, wrap_pi};
-use dart_framework::msg::{AnySlot, LeafValue, MissionStatus, Pose, Setpoint, Slot};
+use dart_framework::msg::{AnySlot, BodyState, LeafValue, MissionStatus, Pose, Setpoint, Slot};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 /// Corrected sample standard deviation (4.22): sqrt(Σ(ε − ε̄)² / (N − 1)).
@@ -70,6 +70,9 @@ impl Tracker {
     }
 
     fn truth_of(slot: &dyn AnySlot) -> Option<(Vector3<f64>, f64)> {
+        if let Some(b) = slot.as_any().downcast_ref::<Slot<BodyState>>() {
+            return Some((b.value.p_fixed, heading_fixed(&b.value.q_fixed_body)));
+        }
         if let Some(p) = slot.as_any().downcast_ref::<Slot<Pose>>() {
             return Some((p.value.p_fixed, p.value.psi));
         }
