@@ -309,3 +309,17 @@ fn merged_text_reloads_to_the_same_graph() {
     assert_eq!(g2.blocks[1].deadline_ticks, g.blocks[1].deadline_ticks);
     assert_eq!(g.blocks[1].deadline_ticks, 6); // 0.01 s at 600 Hz
 }
+
+#[test]
+fn partial_base_files_allow_unconnected_inputs_but_includers_do_not() {
+    let base =
+        "(\n  partial: true,\n  blocks: {\n    \"b\": (kind: \"gain\", params: (k: 1)),\n  },\n)";
+    assert!(load(&[("base.ron", base)]).is_ok());
+    let top = "(\n  include: [\"base.ron\"],\n)";
+    let e = error_of(&[("top.ron", top), ("base.ron", base)]);
+    assert_at(
+        &e,
+        "base.ron:4:6",
+        "required input `b.x` (Scalar) is not connected",
+    );
+}

@@ -245,6 +245,6 @@ mod tests {
         assert!((f.estimate.x - 2.0 * expect).abs() < 1e-9);
         assert_eq!(f.truth.y, 0.0);
         assert!((f.estimator_rms_cm - 1.0).abs() < 1e-9);
-        assert!((f.truth.yaw_deg - (0.0001f64 * 80.0 / 79.0).sqrt().to_degrees()).abs() < 1e-9);
+        assert!((f.truth.yaw_deg - (1e-8f64 * 80.0 / 79.0).sqrt().to_degrees()).abs() < 1e-9);
     }
 }

@@ -29,6 +29,9 @@ pub struct RawFile<'a> {
     pub wires: Vec<&'a RawValue>,
     #[serde(default, borrow)]
     pub remove: Vec<&'a RawValue>,
+    /// A base file meant to be included: unconnected required inputs are allowed.
+    #[serde(default)]
+    pub partial: bool,
 }
 
 #[derive(Deserialize)]

@@ -8,6 +8,9 @@
 //! * `remove: ["name"]` deletes an earlier block and every wire touching it.
 //! * a wire into an input that an earlier file already feeds replaces that wire; two
 //!   wires into one input in the same file are an error.
+//! * `partial: true` marks a base file meant to be included (e.g. the navigation stack
+//!   without its sensors): checked on its own, its unconnected required inputs are not
+//!   errors. A file that includes it is complete again unless it says `partial` too.
 
 mod dot;
 mod file;
@@ -82,6 +85,8 @@ pub struct Merged {
     decls: Vec<Decl>,
     wires: Vec<WireDecl>,
     files: usize,
+    /// The top-level file declared `partial: true` (a base for includes).
+    pub partial: bool,
 }
 
 struct FileCtx<'t> {
@@ -176,6 +181,8 @@ fn load_into(
     stack.pop();
     merged.files += 1;
     let file = merged.files;
+    // the last file merged is the top-level one
+    merged.partial = raw.partial;
     merge_file(&ctx, &raw, file, merged)
 }
 
@@ -523,7 +530,10 @@ impl Merged {
         let wires = check_wires(&self.wires, &checked, &mut errors);
         for (bi, b) in checked.iter().enumerate() {
             for (pi, p) in b.spec.inputs.iter().enumerate() {
-                if p.required && !wires.iter().any(|w| w.to == bi && w.to_port == pi) {
+                if p.required
+                    && !self.partial
+                    && !wires.iter().any(|w| w.to == bi && w.to_port == pi)
+                {
                     errors.push(GraphError::at(
                         &b.loc,
                         format!(
