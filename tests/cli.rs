@@ -178,3 +178,25 @@ fn run_without_lockstep_explains_itself() {
     assert_eq!(code, 2);
     assert!(err.contains("--lockstep"), "{err}");
 }
+
+#[test]
+fn every_built_in_graph_checks() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/graphs/files");
+    let mut files: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path().display().to_string())
+        .filter(|p| p.ends_with(".ron"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 10);
+    let args: Vec<&str> = std::iter::once("graph")
+        .chain(std::iter::once("check"))
+        .chain(files.iter().map(String::as_str))
+        .collect();
+    let (code, out, _) = dart(&args);
+    assert_eq!(code, 0, "{out}");
+    assert_eq!(
+        out.lines().filter(|l| l.contains(": ok (")).count(),
+        files.len()
+    );
+}
