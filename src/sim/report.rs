@@ -79,9 +79,19 @@ pub fn plot_3d(path: &Path, samples: &[Sample], title: &str) -> PlotResult {
     let root = BitMapBackend::new(path, (1000, 800)).into_drawing_area();
     root.fill(&WHITE)?;
     let all = || samples.iter().flat_map(|s| [s.truth, s.setpoint]);
-    let (x0, x1) = range(all().map(|p| p.x));
-    let (y0, y1) = range(all().map(|p| p.y));
-    let (z0, z1) = range(all().map(|p| p.z));
+    // one scale on the ground plane (x, z); altitude spans at least 1 m, so that a 2 cm
+    // wobble does not look like a metre
+    let rx = range(all().map(|p| p.x));
+    let ry = range(all().map(|p| p.y));
+    let rz = range(all().map(|p| p.z));
+    let half = [rx, rz]
+        .iter()
+        .map(|(a, b)| (b - a) / 2.0)
+        .fold(0.0, f64::max);
+    let centred = |(a, b): (f64, f64), h: f64| ((a + b) / 2.0 - h, (a + b) / 2.0 + h);
+    let (x0, x1) = centred(rx, half);
+    let (z0, z1) = centred(rz, half);
+    let (y0, y1) = centred(ry, ((ry.1 - ry.0) / 2.0).max(0.5));
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 24))
         .margin(20)
@@ -92,7 +102,12 @@ pub fn plot_3d(path: &Path, samples: &[Sample], title: &str) -> PlotResult {
         p.scale = 0.85;
         p.into_matrix()
     });
-    chart.configure_axes().draw()?;
+    chart
+        .configure_axes()
+        .x_formatter(&|v| format!("x {v:.1}"))
+        .y_formatter(&|v| format!("y {v:.1}"))
+        .z_formatter(&|v| format!("z {v:.1}"))
+        .draw()?;
     let line = |f: fn(&Sample) -> nalgebra::Vector3<f64>| {
         samples.iter().map(move |s| {
             let p = f(s);
