@@ -309,3 +309,31 @@ fn merged_text_reloads_to_the_same_graph() {
     assert_eq!(g2.blocks[1].deadline_ticks, g.blocks[1].deadline_ticks);
     assert_eq!(g.blocks[1].deadline_ticks, 6); // 0.01 s at 600 Hz
 }
+
+#[test]
+fn wcet_must_be_positive_seconds() {
+    // `    "b": (kind: "gain", wcet: -1e-3, ...`: the value starts at column 31
+    let e = one(&with_src(
+        "    \"b\": (kind: \"gain\", wcet: -1e-3, params: (k: 1)),",
+    ));
+    assert_at(
+        &e,
+        "g.ron:4:31",
+        "`wcet` must be a positive number of seconds",
+    );
+    let e = one(&with_src(
+        "    \"b\": (kind: \"gain\", wcet: \"fast\", params: (k: 1)),",
+    ));
+    assert_at(&e, "g.ron:4:31", "`wcet`");
+}
+
+#[test]
+fn wcet_is_kept_and_survives_the_merged_text() {
+    let text = with_src("    \"b\": (kind: \"gain\", wcet: 0.0005, params: (k: 1)),");
+    let g = load(&[("g.ron", &text)]).unwrap();
+    let b = g.block("b").unwrap();
+    assert_eq!(g.blocks[b].wcet_s, Some(0.0005));
+    assert_eq!(g.blocks[g.block("a").unwrap()].wcet_s, None);
+    let g2 = load(&[("m.ron", &g.text)]).unwrap();
+    assert_eq!(g2.blocks[g2.block("b").unwrap()].wcet_s, Some(0.0005));
+}

@@ -64,6 +64,33 @@ struct Node {
     replaced: bool,
     steps: u64,
     rate_hz: u32,
+    /// Longest step so far, ns (only with [`Runtime::enable_profiling`]).
+    max_step_ns: u64,
+}
+
+/// Builds block `bi` of `graph` and its generator (seeded with `seed` mixed with the
+/// block's name, so adding a block changes no other stream). Shared by the executors.
+pub(crate) fn build_block(
+    graph: &Graph,
+    bi: usize,
+    seed: u64,
+) -> Result<(Box<dyn Block>, ChaCha8Rng), BuildError> {
+    let b = &graph.blocks[bi];
+    let ctx = BuildContext {
+        name: b.name.clone(),
+        rate_hz: b.rate_hz,
+        base_hz: graph.time.base_hz,
+    };
+    let block = (b.spec.build)(&b.params, &ctx).map_err(|e| {
+        BuildError(GraphError {
+            loc: Some(b.loc.clone()),
+            message: format!("block `{}` ({}): {e}", b.name, b.kind),
+        })
+    })?;
+    Ok((
+        block,
+        ChaCha8Rng::seed_from_u64(seed ^ fnv1a(b.name.as_bytes())),
+    ))
 }
 
 /// A built graph: blocks, wire slots and the logical clock.
@@ -78,6 +105,7 @@ pub struct Runtime {
     now: Tick,
     stop: Option<String>,
     pub injection_errors: u64,
+    profiling: bool,
 }
 
 impl Runtime {
@@ -88,17 +116,7 @@ impl Runtime {
         let mut channel_owner = Vec::new();
         let mut nodes = Vec::new();
         for (bi, b) in graph.blocks.iter().enumerate() {
-            let ctx = BuildContext {
-                name: b.name.clone(),
-                rate_hz: b.rate_hz,
-                base_hz: graph.time.base_hz,
-            };
-            let block = (b.spec.build)(&b.params, &ctx).map_err(|e| {
-                BuildError(GraphError {
-                    loc: Some(b.loc.clone()),
-                    message: format!("block `{}` ({}): {e}", b.name, b.kind),
-                })
-            })?;
+            let (block, rng) = build_block(&graph, bi, seed)?;
             let mut outputs = Vec::new();
             let mut pending = Vec::new();
             for (pi, p) in b.spec.outputs.iter().enumerate() {
@@ -119,10 +137,11 @@ impl Runtime {
                 pending,
                 pending_mask: 0,
                 pending_at: None,
-                rng: ChaCha8Rng::seed_from_u64(seed ^ fnv1a(b.name.as_bytes())),
+                rng,
                 replaced: false,
                 steps: 0,
                 rate_hz: b.rate_hz,
+                max_step_ns: 0,
             });
         }
         for w in &graph.wires {
@@ -138,6 +157,7 @@ impl Runtime {
             now: 0,
             stop: None,
             injection_errors: 0,
+            profiling: false,
         })
     }
 
@@ -188,6 +208,16 @@ impl Runtime {
     /// The next tick to be processed.
     pub fn now(&self) -> Tick {
         self.now
+    }
+
+    /// Times every step from now on (calibration of worst-case step times).
+    pub fn enable_profiling(&mut self) {
+        self.profiling = true;
+    }
+
+    /// The longest step of each block so far, ns (0 unless profiling was enabled).
+    pub fn max_step_ns(&self) -> Vec<u64> {
+        self.nodes.iter().map(|n| n.max_step_ns).collect()
     }
 
     /// Number of steps each block has taken.
@@ -288,7 +318,13 @@ impl Runtime {
                 rng: &mut n.rng,
                 stop: &mut self.stop,
             };
-            n.block.step(&mut io, &mut ctx);
+            if self.profiling {
+                let t0 = std::time::Instant::now();
+                n.block.step(&mut io, &mut ctx);
+                n.max_step_ns = n.max_step_ns.max(t0.elapsed().as_nanos() as u64);
+            } else {
+                n.block.step(&mut io, &mut ctx);
+            }
             n.pending_mask = io.written_mask();
             n.steps += 1;
             if n.pending_mask != 0 {

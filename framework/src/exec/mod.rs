@@ -7,8 +7,20 @@
 //! * at a tick, all publications happen before any release, so a sample published
 //!   at `t` is visible to a release at `t`.
 //!
-//! Results therefore depend on neither block order nor step duration.
+//! Results therefore depend on neither block order nor step duration, and the
+//! real-time executor [`RtExecutor`] (rate-monotonic threads on the wall clock,
+//! wait-free [`let_ring`] wires) produces the same outputs as lockstep whenever every
+//! deadline is met. [`rta`] checks that offline (response-time analysis).
 
+pub mod let_ring;
 mod lockstep;
+mod realtime;
+pub mod rta;
+pub mod spsc;
+pub mod stats;
+mod sys;
 
 pub use lockstep::{BuildError, Injection, Observer, RunEnd, Runtime};
+pub use realtime::{
+    BlockReport, RtConfig, RtExecutor, RtReport, SourceHandle, StopHandle, ThreadReport,
+};

@@ -42,6 +42,9 @@ pub struct RawBlock<'a> {
     pub deadline: Option<&'a RawValue>,
     #[serde(default, borrow)]
     pub process: Option<&'a RawValue>,
+    /// Worst-case execution time of one step, seconds (for `dart graph check --rta`).
+    #[serde(default, borrow)]
+    pub wcet: Option<&'a RawValue>,
     #[serde(default, borrow)]
     pub params: Option<Entries<'a, &'a str, &'a RawValue, false>>,
 }

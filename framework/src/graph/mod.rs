@@ -63,6 +63,7 @@ struct Decl {
     rate: Option<Item>,
     deadline: Option<Item>,
     process: Option<Item>,
+    wcet: Option<Item>,
     /// (name, value) pairs; the name's loc points at the key.
     params: Vec<(Item, Item)>,
     /// Index of the file that declared it last.
@@ -264,6 +265,7 @@ fn merge_file(
             rate: b.rate.map(|r| ctx.item(r)),
             deadline: b.deadline.map(|r| ctx.item(r)),
             process: b.process.map(|p| ctx.string(p, "`process`")).transpose()?,
+            wcet: b.wcet.map(|r| ctx.item(r)),
             params,
             file,
         };
@@ -311,6 +313,7 @@ fn override_decl(old: &mut Decl, new: Decl, kind_given: bool) {
     old.rate = new.rate.or(old.rate.take());
     old.deadline = new.deadline.or(old.deadline.take());
     old.process = new.process.or(old.process.take());
+    old.wcet = new.wcet.or(old.wcet.take());
     for (k, v) in new.params {
         match old.params.iter_mut().find(|(ok, _)| ok.text == k.text) {
             Some(slot) => *slot = (k, v),
@@ -376,6 +379,8 @@ pub struct GraphBlock {
     pub deadline_ticks: Tick,
     pub params: Params,
     pub process: Option<String>,
+    /// Declared worst-case step time, seconds (`wcet:`), for response-time analysis.
+    pub wcet_s: Option<f64>,
     pub loc: Loc,
 }
 
@@ -570,6 +575,9 @@ impl Merged {
             if let Some(p) = &d.process {
                 s.push_str(&format!(", process: {:?}", p.text));
             }
+            if let Some(w) = &d.wcet {
+                s.push_str(&format!(", wcet: {}", w.text));
+            }
             if !d.params.is_empty() {
                 s.push_str(", params: (");
                 let ps: Vec<String> = d
@@ -647,6 +655,19 @@ fn check_decl(d: &Decl, registry: &Registry) -> Result<Checked, Vec<GraphError>>
             }
         },
     };
+    let wcet_s = match &d.wcet {
+        None => None,
+        Some(item) => match ron::from_str::<f64>(&item.text) {
+            Ok(v) if v.is_finite() && v > 0.0 && v <= 3600.0 => Some(v),
+            _ => {
+                errors.push(GraphError::at(
+                    &item.loc,
+                    "`wcet` must be a positive number of seconds (worst-case step time)",
+                ));
+                None
+            }
+        },
+    };
     let params = check_params(d, spec, &mut errors);
     if !errors.is_empty() {
         return Err(errors);
@@ -660,6 +681,7 @@ fn check_decl(d: &Decl, registry: &Registry) -> Result<Checked, Vec<GraphError>>
             deadline_ticks: 0,
             params,
             process: d.process.as_ref().map(|p| p.text.clone()),
+            wcet_s,
             loc: d.name.loc.clone(),
         },
         deadline,
