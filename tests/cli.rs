@@ -173,8 +173,72 @@ fn run_record_and_replay_round_trip() {
 }
 
 #[test]
-fn run_without_lockstep_explains_itself() {
-    let (code, _, err) = dart(&["run", "example_hover"]);
+fn real_time_options_are_validated() {
+    // without --lockstep the run is real time; bad options are errors, not panics
+    let (code, _, err) = dart(&["run", "example_hover", "--cpu", "4096", "--duration", "0.1"]);
     assert_eq!(code, 2);
-    assert!(err.contains("--lockstep"), "{err}");
+    assert!(err.contains("CPU 4096"), "{err}");
+    let (code, _, err) = dart(&["run", "example_hover", "--rt-priority", "100"]);
+    assert_eq!(code, 2, "{err}");
+}
+
+#[test]
+fn real_time_run_records_a_log_that_replays_bit_for_bit() {
+    let log = tmp("rt.mcap");
+    let (code, _, err) = dart(&[
+        "run",
+        "example_hover",
+        "--duration",
+        "0.5",
+        "--rt-priority",
+        "10",
+        "--record",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("thread    22 Hz (target)"), "{err}");
+    assert!(err.contains("release jitter"), "{err}");
+    // 22 Hz over 0.5 s (11 ticks): releases at ticks 0..=10, published at 1..=11, and
+    // the one at tick 11 is past the end
+    let (code, out, _) = dart(&["replay", log.to_str().unwrap()]);
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("10 source samples fed"), "{out}");
+}
+
+#[test]
+fn graph_check_rta_meets_and_misses_with_declared_wcet() {
+    let g = |w100: &str| {
+        format!(
+            "(\n  blocks: {{\n    \"a\": (kind: \"hover\", rate: 200, wcet: 0.003),\n    \"b\": (kind: \"hover\", rate: 100, wcet: {w100}),\n  }},\n)\n"
+        )
+    };
+    // R_b = 4 ms + ceil(R_b / 5 ms) 3 ms: 7 -> 10 -> 10 = D (margin 0)
+    let ok = tmp("rta_ok.ron");
+    std::fs::write(&ok, g("0.004")).unwrap();
+    let (code, out, _) = dart(&["graph", "check", "--rta", ok.to_str().unwrap()]);
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("schedulable: every deadline is met"), "{out}");
+    assert!(
+        out.lines()
+            .any(|l| l.contains(" b ") && l.contains("10000.0") && l.contains(" 0.0 ")),
+        "{out}"
+    );
+    // 4.5 ms: 7.5 -> 10.5 > 10 ms
+    let bad = tmp("rta_bad.ron");
+    std::fs::write(&bad, g("0.0045")).unwrap();
+    let (code, out, _) = dart(&["graph", "check", "--rta", bad.to_str().unwrap()]);
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("MISSES its deadline"), "{out}");
+    assert!(out.contains("NOT schedulable"), "{out}");
+    // without wcet: calibrated by a lockstep run
+    let (code, out, _) = dart(&[
+        "graph",
+        "check",
+        "--rta",
+        "--calibrate",
+        "0.5",
+        "example_hover",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("measured WCET"), "{out}");
 }

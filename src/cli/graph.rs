@@ -13,6 +13,21 @@ pub enum GraphCmd {
         /// Graph files (RON).
         #[arg(required = true)]
         files: Vec<String>,
+        /// Also run response-time analysis of the rate-monotonic task set (one thread
+        /// per rate, higher rate = higher priority) and say whether every deadline is
+        /// met, with the margin per block. Worst-case step times come from each block's
+        /// `wcet:` in the graph, else from a lockstep calibration run (max x --margin).
+        #[arg(long)]
+        rta: bool,
+        /// Logical seconds of the lockstep calibration run.
+        #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
+        calibrate: f64,
+        /// Safety factor on the measured worst-case step times.
+        #[arg(long, default_value_t = 2.0)]
+        margin: f64,
+        /// Seed of the calibration run.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// Print the Graphviz (dot) drawing of a graph: blocks, rates and wires.
     Dot {
@@ -23,7 +38,21 @@ pub enum GraphCmd {
 
 pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
     match cmd {
-        GraphCmd::Check { files } => {
+        GraphCmd::Check {
+            files,
+            rta,
+            calibrate,
+            margin,
+            seed,
+        } => {
+            if rta && !(calibrate.is_finite() && calibrate > 0.0 && calibrate <= 3600.0) {
+                return Err(format!(
+                    "--calibrate {calibrate} must be in (0, 3600] seconds"
+                ));
+            }
+            if rta && !(margin.is_finite() && margin >= 1.0 && margin <= 1000.0) {
+                return Err(format!("--margin {margin} must be in [1, 1000]"));
+            }
             let reg = registry();
             let builtin = builtin_graphs();
             let src = FsSource {
@@ -32,12 +61,17 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
             let mut ok = true;
             for f in &files {
                 match graph::load_checked(&src, f, &reg, &[]) {
-                    Ok(g) => println!(
-                        "{f}: ok ({} blocks, {} wires, base tick {} Hz)",
-                        g.blocks.len(),
-                        g.wires.len(),
-                        g.time.base_hz
-                    ),
+                    Ok(g) => {
+                        println!(
+                            "{f}: ok ({} blocks, {} wires, base tick {} Hz)",
+                            g.blocks.len(),
+                            g.wires.len(),
+                            g.time.base_hz
+                        );
+                        if rta {
+                            ok &= check_rta(g, calibrate, margin, seed)?;
+                        }
+                    }
                     Err(es) => {
                         ok = false;
                         for e in es {
@@ -58,4 +92,80 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// Prints the response-time analysis of `g`; true when every deadline is met.
+fn check_rta(
+    g: dart_framework::Graph,
+    calibrate: f64,
+    margin: f64,
+    seed: u64,
+) -> Result<bool, String> {
+    use dart_framework::exec::{Runtime, rta};
+    let need_calibration = g.blocks.iter().any(|b| b.wcet_s.is_none());
+    let measured = if need_calibration {
+        let end = g.time.ticks_ceil(calibrate);
+        let mut rt = Runtime::new(g.clone(), seed).map_err(|e| e.to_string())?;
+        rt.enable_profiling();
+        rt.run_until(end, &mut ());
+        rt.max_step_ns()
+    } else {
+        vec![0; g.blocks.len()]
+    };
+    let wcet: Vec<f64> = g
+        .blocks
+        .iter()
+        .zip(&measured)
+        .map(|(b, &m)| b.wcet_s.unwrap_or(m as f64 / 1e9 * margin))
+        .collect();
+    let verdicts = rta::analyse(&g, &wcet);
+    println!(
+        "response-time analysis (rate monotonic, one thread per rate, blocks of a rate in graph order{}):",
+        if need_calibration {
+            format!("; measured WCET = max of a {calibrate} s lockstep run x {margin}")
+        } else {
+            String::new()
+        }
+    );
+    println!(
+        "  {:<20} {:>6} {:>12} {:>12} {:>12} {:>12}  verdict",
+        "block", "Hz", "wcet (us)", "R (us)", "D (us)", "margin (us)"
+    );
+    let mut all = true;
+    for (v, b) in verdicts.iter().zip(&g.blocks) {
+        all &= v.ok;
+        println!(
+            "  {:<20} {:>6} {:>12.1} {:>12} {:>12.1} {:>12}  {}{}",
+            v.block,
+            v.rate_hz,
+            v.wcet_s * 1e6,
+            v.response_s
+                .map_or("> D".to_string(), |r| format!("{:.1}", r * 1e6)),
+            v.deadline_s * 1e6,
+            if v.ok {
+                format!("{:.1}", v.margin_s * 1e6)
+            } else {
+                "-".to_string()
+            },
+            if v.ok {
+                "meets its deadline"
+            } else {
+                "MISSES its deadline"
+            },
+            if b.wcet_s.is_some() {
+                " (wcet from graph)"
+            } else {
+                ""
+            }
+        );
+    }
+    println!(
+        "{}",
+        if all {
+            "schedulable: every deadline is met"
+        } else {
+            "NOT schedulable: some deadline is missed"
+        }
+    );
+    Ok(all)
 }

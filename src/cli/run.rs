@@ -2,7 +2,7 @@
 
 use super::load_graph;
 use clap::Args;
-use dart_framework::exec::{RunEnd, Runtime};
+use dart_framework::exec::{RtConfig, RtExecutor, RunEnd, Runtime, StopHandle};
 use dart_framework::graph::Override;
 use dart_framework::record::McapRecorder;
 use std::process::ExitCode;
@@ -12,8 +12,23 @@ pub struct RunArgs {
     /// Graph file (RON), or the name of a built-in graph (see `graphs/files/`).
     pub graph: String,
     /// Lockstep execution: one thread, virtual clock, as fast as possible, bit-exact.
+    /// Without it the graph runs in real time (rate-monotonic threads on the wall clock,
+    /// same results as lockstep when every deadline is met; Ctrl-C ends the run cleanly).
     #[arg(long)]
     pub lockstep: bool,
+    /// Real time: SCHED_FIFO priority of the fastest rate class (slower classes get one
+    /// less each, at least 1); 0 = normal scheduling.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
+    pub rt_priority: u8,
+    /// Real time: lock all memory (mlockall) before starting.
+    #[arg(long)]
+    pub mlockall: bool,
+    /// Real time: pin the real-time threads to this CPU.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
+    /// Real time: print the active threads with expected and measured rates every second.
+    #[arg(long = "displaySampleTime")]
+    pub display_sample_time: bool,
     /// Logical duration in seconds (the run also ends when a block signals mission end).
     #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
@@ -32,9 +47,6 @@ pub struct RunArgs {
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode, String> {
-    if !a.lockstep {
-        return Err("only the lockstep executor is available in this build: add --lockstep".into());
-    }
     if !(a.duration.is_finite() && a.duration > 0.0) {
         return Err(format!(
             "--duration {} must be a positive number of seconds",
@@ -43,6 +55,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
     }
     let graph = load_graph(&a.graph, &a.params)?;
     let end_tick = graph.time.ticks_ceil(a.duration);
+    if !a.lockstep {
+        return run_realtime(&a, graph, end_tick);
+    }
     let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
     let started = std::time::Instant::now();
     let end = match &a.record {
@@ -62,6 +77,63 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
         RunEnd::Duration { .. } => eprintln!("ran {sim:.3} s of logical time in {wall:.3} s"),
         RunEnd::Stopped { reason, .. } => {
             eprintln!("stopped at {sim:.3} s ({reason}) after {wall:.3} s")
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Ends a real-time run on Ctrl-C / SIGTERM (installed once per process).
+pub fn on_interrupt(h: StopHandle) {
+    if let Err(e) = ctrlc::set_handler(move || h.interrupt()) {
+        eprintln!("warning: cannot install the Ctrl-C handler: {e}");
+    }
+}
+
+fn run_realtime(
+    a: &RunArgs,
+    graph: dart_framework::Graph,
+    end_tick: dart_framework::Tick,
+) -> Result<ExitCode, String> {
+    let cfg = RtConfig {
+        priority: (a.rt_priority > 0).then_some(i32::from(a.rt_priority)),
+        mlockall: a.mlockall,
+        cpu: a.cpu,
+        display: a.display_sample_time,
+        ..RtConfig::default()
+    };
+    let mut rec = match &a.record {
+        Some(path) => {
+            // the recorder's channel table comes from a lockstep build of the same graph
+            let twin = Runtime::new(graph.clone(), a.seed).map_err(|e| e.to_string())?;
+            Some(McapRecorder::create(path, &twin, a.seed, &a.wires).map_err(|e| e.to_string())?)
+        }
+        None => None,
+    };
+    let mut ex = RtExecutor::new(graph, a.seed, cfg).map_err(|e| e.to_string())?;
+    for w in ex.warnings() {
+        eprintln!("warning: {w}");
+    }
+    on_interrupt(ex.stop_handle());
+    eprintln!(
+        "running {} in real time for {} s (Ctrl-C to stop)",
+        a.graph, a.duration
+    );
+    let report = match rec.as_mut() {
+        Some(r) => ex.run(end_tick, Some(r)),
+        None => ex.run(end_tick, None),
+    };
+    if let (Some(r), Some(path)) = (rec.as_mut(), &a.record) {
+        r.finish(&report.end).map_err(|e| e.to_string())?;
+        eprintln!("recorded {} messages to {path}", r.messages);
+    }
+    eprint!("{}", report.summary());
+    let sim = report.base_hz as f64;
+    match &report.end {
+        RunEnd::Duration { tick } => {
+            eprintln!("ran {:.3} s in real time", *tick as f64 / sim)
+        }
+        RunEnd::Stopped { tick, reason } => {
+            eprintln!("stopped at {:.3} s ({reason})", *tick as f64 / sim)
         }
     }
     Ok(ExitCode::SUCCESS)
