@@ -45,12 +45,12 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
             margin,
             seed,
         } => {
-            if rta && !(calibrate.is_finite() && calibrate > 0.0 && calibrate <= 3600.0) {
+            if rta && !(calibrate > 0.0 && calibrate <= 3600.0) {
                 return Err(format!(
                     "--calibrate {calibrate} must be in (0, 3600] seconds"
                 ));
             }
-            if rta && !(margin.is_finite() && margin >= 1.0 && margin <= 1000.0) {
+            if rta && !((1.0..=1000.0).contains(&margin)) {
                 return Err(format!("--margin {margin} must be in [1, 1000]"));
             }
             let reg = registry();
