@@ -6,6 +6,8 @@ mod graph;
 mod replay;
 mod run;
 
+pub use run::on_interrupt;
+
 use clap::{Parser, Subcommand};
 use dart_framework::Registry;
 use dart_framework::graph::{FsSource, GraphError, MemSource, Override};

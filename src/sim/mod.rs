@@ -100,6 +100,14 @@ pub struct SimArgs {
     /// Mission status channel.
     #[arg(long)]
     pub status: Option<String>,
+    /// Run the plant and the stack in real time (rate-monotonic threads paced by the
+    /// wall clock, the executor of `dart run` without --lockstep) instead of lockstep.
+    /// The same seed gives the same flight whenever every deadline is met.
+    #[arg(long)]
+    pub realtime: bool,
+    /// With --realtime: SCHED_FIFO priority of the fastest rate class (0 = normal).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
+    pub rt_priority: u8,
 }
 
 /// The summary of a simulated mission (`--json`).
@@ -181,8 +189,16 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         Some(p) => Some(McapRecorder::create(p, &rt, a.seed, &[]).map_err(|e| e.to_string())?),
         None => None,
     };
-    let bar = progress_bar(a, end_tick, base_hz);
     let wall = std::time::Instant::now();
+    if a.realtime {
+        let graph = rt.graph.clone();
+        let end = run_realtime(a, graph, end_tick, &mut tracker, rec.as_mut())?;
+        if let Some(r) = rec.as_mut() {
+            r.finish(&end).map_err(|e| e.to_string())?;
+        }
+        return Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall));
+    }
+    let bar = progress_bar(a, end_tick, base_hz);
     let chunk = base_hz; // one logical second per chunk
     let mut end = RunEnd::Duration { tick: 0 };
     let linger = 3.0; // seconds of hover recorded after mission complete
@@ -209,6 +225,18 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     if let Some(r) = rec.as_mut() {
         r.finish(&end).map_err(|e| e.to_string())?;
     }
+    Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall))
+}
+
+/// The summary and samples of a finished flight.
+fn summarize(
+    a: &SimArgs,
+    graph_name: String,
+    tracker: &Tracker,
+    end: &RunEnd,
+    base_hz: u64,
+    wall: std::time::Instant,
+) -> (Summary, Vec<metrics::Sample>) {
     let sim_seconds = end.tick() as f64 / base_hz as f64;
     let to = tracker.complete_at.unwrap_or(sim_seconds);
     let f: Figures = metrics::figures(&tracker.samples, a.settle, to);
@@ -234,7 +262,61 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         graph: graph_name,
         seed: a.seed,
     };
-    Ok((summary, tracker.samples))
+    (summary, tracker.samples.clone())
+}
+
+/// Feeds the tracker (and recorder) from the real-time run and ends the run a few
+/// seconds after the mission completes.
+struct RtSim<'a, R: Observer> {
+    both: Both<'a, R>,
+    stop: dart_framework::exec::StopHandle,
+    base_hz: u64,
+    linger: f64,
+}
+
+impl<R: Observer> Observer for RtSim<'_, R> {
+    fn published(&mut self, tick: Tick, ch: usize, slot: &dyn AnySlot) {
+        self.both.published(tick, ch, slot);
+        if self
+            .both
+            .tracker
+            .complete_at
+            .is_some_and(|t| tick as f64 / self.base_hz as f64 >= t + self.linger)
+        {
+            self.stop.interrupt();
+        }
+    }
+}
+
+fn run_realtime<R: Observer>(
+    a: &SimArgs,
+    graph: dart_framework::Graph,
+    end_tick: Tick,
+    tracker: &mut Tracker,
+    rec: Option<&mut R>,
+) -> Result<RunEnd, String> {
+    use dart_framework::exec::{RtConfig, RtExecutor};
+    let cfg = RtConfig {
+        priority: (a.rt_priority > 0).then_some(i32::from(a.rt_priority)),
+        ..RtConfig::default()
+    };
+    let base_hz = graph.time.base_hz;
+    let mut ex = RtExecutor::new(graph, a.seed, cfg).map_err(|e| e.to_string())?;
+    for w in ex.warnings() {
+        eprintln!("warning: {w}");
+    }
+    crate::cli::on_interrupt(ex.stop_handle());
+    let mut obs = RtSim {
+        both: Both { tracker, rec },
+        stop: ex.stop_handle(),
+        base_hz,
+        linger: 3.0,
+    };
+    let report = ex.run(end_tick, Some(&mut obs));
+    if !a.json {
+        eprint!("{}", report.summary());
+    }
+    Ok(report.end)
 }
 
 fn progress_bar(a: &SimArgs, end_tick: Tick, base_hz: u64) -> Option<indicatif::ProgressBar> {
