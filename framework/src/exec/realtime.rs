@@ -432,8 +432,15 @@ impl RtExecutor {
             let n = &nodes[bi];
             let port = ch - n.outputs[0];
             let msg = graph.blocks[bi].spec.outputs[port].msg;
-            // a driver may publish faster than the block's declared rate: 4x margin
-            let len = ring_len((n.period / 4).max(1), n.deadline, reader_deadline[ch]);
+            // a source may be fed by a driver publishing faster than the block's
+            // declared rate: 4x margin for those
+            let is_source = graph.blocks[bi].spec.inputs.is_empty();
+            let period = if is_source {
+                (n.period / 4).max(1)
+            } else {
+                n.period
+            };
+            let len = ring_len(period, n.deadline, reader_deadline[ch]);
             rings.push(LetRing::new(len, || msg.new_slot()));
             let qlen = (f64::from(n.rate_hz) * 4.0 * (2.0 * max_period_s + 0.5)).ceil() as usize;
             queues.push(SampleQueue::new(qlen.clamp(64, 1 << 16), || msg.new_slot()));
