@@ -31,7 +31,8 @@ pub struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Run a graph (lockstep: virtual clock, bit-exact).
+    /// Run a graph: in real time (rate-monotonic threads on the wall clock, the same
+    /// results as lockstep when deadlines are met), or with --lockstep on a virtual clock.
     Run(run::RunArgs),
     /// Re-execute a recorded log and compare every recorded wire bit for bit.
     Replay(replay::ReplayArgs),

@@ -276,6 +276,14 @@ impl RtReport {
             && self.late_injections == 0
     }
 
+    /// Every read was the one lockstep makes (no LET violation, no dropped publication,
+    /// no late driver sample): the outputs equal lockstep's even where a deadline was
+    /// missed without a reader noticing. Weaker than [`RtReport::reproducible`], which
+    /// also asks for every deadline met (a guarantee, not an observation).
+    pub fn outputs_exact(&self) -> bool {
+        self.let_violations == 0 && self.ring_drops == 0 && self.late_injections == 0
+    }
+
     /// The exit summary: one line per block, then the verdict.
     pub fn summary(&self) -> String {
         let us = |v: Option<u64>| v.map_or("-".to_string(), |v| format!("{:.1}", v as f64 / 1e3));
@@ -338,6 +346,11 @@ impl RtReport {
         if self.reproducible() {
             s.push_str("reproducible: every deadline met, every read as in lockstep\n");
         } else {
+            if self.outputs_exact() {
+                s.push_str(
+                    "(no read was affected by the misses: this run's outputs equal lockstep's)\n",
+                );
+            }
             s.push_str(&format!(
                 "NOT REPRODUCIBLE: {} deadline misses, {} LET violations{}, {} ring drops, {} late driver samples\n",
                 self.deadline_misses(),
