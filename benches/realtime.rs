@@ -124,8 +124,7 @@ fn ring_benches(c: &mut Criterion) {
     g.bench_function("ring/pin_get_unpin_13_slots", |b| {
         b.iter(|| {
             if let Pick::Found(p) = ring.pin(black_box(r)) {
-                black_box(ring.get(p).tick());
-                ring.unpin(p);
+                black_box(p.slot().tick());
             }
         })
     });

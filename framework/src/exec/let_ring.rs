@@ -29,6 +29,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// The stamp of a slot that is being written or was never written.
 const NO_TICK: u64 = (1 << 48) - 1;
 const READERS_MASK: u64 = 0xffff;
+/// A slot claimed by a writer: no stamp, and a reader field no writer can claim from.
+const WRITING: u64 = (NO_TICK << 16) | READERS_MASK;
 /// Compare-and-swap attempts of a writer before it gives up (and counts a drop).
 pub const CLAIM_TRIES: usize = 4;
 /// Scan-and-pin attempts of a reader before it gives up (and counts a violation).
@@ -63,21 +65,40 @@ pub struct LetRing {
     pub dropped: AtomicU64,
 }
 
-// SAFETY: a slot's value is written only by the writer while the slot's state is
-// WRITING with 0 readers (obtained by compare-and-swap, Acquire), and read only by
-// readers that pinned it (reader count > 0, which the writer's claim requires to be 0).
-// The state word's Release/Acquire orderings order the value accesses.
+// SAFETY: a slot's value is written only by the one writer that moved its state from
+// `(stamp, 0 readers)` to WRITING by compare-and-swap (Acquire; a second writer cannot
+// claim a WRITING slot: its reader field is not 0), and read only through a `Pinned`
+// guard (reader count > 0, which a claim requires to be 0; a WRITING slot has no stamp
+// and is never pinned). The state word's Release/Acquire orderings order the accesses.
 unsafe impl Sync for LetRing {}
 
-/// A pinned slot: the reader holds it until [`LetRing::unpin`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Pin(usize);
+/// A pinned slot: the sample cannot be overwritten while this guard lives.
+pub struct Pinned<'a> {
+    ring: &'a LetRing,
+    index: usize,
+}
+
+impl Pinned<'_> {
+    /// The pinned sample (value and stamp).
+    pub fn slot(&self) -> &dyn AnySlot {
+        // SAFETY: the slot is pinned (readers > 0) for the guard's lifetime, so no
+        // writer can claim it; the reference cannot outlive the guard.
+        unsafe { &**self.ring.slots[self.index].value.get() }
+    }
+}
+
+impl Drop for Pinned<'_> {
+    fn drop(&mut self) {
+        self.ring.slots[self.index]
+            .state
+            .fetch_sub(1, Ordering::Release);
+    }
+}
 
 /// What a reader found.
-#[derive(Debug, PartialEq, Eq)]
-pub enum Pick {
+pub enum Pick<'a> {
     /// The latest sample stamped `<= r`, pinned.
-    Found(Pin),
+    Found(Pinned<'a>),
     /// Nothing has been published at a tick `<= r`.
     Nothing,
     /// A sample stamped `<= r` existed but was overwritten before it could be pinned
@@ -133,7 +154,8 @@ impl LetRing {
     /// increase. Returns false (and counts a drop) when the oldest slot is still pinned
     /// by a late reader. Wait-free: at most [`CLAIM_TRIES`] compare-and-swaps.
     ///
-    /// Only one thread may write a ring (the executor guarantees it).
+    /// One thread should write a ring (the executor guarantees it); a second concurrent
+    /// writer is safe but loses its publication (counted as a drop).
     pub fn publish(&self, stamp: Tick, value: &dyn AnySlot) -> bool {
         self.publish_with(value, || stamp).is_some()
     }
@@ -151,7 +173,7 @@ impl LetRing {
             }
             if slot
                 .state
-                .compare_exchange(s, pack(NO_TICK, 0), Ordering::AcqRel, Ordering::Acquire)
+                .compare_exchange(s, WRITING, Ordering::AcqRel, Ordering::Acquire)
                 .is_ok()
             {
                 claimed = true;
@@ -170,6 +192,7 @@ impl LetRing {
         dst.set_tick(Some(stamp));
         if !ok {
             // type mismatch (never happens through the executor): leave the slot empty
+            slot.state.store(pack(NO_TICK, 0), Ordering::Release);
             return None;
         }
         slot.state.store(pack(stamp, 0), Ordering::Release);
@@ -181,7 +204,7 @@ impl LetRing {
     }
 
     /// Reader released at `r`: selects and pins the latest sample stamped `<= r`.
-    pub fn pin(&self, r: Tick) -> Pick {
+    pub fn pin(&self, r: Tick) -> Pick<'_> {
         for _ in 0..PIN_TRIES {
             let mut best: Option<(usize, u64)> = None;
             for (i, s) in self.slots.iter().enumerate() {
@@ -211,28 +234,17 @@ impl LetRing {
                     Ordering::AcqRel,
                     Ordering::Acquire,
                 ) {
-                    Ok(_) => return Pick::Found(Pin(i)),
+                    Ok(_) => {
+                        return Pick::Found(Pinned {
+                            ring: self,
+                            index: i,
+                        });
+                    }
                     Err(now) => st = now,
                 }
             }
         }
         Pick::Evicted
-    }
-
-    /// The pinned sample.
-    ///
-    /// The reference must not be used after [`LetRing::unpin`] of the same pin; the
-    /// executor drops every reference at the end of the step, before unpinning.
-    pub fn get(&self, pin: Pin) -> &dyn AnySlot {
-        let slot = &self.slots[pin.0];
-        debug_assert!(readers_of(slot.state.load(Ordering::Relaxed)) > 0);
-        // SAFETY: the slot is pinned (readers > 0), so the writer cannot claim it.
-        unsafe { &**slot.value.get() }
-    }
-
-    /// Releases a pin taken by [`LetRing::pin`].
-    pub fn unpin(&self, pin: Pin) {
-        self.slots[pin.0].state.fetch_sub(1, Ordering::Release);
     }
 }
 
@@ -247,8 +259,8 @@ mod tests {
             tick: None,
         })
     }
-    fn value(ring: &LetRing, p: Pin) -> (f64, Option<Tick>) {
-        let s = ring.get(p);
+    fn value(p: &Pinned<'_>) -> (f64, Option<Tick>) {
+        let s = p.slot();
         let v = s.as_any().downcast_ref::<Slot<Scalar>>().unwrap();
         (v.value.value, v.tick)
     }
@@ -259,11 +271,11 @@ mod tests {
     #[test]
     fn reader_sees_the_latest_stamp_not_after_its_release() {
         let r = ring(4);
-        assert_eq!(r.pin(100), Pick::Nothing);
+        assert!(matches!(r.pin(100), Pick::Nothing));
         r.publish(33, &*scalar(1.0));
         r.publish(66, &*scalar(2.0));
         r.publish(99, &*scalar(3.0));
-        assert_eq!(r.pin(32), Pick::Nothing);
+        assert!(matches!(r.pin(32), Pick::Nothing));
         for (rel, want) in [
             (33, 1.0),
             (65, 1.0),
@@ -275,13 +287,13 @@ mod tests {
             let Pick::Found(p) = r.pin(rel) else {
                 panic!("release {rel}")
             };
-            assert_eq!(value(&r, p).0, want, "release {rel}");
-            r.unpin(p);
+            assert_eq!(value(&p).0, want, "release {rel}");
+            drop(p);
         }
         // the stamp is the publication tick the block sees through read_stamped
         let Pick::Found(p) = r.pin(70) else { panic!() };
-        assert_eq!(value(&r, p), (2.0, Some(66)));
-        r.unpin(p);
+        assert_eq!(value(&p), (2.0, Some(66)));
+        drop(p);
     }
 
     #[test]
@@ -290,8 +302,8 @@ mod tests {
         r.publish(10, &*scalar(1.0));
         r.publish(20, &*scalar(2.0)); // release 10 + deadline 10: in memory, not yet visible
         let Pick::Found(p) = r.pin(19) else { panic!() };
-        assert_eq!(value(&r, p).0, 1.0);
-        r.unpin(p);
+        assert_eq!(value(&p).0, 1.0);
+        drop(p);
     }
 
     #[test]
@@ -301,11 +313,11 @@ mod tests {
             r.publish(10 * k, &*scalar(k as f64));
         }
         // ring holds stamps 30, 40, 50; a reader released at 25 needed stamp 20
-        assert_eq!(r.pin(25), Pick::Evicted);
-        assert_eq!(r.pin(5), Pick::Nothing);
+        assert!(matches!(r.pin(25), Pick::Evicted));
+        assert!(matches!(r.pin(5), Pick::Nothing));
         let Pick::Found(p) = r.pin(35) else { panic!() };
-        assert_eq!(value(&r, p).0, 3.0);
-        r.unpin(p);
+        assert_eq!(value(&p).0, 3.0);
+        drop(p);
         assert_eq!(r.writes(), 5);
     }
 
@@ -318,12 +330,12 @@ mod tests {
         // the next write targets the oldest slot (stamp 1), which is pinned
         assert!(!r.publish(3, &*scalar(3.0)));
         assert_eq!(r.dropped.load(Ordering::Relaxed), 1);
-        assert_eq!(value(&r, p), (1.0, Some(1)));
-        r.unpin(p);
+        assert_eq!(value(&p), (1.0, Some(1)));
+        drop(p);
         assert!(r.publish(3, &*scalar(3.0)));
         let Pick::Found(p) = r.pin(3) else { panic!() };
-        assert_eq!(value(&r, p).0, 3.0);
-        r.unpin(p);
+        assert_eq!(value(&p).0, 3.0);
+        drop(p);
     }
 
     #[test]
@@ -352,19 +364,22 @@ mod tests {
         use std::sync::atomic::AtomicBool;
         let r = Arc::new(ring(8));
         let done = Arc::new(AtomicBool::new(false));
+        // the latest stamp actually published (a reader preempted while it holds a pin
+        // makes the writer drop publications: allowed, and counted)
+        let latest = Arc::new(AtomicU64::new(0));
         let readers: Vec<_> = (0..2)
             .map(|_| {
-                let (r, done) = (r.clone(), done.clone());
+                let (r, done, latest) = (r.clone(), done.clone(), latest.clone());
                 std::thread::spawn(move || {
                     let mut n = 0u64;
                     while !done.load(Ordering::Relaxed) || n == 0 {
-                        let rel = r.writes() * 10;
+                        let rel = latest.load(Ordering::Acquire);
                         if let Pick::Found(p) = r.pin(rel) {
-                            let (v, t) = value(&r, p);
+                            let (v, t) = value(&p);
                             // value k is always stamped 10 k and never later than rel
                             assert_eq!(t, Some(v as u64 * 10));
                             assert!(v as u64 * 10 <= rel);
-                            r.unpin(p);
+                            drop(p);
                             n += 1;
                         }
                     }
@@ -373,7 +388,9 @@ mod tests {
             })
             .collect();
         for k in 1..=20_000u64 {
-            r.publish(10 * k, &*scalar(k as f64));
+            if r.publish(10 * k, &*scalar(k as f64)) {
+                latest.store(10 * k, Ordering::Release);
+            }
         }
         done.store(true, Ordering::Relaxed);
         for h in readers {

@@ -16,7 +16,7 @@ pub mod let_ring;
 mod lockstep;
 mod realtime;
 pub mod rta;
-pub mod spsc;
+pub(crate) mod spsc;
 pub mod stats;
 mod sys;
 

@@ -15,7 +15,7 @@
 //! * Per block: release jitter, execution time (fixed-size histograms), deadline misses.
 
 use super::Observer;
-use super::let_ring::{LetRing, Pick, Pin, ring_len};
+use super::let_ring::{LetRing, Pick, Pinned, ring_len};
 use super::lockstep::{BuildError, RunEnd, build_block};
 use super::spsc::SampleQueue;
 use super::stats::Histogram;
@@ -896,11 +896,12 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
         deadline,
         ..
     } = n;
-    let mut pins: [Option<(usize, Pin)>; MAX_INPUTS] = [None; MAX_INPUTS];
     let mut stop_req: Option<String> = None;
     let mask;
     {
-        let mut refs: [Option<&dyn AnySlot>; MAX_INPUTS] = [None; MAX_INPUTS];
+        // first pin every input (guards unpin when this scope ends, after the step)
+        let mut pins: [Option<Pinned<'_>>; MAX_INPUTS] = [const { None }; MAX_INPUTS];
+        let mut missing = [false; MAX_INPUTS];
         for (i, inp) in inputs.iter().enumerate().take(MAX_INPUTS) {
             let Some(ch) = *inp else { continue };
             let (Some(ring), Some(&pb)) = (s.rings.get(ch), s.channel_block.get(ch)) else {
@@ -916,16 +917,21 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
                     s.violation(t);
                 }
             }
-            refs[i] = match ring.pin(t) {
-                Pick::Found(pin) => {
-                    pins[i] = Some((ch, pin));
-                    Some(ring.get(pin))
-                }
-                Pick::Nothing => empty.get(i).map(|e| &**e),
+            match ring.pin(t) {
+                Pick::Found(pin) => pins[i] = Some(pin),
+                Pick::Nothing => missing[i] = true,
                 Pick::Evicted => {
                     s.violation(t);
-                    empty.get(i).map(|e| &**e)
+                    missing[i] = true;
                 }
+            }
+        }
+        let mut refs: [Option<&dyn AnySlot>; MAX_INPUTS] = [None; MAX_INPUTS];
+        for (i, r) in refs.iter_mut().enumerate().take(inputs.len()) {
+            *r = match &pins[i] {
+                Some(p) => Some(p.slot()),
+                None if missing[i] => empty.get(i).map(|e| &**e),
+                None => None,
             };
         }
         let n_in = inputs.len().min(MAX_INPUTS);
@@ -933,9 +939,6 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
         let mut ctx = Context::new(t, *k, s.base_hz, *rate_hz, rng, &mut stop_req);
         block.step(&mut io, &mut ctx);
         mask = io.written_mask();
-    }
-    for (ch, pin) in pins.iter().flatten() {
-        s.rings[*ch].unpin(*pin);
     }
     let stamp = t + *deadline;
     let observed = s.observed.load(Ordering::Relaxed);
