@@ -36,10 +36,6 @@ impl SampleQueue {
         }
     }
 
-    pub fn capacity(&self) -> usize {
-        self.slots.len()
-    }
-
     /// Producer: queues a copy of `value` stamped `tick`; false (and counted) when full.
     pub fn push(&self, tick: Tick, value: &dyn AnySlot) -> bool {
         let tail = self.tail.load(Ordering::Relaxed);
