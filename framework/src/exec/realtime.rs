@@ -1000,7 +1000,14 @@ impl Display {
         for (i, (rate, names)) in meta.iter().enumerate() {
             let l = &s.live[i];
             let r = l.releases.load(Ordering::Relaxed);
-            let prev = self.last_releases.get(i).copied().unwrap_or(0);
+            // the first window also holds the release at tick 0: count intervals
+            let prev = self
+                .last_releases
+                .get(i)
+                .copied()
+                .unwrap_or(0)
+                .max(1)
+                .min(r);
             let jit = l.max_jitter_ns.swap(0, Ordering::Relaxed);
             out.push_str(&format!(
                 "  {rate:>5} Hz [{names}]: expected {:.2} Hz, measured {:.2} Hz, max jitter {:.1} us, deadline misses {}\n",
