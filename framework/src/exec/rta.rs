@@ -34,15 +34,15 @@ pub struct Verdict {
 /// Worst-case response time of a task of computation `c` below the higher-priority
 /// tasks `hp` = (period, computation), all in ns; `None` when it exceeds `limit`.
 pub fn response_time(c: u64, hp: &[(u64, u64)], limit: u64) -> Option<u64> {
-    let mut r = c + hp.iter().map(|(_, cj)| cj).sum::<u64>();
+    // saturating: absurd declared wcets must give "misses", not an overflow
+    let mut r = hp.iter().fold(c, |a, (_, cj)| a.saturating_add(*cj));
     loop {
         if r > limit {
             return None;
         }
-        let next = c + hp
-            .iter()
-            .map(|&(t, cj)| r.div_ceil(t.max(1)) * cj)
-            .sum::<u64>();
+        let next = hp.iter().fold(c, |a, &(t, cj)| {
+            a.saturating_add(r.div_ceil(t.max(1)).saturating_mul(cj))
+        });
         if next == r {
             return Some(r);
         }
@@ -112,5 +112,10 @@ mod tests {
         // one unit more and it misses: 7 -> 4 + 2 + 4 = 10 -> 4 + 3 + 4 = 11 > 10
         assert_eq!(response_time(4, &[(4, 1), (6, 2)], 10), None);
         assert_eq!(response_time(4, &[(4, 1), (6, 2)], 100), Some(11));
+        // huge computations saturate instead of overflowing
+        assert_eq!(
+            response_time(u64::MAX / 2, &[(1, u64::MAX / 2)], u64::MAX - 1),
+            None
+        );
     }
 }
