@@ -58,7 +58,9 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
 
 /// Every block kind of the binary.
 pub fn registry() -> Registry {
-    Registry::new().with(&dart_blocks::all())
+    Registry::new()
+        .with(&dart_blocks::all())
+        .with(&dart_vision::all())
 }
 
 /// The graph files compiled into the binary (`graphs/files/`).

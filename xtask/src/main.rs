@@ -8,7 +8,7 @@
 use std::process::{Command, ExitCode};
 
 /// Debian packages the workspace needs to build and test.
-const PACKAGES: &[&str] = &[];
+const PACKAGES: &[&str] = &["libopencv-dev", "clang", "libclang-dev", "libapriltag-dev"];
 
 fn installed(pkg: &str) -> bool {
     Command::new("dpkg-query")

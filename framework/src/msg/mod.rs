@@ -10,6 +10,7 @@ pub mod core;
 pub mod fields;
 pub mod frames;
 pub mod slot;
+pub mod vision;
 
 pub use self::core::*;
 pub use cdr::DecodeError;
@@ -17,6 +18,7 @@ pub use fields::{
     Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves, set_leaves,
 };
 pub use slot::{AnySlot, Slot};
+pub use vision::*;
 
 use std::any::TypeId;
 

@@ -1,0 +1,222 @@
+//! A thin safe wrapper over the AprilTag 3 C library (Debian `libapriltag-dev` 3.3,
+//! linked through `apriltag-sys` 0.3 with pkg-config; its pre-generated bindings are of
+//! 3.2, whose structs have the same layout as 3.3's: `refine_edges`/`debug` became
+//! `bool` in 3.3 at the same offsets, and we only write 0/1 to them).
+//!
+//! The detector runs single-threaded (`nthreads = 1`: the library's worker pool then
+//! runs in the calling thread), so a block using it stays a deterministic computation
+//! on its input frame. The library allocates internally (C heap) during detection;
+//! the Rust side allocates nothing per frame.
+//!
+//! Corner order returned by the library: `p[0..4]` are the tag's corners
+//! (−1, +1), (+1, +1), (+1, −1), (−1, −1) of its homography's tag coordinates, whose y
+//! points *down* in the upright tag image: bottom-left, bottom-right, top-right,
+//! top-left of the upright tag. [`AprilDetector::detect`] reorders them to the DART
+//! order (top-left, top-right, bottom-right, bottom-left), test
+//! `tests::corner_order_and_accuracy_apriltag` in `detector.rs`.
+//!
+//! Pixel convention: the library puts (0, 0) at the top-left *corner* of the top-left
+//! pixel (pixel centres at +0.5; measured on rendered frames: a mean offset of
+//! (0.49, 0.51) px); we subtract 0.5 so that (0, 0) is the centre of the top-left pixel,
+//! the convention of `camera_model` and OpenCV.
+
+use apriltag_sys as sys;
+use std::ptr::NonNull;
+
+/// Families supported by name.
+pub const FAMILIES: &[&str] = &["apriltag_36h11", "apriltag_25h9", "apriltag_16h5"];
+
+/// A tag family of the library (codes and layout).
+pub struct Family {
+    ptr: NonNull<sys::apriltag_family_t>,
+    destroy: unsafe extern "C" fn(*mut sys::apriltag_family_t),
+}
+
+// SAFETY: the family is immutable after creation; the library only reads it.
+unsafe impl Send for Family {}
+
+impl Family {
+    /// `apriltag_36h11`, `apriltag_25h9` or `apriltag_16h5`.
+    pub fn new(name: &str) -> Option<Self> {
+        // SAFETY: the create functions return a fresh family or null.
+        let (ptr, destroy): (*mut sys::apriltag_family_t, unsafe extern "C" fn(_)) = unsafe {
+            match name {
+                "apriltag_36h11" => (sys::tag36h11_create(), sys::tag36h11_destroy),
+                "apriltag_25h9" => (sys::tag25h9_create(), sys::tag25h9_destroy),
+                "apriltag_16h5" => (sys::tag16h5_create(), sys::tag16h5_destroy),
+                _ => return None,
+            }
+        };
+        NonNull::new(ptr).map(|ptr| Self { ptr, destroy })
+    }
+
+    /// Number of codes (valid ids are `0..ncodes`).
+    pub fn ncodes(&self) -> u32 {
+        // SAFETY: valid pointer for the lifetime of self.
+        unsafe { self.ptr.as_ref().ncodes }
+    }
+
+    /// Width of the black square in cells (8 for 36h11).
+    pub fn width_at_border(&self) -> u32 {
+        // SAFETY: as above.
+        unsafe { self.ptr.as_ref().width_at_border.max(0) as u32 }
+    }
+
+    /// The upright tag image of `id` (`total_width`² cells, row-major, 0 black,
+    /// 255 white, including the one-cell white border), from `apriltag_to_image`.
+    pub fn bitmap(&self, id: u32) -> Option<(usize, Vec<u8>)> {
+        if id >= self.ncodes() {
+            return None;
+        }
+        // SAFETY: id < ncodes; the image is freed below.
+        unsafe {
+            let img = sys::apriltag_to_image(self.ptr.as_ptr(), id as i32);
+            let img = NonNull::new(img)?;
+            let im = img.as_ref();
+            let (w, h, stride) = (im.width as usize, im.height as usize, im.stride as usize);
+            let mut out = Vec::with_capacity(w * h);
+            for r in 0..h {
+                let row = std::slice::from_raw_parts(im.buf.add(r * stride), w);
+                out.extend_from_slice(row);
+            }
+            sys::image_u8_destroy(img.as_ptr());
+            (w == h).then_some((w, out))
+        }
+    }
+}
+
+impl Drop for Family {
+    fn drop(&mut self) {
+        // SAFETY: created by the matching create function; the detector holding it is
+        // dropped first (field order of AprilDetector).
+        unsafe { (self.destroy)(self.ptr.as_ptr()) }
+    }
+}
+
+/// Detector settings (the library's names).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AprilParams {
+    pub quad_decimate: f32,
+    pub quad_sigma: f32,
+    pub refine_edges: bool,
+    pub decode_sharpening: f64,
+    /// Largest number of corrected bits accepted.
+    pub max_hamming: u32,
+}
+
+impl Default for AprilParams {
+    fn default() -> Self {
+        Self {
+            quad_decimate: 1.0,
+            quad_sigma: 0.0,
+            refine_edges: true,
+            decode_sharpening: 0.25,
+            max_hamming: 1,
+        }
+    }
+}
+
+/// One raw detection (DART corner order).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RawTag {
+    pub id: u32,
+    pub hamming: u32,
+    pub decision_margin: f32,
+    pub corners: [[f64; 2]; 4],
+}
+
+/// The AprilTag 3 detector with a preallocated image buffer.
+pub struct AprilDetector {
+    det: NonNull<sys::apriltag_detector_t>,
+    buf: Vec<u8>,
+    width: usize,
+    height: usize,
+    max_hamming: u32,
+    // dropped after the detector
+    _family: Family,
+}
+
+// SAFETY: the detector is used from one thread at a time (&mut self); nthreads = 1.
+unsafe impl Send for AprilDetector {}
+
+impl AprilDetector {
+    pub fn new(family: &str, p: &AprilParams, width: usize, height: usize) -> Result<Self, String> {
+        let fam = Family::new(family).ok_or_else(|| format!("unknown family {family}"))?;
+        // SAFETY: create returns a fresh detector or null; the family outlives it.
+        let det = unsafe { NonNull::new(sys::apriltag_detector_create()) }
+            .ok_or("apriltag_detector_create failed")?;
+        unsafe {
+            sys::apriltag_detector_add_family_bits(
+                det.as_ptr(),
+                fam.ptr.as_ptr(),
+                p.max_hamming.min(3) as i32,
+            );
+            let d = &mut *det.as_ptr();
+            d.nthreads = 1;
+            d.quad_decimate = p.quad_decimate;
+            d.quad_sigma = p.quad_sigma;
+            d.refine_edges = i32::from(p.refine_edges);
+            d.decode_sharpening = p.decode_sharpening;
+            d.debug = 0;
+        }
+        Ok(Self {
+            det,
+            buf: vec![0; width * height],
+            width,
+            height,
+            max_hamming: p.max_hamming,
+            _family: fam,
+        })
+    }
+
+    /// Detects tags in a `width x height` row-major grey image; calls `f` for each
+    /// (DART corner order), in the library's order. Returns the number found, or None
+    /// when the image has the wrong size.
+    pub fn detect(&mut self, pixels: &[u8], mut f: impl FnMut(&RawTag)) -> Option<usize> {
+        let n = self.width * self.height;
+        let src = pixels.get(..n)?;
+        self.buf.copy_from_slice(src);
+        let mut im = sys::image_u8_t {
+            width: self.width as i32,
+            height: self.height as i32,
+            stride: self.width as i32,
+            buf: self.buf.as_mut_ptr(),
+        };
+        let mut count = 0;
+        // SAFETY: `im` points into our buffer for the duration of the call; the returned
+        // array of detections is destroyed below.
+        unsafe {
+            let za = sys::apriltag_detector_detect(self.det.as_ptr(), &mut im);
+            if za.is_null() {
+                return Some(0);
+            }
+            let z = &*za;
+            let len = z.size.max(0) as usize;
+            let data = z.data as *const *mut sys::apriltag_detection_t;
+            for i in 0..len {
+                let d = &**data.add(i);
+                if d.hamming < 0 || d.hamming as u32 > self.max_hamming || d.id < 0 {
+                    continue;
+                }
+                // library p: bottom-left, bottom-right, top-right, top-left → DART order
+                let t = RawTag {
+                    id: d.id as u32,
+                    hamming: d.hamming as u32,
+                    decision_margin: d.decision_margin,
+                    corners: [d.p[3], d.p[2], d.p[1], d.p[0]].map(|c| [c[0] - 0.5, c[1] - 0.5]),
+                };
+                f(&t);
+                count += 1;
+            }
+            sys::apriltag_detections_destroy(za);
+        }
+        Some(count)
+    }
+}
+
+impl Drop for AprilDetector {
+    fn drop(&mut self) {
+        // SAFETY: created by apriltag_detector_create; families are not freed by it.
+        unsafe { sys::apriltag_detector_destroy(self.det.as_ptr()) }
+    }
+}

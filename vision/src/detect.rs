@@ -1,0 +1,271 @@
+//! Tag detection and pose, the library behind the `marker_detector` block and
+//! `dart detect`: two backends (AprilTag 3 library, OpenCV 4.6 aruco of chapter 5) and
+//! the pose by `solvePnP` (IPPE_SQUARE) on corners undistorted with the thesis's model.
+//!
+//! # Corners
+//! Every backend returns corners in the DART order: top-left, top-right, bottom-right,
+//! bottom-left of the upright tag (the official tag image, as `apriltag_to_image` draws
+//! it) seen from the front, in pixels with (0, 0) the centre of the top-left pixel, u
+//! right, v down. OpenCV's DICT_APRILTAG_36h11 bitmap is the official one turned by 180°,
+//! so its corner 0 is the official bottom-right: we rotate its list by two.
+//!
+//! # Pose (4.1-4.4)
+//! The thesis's model maps a *distorted* pixel to *undistorted* normalised coordinates,
+//! `n = d (1 + k_ud |d|²)` (4.2-4.4), the inverse direction of OpenCV's forward
+//! distortion model, so it cannot be handed to OpenCV as distortion coefficients. We
+//! undistort the four corners with `CameraModel::pixel_to_normalised` and solve
+//! `solvePnP(IPPE_SQUARE)` with the identity camera matrix and no distortion on the
+//! normalised points. Object points (tag frame: x right, y up, z out of the face, as
+//! the marker frame of `frames`): (−s/2, s/2, 0), (s/2, s/2, 0), (s/2, −s/2, 0),
+//! (−s/2, −s/2, 0), the order IPPE_SQUARE requires. The result `(rvec, tvec)` maps tag
+//! coordinates into the camera frame: `p_marker_cam = tvec` (Q^c of (4.1)) and
+//! `q_cam_marker = exp(rvec)`.
+
+use crate::april::{AprilDetector, AprilParams, RawTag};
+use dart_blocks::camera_model::CameraModel;
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use opencv::core::{Mat, Point2d, Point2f, Point3d, Ptr, Vector};
+use opencv::prelude::*;
+use opencv::{aruco, calib3d};
+
+/// Detector backends.
+pub const BACKENDS: &[&str] = &["apriltag", "opencv"];
+/// Corner refinements of the OpenCV backend.
+pub const REFINES: &[&str] = &["none", "subpix", "contour", "apriltag"];
+/// Dictionaries by name (the OpenCV backend knows all, the AprilTag one the apriltag_*).
+pub const DICTS: &[&str] = &[
+    "apriltag_36h11",
+    "apriltag_25h9",
+    "apriltag_16h5",
+    "aruco_original",
+    "aruco_4x4_50",
+    "aruco_5x5_100",
+    "aruco_6x6_250",
+];
+
+/// Settings of a detector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DetectorConfig {
+    pub backend: String,
+    pub dict: String,
+    /// OpenCV corner refinement: none, subpix, contour, apriltag.
+    pub refine: String,
+    pub april: AprilParams,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            backend: "apriltag".into(),
+            dict: "apriltag_36h11".into(),
+            refine: "subpix".into(),
+            april: AprilParams::default(),
+        }
+    }
+}
+
+struct OpenCvDetector {
+    dict: Ptr<aruco::Dictionary>,
+    params: Ptr<aruco::DetectorParameters>,
+    image: Mat,
+    corners: Vector<Vector<Point2f>>,
+    ids: Vector<i32>,
+    rejected: Vector<Vector<Point2f>>,
+    /// Corner list rotation to the DART order.
+    rotate: usize,
+}
+
+enum Backend {
+    April(AprilDetector),
+    OpenCv(Box<OpenCvDetector>),
+}
+
+/// A tag detector for `width x height` grey images.
+pub struct TagDetector {
+    backend: Backend,
+    width: usize,
+    height: usize,
+}
+
+fn cv<T>(r: opencv::Result<T>) -> Result<T, String> {
+    r.map_err(|e| e.to_string())
+}
+
+fn opencv_dict(name: &str) -> Option<(i32, usize)> {
+    // (dictionary, rotation of its corner list to the DART order)
+    Some(match name {
+        "apriltag_36h11" => (aruco::DICT_APRILTAG_36h11, 2),
+        "apriltag_25h9" => (aruco::DICT_APRILTAG_25h9, 2),
+        "apriltag_16h5" => (aruco::DICT_APRILTAG_16h5, 2),
+        "aruco_original" => (aruco::DICT_ARUCO_ORIGINAL, 0),
+        "aruco_4x4_50" => (aruco::DICT_4X4_50, 0),
+        "aruco_5x5_100" => (aruco::DICT_5X5_100, 0),
+        "aruco_6x6_250" => (aruco::DICT_6X6_250, 0),
+        _ => return None,
+    })
+}
+
+impl TagDetector {
+    pub fn new(cfg: &DetectorConfig, width: usize, height: usize) -> Result<Self, String> {
+        if width == 0 || height == 0 {
+            return Err("empty image".into());
+        }
+        let backend = match cfg.backend.as_str() {
+            "apriltag" => Backend::April(AprilDetector::new(&cfg.dict, &cfg.april, width, height)?),
+            "opencv" => {
+                cv(opencv::core::set_num_threads(1))?;
+                let (d, rotate) = opencv_dict(&cfg.dict)
+                    .ok_or_else(|| format!("unknown dictionary {}", cfg.dict))?;
+                let dict = cv(aruco::get_predefined_dictionary_i32(d))?;
+                let mut params = cv(aruco::DetectorParameters::create())?;
+                let m = match cfg.refine.as_str() {
+                    "none" => aruco::CORNER_REFINE_NONE,
+                    "subpix" => aruco::CORNER_REFINE_SUBPIX,
+                    "contour" => aruco::CORNER_REFINE_CONTOUR,
+                    "apriltag" => aruco::CORNER_REFINE_APRILTAG,
+                    r => return Err(format!("unknown corner refinement {r}")),
+                };
+                params.set_corner_refinement_method(m);
+                let image = cv(Mat::new_rows_cols_with_default(
+                    height as i32,
+                    width as i32,
+                    opencv::core::CV_8UC1,
+                    opencv::core::Scalar::all(0.0),
+                ))?;
+                Backend::OpenCv(Box::new(OpenCvDetector {
+                    dict,
+                    params,
+                    image,
+                    corners: Vector::new(),
+                    ids: Vector::new(),
+                    rejected: Vector::new(),
+                    rotate,
+                }))
+            }
+            b => return Err(format!("unknown backend {b}")),
+        };
+        Ok(Self {
+            backend,
+            width,
+            height,
+        })
+    }
+
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// Detects the tags of a row-major `width x height` image, calling `f` for each
+    /// (DART corner order). Returns the number of tags, or an error (wrong size, OpenCV).
+    pub fn detect(&mut self, pixels: &[u8], mut f: impl FnMut(&RawTag)) -> Result<usize, String> {
+        let n = self.width * self.height;
+        let Some(src) = pixels.get(..n) else {
+            return Err("image smaller than width x height".into());
+        };
+        match &mut self.backend {
+            Backend::April(a) => a.detect(src, f).ok_or_else(|| "wrong image size".into()),
+            Backend::OpenCv(o) => {
+                cv(o.image.data_bytes_mut())?.copy_from_slice(src);
+                cv(aruco::detect_markers(
+                    &o.image,
+                    &o.dict,
+                    &mut o.corners,
+                    &mut o.ids,
+                    &o.params,
+                    &mut o.rejected,
+                ))?;
+                let mut count = 0;
+                for (id, c) in o.ids.iter().zip(o.corners.iter()) {
+                    if id < 0 || c.len() != 4 {
+                        continue;
+                    }
+                    let mut t = RawTag {
+                        id: id as u32,
+                        ..RawTag::default()
+                    };
+                    for (i, slot) in t.corners.iter_mut().enumerate() {
+                        let p = c.get((i + o.rotate) % 4).unwrap_or_default();
+                        *slot = [f64::from(p.x), f64::from(p.y)];
+                    }
+                    f(&t);
+                    count += 1;
+                }
+                Ok(count)
+            }
+        }
+    }
+}
+
+/// `solvePnP(IPPE_SQUARE)` on corners undistorted with the thesis's model, with its
+/// OpenCV buffers preallocated.
+pub struct PoseSolver {
+    obj: Vector<Point3d>,
+    img: Vector<Point2d>,
+    k: Mat,
+    dist: Mat,
+    rvec: Mat,
+    tvec: Mat,
+}
+
+impl PoseSolver {
+    pub fn new() -> Result<Self, String> {
+        let mut obj = Vector::with_capacity(4);
+        let mut img = Vector::with_capacity(4);
+        for _ in 0..4 {
+            obj.push(Point3d::default());
+            img.push(Point2d::default());
+        }
+        Ok(Self {
+            obj,
+            img,
+            k: cv(Mat::eye(3, 3, opencv::core::CV_64F).and_then(|m| m.to_mat()))?,
+            dist: Mat::default(),
+            rvec: cv(Mat::zeros(3, 1, opencv::core::CV_64F).and_then(|m| m.to_mat()))?,
+            tvec: cv(Mat::zeros(3, 1, opencv::core::CV_64F).and_then(|m| m.to_mat()))?,
+        })
+    }
+
+    /// Pose of a square tag of edge `size` (m) from its corners (px, DART order):
+    /// (p_marker_cam, q_cam_marker). None when a corner cannot be undistorted or the
+    /// solver fails.
+    pub fn solve(
+        &mut self,
+        camera: &CameraModel,
+        corners: &[[f64; 2]; 4],
+        size: f64,
+    ) -> Option<(Vector3<f64>, UnitQuaternion<f64>)> {
+        let h = size / 2.0;
+        let obj = [(-h, h), (h, h), (h, -h), (-h, -h)];
+        for (i, (c, o)) in corners.iter().zip(obj).enumerate() {
+            let n = camera.pixel_to_normalised(&Vector2::new(c[0], c[1]))?;
+            self.img.set(i, Point2d::new(n.x, n.y)).ok()?;
+            self.obj.set(i, Point3d::new(o.0, o.1, 0.0)).ok()?;
+        }
+        let ok = calib3d::solve_pnp(
+            &self.obj,
+            &self.img,
+            &self.k,
+            &self.dist,
+            &mut self.rvec,
+            &mut self.tvec,
+            false,
+            calib3d::SOLVEPNP_IPPE_SQUARE,
+        )
+        .ok()?;
+        if !ok {
+            return None;
+        }
+        let r = mat3(&self.rvec)?;
+        let t = mat3(&self.tvec)?;
+        let all = r.iter().chain(t.iter()).all(|v| v.is_finite());
+        (all && t.z > 0.0).then(|| (t, UnitQuaternion::from_scaled_axis(r)))
+    }
+}
+
+fn mat3(m: &Mat) -> Option<Vector3<f64>> {
+    Some(Vector3::new(
+        *m.at::<f64>(0).ok()?,
+        *m.at::<f64>(1).ok()?,
+        *m.at::<f64>(2).ok()?,
+    ))
+}

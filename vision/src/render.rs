@@ -1,0 +1,512 @@
+//! `camera_render`: the simulated camera (thesis 4.4.2: 660x660 grey at 30 Hz). Renders
+//! what a camera at a given pose sees of a world of tags, through the thesis's camera
+//! model with barrel distortion (4.2-4.4), so that the real detector runs in the loop.
+//!
+//! # Rendering by inverse mapping
+//!
+//! For each pixel `(u, v)` and each of its 2x2 sub-samples `(u ± ¼, v ± ¼)` the ray
+//! through it is `r = pixel_to_ray(u, v) = (x^c/z^c, y^c/z^c, 1)` (4.2-4.3), in the
+//! camera frame. In the frame of a tag (x right, y up, z out of its face, origin at its
+//! centre), the ray starts at `o = R_marker_cam (0 − t)` with direction
+//! `d = R_marker_cam r` (`t` = tag centre in the camera frame); it meets the tag plane
+//! `z = 0` at `λ = −o_z / d_z`, `λ > 0`, point `(x, y) = o + λ d`. The point falls in the
+//! cell `(col, row) = (x / c + W/2, −y / c + W/2)` of the tag image (W = `total_width`
+//! cells, 10 for tag36h11 including its one-cell white border, c = size / 8: `size` is
+//! the edge of the black square), outside it in a white margin of `margin` cells. The
+//! nearest tag hit wins. A pixel's grey level is the mean of its four samples
+//! (anti-aliasing); then an optional 3x3 binomial blur ([1 2 1]ᵀ[1 2 1]/16, focus blur)
+//! and Gaussian noise (σ `noise` grey levels, from `ctx.rng`), rounded and clamped.
+//!
+//! Only pixels inside the bounding box of each tag's projected outline (edges sampled
+//! with `project`, since distortion bends them) are ray-traced; the rest is background.
+//! Tags seen from behind, or not entirely in front of the camera, are not drawn.
+//!
+//! Tag bitmaps: the AprilTag library's own `apriltag_to_image` (upright official
+//! tag36h11 image; OpenCV's DICT_APRILTAG_36h11 bitmap is this one turned by 180°).
+//!
+//! # Frames
+//! World tags are given in the fixed frame (x right, y up, z towards the drone): the tag
+//! frame is the fixed frame turned by `psi` about +y_fixed and moved to `p_fixed`, so
+//! `psi = 0` is a tag facing +z_fixed like the reference marker. The camera pose input
+//! `CameraPose { p_cam_fixed, q_fixed_cam }`; a camera facing the marker squarely has
+//! `q_fixed_cam = diag(1, −1, −1)`.
+//!
+//! # Ports
+//! * in `pose`: `CameraPose` (required).
+//! * out `frame`: `GrayFrame` (`frame.capture_tick`, `frame.width`, `frame.height`,
+//!   `frame.pixels`), `capture_tick` = release tick.
+//!
+//! # Parameters
+//! `camera` (CameraModel RON, at most 660x660), `tags` (list of `(id, size [m], p_fixed
+//! [m], psi [rad])`), `family`, `margin` (white cells around the tag's own border),
+//! `black`, `white`, `background` (grey levels), `noise` (σ, grey levels), `blur`.
+//!
+//! # Safe behaviour
+//! A non-finite camera pose is rejected and counted (`rejected()`); the last good pose
+//! is rendered instead. Until a first good pose arrives nothing is published.
+
+use crate::april::Family;
+use dart_blocks::camera_model::CameraModel;
+use dart_framework::block::BuildContext;
+use dart_framework::msg::{CameraPose, FRAME_SIZE, GrayFrame};
+use dart_framework::param::ParamError;
+use dart_framework::{
+    Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
+};
+use nalgebra::{Rotation3, UnitQuaternion, Vector2, Vector3};
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::Deserialize;
+
+const POSE: In<CameraPose> = In::new(0);
+const FRAME: Out<GrayFrame> = Out::new(0);
+
+/// One tag of the rendered world.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WorldTag {
+    pub id: u32,
+    /// Edge of the black square, m.
+    pub size: f64,
+    /// Tag centre in the fixed frame, m.
+    pub p_fixed: (f64, f64, f64),
+    /// Rotation of the tag about +y_fixed, rad (0: facing +z_fixed).
+    #[serde(default)]
+    pub psi: f64,
+}
+
+impl WorldTag {
+    /// q_fixed_tag: tag axes in the fixed frame.
+    pub fn q_fixed_tag(&self) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), self.psi)
+    }
+    pub fn p_fixed(&self) -> Vector3<f64> {
+        Vector3::new(self.p_fixed.0, self.p_fixed.1, self.p_fixed.2)
+    }
+}
+
+const DEFAULT_CAMERA: &str =
+    "(u0: 330.0, v0: 330.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.0, width: 660, height: 660)";
+
+pub const SPEC: BlockSpec = BlockSpec {
+    kind: "camera_render",
+    doc: "Simulated camera: ray-traces the tags of a world through the thesis camera model \
+          with barrel distortion (4.2-4.4), 2x2 supersampling, blur and Gaussian noise, into a \
+          660x660 grey frame (4.4.2).",
+    inputs: &[POSE.spec("pose", true, "Camera pose in the fixed frame")],
+    outputs: &[FRAME.spec("frame", "Rendered grey frame")],
+    params: &[
+        ParamSpec::new("camera", ParamKind::ron::<CameraModel>("CameraModel"), "px")
+            .default(DEFAULT_CAMERA)
+            .doc("camera model (4.2-4.4), at most 660x660"),
+        ParamSpec::new("tags", ParamKind::ron::<Vec<WorldTag>>("[WorldTag]"), "m")
+            .default("[(id: 0, size: 0.16, p_fixed: (0.0, 0.0, 0.0), psi: 0.0)]")
+            .doc("tags of the world: (id, size of the black square [m], p_fixed [m], psi [rad])"),
+        ParamSpec::new(
+            "family",
+            ParamKind::Str {
+                choices: crate::april::FAMILIES,
+            },
+            "1",
+        )
+        .default("\"apriltag_36h11\"")
+        .doc("tag family"),
+        ParamSpec::new(
+            "margin",
+            ParamKind::Float {
+                min: 0.0,
+                max: 10.0,
+            },
+            "1",
+        )
+        .default("1.0")
+        .doc("extra white margin around the tag image, in cells"),
+        ParamSpec::new(
+            "black",
+            ParamKind::Float {
+                min: 0.0,
+                max: 255.0,
+            },
+            "1",
+        )
+        .default("25.0")
+        .doc("grey level of black cells"),
+        ParamSpec::new(
+            "white",
+            ParamKind::Float {
+                min: 0.0,
+                max: 255.0,
+            },
+            "1",
+        )
+        .default("225.0")
+        .doc("grey level of white cells"),
+        ParamSpec::new(
+            "background",
+            ParamKind::Float {
+                min: 0.0,
+                max: 255.0,
+            },
+            "1",
+        )
+        .default("120.0")
+        .doc("grey level of the background"),
+        ParamSpec::new(
+            "noise",
+            ParamKind::Float {
+                min: 0.0,
+                max: 50.0,
+            },
+            "1",
+        )
+        .default("2.0")
+        .doc("standard deviation of the Gaussian pixel noise, grey levels"),
+        ParamSpec::new("blur", ParamKind::Bool, "1")
+            .default("true")
+            .doc("3x3 binomial blur of the tags"),
+    ],
+    rates: RateSpec::Range { min: 1, max: 120 },
+    default_rate: 30,
+    build,
+};
+
+/// A tag bitmap: `w x w` cells, 0 black, 1 white.
+#[derive(Clone, Debug)]
+struct Bitmap {
+    w: usize,
+    cells: Vec<f32>,
+}
+
+/// Rendering settings and textures of the world.
+pub struct Scene {
+    pub camera: CameraModel,
+    tags: Vec<(WorldTag, Bitmap)>,
+    /// Cells per black-square edge (8 for 36h11).
+    border_cells: f64,
+    pub margin: f64,
+    pub black: f32,
+    pub white: f32,
+    pub background: f32,
+    pub noise: f32,
+    pub blur: bool,
+}
+
+/// A tag prepared for one frame: its pose in the camera frame and bounding box.
+#[derive(Clone, Copy)]
+struct Prepared {
+    index: usize,
+    r_tag_cam: Rotation3<f64>,
+    /// Camera centre in the tag frame.
+    o_tag: Vector3<f64>,
+    cell: f64,
+    half_cells: f64,
+    extent: f64,
+    bbox: (usize, usize, usize, usize),
+}
+
+/// The renderer with its preallocated buffers.
+pub struct Renderer {
+    pub scene: Scene,
+    img: Vec<f32>,
+    tmp: Vec<f32>,
+    prepared: Vec<Prepared>,
+}
+
+impl Scene {
+    pub fn new(camera: CameraModel, family: &str, tags: &[WorldTag]) -> Result<Self, String> {
+        camera.validate()?;
+        if camera.width as usize * camera.height as usize > FRAME_SIZE * FRAME_SIZE
+            || camera.width as usize > FRAME_SIZE
+        {
+            return Err(format!("the frame is at most {FRAME_SIZE}x{FRAME_SIZE}"));
+        }
+        let fam = Family::new(family).ok_or_else(|| format!("unknown family {family}"))?;
+        let mut out = Vec::with_capacity(tags.len());
+        for t in tags {
+            if !(t.size.is_finite() && t.size > 0.0) {
+                return Err(format!("tag {}: size must be positive", t.id));
+            }
+            if !(t.psi.is_finite() && t.p_fixed().iter().all(|c| c.is_finite())) {
+                return Err(format!("tag {}: pose must be finite", t.id));
+            }
+            let (w, px) = fam
+                .bitmap(t.id)
+                .ok_or_else(|| format!("tag id {} is not in {family}", t.id))?;
+            let cells = px.iter().map(|p| f32::from(*p) / 255.0).collect();
+            out.push((*t, Bitmap { w, cells }));
+        }
+        Ok(Self {
+            camera,
+            tags: out,
+            border_cells: f64::from(fam.width_at_border().max(1)),
+            margin: 1.0,
+            black: 25.0,
+            white: 225.0,
+            background: 120.0,
+            noise: 2.0,
+            blur: true,
+        })
+    }
+
+    /// Corners (DART order: top-left, top-right, bottom-right, bottom-left of the upright
+    /// tag) of the black square of tag `index` in its own frame, m.
+    pub fn tag_corners(size: f64) -> [Vector3<f64>; 4] {
+        let h = size / 2.0;
+        [
+            Vector3::new(-h, h, 0.0),
+            Vector3::new(h, h, 0.0),
+            Vector3::new(h, -h, 0.0),
+            Vector3::new(-h, -h, 0.0),
+        ]
+    }
+}
+
+/// Pose of a tag in the camera frame: (R_cam_tag, tag centre in the camera frame).
+pub fn tag_in_camera(tag: &WorldTag, pose: &CameraPose) -> (UnitQuaternion<f64>, Vector3<f64>) {
+    let q_cam_fixed = pose.q_fixed_cam.inverse();
+    let q_cam_tag = q_cam_fixed * tag.q_fixed_tag();
+    let t = q_cam_fixed * (tag.p_fixed() - pose.p_cam_fixed);
+    (q_cam_tag, t)
+}
+
+impl Renderer {
+    pub fn new(scene: Scene) -> Self {
+        let n = scene.camera.width as usize * scene.camera.height as usize;
+        let k = scene.tags.len();
+        Self {
+            scene,
+            img: vec![0.0; n],
+            tmp: vec![0.0; n],
+            prepared: Vec::with_capacity(k),
+        }
+    }
+
+    fn prepare(&mut self, pose: &CameraPose) {
+        self.prepared.clear();
+        let cam = &self.scene.camera;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        for (index, (tag, bm)) in self.scene.tags.iter().enumerate() {
+            let (q_cam_tag, t) = tag_in_camera(tag, pose);
+            let r_tag_cam = q_cam_tag.inverse().to_rotation_matrix();
+            let o_tag = r_tag_cam * (-t);
+            if o_tag.z <= 0.0 {
+                continue; // seen from behind or edge-on
+            }
+            let cell = tag.size / self.scene.border_cells;
+            let half_cells = bm.w as f64 / 2.0;
+            let extent = (half_cells + self.scene.margin) * cell;
+            // outline of the tag with its margin, sampled along the edges
+            let (mut u_min, mut v_min, mut u_max, mut v_max) =
+                (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+            let mut ok = true;
+            const N: usize = 16;
+            'edges: for e in 0..4 {
+                for i in 0..N {
+                    let s = -extent + 2.0 * extent * i as f64 / N as f64;
+                    let p = match e {
+                        0 => Vector3::new(s, extent, 0.0),
+                        1 => Vector3::new(extent, -s, 0.0),
+                        2 => Vector3::new(-s, -extent, 0.0),
+                        _ => Vector3::new(-extent, s, 0.0),
+                    };
+                    match cam.project(&(q_cam_tag * p + t)) {
+                        Some(px) => {
+                            u_min = u_min.min(px.x);
+                            u_max = u_max.max(px.x);
+                            v_min = v_min.min(px.y);
+                            v_max = v_max.max(px.y);
+                        }
+                        None => {
+                            ok = false;
+                            break 'edges;
+                        }
+                    }
+                }
+            }
+            if !ok || u_max < -1.0 || v_max < -1.0 || u_min > w as f64 || v_min > h as f64 {
+                continue;
+            }
+            // one pixel of slack for the blur and the sub-samples
+            let clampi = |x: f64, n: usize| x.max(0.0).min(n as f64 - 1.0) as usize;
+            let bbox = (
+                clampi(u_min.floor() - 2.0, w),
+                clampi(v_min.floor() - 2.0, h),
+                clampi(u_max.ceil() + 2.0, w),
+                clampi(v_max.ceil() + 2.0, h),
+            );
+            self.prepared.push(Prepared {
+                index,
+                r_tag_cam,
+                o_tag,
+                cell,
+                half_cells,
+                extent,
+                bbox,
+            });
+        }
+    }
+
+    /// Intensity seen along the camera ray `r` (z = 1), or None if no tag is hit.
+    fn shade(&self, u: usize, v: usize, r: &Vector3<f64>) -> Option<f32> {
+        let mut best: Option<(f64, f32)> = None;
+        for p in &self.prepared {
+            let (u0, v0, u1, v1) = p.bbox;
+            if u < u0 || u > u1 || v < v0 || v > v1 {
+                continue;
+            }
+            let d = p.r_tag_cam * r;
+            if d.z >= 0.0 {
+                continue;
+            }
+            let lambda = -p.o_tag.z / d.z;
+            if best.is_some_and(|(l, _)| l <= lambda) {
+                continue;
+            }
+            let x = p.o_tag.x + lambda * d.x;
+            let y = p.o_tag.y + lambda * d.y;
+            if x.abs() > p.extent || y.abs() > p.extent {
+                continue;
+            }
+            let col = x / p.cell + p.half_cells;
+            let row = -y / p.cell + p.half_cells;
+            let Some((_, bm)) = self.scene.tags.get(p.index) else {
+                continue;
+            };
+            let wf = bm.w as f64;
+            let value = if col >= 0.0 && row >= 0.0 && col < wf && row < wf {
+                bm.cells
+                    .get(row as usize * bm.w + col as usize)
+                    .copied()
+                    .unwrap_or(1.0)
+            } else {
+                1.0
+            };
+            best = Some((lambda, value));
+        }
+        best.map(|(_, v)| self.scene.black + (self.scene.white - self.scene.black) * v)
+    }
+
+    /// Renders the view from `pose` into `frame` (pixels, width, height; not the tick).
+    pub fn render(&mut self, pose: &CameraPose, rng: &mut impl Rng, frame: &mut GrayFrame) {
+        self.prepare(pose);
+        let cam = self.scene.camera;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let bg = self.scene.background;
+        self.img.fill(bg);
+        const SUB: [(f64, f64); 4] = [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)];
+        for i in 0..self.prepared.len() {
+            let Some(&p) = self.prepared.get(i) else {
+                continue;
+            };
+            let (u0, v0, u1, v1) = p.bbox;
+            for v in v0..=v1 {
+                for u in u0..=u1 {
+                    let mut acc = 0.0f32;
+                    for (du, dv) in SUB {
+                        let px = Vector2::new(u as f64 + du, v as f64 + dv);
+                        let s = cam
+                            .pixel_to_ray(&px)
+                            .and_then(|r| self.shade(u, v, &r))
+                            .unwrap_or(bg);
+                        acc += s;
+                    }
+                    if let Some(x) = self.img.get_mut(v * w + u) {
+                        *x = acc * 0.25;
+                    }
+                }
+            }
+        }
+        if self.scene.blur {
+            self.tmp.copy_from_slice(&self.img);
+            for p in &self.prepared {
+                let (u0, v0, u1, v1) = p.bbox;
+                for v in v0.max(1)..=v1.min(h.saturating_sub(2)) {
+                    for u in u0.max(1)..=u1.min(w.saturating_sub(2)) {
+                        let g = |du: usize, dv: usize| {
+                            self.tmp
+                                .get((v + dv - 1) * w + u + du - 1)
+                                .copied()
+                                .unwrap_or(bg)
+                        };
+                        let s = g(0, 0)
+                            + g(2, 0)
+                            + g(0, 2)
+                            + g(2, 2)
+                            + 2.0 * (g(1, 0) + g(0, 1) + g(2, 1) + g(1, 2))
+                            + 4.0 * g(1, 1);
+                        if let Some(x) = self.img.get_mut(v * w + u) {
+                            *x = s / 16.0;
+                        }
+                    }
+                }
+            }
+        }
+        frame.width = cam.width;
+        frame.height = cam.height;
+        let sigma = self.scene.noise;
+        for (dst, src) in frame.pixels.0.iter_mut().zip(self.img.iter()) {
+            let n: f32 = if sigma > 0.0 {
+                sigma * rng.sample::<f32, _>(StandardNormal)
+            } else {
+                0.0
+            };
+            *dst = (src + n).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+/// The block.
+pub struct CameraRender {
+    renderer: Renderer,
+    last: Option<CameraPose>,
+    rejected: u64,
+}
+
+impl CameraRender {
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+}
+
+fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
+    let camera: CameraModel = p.parse("camera")?;
+    let tags: Vec<WorldTag> = p.parse("tags")?;
+    let family = p.string("family")?;
+    let mut scene = Scene::new(camera, &family, &tags).map_err(|e| ParamError::new("tags", e))?;
+    scene.margin = p.f64("margin")?;
+    scene.black = p.f64("black")? as f32;
+    scene.white = p.f64("white")? as f32;
+    scene.background = p.f64("background")? as f32;
+    scene.noise = p.f64("noise")? as f32;
+    scene.blur = p.bool("blur")?;
+    Ok(Box::new(CameraRender {
+        renderer: Renderer::new(scene),
+        last: None,
+        rejected: 0,
+    }))
+}
+
+fn pose_is_finite(p: &CameraPose) -> bool {
+    p.p_cam_fixed.iter().all(|c| c.is_finite())
+        && p.q_fixed_cam.coords.iter().all(|c| c.is_finite())
+}
+
+impl Block for CameraRender {
+    fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
+        if let Some(p) = io.read(POSE) {
+            if pose_is_finite(p) {
+                self.last = Some(*p);
+            } else {
+                self.rejected += 1;
+            }
+        }
+        let Some(pose) = self.last else {
+            return;
+        };
+        let tick = ctx.tick;
+        if let Some(frame) = io.output_mut(FRAME) {
+            self.renderer.render(&pose, ctx.rng, frame);
+            frame.capture_tick = tick;
+        }
+    }
+}
