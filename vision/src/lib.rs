@@ -7,6 +7,7 @@
 use dart_framework::BlockSpec;
 
 pub mod april;
+pub mod calib;
 pub mod detect;
 pub mod detector;
 pub mod render;
