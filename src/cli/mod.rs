@@ -5,6 +5,7 @@ mod blocks;
 mod graph;
 mod replay;
 mod run;
+mod vision;
 
 use clap::{Parser, Subcommand};
 use dart_framework::Registry;
@@ -43,6 +44,10 @@ enum Cmd {
     /// Fly a simulated mission (default: the DART-2 three-gate mission at 0.8 m/s) and
     /// print the thesis-style table of tracking errors.
     Sim(crate::sim::SimArgs),
+    /// Detect fiducial tags in image files (corners, and poses with --camera).
+    Detect(vision::DetectArgs),
+    /// Calibrate a camera from chessboard images; writes a camera file (RON).
+    Calibrate(vision::CalibrateArgs),
 }
 
 pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
@@ -53,6 +58,8 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),
         Cmd::Sim(a) => crate::sim::sim(a),
+        Cmd::Detect(a) => vision::detect(a),
+        Cmd::Calibrate(a) => vision::calibrate(a),
     }
 }
 

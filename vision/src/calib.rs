@@ -306,7 +306,7 @@ pub fn render_chessboard(
     q_cam_board: &UnitQuaternion<f64>,
     t_cam_board: &Vector3<f64>,
     noise: f64,
-    rng: &mut impl Rng,
+    rng: &mut rand_chacha::ChaCha8Rng,
 ) -> Vec<u8> {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let r_board_cam: Rotation3<f64> = q_cam_board.inverse().to_rotation_matrix();

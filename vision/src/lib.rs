@@ -12,6 +12,7 @@ pub mod detect;
 pub mod detector;
 pub mod render;
 pub mod testutil;
+pub mod tools;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {

@@ -387,7 +387,12 @@ impl Renderer {
     }
 
     /// Renders the view from `pose` into `frame` (pixels, width, height; not the tick).
-    pub fn render(&mut self, pose: &CameraPose, rng: &mut impl Rng, frame: &mut GrayFrame) {
+    pub fn render(
+        &mut self,
+        pose: &CameraPose,
+        rng: &mut rand_chacha::ChaCha8Rng,
+        frame: &mut GrayFrame,
+    ) {
         self.prepare(pose);
         let cam = self.scene.camera;
         let (w, h) = (cam.width as usize, cam.height as usize);

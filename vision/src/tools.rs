@@ -1,0 +1,132 @@
+//! Helpers of the `dart detect` and `dart calibrate` commands (image files, camera
+//! files). Impure (file I/O): tools only, never called from a block.
+
+use crate::calib::{Board, Calibration, calibrate};
+use crate::detect::{DetectorConfig, PoseSolver, TagDetector};
+use dart_blocks::camera_model::CameraModel;
+use nalgebra::{UnitQuaternion, Vector3};
+use opencv::core::Mat;
+use opencv::imgcodecs;
+use opencv::prelude::*;
+
+fn cv<T>(r: opencv::Result<T>) -> Result<T, String> {
+    r.map_err(|e| e.to_string())
+}
+
+/// Reads an image file (any format imgcodecs knows) as grey: (width, height, pixels).
+pub fn load_gray(path: &str) -> Result<(usize, usize, Vec<u8>), String> {
+    let m = load_gray_mat(path)?;
+    let m = if m.is_continuous() {
+        m
+    } else {
+        cv(m.try_clone())?
+    };
+    Ok((
+        m.cols() as usize,
+        m.rows() as usize,
+        cv(m.data_bytes())?.to_vec(),
+    ))
+}
+
+fn load_gray_mat(path: &str) -> Result<Mat, String> {
+    let m = cv(imgcodecs::imread(path, imgcodecs::IMREAD_GRAYSCALE))?;
+    if m.empty() {
+        return Err(format!("{path}: cannot read the image"));
+    }
+    Ok(m)
+}
+
+/// Writes grey pixels to an image file (format from the extension).
+pub fn save_gray(path: &str, width: usize, height: usize, pixels: &[u8]) -> Result<(), String> {
+    let m = cv(Mat::new_rows_cols_with_data(
+        height as i32,
+        width as i32,
+        pixels,
+    ))?;
+    if !cv(imgcodecs::imwrite_def(path, &m))? {
+        return Err(format!("{path}: cannot write the image"));
+    }
+    Ok(())
+}
+
+/// One detection of [`detect_image`].
+#[derive(Clone, Debug)]
+pub struct FoundTag {
+    pub id: u32,
+    /// DART order, px, (0, 0) = centre of the top-left pixel.
+    pub corners: [[f64; 2]; 4],
+    /// (p_marker_cam, q_cam_marker) when a camera was given.
+    pub pose: Option<(Vector3<f64>, UnitQuaternion<f64>)>,
+}
+
+/// Detects the tags of one image file.
+pub fn detect_image(
+    path: &str,
+    cfg: &DetectorConfig,
+    camera: Option<&CameraModel>,
+    tag_size: f64,
+) -> Result<Vec<FoundTag>, String> {
+    let (w, h, px) = load_gray(path)?;
+    let mut det = TagDetector::new(cfg, w, h).map_err(|e| format!("{path}: {e}"))?;
+    let mut raw = vec![];
+    det.detect(&px, |t| raw.push(*t))
+        .map_err(|e| format!("{path}: {e}"))?;
+    let mut solver = PoseSolver::new()?;
+    Ok(raw
+        .into_iter()
+        .map(|t| FoundTag {
+            id: t.id,
+            corners: t.corners,
+            pose: camera.and_then(|c| solver.solve(c, &t.corners, tag_size)),
+        })
+        .collect())
+}
+
+/// Calibrates from the image files of a directory (sorted by name).
+pub fn calibrate_dir(dir: &str, board: &Board) -> Result<(Vec<String>, Calibration), String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .map_err(|e| format!("{dir}: {e}"))?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| {
+            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                ["png", "jpg", "jpeg", "pgm", "bmp", "tif", "tiff"]
+                    .contains(&e.to_ascii_lowercase().as_str())
+            })
+        })
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    let images = names
+        .iter()
+        .map(|n| load_gray_mat(n))
+        .collect::<Result<Vec<_>, _>>()?;
+    let c = calibrate(&images, board)?;
+    Ok((names, c))
+}
+
+/// The camera file text: the `CameraModel` in RON, OpenCV's model in comments.
+pub fn camera_file(c: &Calibration) -> String {
+    let m = &c.camera;
+    format!(
+        "// DART camera model (thesis 4.2-4.4), fitted by `dart calibrate`.\n\
+         // reprojection RMS: thesis model {:.4} px, OpenCV model {:.4} px\n\
+         // OpenCV: fx {:.4} fy {:.4} cx {:.4} cy {:.4}, dist (k1 k2 p1 p2 k3) {:?}\n\
+         (\n    u0: {:?},\n    v0: {:?},\n    rho_x: {:?},\n    rho_y: {:?},\n    k_ud: {:?},\n    \
+         width: {},\n    height: {},\n)\n",
+        c.rms_thesis,
+        c.rms_opencv,
+        c.opencv_k[0],
+        c.opencv_k[1],
+        c.opencv_k[2],
+        c.opencv_k[3],
+        c.opencv_dist,
+        m.u0,
+        m.v0,
+        m.rho_x,
+        m.rho_y,
+        m.k_ud,
+        m.width,
+        m.height
+    )
+}
