@@ -515,3 +515,170 @@ impl Block for CameraRender {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::look_at;
+    use dart_framework::testing::BlockHarness;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn tag(id: u32, psi: f64) -> WorldTag {
+        WorldTag {
+            id,
+            size: 0.16,
+            p_fixed: (0.0, 0.0, 0.0),
+            psi,
+        }
+    }
+
+    fn clean(camera: CameraModel, tags: &[WorldTag]) -> Renderer {
+        let mut s = Scene::new(camera, "apriltag_36h11", tags).unwrap();
+        s.noise = 0.0;
+        s.blur = false;
+        Renderer::new(s)
+    }
+
+    fn px(f: &GrayFrame, u: f64, v: f64) -> u8 {
+        f.pixels.0[v.round() as usize * 660 + u.round() as usize]
+    }
+
+    #[test]
+    fn draws_the_official_tag_where_the_model_projects_it() {
+        // camera 1 m in front of tag 0, facing it: the tag spans 80 px (ρ 500 x 0.16 m);
+        // cell = 10 px. The bitmap of tag36h11 id 0 from the library: black border cells
+        // and a white outer ring; sample cell centres through CameraModel::project.
+        let cam = CameraModel {
+            k_ud: 0.2,
+            ..CameraModel::default()
+        };
+        let mut r = clean(cam, &[tag(0, 0.0)]);
+        let pose = look_at(Vector3::new(0.0, 0.0, 1.0), Vector3::zeros(), 0.0);
+        let mut f = Box::<GrayFrame>::default();
+        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(0), &mut f);
+        let bm = Family::new("apriltag_36h11").unwrap().bitmap(0).unwrap();
+        assert_eq!(bm.0, 10);
+        let cell = 0.16 / 8.0;
+        let mut checked = 0;
+        for row in 0..10 {
+            for col in 0..10 {
+                // cell centre in the tag frame (x right, y up): the fixed frame here
+                let x = (col as f64 + 0.5 - 5.0) * cell;
+                let y = -(row as f64 + 0.5 - 5.0) * cell;
+                let (q, t) = tag_in_camera(&tag(0, 0.0), &pose);
+                let p = cam.project(&(q * Vector3::new(x, y, 0.0) + t)).unwrap();
+                let want = if bm.1[row * 10 + col] == 0 { 25 } else { 225 };
+                assert_eq!(px(&f, p.x, p.y), want, "cell ({col}, {row}) at {p}");
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 100);
+        // the black border: row 1 is all black, the outer ring all white
+        assert!((1..9).all(|c| bm.1[10 + c] == 0) && (0..10).all(|c| bm.1[c] == 255));
+        // far from the tag: background, untouched
+        assert_eq!(px(&f, 20.0, 20.0), 120);
+        // not mirrored: the camera's +x (image right) is the fixed +x, so the tag's
+        // right edge (x = +0.08) images right of the centre
+        let (q, t) = tag_in_camera(&tag(0, 0.0), &pose);
+        assert!(
+            cam.project(&(q * Vector3::new(0.08, 0.0, 0.0) + t))
+                .unwrap()
+                .x
+                > 330.0
+        );
+    }
+
+    #[test]
+    fn tags_behind_or_seen_from_the_back_are_not_drawn() {
+        let mut r = clean(CameraModel::default(), &[tag(0, 0.0)]);
+        let mut f = Box::<GrayFrame>::default();
+        // behind the tag plane, looking at its back
+        let pose = look_at(Vector3::new(0.0, 0.0, -1.0), Vector3::zeros(), 0.0);
+        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(0), &mut f);
+        assert!(f.pixels.0.iter().all(|p| *p == 120));
+        // looking away
+        let pose = look_at(
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(0.0, 0.0, 2.0),
+            0.0,
+        );
+        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(0), &mut f);
+        assert!(f.pixels.0.iter().all(|p| *p == 120));
+    }
+
+    #[test]
+    fn noise_is_seeded_and_has_its_sigma() {
+        let mut s = Scene::new(CameraModel::default(), "apriltag_36h11", &[]).unwrap();
+        s.noise = 3.0;
+        let mut r = Renderer::new(s);
+        let pose = look_at(Vector3::new(0.0, 0.0, 1.0), Vector3::zeros(), 0.0);
+        let mut a = Box::<GrayFrame>::default();
+        let mut b = Box::<GrayFrame>::default();
+        let mut c = Box::<GrayFrame>::default();
+        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(1), &mut a);
+        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(1), &mut b);
+        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(2), &mut c);
+        assert!(a.pixels == b.pixels && a.pixels != c.pixels);
+        let n = a.pixels.0.len() as f64;
+        let mean = a.pixels.0.iter().map(|p| f64::from(*p)).sum::<f64>() / n;
+        let var = a
+            .pixels
+            .0
+            .iter()
+            .map(|p| (f64::from(*p) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        assert!((mean - 120.0).abs() < 0.05, "{mean}");
+        // rounding adds 1/12 to the variance: 9 + 0.083
+        assert!(
+            (var.sqrt() - 9.083f64.sqrt()).abs() < 0.05,
+            "{}",
+            var.sqrt()
+        );
+    }
+
+    #[test]
+    fn block_holds_the_last_good_pose_and_feeds_the_detector() {
+        let mut h = BlockHarness::new(&SPEC, &[("noise", "0.0")], 30).unwrap();
+        h.step();
+        assert!(h.written::<GrayFrame>(0).is_none(), "no pose yet");
+        let pose = look_at(Vector3::new(0.1, 0.05, 1.2), Vector3::zeros(), 0.1);
+        h.set_input(0, pose);
+        h.step();
+        let f1 = h.written::<GrayFrame>(0).unwrap().pixels.0.to_vec();
+        assert_eq!(h.written::<GrayFrame>(0).unwrap().capture_tick, 1);
+        let mut bad = pose;
+        bad.p_cam_fixed.x = f64::NAN;
+        h.set_input(0, bad);
+        h.step();
+        let f2 = h.written::<GrayFrame>(0).unwrap();
+        assert!(f2.pixels.0[..] == f1[..] && f2.capture_tick == 2);
+        // the detector finds tag 0 where it is, in the closed loop
+        let mut d = BlockHarness::new(&crate::detector::SPEC, &[], 30).unwrap();
+        d.set_input(0, *f2);
+        d.step();
+        let det = d
+            .written::<dart_framework::msg::MarkerDetections>(0)
+            .unwrap();
+        let m = det.find(0).unwrap();
+        let (_, t) = tag_in_camera(&tag(0, 0.0), &pose);
+        assert!(
+            (m.p_marker_cam - t).norm() < 3e-3,
+            "{} vs {t}",
+            m.p_marker_cam
+        );
+        assert_eq!(det.capture_tick, 2);
+    }
+
+    #[test]
+    fn rejects_bad_worlds() {
+        let bad = |t: &str| BlockHarness::new(&SPEC, &[("tags", t)], 30).is_err();
+        assert!(bad("[(id: 100000, size: 0.16, p_fixed: (0.0, 0.0, 0.0))]"));
+        assert!(bad("[(id: 1, size: -0.16, p_fixed: (0.0, 0.0, 0.0))]"));
+        assert!(bad("[(id: 1, size: 0.16)]"));
+        assert!(!bad(
+            "[(id: 1, size: 0.16, p_fixed: (0.0, 1.0, 0.0), psi: 0.5)]"
+        ));
+    }
+}
