@@ -241,6 +241,10 @@ impl PoseSolver {
             self.img.set(i, Point2d::new(n.x, n.y)).ok()?;
             self.obj.set(i, Point3d::new(o.0, o.1, 0.0)).ok()?;
         }
+        self.run()
+    }
+
+    fn run(&mut self) -> Option<(Vector3<f64>, UnitQuaternion<f64>)> {
         let ok = calib3d::solve_pnp(
             &self.obj,
             &self.img,
@@ -268,4 +272,135 @@ fn mat3(m: &Mat) -> Option<Vector3<f64>> {
         *m.at::<f64>(1).ok()?,
         *m.at::<f64>(2).ok()?,
     ))
+}
+
+/// Bilinear sample of a row-major grey image at (x, y) px (pixel centres at integers).
+fn bilinear(px: &[u8], w: usize, h: usize, x: f64, y: f64) -> Option<f64> {
+    if !(x >= 0.0 && y >= 0.0 && x < (w - 1) as f64 && y < (h - 1) as f64) {
+        return None;
+    }
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+    let g = |u: usize, v: usize| px.get(v * w + u).map(|p| f64::from(*p));
+    let top = g(x0, y0)? * (1.0 - fx) + g(x0 + 1, y0)? * fx;
+    let bot = g(x0, y0 + 1)? * (1.0 - fx) + g(x0 + 1, y0 + 1)? * fx;
+    Some(top * (1.0 - fy) + bot * fy)
+}
+
+/// Number of edge samples of [`refine_corners`].
+const EDGE_SAMPLES: usize = 24;
+
+/// Edge refinement under the thesis's distortion: the tag's edges are straight in the
+/// *undistorted* normalised image, not in the pixel image (4.2-4.4 bend them), so
+/// fitting straight lines in pixels (as the libraries do) biases the corners. For each
+/// edge between two detected corners we sample `EDGE_SAMPLES` points of the chord (away
+/// from the corners), locate the dark-to-light edge along the chord's outward normal as
+/// the gradient-weighted centroid of the intensity profile (window ±0.4 cell, ≤ 3 px,
+/// quarter-pixel steps, bilinear), undistort those edge points with
+/// `pixel_to_normalised`, fit a line to them by total least squares, and intersect
+/// adjacent lines. Returns the four corners in normalised coordinates (DART order), or
+/// None when an edge has too few points or the lines are degenerate. Allocation-free.
+pub fn refine_corners(
+    px: &[u8],
+    w: usize,
+    h: usize,
+    camera: &CameraModel,
+    corners: &[[f64; 2]; 4],
+) -> Option<[Vector2<f64>; 4]> {
+    let c: [Vector2<f64>; 4] = corners.map(|p| Vector2::new(p[0], p[1]));
+    let centre = (c[0] + c[1] + c[2] + c[3]) / 4.0;
+    let side = (0..4).map(|i| (c[(i + 1) % 4] - c[i]).norm()).sum::<f64>() / 4.0;
+    let half = (0.4 * side / 8.0).min(3.0);
+    if half < 0.75 {
+        return None;
+    }
+    let steps = (half / 0.25) as i32;
+    // lines as (point, direction) in normalised coordinates
+    let mut lines = [(Vector2::zeros(), Vector2::zeros()); 4];
+    for (i, line) in lines.iter_mut().enumerate() {
+        let (a, b) = (c[i], c[(i + 1) % 4]);
+        let dir = (b - a).normalize();
+        let mut n = Vector2::new(-dir.y, dir.x);
+        if n.dot(&(a - centre)) < 0.0 {
+            n = -n; // outward: from the black border to the white ring
+        }
+        let mut pts = [Vector2::zeros(); EDGE_SAMPLES];
+        let mut k = 0;
+        for j in 0..EDGE_SAMPLES {
+            let t = 0.12 + 0.76 * j as f64 / (EDGE_SAMPLES - 1) as f64;
+            let p = a + (b - a) * t;
+            let (mut sw, mut sws) = (0.0, 0.0);
+            let mut prev = None;
+            for s in -steps..=steps {
+                let q = p + n * (f64::from(s) * 0.25);
+                let Some(v) = bilinear(px, w, h, q.x, q.y) else {
+                    prev = None;
+                    continue;
+                };
+                if let Some(pv) = prev {
+                    let g: f64 = v - pv;
+                    if g > 0.0 {
+                        sw += g;
+                        sws += g * (f64::from(s) - 0.5) * 0.25;
+                    }
+                }
+                prev = Some(v);
+            }
+            if sw > 1e-9 {
+                let e = p + n * (sws / sw);
+                if let (Some(u), Some(slot)) = (camera.pixel_to_normalised(&e), pts.get_mut(k)) {
+                    *slot = u;
+                    k += 1;
+                }
+            }
+        }
+        if k < EDGE_SAMPLES / 2 {
+            return None;
+        }
+        let used = pts.get(..k)?;
+        let mean = used.iter().sum::<Vector2<f64>>() / k as f64;
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for q in used {
+            let d = q - mean;
+            sxx += d.x * d.x;
+            sxy += d.x * d.y;
+            syy += d.y * d.y;
+        }
+        // principal direction of the scatter matrix
+        let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        *line = (mean, Vector2::new(theta.cos(), theta.sin()));
+    }
+    let mut out = [Vector2::zeros(); 4];
+    for (i, o) in out.iter_mut().enumerate() {
+        // corner i is the intersection of edge i-1 (c[i-1] → c[i]) and edge i (c[i] → c[i+1])
+        let (p1, d1) = lines[(i + 3) % 4];
+        let (p2, d2) = lines[i];
+        let den = d1.x * d2.y - d1.y * d2.x;
+        if den.abs() < 1e-9 {
+            return None;
+        }
+        let r = p2 - p1;
+        let s = (r.x * d2.y - r.y * d2.x) / den;
+        *o = p1 + d1 * s;
+    }
+    out.iter()
+        .all(|p| p.x.is_finite() && p.y.is_finite())
+        .then_some(out)
+}
+
+impl PoseSolver {
+    /// Like [`PoseSolver::solve`] on corners already in normalised coordinates.
+    pub fn solve_normalised(
+        &mut self,
+        n: &[Vector2<f64>; 4],
+        size: f64,
+    ) -> Option<(Vector3<f64>, UnitQuaternion<f64>)> {
+        let h = size / 2.0;
+        let obj = [(-h, h), (h, h), (h, -h), (-h, -h)];
+        for (i, (c, o)) in n.iter().zip(obj).enumerate() {
+            self.img.set(i, Point2d::new(c.x, c.y)).ok()?;
+            self.obj.set(i, Point3d::new(o.0, o.1, 0.0)).ok()?;
+        }
+        self.run()
+    }
 }

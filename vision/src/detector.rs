@@ -33,7 +33,9 @@
 //! allocates nothing per step.
 
 use crate::april::AprilParams;
-use crate::detect::{BACKENDS, DICTS, DetectorConfig, PoseSolver, REFINES, TagDetector};
+use crate::detect::{
+    BACKENDS, DICTS, DetectorConfig, PoseSolver, REFINES, TagDetector, refine_corners,
+};
 use dart_blocks::camera_model::CameraModel;
 use dart_framework::block::BuildContext;
 use dart_framework::msg::{GrayFrame, MarkerDetections, MarkerPose, TagCorners, TagDetections};
@@ -41,7 +43,7 @@ use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
 };
-use nalgebra::Vector2;
+use nalgebra::{Vector2, Vector3};
 
 const FRAME: In<GrayFrame> = In::new(0);
 const DETECTIONS: Out<MarkerDetections> = Out::new(0);
@@ -104,6 +106,9 @@ pub const SPEC: BlockSpec = BlockSpec {
         ParamSpec::new("max_hamming", ParamKind::Int { min: 0, max: 3 }, "1")
             .default("1")
             .doc("apriltag: most corrected bits accepted"),
+        ParamSpec::new("edge_refine", ParamKind::Bool, "1")
+            .default("true")
+            .doc("refit the tag edges as straight lines of the undistorted image before the pose"),
         ParamSpec::new(
             "ids",
             ParamKind::IntList {
@@ -128,6 +133,8 @@ pub struct MarkerDetector {
     tag_size: f64,
     tag_sizes: Vec<(u32, f64)>,
     ids: Vec<u32>,
+    /// Refit the edges in the undistorted image ([`refine_corners`]).
+    pub edge_refine: bool,
     found: TagDetections,
     bad_frames: u64,
     pose_failures: u64,
@@ -150,6 +157,7 @@ impl MarkerDetector {
             tag_size,
             tag_sizes,
             ids,
+            edge_refine: true,
             found: TagDetections::default(),
             bad_frames: 0,
             pose_failures: 0,
@@ -203,7 +211,30 @@ impl MarkerDetector {
             };
             let c = t.corners.map(|p| [p.x, p.y]);
             let size = self.size_of(t.id);
-            match self.solver.solve(&self.camera, &c, size) {
+            let (w, h) = (frame.width as usize, frame.height as usize);
+            let refined = if self.edge_refine {
+                refine_corners(&frame.pixels.0, w, h, &self.camera, &c)
+            } else {
+                None
+            };
+            let pose = match refined {
+                Some(n) => {
+                    // report the refined corners (pixels of the refined rays)
+                    if let Some(slot) = self.found.tags.get_mut(i) {
+                        for (k, q) in n.iter().enumerate() {
+                            if let (Some(px), Some(dst)) = (
+                                self.camera.project(&Vector3::new(q.x, q.y, 1.0)),
+                                slot.corners.get_mut(k),
+                            ) {
+                                *dst = px;
+                            }
+                        }
+                    }
+                    self.solver.solve_normalised(&n, size)
+                }
+                None => self.solver.solve(&self.camera, &c, size),
+            };
+            match pose {
                 Some((p, q)) => {
                     det.push(MarkerPose {
                         id: t.id,
@@ -243,8 +274,12 @@ fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         return Err(ParamError::new("tag_sizes", "sizes must be positive"));
     }
     let ids = p.i64_list("ids")?.iter().map(|i| *i as u32).collect();
+    let edge_refine = p.bool("edge_refine")?;
     MarkerDetector::new(&cfg, camera, p.f64("tag_size")?, sizes, ids)
-        .map(|b| Box::new(b) as Box<dyn Block>)
+        .map(|mut b| {
+            b.edge_refine = edge_refine;
+            Box::new(b) as Box<dyn Block>
+        })
         .map_err(|e| ParamError::new("camera", e))
 }
 
@@ -288,8 +323,13 @@ mod tests {
 
     /// (median corner error px, median translation error m, detected/frames) over poses.
     fn run(backend: &str, k: f64, dist: f64) -> (f64, f64, usize, usize) {
+        run_with(backend, k, dist, true)
+    }
+
+    fn run_with(backend: &str, k: f64, dist: f64, refine: bool) -> (f64, f64, usize, usize) {
         let camera = cam(k);
         let mut det = MarkerDetector::new(&cfg(backend), camera, 0.16, vec![], vec![]).unwrap();
+        det.edge_refine = refine;
         let (mut ce, mut te, mut found, mut n) = (vec![], vec![], 0, 0);
         for (seed, (x, y, psi, roll)) in [
             (0.0, 0.0, 0.0, 0.0),
@@ -333,6 +373,7 @@ mod tests {
     }
 
     /// Runs the table (k_ud, distance) for one backend; returns the rows.
+    #[allow(clippy::type_complexity)]
     fn table(backend: &str) -> Vec<(f64, f64, f64, f64, usize, usize)> {
         let mut rows = vec![];
         for k in [0.0, 0.15] {
@@ -349,32 +390,83 @@ mod tests {
         rows
     }
 
-    #[test]
-    fn corner_order_and_accuracy_apriltag() {
-        // The corner order is right (else errors of tens of pixels); accuracy targets:
-        // corners <= 0.3 px; translation <= 1 mm at 1 m, <= 5 mm at 2 m without
-        // distortion. With k_ud = 0.15 the library fits straight lines to the slightly
-        // curved edges: 1.3 mm at 1 m (the 1 mm target is missed there; see the doc).
-        for (k, dist, ce, te, found, n) in table("apriltag") {
-            assert_eq!(found, n);
-            assert!(ce <= 0.3, "k {k} {dist} m: median corner error {ce} px");
-            let lim = match (k == 0.0, dist < 1.5) {
-                (true, true) => 1e-3,
-                (false, true) => 1.6e-3,
-                _ => 5e-3,
-            };
-            assert!(te <= lim, "k {k} {dist} m: median translation error {te} m");
+    /// The targets: median corner error <= 0.3 px; median translation error <= 1 mm at
+    /// 1 m and <= 5 mm at 2 m, with and without barrel distortion (edge refinement on).
+    fn check(backend: &str) {
+        for (k, dist, ce, te, found, n) in table(backend) {
+            assert_eq!(found, n, "{backend} k {k} {dist} m");
+            assert!(
+                ce <= 0.3,
+                "{backend} k {k} {dist} m: median corner error {ce} px"
+            );
+            let lim = if dist < 1.5 { 1e-3 } else { 5e-3 };
+            assert!(
+                te <= lim,
+                "{backend} k {k} {dist} m: median translation error {te} m"
+            );
         }
     }
 
     #[test]
+    fn corner_order_and_accuracy_apriltag() {
+        // also proves the corner order: a wrong order gives errors of tens of pixels
+        check("apriltag");
+    }
+
+    #[test]
     fn corner_order_and_accuracy_opencv() {
-        // OpenCV 4.6 aruco with CORNER_REFINE_SUBPIX pulls the corners ~0.15 px inwards:
-        // the tag looks smaller and further (mm-level depth bias); not the default.
-        for (k, dist, ce, te, found, n) in table("opencv") {
-            assert!(found + 1 >= n, "k {k} {dist} m: {found}/{n}");
-            assert!(ce <= 0.3, "k {k} {dist} m: median corner error {ce} px");
-            assert!(te <= 4e-3 * dist * dist, "k {k} {dist} m: {te} m");
+        check("opencv");
+    }
+
+    #[test]
+    fn edge_refinement_is_exact_on_a_clean_frame() {
+        // no noise, no blur: the refined normalised corners are those of the true pose
+        let camera = cam(0.2);
+        let tag = WorldTag {
+            id: 1,
+            size: 0.16,
+            p_fixed: (0.0, 0.0, 0.0),
+            psi: 0.4,
+        };
+        let pose = look_at(Vector3::new(0.2, 0.1, 1.0), Vector3::zeros(), 0.3);
+        let mut scene = crate::render::Scene::new(camera, "apriltag_36h11", &[tag]).unwrap();
+        scene.noise = 0.0;
+        let mut r = crate::render::Renderer::new(scene);
+        let mut f = Box::<GrayFrame>::default();
+        use rand::SeedableRng;
+        r.render(
+            &pose,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(0),
+            &mut f,
+        );
+        let (q, t) = crate::render::tag_in_camera(&tag, &pose);
+        let truth = crate::render::Scene::tag_corners(0.16).map(|c| {
+            let p = q * c + t;
+            Vector2::new(p.x / p.z, p.y / p.z)
+        });
+        let mut det = TagDetector::new(&cfg("apriltag"), 660, 660).unwrap();
+        let mut raw = None;
+        det.detect(&f.pixels.0, |d| raw = Some(*d)).unwrap();
+        let raw = raw.unwrap();
+        let n = refine_corners(&f.pixels.0, 660, 660, &camera, &raw.corners).unwrap();
+        let lib: Vec<f64> = raw
+            .corners
+            .iter()
+            .zip(truth.iter())
+            .map(|(c, b)| {
+                let u = camera
+                    .pixel_to_normalised(&Vector2::new(c[0], c[1]))
+                    .unwrap();
+                (u - b).norm() * 500.0
+            })
+            .collect();
+        for (a, b) in n.iter().zip(truth.iter()) {
+            eprintln!(
+                "refined {:.4} px (library {lib:.3?})",
+                (a - b).norm() * 500.0
+            );
+            // in pixels at ρ = 500
+            assert!((a - b).norm() * 500.0 < 0.04, "{a} vs {b}");
         }
     }
 
