@@ -148,3 +148,41 @@ fn calibrate_writes_a_camera_file_the_model_reads() {
     assert_ne!(code, 0);
     assert!(err.contains("COLSxROWS"), "{err}");
 }
+
+#[test]
+fn run_rec_writes_the_processed_video() {
+    // a closed vision chain: fixed camera pose -> rendered camera -> detector
+    let graph = tmp("vision.ron");
+    std::fs::write(
+        &graph,
+        r#"(
+    blocks: {
+        "pose": (kind: "camera_pose", rate: 30, params: (p_cam_fixed: (0.2, 0.1, 1.5))),
+        "camera": (kind: "camera_render", rate: 30, params: (tags: [(id: 5, size: 0.16, p_fixed: (0.0, 0.0, 0.0))])),
+        "vision": (kind: "marker_detector", rate: 30),
+    },
+    wires: ["pose.pose -> camera.pose", "camera.frame -> vision.frame"],
+)"#,
+    )
+    .unwrap();
+    let avi = tmp("run.avi");
+    let (code, _, err) = dart(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--lockstep",
+        "--duration",
+        "0.5",
+        "--rec",
+        avi.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("video frames"), "{err}");
+    let n: u64 = err
+        .split("wrote ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap();
+    assert!((12..=15).contains(&n), "{err}");
+    assert!(std::fs::metadata(&avi).unwrap().len() > 10_000);
+}

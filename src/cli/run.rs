@@ -2,9 +2,12 @@
 
 use super::load_graph;
 use clap::Args;
-use dart_framework::exec::{RunEnd, Runtime};
+use dart_framework::exec::{Observer, RunEnd, Runtime};
 use dart_framework::graph::Override;
+use dart_framework::msg::AnySlot;
 use dart_framework::record::McapRecorder;
+use dart_framework::time::Tick;
+use dart_vision::video::VideoRecorder;
 use std::process::ExitCode;
 
 #[derive(Args)]
@@ -26,6 +29,12 @@ pub struct RunArgs {
     /// Comma-separated outputs to record (`block.port`); source outputs are always recorded.
     #[arg(long, value_delimiter = ',')]
     pub wires: Vec<String>,
+    /// Record the processed video: every published grey frame with the latest tag
+    /// corners and a telemetry line drawn on it, as an MJPG AVI at 30 frames/s (the
+    /// frame size of the thesis camera, 660x660). Live windows (--windows) are not
+    /// implemented yet.
+    #[arg(long, value_name = "FILE.avi")]
+    pub rec: Option<String>,
     /// Override a parameter: BLOCK.NAME=VALUE (VALUE in RON syntax), repeatable.
     #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
     pub params: Vec<Override>,
@@ -45,17 +54,29 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
     let end_tick = graph.time.ticks_ceil(a.duration);
     let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
     let started = std::time::Instant::now();
+    let mut video = match &a.rec {
+        Some(path) => {
+            let n = dart_framework::msg::FRAME_SIZE as u32;
+            let base = rt.graph.time.base_hz as f64;
+            Some(VideoRecorder::create(path, n, n, 30.0, base)?)
+        }
+        None => None,
+    };
     let end = match &a.record {
         Some(path) => {
             let mut rec =
                 McapRecorder::create(path, &rt, a.seed, &a.wires).map_err(|e| e.to_string())?;
-            let end = rt.run_until(end_tick, &mut rec);
+            let end = rt.run_until(end_tick, &mut Both(&mut rec, video.as_mut()));
             rec.finish(&end).map_err(|e| e.to_string())?;
             eprintln!("recorded {} messages to {path}", rec.messages);
             end
         }
-        None => rt.run_until(end_tick, &mut ()),
+        None => rt.run_until(end_tick, &mut Both(&mut (), video.as_mut())),
     };
+    if let (Some(v), Some(path)) = (video, &a.rec) {
+        let n = v.finish()?;
+        eprintln!("wrote {n} video frames to {path}");
+    }
     let wall = started.elapsed().as_secs_f64();
     let sim = rt.graph.time.seconds(end.tick());
     match &end {
@@ -65,4 +86,16 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// An observer followed by an optional video sink.
+struct Both<'a, A: Observer>(&'a mut A, Option<&'a mut VideoRecorder>);
+
+impl<A: Observer> Observer for Both<'_, A> {
+    fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
+        self.0.published(tick, channel, slot);
+        if let Some(v) = self.1.as_mut() {
+            v.published(tick, channel, slot);
+        }
+    }
 }

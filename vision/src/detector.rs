@@ -18,7 +18,9 @@
 //! `backend` (apriltag|opencv), `dict` (apriltag_36h11 ...), `tag_size` (m, edge of the
 //! black square), `tag_sizes` (per-id overrides `[(id, size)]`), `camera` (CameraModel),
 //! `refine` (OpenCV corner refinement), `decimate`, `sigma`, `refine_edges`,
-//! `sharpening`, `max_hamming` (AprilTag), `ids` (accepted ids, empty = all).
+//! `sharpening`, `max_hamming` (AprilTag), `edge_refine` (refit the edges as straight
+//! lines of the undistorted image, [`crate::detect::refine_corners`], default on),
+//! `ids` (accepted ids, empty = all).
 //!
 //! # Safe behaviour
 //! Only fresh frames are processed. A frame whose size differs from the camera model,

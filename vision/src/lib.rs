@@ -8,13 +8,15 @@ use dart_framework::BlockSpec;
 
 pub mod april;
 pub mod calib;
+pub mod camera_pose;
 pub mod detect;
 pub mod detector;
 pub mod render;
 pub mod testutil;
 pub mod tools;
+pub mod video;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
-    vec![detector::SPEC, render::SPEC]
+    vec![detector::SPEC, render::SPEC, camera_pose::SPEC]
 }
