@@ -107,8 +107,8 @@ pub struct AprilParams {
 impl Default for AprilParams {
     fn default() -> Self {
         Self {
-            quad_decimate: 1.0,
-            quad_sigma: 0.0,
+            quad_decimate: 2.0,
+            quad_sigma: 0.8,
             refine_edges: true,
             decode_sharpening: 0.25,
             max_hamming: 1,

@@ -94,10 +94,10 @@ pub const SPEC: BlockSpec = BlockSpec {
             .default("\"subpix\"")
             .doc("corner refinement of the opencv backend"),
         ParamSpec::new("decimate", ParamKind::Float { min: 1.0, max: 8.0 }, "1")
-            .default("1.0")
+            .default("2.0")
             .doc("apriltag quad_decimate"),
         ParamSpec::new("sigma", ParamKind::Float { min: 0.0, max: 5.0 }, "px")
-            .default("0.0")
+            .default("0.8")
             .doc("apriltag quad_sigma (Gaussian blur before segmentation)"),
         ParamSpec::new("refine_edges", ParamKind::Bool, "1")
             .default("true")
@@ -271,6 +271,13 @@ fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         ));
     }
     let camera: CameraModel = p.parse("camera")?;
+    let n = dart_framework::msg::FRAME_SIZE as u32;
+    if camera.width > n || camera.height > n {
+        return Err(ParamError::new(
+            "camera",
+            format!("the grey frame is at most {n}x{n} px"),
+        ));
+    }
     let sizes: Vec<(u32, f64)> = p.parse("tag_sizes")?;
     if sizes.iter().any(|(_, s)| !(s.is_finite() && *s > 0.0)) {
         return Err(ParamError::new("tag_sizes", "sizes must be positive"));
@@ -523,6 +530,9 @@ mod tests {
         assert!(h.is_ok());
         let e =
             dart_framework::testing::BlockHarness::new(&SPEC, &[("dict", "\"aruco_4x4_50\"")], 30);
+        assert!(e.is_err());
+        let big = "(u0: 330.0, v0: 330.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.0, width: 800, height: 600)";
+        let e = dart_framework::testing::BlockHarness::new(&SPEC, &[("camera", big)], 30);
         assert!(e.is_err());
     }
 }
