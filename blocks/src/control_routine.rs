@@ -567,7 +567,7 @@ mod tests {
             ..p_only()
         };
         let mut c = ControlRoutine::new(&cfg).unwrap();
-        let moving = |psi: f64, psi_d: f64| Setpoint {
+        let moving = |_psi: f64, psi_d: f64| Setpoint {
             p_fixed: Vector3::new(0.0, 0.0, 4.0),
             v_fixed: Vector3::new(1.0, 0.0, 0.0),
             psi: psi_d,

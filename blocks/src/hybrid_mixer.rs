@@ -711,6 +711,7 @@ mod tests {
                         deadline_ticks: time.period_ticks(*rate),
                         params: Params::resolve(spec.params, params).unwrap(),
                         process: None,
+                        wcet_s: None,
                         loc: Loc::command_line(),
                     }
                 })

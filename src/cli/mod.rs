@@ -5,6 +5,7 @@ mod blocks;
 mod graph;
 mod replay;
 mod run;
+mod vision;
 
 pub use run::on_interrupt;
 
@@ -46,6 +47,10 @@ enum Cmd {
     /// Fly a simulated mission (default: the DART-2 three-gate mission at 0.8 m/s) and
     /// print the thesis-style table of tracking errors.
     Sim(crate::sim::SimArgs),
+    /// Detect fiducial tags in image files (corners, and poses with --camera).
+    Detect(vision::DetectArgs),
+    /// Calibrate a camera from chessboard images; writes a camera file (RON).
+    Calibrate(vision::CalibrateArgs),
 }
 
 pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
@@ -56,12 +61,16 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),
         Cmd::Sim(a) => crate::sim::sim(a),
+        Cmd::Detect(a) => vision::detect(a),
+        Cmd::Calibrate(a) => vision::calibrate(a),
     }
 }
 
 /// Every block kind of the binary.
 pub fn registry() -> Registry {
-    Registry::new().with(&dart_blocks::all())
+    Registry::new()
+        .with(&dart_blocks::all())
+        .with(&dart_vision::all())
 }
 
 /// The graph files compiled into the binary (`graphs/files/`).

@@ -13,6 +13,7 @@ pub mod frames;
 pub mod rc;
 pub mod sim;
 pub mod slot;
+pub mod vision;
 
 pub use self::core::*;
 pub use self::sim::*;
@@ -23,6 +24,7 @@ pub use fields::{
 };
 pub use rc::*;
 pub use slot::{AnySlot, Slot};
+pub use vision::*;
 
 use std::any::TypeId;
 
