@@ -7,24 +7,12 @@ use dart_vision::testutil::{look_at, render_tag};
 use dart_vision::tools::save_gray;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
-use std::process::Command;
 
-fn dart(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_dart"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+mod common;
+use common::dart;
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("dart-vision-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::tmp("vision-cli", name)
 }
 
 #[test]

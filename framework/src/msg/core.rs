@@ -1,18 +1,9 @@
 //! The messages shared by the thesis's blocks, the simulator and the drivers.
 //! Frames are those of [`super::frames`]; units SI unless the field says otherwise.
 
-use super::{Bytes, Message};
-use crate::impl_fields;
+use super::Bytes;
+use crate::message;
 use nalgebra::{UnitQuaternion, Vector3};
-
-macro_rules! message {
-    ($t:ident, $name:literal, { $($f:ident),* $(,)? }) => {
-        impl_fields!($t { $($f),* });
-        impl Message for $t {
-            const NAME: &'static str = $name;
-        }
-    };
-}
 
 /// One IMU sample in the body frame (FRD).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

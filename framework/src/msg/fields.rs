@@ -201,6 +201,21 @@ macro_rules! impl_fields {
     };
 }
 
+/// Implements [`Fields`] and [`crate::msg::Message`] for a message struct:
+///
+/// ```ignore
+/// message!(ImuSample, "ImuSample", { gyro, accel });
+/// ```
+#[macro_export]
+macro_rules! message {
+    ($t:ident, $name:literal, { $($f:ident),* $(,)? }) => {
+        $crate::impl_fields!($t { $($f),* });
+        impl $crate::msg::Message for $t {
+            const NAME: &'static str = $name;
+        }
+    };
+}
+
 /// Dotted leaf names (`gyro.x`) with their values, for CSV and dumps.
 pub fn leaves<T: Fields + ?Sized>(value: &T) -> Vec<(String, LeafValue)> {
     struct Collect {

@@ -3,17 +3,8 @@
 //! the link decoders (PPM, SBUS, mixer link). RC channels themselves are
 //! [`super::RcChannels`] and raw frames [`super::SerialFrame`] (core.rs).
 
-use super::{FlightMode, Message};
-use crate::impl_fields;
-
-macro_rules! message {
-    ($t:ident, $name:literal, { $($f:ident),* $(,)? }) => {
-        impl_fields!($t { $($f),* });
-        impl Message for $t {
-            const NAME: &'static str = $name;
-        }
-    };
-}
+use super::FlightMode;
+use crate::message;
 
 /// State of the hybrid mixer (Fig. 3.3) after one release.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

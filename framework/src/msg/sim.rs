@@ -5,18 +5,8 @@
 //! (origin at the reference marker, x horizontal, y altitude up, z from the marker
 //! plane towards the drone); gravity is (0, −9.81, 0) in it. Body is FRD.
 
-use super::Message;
-use crate::impl_fields;
+use crate::message;
 use nalgebra::{UnitQuaternion, Vector3};
-
-macro_rules! message {
-    ($t:ident, $name:literal, { $($f:ident),* $(,)? }) => {
-        impl_fields!($t { $($f),* });
-        impl Message for $t {
-            const NAME: &'static str = $name;
-        }
-    };
-}
 
 /// Normalised motor commands (ESC throttle), 0..1 per rotor.
 ///

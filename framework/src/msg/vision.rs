@@ -3,18 +3,9 @@
 //! Frames as in [`super::frames`]; pixel convention of `camera_model`: pixel (0, 0) is
 //! the centre of the top-left pixel, u right, v down.
 
-use super::{MAX_MARKERS, Message};
-use crate::impl_fields;
+use super::MAX_MARKERS;
+use crate::message;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
-
-macro_rules! message {
-    ($t:ident, $name:literal, { $($f:ident),* $(,)? }) => {
-        impl_fields!($t { $($f),* });
-        impl Message for $t {
-            const NAME: &'static str = $name;
-        }
-    };
-}
 
 /// Pose of the camera in the fixed frame (input of the rendered camera).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -1,0 +1,24 @@
+//! Helpers shared by the end-to-end tests of the `dart` binary.
+#![allow(dead_code)]
+
+use std::process::Command;
+
+/// Runs `dart ARGS`: (exit code, stdout, stderr).
+pub fn dart(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A path in a per-process temporary directory named after `suite`.
+pub fn tmp(suite: &str, name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("dart-{suite}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
