@@ -70,7 +70,8 @@
 //!
 //! # Parameters
 //! `sequence` (ids, required), `o1`, `o2` (m, gate heading frame), `q_cb` (m, body
-//! FRD), `eta` (m), `eta_norm` (`euclidean`|`per_axis`), `speed` (m/s), `yaw_rate`
+//! FRD), `eta` (m), `confirm` (frames, [`crate::update_map`]), `eta_norm`
+//! (`euclidean`|`per_axis`), `speed` (m/s), `yaw_rate`
 //! (rad/s), `hover` (m, fixed), `hover_psi` (rad), `cross_radius` (m), `pose_match`
 //! (s), `stop_after` (s). See `docs/mission.md` for defaults and ranges.
 //!
@@ -166,6 +167,9 @@ pub const SPEC: BlockSpec = BlockSpec {
         )
         .default("0.1")
         .doc("map update threshold of (5.15): replace an entry when d >= eta"),
+        ParamSpec::new("confirm", ParamKind::Int { min: 1, max: 100 }, "frames")
+            .default("1")
+            .doc("consecutive differing detections that replace a map entry (1: the thesis)"),
         ParamSpec::new(
             "eta_norm",
             ParamKind::Str {
@@ -463,7 +467,7 @@ impl PlannerCore {
             cross_radius: p.f64("cross_radius")?,
             match_ticks: seconds_to_ticks(p.f64("pose_match")?, ctx.base_hz),
             stop_ticks: (stop_after >= 0.0).then(|| seconds_to_ticks(stop_after, ctx.base_hz)),
-            map: MissionMap::new(p.f64("eta")?, norm),
+            map: MissionMap::new(p.f64("eta")?, norm).confirming(p.u32("confirm")?),
             ring: [(
                 0,
                 BodyPose {

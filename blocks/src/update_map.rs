@@ -14,6 +14,16 @@
 //!   is **replaced** and its `revision` is incremented so that the supervisor
 //!   recomputes its segment.
 //!
+//! # Confirmation (an extension, `confirm`)
+//! A small tag far away is often solved with the other attitude of the planar pose
+//! ambiguity (docs/vision.md): its heading jumps by twice its angle to the line of
+//! sight, its endpoints by tens of centimetres, and (5.15) would replace the entry and
+//! restart the segment on each such frame. With `confirm` = k > 1, an entry is replaced
+//! only after k consecutive detections that are all ≥ η from it and < η from one
+//! another (the first of the run is the *pending* entry); a detection within η of the
+//! stored entry clears the run. The replacement is the latest detection of the run.
+//! k = 1 (the default of [`MissionMap::new`]) is the thesis's rule exactly.
+//!
 //! # The distance of (5.15)
 //! The thesis writes a vector inequality d⃗ < η⃗. Two readings are offered ([`Norm`]):
 //! * [`Norm::Euclidean`] (default): d = ‖Δ‖₂, one threshold in metres, independent of
@@ -78,6 +88,9 @@ pub struct GateEntry {
     pub gate: GateEndpoints,
     /// 0 when inserted, +1 at each replacement.
     pub revision: u32,
+    /// First detection of the current run of differing ones, and the run's length.
+    pending: GateEndpoints,
+    pending_count: u32,
 }
 
 /// What [`MissionMap::update`] did.
@@ -88,6 +101,8 @@ pub enum Update {
     Kept,
     /// d ≥ η: the entry was replaced (revision + 1).
     Replaced,
+    /// d ≥ η, not yet confirmed (`confirm` > 1): the stored entry is kept.
+    Pending,
     /// A new id and no room: nothing stored.
     Full,
     /// Non-finite values: nothing stored.
@@ -102,6 +117,8 @@ pub struct MissionMap {
     /// η of (5.15), m.
     pub eta: f64,
     pub norm: Norm,
+    /// Consecutive differing detections needed to replace an entry (>= 1).
+    pub confirm: u32,
     /// New ids refused because the map was full.
     pub full_count: u64,
     /// Non-finite entries refused.
@@ -126,8 +143,17 @@ impl MissionMap {
             len: 0,
             eta,
             norm,
+            confirm: 1,
             full_count: 0,
             rejected_count: 0,
+        }
+    }
+
+    /// The map with `confirm` consecutive differing detections to replace an entry.
+    pub fn confirming(self, confirm: u32) -> Self {
+        Self {
+            confirm: confirm.max(1),
+            ..self
         }
     }
 
@@ -151,14 +177,29 @@ impl MissionMap {
                     return Update::Rejected;
                 };
                 // (5.15): keep iff d < η
-                if self.distance(&e.gate, gate) < self.eta {
-                    Update::Kept
+                let keep = self.distance(&e.gate, gate) < self.eta;
+                let continues_run =
+                    e.pending_count > 0 && self.distance(&e.pending, gate) < self.eta;
+                let (confirm, Some(slot)) = (self.confirm.max(1), self.entries.get_mut(i)) else {
+                    return Update::Rejected;
+                };
+                if keep {
+                    slot.pending_count = 0;
+                    return Update::Kept;
+                }
+                if continues_run {
+                    slot.pending_count += 1;
                 } else {
-                    if let Some(slot) = self.entries.get_mut(i) {
-                        slot.gate = *gate;
-                        slot.revision = slot.revision.wrapping_add(1);
-                    }
+                    slot.pending = *gate;
+                    slot.pending_count = 1;
+                }
+                if slot.pending_count >= confirm {
+                    slot.gate = *gate;
+                    slot.revision = slot.revision.wrapping_add(1);
+                    slot.pending_count = 0;
                     Update::Replaced
+                } else {
+                    Update::Pending
                 }
             }
             Err(i) => {
@@ -172,7 +213,7 @@ impl MissionMap {
                     *slot = GateEntry {
                         id,
                         gate: *gate,
-                        revision: 0,
+                        ..GateEntry::default()
                     };
                 }
                 self.len += 1;
@@ -226,6 +267,42 @@ mod tests {
             p_gate_fixed: p,
             psi_gate_cam: 0.0,
         }
+    }
+
+    #[test]
+    fn confirm_ignores_isolated_flips_and_follows_a_real_move() {
+        let mut m = MissionMap::new(0.3, Norm::Euclidean);
+        m.confirm = 3;
+        let p = Vector3::new(0.0, 1.0, -5.0);
+        let good = gate_at(p, 0.0);
+        // a flipped heading: same centre, endpoints 2 sin(0.3) = 0.59 m away
+        let flip = gate_at(p, 0.6);
+        assert_eq!(m.update(0, &good), Update::Inserted);
+        // flip, flip, good, flip: never three in a row, never replaced
+        for (g, want) in [
+            (flip, Update::Pending),
+            (flip, Update::Pending),
+            (good, Update::Kept),
+            (flip, Update::Pending),
+            (good, Update::Kept),
+        ] {
+            assert_eq!(m.update(0, &g), want);
+        }
+        assert_eq!(m.get(0).unwrap().revision, 0);
+        // a flip then two different moves: runs restart, no replacement
+        let far = gate_at(p + Vector3::new(1.0, 0.0, 0.0), 0.0);
+        assert_eq!(m.update(0, &flip), Update::Pending);
+        assert_eq!(m.update(0, &far), Update::Pending);
+        assert_eq!(m.update(0, &far), Update::Pending);
+        // the third consistent one replaces, with the latest
+        let far2 = gate_at(p + Vector3::new(1.05, 0.0, 0.0), 0.0);
+        assert_eq!(m.update(0, &far2), Update::Replaced);
+        let e = m.get(0).unwrap();
+        assert_eq!((e.revision, e.gate.p_gate_fixed), (1, far2.p_gate_fixed));
+        // confirm 1 is the thesis: the first differing detection replaces
+        let mut t = MissionMap::new(0.3, Norm::Euclidean);
+        t.update(0, &good);
+        assert_eq!(t.update(0, &flip), Update::Replaced);
     }
 
     #[test]

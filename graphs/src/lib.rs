@@ -20,8 +20,16 @@ pub const FILES: &[(&str, &str)] = &[
         "dart12_scf_mf_3dof.ron",
         include_str!("../files/dart12_scf_mf_3dof.ron"),
     ),
+    (
+        "dart12_scf_mf_3dof_rendered.ron",
+        include_str!("../files/dart12_scf_mf_3dof_rendered.ron"),
+    ),
     ("dart1_nav.ron", include_str!("../files/dart1_nav.ron")),
     ("dart2_gates.ron", include_str!("../files/dart2_gates.ron")),
+    (
+        "dart2_gates_rendered.ron",
+        include_str!("../files/dart2_gates_rendered.ron"),
+    ),
     ("dart2_nav.ron", include_str!("../files/dart2_nav.ron")),
     (
         "example_hover.ron",

@@ -102,16 +102,21 @@ pub struct AprilParams {
     pub decode_sharpening: f64,
     /// Largest number of corrected bits accepted.
     pub max_hamming: u32,
+    /// `qtp.min_white_black_diff`: tiles whose grey range is below this are not
+    /// segmented (flat, noisy background costs nothing then).
+    pub min_white_black_diff: u8,
 }
 
+/// The `marker_detector` block's defaults (docs/vision.md, "AprilTag speed").
 impl Default for AprilParams {
     fn default() -> Self {
         Self {
             quad_decimate: 2.0,
-            quad_sigma: 0.8,
+            quad_sigma: 0.0,
             refine_edges: true,
             decode_sharpening: 0.25,
             max_hamming: 1,
+            min_white_black_diff: 20,
         }
     }
 }
@@ -158,6 +163,7 @@ impl AprilDetector {
             d.refine_edges = i32::from(p.refine_edges);
             d.decode_sharpening = p.decode_sharpening;
             d.debug = 0;
+            d.qtp.min_white_black_diff = i32::from(p.min_white_black_diff);
         }
         Ok(Self {
             det,

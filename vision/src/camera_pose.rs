@@ -4,8 +4,8 @@
 //! (horizontal, right of the view), y = z × x (down). A camera at (0, 0, d) looking at
 //! the origin has `q_fixed_cam = diag(1, −1, −1)`.
 //!
-//! Output `pose`: `CameraPose` (`pose.p_cam_fixed.x`, `pose.q_fixed_cam.w`, ...), every
-//! release. Parameters are validated (target distinct from the camera position and not
+//! Output `pose`: `CameraPose` (`pose.p_cam_fixed.x`, `pose.q_fixed_cam.w`,
+//! `pose.capture_tick` = the release tick, ...), every release. Parameters are validated (target distinct from the camera position and not
 //! straight above or below it); no runtime failure modes.
 
 use crate::testutil::look_at;
@@ -74,8 +74,14 @@ fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
 }
 
 impl Block for FixedPose {
-    fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
-        io.write(POSE, self.0);
+    fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
+        io.write(
+            POSE,
+            CameraPose {
+                capture_tick: ctx.tick,
+                ..self.0
+            },
+        );
     }
 }
 

@@ -97,8 +97,15 @@ pub const SPEC: BlockSpec = BlockSpec {
             .default("2.0")
             .doc("apriltag quad_decimate"),
         ParamSpec::new("sigma", ParamKind::Float { min: 0.0, max: 5.0 }, "px")
-            .default("0.8")
+            .default("0.0")
             .doc("apriltag quad_sigma (Gaussian blur before segmentation)"),
+        ParamSpec::new(
+            "min_white_black_diff",
+            ParamKind::Int { min: 0, max: 255 },
+            "grey",
+        )
+        .default("20")
+        .doc("apriltag: tiles with a smaller grey range are not segmented (noise)"),
         ParamSpec::new("refine_edges", ParamKind::Bool, "1")
             .default("true")
             .doc("apriltag refine_edges"),
@@ -262,6 +269,7 @@ fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
             refine_edges: p.bool("refine_edges")?,
             decode_sharpening: p.f64("sharpening")?,
             max_hamming: p.u32("max_hamming")?,
+            min_white_black_diff: p.u32("min_white_black_diff")?.min(255) as u8,
         },
     };
     if cfg.backend == "apriltag" && !crate::april::FAMILIES.contains(&cfg.dict.as_str()) {

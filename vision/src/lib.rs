@@ -11,6 +11,7 @@ pub mod calib;
 pub mod camera_pose;
 pub mod detect;
 pub mod detector;
+pub mod noise_fit;
 pub mod render;
 pub mod testutil;
 pub mod tools;

@@ -28,25 +28,29 @@
 //! World tags are given in the fixed frame (x right, y up, z towards the drone): the tag
 //! frame is the fixed frame turned by `psi` about +y_fixed and moved to `p_fixed`, so
 //! `psi = 0` is a tag facing +z_fixed like the reference marker. The camera pose input
-//! `CameraPose { p_cam_fixed, q_fixed_cam }`; a camera facing the marker squarely has
+//! `CameraPose { p_cam_fixed, q_fixed_cam, capture_tick }`; a camera facing the marker squarely has
 //! `q_fixed_cam = diag(1, −1, −1)`.
 //!
 //! # Ports
 //! * in `pose`: `CameraPose` (required).
 //! * out `frame`: `GrayFrame` (`frame.capture_tick`, `frame.width`, `frame.height`,
-//!   `frame.pixels`), `capture_tick` = release tick.
+//!   `frame.pixels`), `capture_tick` = the pose's `capture_tick` (its shutter time).
 //!
 //! # Parameters
 //! `camera` (CameraModel RON, at most 660x660), `tags` (list of `(id, size [m], p_fixed
-//! [m], psi [rad])`), `family`, `margin` (white cells around the tag's own border),
+//! [m], psi [rad])`), `world` (more tags, as the `world` of `marker_camera`: a rendered
+//! graph copies the modelled camera's world literally, test `world_tags_match_the_modelled_camera`), `family`, `margin` (white cells around the tag's own border),
 //! `black`, `white`, `background` (grey levels), `noise` (σ, grey levels), `blur`.
 //!
 //! # Safe behaviour
-//! A non-finite camera pose is rejected and counted (`rejected()`); the last good pose
-//! is rendered instead. Until a first good pose arrives nothing is published.
+//! A frame is rendered for each fresh pose only (the pose source sets the frame
+//! rate). A non-finite camera pose is rejected and counted (`rejected()`); the last
+//! good pose is rendered instead, stamped with the rejected pose's capture tick, so the
+//! frame rate holds. Until a first good pose arrives nothing is published.
 
 use crate::april::Family;
 use dart_blocks::camera_model::CameraModel;
+use dart_blocks::sim::world::{World, q_fixed_marker};
 use dart_framework::block::BuildContext;
 use dart_framework::msg::{CameraPose, FRAME_SIZE, GrayFrame};
 use dart_framework::param::ParamError;
@@ -102,6 +106,11 @@ pub const SPEC: BlockSpec = BlockSpec {
         ParamSpec::new("tags", ParamKind::ron::<Vec<WorldTag>>("[WorldTag]"), "m")
             .default("[(id: 0, size: 0.16, p_fixed: (0.0, 0.0, 0.0), psi: 0.0)]")
             .doc("tags of the world: (id, size of the black square [m], p_fixed [m], psi [rad])"),
+        ParamSpec::new("world", ParamKind::ron::<World>("World"), "m")
+            .default("()")
+            .doc(
+                "more tags: a `marker_camera` world (markers and gate tags), rendered with `tags`",
+            ),
         ParamSpec::new(
             "family",
             ParamKind::Str {
@@ -210,6 +219,9 @@ pub struct Renderer {
     img: Vec<f32>,
     tmp: Vec<f32>,
     prepared: Vec<Prepared>,
+    /// Sensor noise table and the noisy background levels (drawn at the first frame).
+    noise: Vec<f32>,
+    noise_bg: Vec<u8>,
 }
 
 impl Scene {
@@ -278,6 +290,8 @@ impl Renderer {
             img: vec![0.0; n],
             tmp: vec![0.0; n],
             prepared: Vec::with_capacity(k),
+            noise: Vec::new(),
+            noise_bg: Vec::new(),
         }
     }
 
@@ -448,16 +462,97 @@ impl Renderer {
         }
         frame.width = cam.width;
         frame.height = cam.height;
-        let sigma = self.scene.noise;
-        for (dst, src) in frame.pixels.0.iter_mut().zip(self.img.iter()) {
-            let n: f32 = if sigma > 0.0 {
-                sigma * rng.sample::<f32, _>(StandardNormal)
-            } else {
-                0.0
+        self.add_noise(rng, frame);
+    }
+
+    /// Sensor noise: row `v` takes the window `[o_v, o_v + w)` of a table of
+    /// [`NOISE_TABLE`] Gaussian samples (σ `noise`), at an offset `o_v` drawn for each
+    /// row of each frame. Within a row the noise is white N(0, σ²); rows are windows of
+    /// one table (~600 frames' worth of distinct windows), which the detector cannot
+    /// tell from fresh noise, at 660 draws a frame instead of 435 600. Background
+    /// pixels come from a table of the noisy background level (a row copy); only the
+    /// tags' bounding boxes are rounded pixel by pixel.
+    fn add_noise(&mut self, rng: &mut rand_chacha::ChaCha8Rng, frame: &mut GrayFrame) {
+        let w = self.scene.camera.width as usize;
+        let h = self.scene.camera.height as usize;
+        if self.noise.is_empty() {
+            self.fill_noise_tables(rng);
+        }
+        let (noise, noise_bg) = (&self.noise, &self.noise_bg);
+        for v in 0..h {
+            let o = rng.random_range(0..NOISE_TABLE);
+            let (Some(n_row), Some(bg_row), Some(dst), Some(src)) = (
+                noise.get(o..o + w),
+                noise_bg.get(o..o + w),
+                frame.pixels.0.get_mut(v * w..(v + 1) * w),
+                self.img.get(v * w..(v + 1) * w),
+            ) else {
+                continue;
             };
-            *dst = (src + n).round().clamp(0.0, 255.0) as u8;
+            dst.copy_from_slice(bg_row);
+            for p in &self.prepared {
+                let (u0, v0, u1, v1) = p.bbox;
+                if v < v0 || v > v1 {
+                    continue;
+                }
+                let span = u0..(u1 + 1).min(w);
+                for ((d, s), n) in dst[span.clone()]
+                    .iter_mut()
+                    .zip(&src[span.clone()])
+                    .zip(&n_row[span])
+                {
+                    *d = (s + n).round().clamp(0.0, 255.0) as u8;
+                }
+            }
         }
     }
+
+    /// Draws the noise table (once, from the block's generator, at the first frame).
+    fn fill_noise_tables(&mut self, rng: &mut rand_chacha::ChaCha8Rng) {
+        let w = self.scene.camera.width as usize;
+        let sigma = self.scene.noise;
+        let bg = self.scene.background;
+        self.noise = (0..NOISE_TABLE + w)
+            .map(|_| {
+                if sigma > 0.0 {
+                    sigma * rng.sample::<f32, _>(StandardNormal)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        self.noise_bg = self
+            .noise
+            .iter()
+            .map(|n| (bg + n).round().clamp(0.0, 255.0) as u8)
+            .collect();
+    }
+}
+
+/// Length of the sensor-noise table (samples).
+pub const NOISE_TABLE: usize = 1 << 18;
+
+/// The tags of a simulator world (markers, then gate tags at their offsets), as the
+/// `marker_camera` block sees them.
+pub fn world_tags(world: &World) -> Vec<WorldTag> {
+    let markers = world.markers.iter().map(|m| WorldTag {
+        id: m.id,
+        size: m.size,
+        p_fixed: m.p_fixed,
+        psi: m.psi,
+    });
+    let gates = world.gates.iter().map(|g| {
+        let p = q_fixed_marker(g.psi)
+            * Vector3::new(g.tag_offset.0, g.tag_offset.1, g.tag_offset.2)
+            + Vector3::new(g.p_fixed.0, g.p_fixed.1, g.p_fixed.2);
+        WorldTag {
+            id: g.id,
+            size: g.tag_size,
+            p_fixed: (p.x, p.y, p.z),
+            psi: g.psi,
+        }
+    });
+    markers.chain(gates).collect()
 }
 
 /// The block.
@@ -475,7 +570,10 @@ impl CameraRender {
 
 fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let camera: CameraModel = p.parse("camera")?;
-    let tags: Vec<WorldTag> = p.parse("tags")?;
+    let mut tags: Vec<WorldTag> = p.parse("tags")?;
+    let world: World = p.parse("world")?;
+    world.validate().map_err(|e| ParamError::new("world", e))?;
+    tags.extend(world_tags(&world));
     let family = p.string("family")?;
     let mut scene = Scene::new(camera, &family, &tags).map_err(|e| ParamError::new("tags", e))?;
     scene.margin = p.f64("margin")?;
@@ -498,20 +596,20 @@ fn pose_is_finite(p: &CameraPose) -> bool {
 
 impl Block for CameraRender {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
-        if let Some(p) = io.read(POSE) {
-            if pose_is_finite(p) {
-                self.last = Some(*p);
-            } else {
-                self.rejected += 1;
-            }
+        let Some(p) = io.fresh(POSE).copied() else {
+            return;
+        };
+        if pose_is_finite(&p) {
+            self.last = Some(p);
+        } else {
+            self.rejected += 1;
         }
         let Some(pose) = self.last else {
             return;
         };
-        let tick = ctx.tick;
         if let Some(frame) = io.output_mut(FRAME) {
             self.renderer.render(&pose, ctx.rng, frame);
-            frame.capture_tick = tick;
+            frame.capture_tick = p.capture_tick;
         }
     }
 }
@@ -608,18 +706,54 @@ mod tests {
     }
 
     #[test]
+    fn world_tags_match_the_modelled_camera() {
+        let w: World = ron::from_str(
+            "(markers: [(id: 0, p_fixed: (0.0, 0.0, 0.0))], gates: [(id: 3, p_fixed: (1.0, 1.0, -5.0), \
+             psi: 0.7, tag_offset: (0.1, 0.45, 0.0), tag_size: 0.3)])",
+        )
+        .unwrap();
+        let ours = world_tags(&w);
+        let theirs = w.tags();
+        assert_eq!(ours.len(), 2);
+        for (a, b) in ours.iter().zip(&theirs) {
+            assert_eq!((a.id, a.size), (b.id, b.size));
+            assert!((a.p_fixed() - b.p_fixed).norm() < 1e-12);
+            assert!(a.q_fixed_tag().angle_to(&b.q_fixed_marker) < 1e-12);
+        }
+        // the gate tag: offset turned by psi about +y
+        let (s, c) = 0.7f64.sin_cos();
+        let want = Vector3::new(1.0 + 0.1 * c, 1.45, -5.0 - 0.1 * s);
+        assert!((ours[1].p_fixed() - want).norm() < 1e-12, "{:?}", ours[1]);
+    }
+
+    #[test]
     fn noise_is_seeded_and_has_its_sigma() {
-        let mut s = Scene::new(CameraModel::default(), "apriltag_36h11", &[]).unwrap();
-        s.noise = 3.0;
-        let mut r = Renderer::new(s);
         let pose = look_at(Vector3::new(0.0, 0.0, 1.0), Vector3::zeros(), 0.0);
-        let mut a = Box::<GrayFrame>::default();
-        let mut b = Box::<GrayFrame>::default();
-        let mut c = Box::<GrayFrame>::default();
-        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(1), &mut a);
-        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(1), &mut b);
-        r.render(&pose, &mut ChaCha8Rng::seed_from_u64(2), &mut c);
-        assert!(a.pixels == b.pixels && a.pixels != c.pixels);
+        // two frames of a fresh renderer from a seeded generator
+        let frames = |seed: u64| {
+            let mut s = Scene::new(CameraModel::default(), "apriltag_36h11", &[]).unwrap();
+            s.noise = 3.0;
+            let mut r = Renderer::new(s);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut f = [Box::<GrayFrame>::default(), Box::<GrayFrame>::default()];
+            for f in &mut f {
+                r.render(&pose, &mut rng, f);
+            }
+            f
+        };
+        let [a, a2] = frames(1);
+        let [b, b2] = frames(1);
+        let [c, _] = frames(2);
+        assert!(a.pixels == b.pixels && a2.pixels == b2.pixels && a.pixels != c.pixels);
+        // consecutive frames differ nearly everywhere (fresh row offsets)
+        let same = a
+            .pixels
+            .0
+            .iter()
+            .zip(a2.pixels.0.iter())
+            .filter(|(x, y)| x == y)
+            .count();
+        assert!((same as f64) < 0.3 * a.pixels.0.len() as f64, "{same}");
         let n = a.pixels.0.len() as f64;
         let mean = a.pixels.0.iter().map(|p| f64::from(*p)).sum::<f64>() / n;
         let var = a

@@ -19,6 +19,7 @@ pub fn look_at(p: Vector3<f64>, target: Vector3<f64>, roll: f64) -> CameraPose {
     CameraPose {
         p_cam_fixed: p,
         q_fixed_cam: q,
+        capture_tick: 0,
     }
 }
 

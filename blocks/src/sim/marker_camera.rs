@@ -23,20 +23,20 @@
 //! face points at the camera within `max_view_angle`, its four corners project inside
 //! the image (pinhole u = fx x/z + c_x, v = fx y/z + c_y, c = size/2, no distortion),
 //! its apparent side fx·size/z^c >= `min_pixels`, and a Bernoulli(`dropout`) draw
-//! keeps it. Noise, growing with the square of the distance d = |Q^c|:
+//! keeps it. Noise, from the table of [`super::noise_table`] indexed by the apparent
+//! side s = fx·size/z^c, for a tag at distance d = |Q^c|:
 //!
 //! ```text
-//! Q^c_meas = Q^c + (σ_xy n_x, σ_xy n_y, k_z σ_xy n_z),   σ_xy = noise_xy · d²
-//! q_meas   = q_cam_marker · exp(noise_att · d² · n)        (rotation vector, marker frame)
+//! Q^c_meas = Q^c + d · (σ_lat(s) n_x, σ_lat(s) n_y, σ_depth(s) n_z)
+//! q_meas   = F · q_cam_marker · exp(σ_att(s) · n)    (rotation vector, marker frame)
 //! ```
 //!
-//! Default calibration: noise_xy = 2.625e-4 m at 1 m, i.e. 4.2 mm at 4 m, the standard
-//! deviation measured in 4.6.1 against an external camera (real images, 3-DOF gimbal);
-//! AprilTag 3 on rendered frames does better (median 0.1 mm at 1 m, 0.6 mm at 2 m,
-//! SIMULATION.md), consistent with a real system being worse. Depth (optical axis) is
-//! k_z = 2 times noisier (assumed: depth comes from the tag's apparent size). Attitude
-//! noise 2e-3 rad at 1 m (1.8° at 4 m) is assumed. The 27 mm median at 4 m of the
-//! rendered test comes from pose-ambiguity flips, not modelled.
+//! all σ multiplied by `noise_scale`; F is the identity, or with probability flip(s)
+//! the planar pose ambiguity ([`flip_ambiguity`]: the other IPPE solution). The default table and `min_pixels` (13.7 px) are
+//! fitted to the rendered path (`camera_render` → `marker_detector`, `dart
+//! vision-fit`), so that `dart sim` and `dart sim --vision rendered` agree on accuracy;
+//! the thesis's real system (4.2 mm std of the altitude at 4 m, 4.6.1, real images,
+//! 3-DOF gimbal) is 1.1 times the table there (`noise_scale` 1.1 reproduces it).
 //!
 //! **Latency** (LET): frames are captured every rate/`fps` releases; each is held in
 //! a fixed ring and written by the release whose publication tick is capture +
@@ -48,16 +48,21 @@
 //! Ports: in `state` ([`BodyState`]); out `markers` ([`MarkerDetections`], columns
 //! `markers.capture_tick`, `markers.count`, `markers.markers.0.id`,
 //! `markers.markers.0.p_marker_cam.x`, `markers.markers.0.q_cam_marker.w`, ...). A frame
-//! without visible tags is published with count 0.
+//! without visible tags is published with count 0. Out `pose` ([`CameraPose`], with the
+//! mount jitter and `capture_tick`) feeds the rendered path (`camera_render` →
+//! `marker_detector`, one LET period each at the camera's rate): it is published at
+//! capture + latency − 2 periods (at least one period), so that the detections of the
+//! rendered path are published at capture + latency like `markers`.
 //!
 //! Safe behaviour: a non-finite state skips the capture (counted in `rejected`); tags
 //! beyond [`dart_framework::msg::MAX_MARKERS`] in one frame are dropped (counted in `overflow`).
 
+use super::noise_table::{DEFAULT_NOISE_TABLE, NoiseTable, Row, flip_ambiguity};
 use super::world::{DEFAULT_WORLD, Tag, World};
 use super::{delay::DelayLine, delay::latency_periods, finite_state, gauss, gauss3};
 use dart_framework::block::BuildContext;
 use dart_framework::msg::frames::{heading_fixed, q_fixed_body_level, r_cam_body};
-use dart_framework::msg::{BodyState, MarkerDetections, MarkerPose};
+use dart_framework::msg::{BodyState, CameraPose, MarkerDetections, MarkerPose};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -67,6 +72,7 @@ use rand::Rng;
 
 const STATE: In<BodyState> = In::new(0);
 const MARKERS: Out<MarkerDetections> = Out::new(0);
+const POSE: Out<CameraPose> = Out::new(1);
 
 const fn float(
     name: &'static str,
@@ -84,12 +90,19 @@ const fn float(
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "marker_camera",
     doc: "Simulated marker vision: tags of the world seen by a fixed or gimballed pinhole camera \
-          (FOV, range, facing), pose noise ~ distance^2, dropouts, LET latency (4.2, 4.5, 5.3).",
+          (FOV, range, facing), pose noise by apparent tag size (fitted to rendered frames), \
+          dropouts, LET latency (4.2, 4.5, 5.3); camera pose for rendered vision.",
     inputs: &[STATE.spec("state", true, "Plant truth")],
-    outputs: &[MARKERS.spec(
-        "markers",
-        "Detections in the camera frame, with capture tick",
-    )],
+    outputs: &[
+        MARKERS.spec(
+            "markers",
+            "Detections in the camera frame, with capture tick",
+        ),
+        POSE.spec(
+            "pose",
+            "Camera pose of each frame, two periods ahead of `markers` (rendered vision)",
+        ),
+    ],
     params: &[
         ParamSpec::new("world", ParamKind::ron::<World>("World"), "m")
             .default(DEFAULT_WORLD)
@@ -188,7 +201,7 @@ pub const SPEC: BlockSpec = BlockSpec {
             "min_pixels",
             0.0,
             10_000.0,
-            "12.0",
+            "13.7",
             "px",
             "minimum apparent tag side",
         ),
@@ -200,29 +213,20 @@ pub const SPEC: BlockSpec = BlockSpec {
             "rad",
             "maximum angle between the tag normal and the line of sight",
         ),
+        ParamSpec::new(
+            "noise_table",
+            ParamKind::ron::<Vec<Row>>("[(side, lateral, depth, attitude, flip)]"),
+            "px, rad, 1, rad, 1",
+        )
+        .default(DEFAULT_NOISE_TABLE)
+        .doc("by apparent tag side: std of lateral/d, depth/d, attitude; flip probability"),
         float(
-            "noise_xy",
-            0.0,
-            1.0,
-            "2.625e-4",
-            "m",
-            "lateral position std at 1 m (grows with d^2)",
-        ),
-        float(
-            "noise_z_ratio",
+            "noise_scale",
             0.0,
             100.0,
-            "2.0",
+            "1.0",
             "1",
-            "depth std / lateral std",
-        ),
-        float(
-            "noise_att",
-            0.0,
-            1.0,
-            "2.0e-3",
-            "rad",
-            "attitude std at 1 m (grows with d^2)",
+            "multiplies every std of noise_table",
         ),
         float(
             "dropout",
@@ -263,9 +267,8 @@ pub struct CameraConfig {
     pub max_range: f64,
     pub min_pixels: f64,
     pub max_view_angle: f64,
-    pub noise_xy: f64,
-    pub noise_z_ratio: f64,
-    pub noise_att: f64,
+    /// Multiplies every std of the noise table.
+    pub noise_scale: f64,
     pub dropout: f64,
 }
 
@@ -281,11 +284,9 @@ impl Default for CameraConfig {
             height: 660.0,
             margin: 2.0,
             max_range: 6.0,
-            min_pixels: 12.0,
+            min_pixels: 13.7,
             max_view_angle: 1.2,
-            noise_xy: 2.625e-4,
-            noise_z_ratio: 2.0,
-            noise_att: 2.0e-3,
+            noise_scale: 1.0,
             dropout: 0.02,
         }
     }
@@ -301,6 +302,9 @@ pub struct MarkerCamera {
     latency_ticks: u64,
     period_ticks: u64,
     ring: DelayLine<MarkerDetections>,
+    pose_ring: DelayLine<CameraPose>,
+    /// Pose-error model.
+    pub noise: NoiseTable,
     /// Captures skipped because the state was not finite.
     pub rejected: u64,
     /// Visible tags dropped because a frame holds at most `MAX_MARKERS`.
@@ -333,9 +337,7 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         max_range: p.f64("max_range")?,
         min_pixels: p.f64("min_pixels")?,
         max_view_angle: p.f64("max_view_angle")?,
-        noise_xy: p.f64("noise_xy")?,
-        noise_z_ratio: p.f64("noise_z_ratio")?,
-        noise_att: p.f64("noise_att")?,
+        noise_scale: p.f64("noise_scale")?,
         dropout: p.f64("dropout")?,
     };
     let fps = p.u32("fps")?;
@@ -351,13 +353,11 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let n = latency_periods(p.f64("latency")?, ctx.rate_hz)
         .map_err(|e| ParamError::new("latency", e))?;
     let period_ticks = ctx.base_hz / u64::from(ctx.rate_hz);
-    Ok(Box::new(MarkerCamera::new(
-        cfg,
-        &world,
-        u64::from(ctx.rate_hz / fps),
-        n,
-        period_ticks,
-    )))
+    let rows: Vec<Row> = p.parse("noise_table")?;
+    let noise = NoiseTable::new(&rows).map_err(|e| ParamError::new("noise_table", e))?;
+    let mut cam = MarkerCamera::new(cfg, &world, u64::from(ctx.rate_hz / fps), n, period_ticks);
+    cam.noise = noise;
+    Ok(Box::new(cam))
 }
 
 impl MarkerCamera {
@@ -379,6 +379,8 @@ impl MarkerCamera {
             latency_ticks: latency_periods * period_ticks,
             period_ticks,
             ring: DelayLine::new(frames_in_flight as usize),
+            pose_ring: DelayLine::new(frames_in_flight as usize),
+            noise: NoiseTable::default(),
             rejected: 0,
             overflow: 0,
         }
@@ -428,19 +430,35 @@ impl MarkerCamera {
         })
     }
 
-    /// The detections of a frame captured at `tick` from the truth `s`.
-    pub fn capture(&mut self, s: &BodyState, tick: u64, rng: &mut impl Rng) -> MarkerDetections {
-        let mut out = MarkerDetections {
-            capture_tick: tick,
-            ..Default::default()
-        };
+    /// The camera pose of a frame captured from the truth `s`, with the mount jitter.
+    pub fn frame_pose(&self, s: &BodyState, tick: u64, rng: &mut impl Rng) -> CameraPose {
         let (p_cam, q_fixed_cam) = self.camera_pose(s);
         let q_fixed_cam = if self.cfg.mount_jitter > 0.0 {
             q_fixed_cam * UnitQuaternion::from_scaled_axis(gauss3(rng) * self.cfg.mount_jitter)
         } else {
             q_fixed_cam
         };
-        let q_cam_fixed = q_fixed_cam.inverse();
+        CameraPose {
+            p_cam_fixed: p_cam,
+            q_fixed_cam,
+            capture_tick: tick,
+        }
+    }
+
+    /// The detections of a frame captured at `tick` from the truth `s`.
+    pub fn capture(&mut self, s: &BodyState, tick: u64, rng: &mut impl Rng) -> MarkerDetections {
+        let pose = self.frame_pose(s, tick, rng);
+        self.detect(&pose, rng)
+    }
+
+    /// What the camera at `pose` detects: visible tags with the noise of the table.
+    fn detect(&mut self, pose: &CameraPose, rng: &mut impl Rng) -> MarkerDetections {
+        let mut out = MarkerDetections {
+            capture_tick: pose.capture_tick,
+            ..Default::default()
+        };
+        let p_cam = pose.p_cam_fixed;
+        let q_cam_fixed = pose.q_fixed_cam.inverse();
         let c = self.cfg;
         for tag in &self.tags {
             let p_marker_cam = q_cam_fixed * (tag.p_fixed - p_cam);
@@ -450,16 +468,21 @@ impl MarkerCamera {
             if c.dropout > 0.0 && rng.random::<f64>() < c.dropout {
                 continue;
             }
-            let d2 = p_marker_cam.norm_squared();
-            let sxy = c.noise_xy * d2;
-            let noise = Vector3::new(
-                gauss(rng) * sxy,
-                gauss(rng) * sxy,
-                gauss(rng) * sxy * c.noise_z_ratio,
+            let d = p_marker_cam.norm();
+            let sigma = self.noise.sigma(c.fx * tag.size / p_marker_cam.z);
+            let (s_lat, s_depth) = (
+                c.noise_scale * sigma.lateral * d,
+                c.noise_scale * sigma.depth * d,
             );
-            let q_cam_marker = q_cam_fixed
-                * tag.q_fixed_marker
-                * UnitQuaternion::from_scaled_axis(gauss3(rng) * (c.noise_att * d2));
+            let noise = Vector3::new(gauss(rng) * s_lat, gauss(rng) * s_lat, gauss(rng) * s_depth);
+            let q_true = q_cam_fixed * tag.q_fixed_marker;
+            let q_solved = if sigma.flip > 0.0 && rng.random::<f64>() < sigma.flip {
+                flip_ambiguity(&p_marker_cam, &q_true) * q_true
+            } else {
+                q_true
+            };
+            let q_cam_marker = q_solved
+                * UnitQuaternion::from_scaled_axis(gauss3(rng) * (c.noise_scale * sigma.attitude));
             let pushed = out.push(MarkerPose {
                 id: tag.id,
                 p_marker_cam: p_marker_cam + noise,
@@ -472,6 +495,14 @@ impl MarkerCamera {
         out
     }
 
+    /// Ticks from capture to the publication of `pose`: two periods less than the
+    /// latency (rendering and detection, one LET period each, follow), at least one.
+    fn pose_delay_ticks(&self) -> u64 {
+        self.latency_ticks
+            .saturating_sub(2 * self.period_ticks)
+            .max(self.period_ticks)
+    }
+
     /// One release at tick `tick`, number `k`: capture when due, then the frame to
     /// write now (published at `tick` + one period), if any.
     pub fn release(
@@ -481,25 +512,46 @@ impl MarkerCamera {
         k: u64,
         rng: &mut impl Rng,
     ) -> Option<MarkerDetections> {
+        self.release_both(s, tick, k, rng).0
+    }
+
+    /// As [`Self::release`], with the camera pose due now as well.
+    pub fn release_both(
+        &mut self,
+        s: Option<&BodyState>,
+        tick: u64,
+        k: u64,
+        rng: &mut impl Rng,
+    ) -> (Option<MarkerDetections>, Option<CameraPose>) {
         if k.is_multiple_of(self.decimation) {
             match s {
                 Some(s) if finite_state(s) => {
-                    let frame = self.capture(s, tick, rng);
+                    let pose = self.frame_pose(s, tick, rng);
+                    let frame = self.detect(&pose, rng);
                     self.ring.push(tick + self.latency_ticks, frame);
+                    self.pose_ring.push(tick + self.pose_delay_ticks(), pose);
                 }
                 Some(_) => self.rejected += 1,
                 None => {}
             }
         }
-        self.ring.pop_due(tick + self.period_ticks).map(|(_, f)| f)
+        let due = tick + self.period_ticks;
+        (
+            self.ring.pop_due(due).map(|(_, f)| f),
+            self.pose_ring.pop_due(due).map(|(_, p)| p),
+        )
     }
 }
 
 impl Block for MarkerCamera {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
         let s = io.read(STATE).copied();
-        if let Some(f) = self.release(s.as_ref(), ctx.tick, ctx.k, ctx.rng) {
+        let (frame, pose) = self.release_both(s.as_ref(), ctx.tick, ctx.k, ctx.rng);
+        if let Some(f) = frame {
             io.write(MARKERS, f);
+        }
+        if let Some(p) = pose {
+            io.write(POSE, p);
         }
     }
 }
@@ -523,8 +575,7 @@ mod tests {
 
     fn quiet() -> CameraConfig {
         CameraConfig {
-            noise_xy: 0.0,
-            noise_att: 0.0,
+            noise_scale: 0.0,
             dropout: 0.0,
             p_cam_body: Vector3::zeros(),
             ..Default::default()
@@ -615,13 +666,34 @@ mod tests {
             seen(&mut c, hover_at(Vector3::new(2.8, 0.0, 4.0), 0.0), &mut rng),
             0
         );
-        // range 6 m
+        // min_pixels 13.7: a 0.16 m tag (80 px at 1 m) is lost between 5.8 and 5.9 m
         assert_eq!(
-            seen(&mut c, hover_at(Vector3::new(0.0, 0.0, 5.9), 0.0), &mut rng),
+            seen(&mut c, hover_at(Vector3::new(0.0, 0.0, 5.8), 0.0), &mut rng),
             1
         );
         assert_eq!(
-            seen(&mut c, hover_at(Vector3::new(0.0, 0.0, 6.1), 0.0), &mut rng),
+            seen(&mut c, hover_at(Vector3::new(0.0, 0.0, 5.9), 0.0), &mut rng),
+            0
+        );
+        // range 6 m
+        let mut c_range = cam(CameraConfig {
+            min_pixels: 0.0,
+            ..quiet()
+        });
+        assert_eq!(
+            seen(
+                &mut c_range,
+                hover_at(Vector3::new(0.0, 0.0, 5.9), 0.0),
+                &mut rng
+            ),
+            1
+        );
+        assert_eq!(
+            seen(
+                &mut c_range,
+                hover_at(Vector3::new(0.0, 0.0, 6.1), 0.0),
+                &mut rng
+            ),
             0
         );
         // behind the marker, or looking away
@@ -664,12 +736,12 @@ mod tests {
     }
 
     #[test]
-    fn noise_grows_with_the_square_of_distance() {
+    fn noise_follows_the_table_by_apparent_side() {
         let mut cfg = quiet();
-        cfg.noise_xy = 2.625e-4;
-        cfg.noise_att = 2e-3;
+        cfg.noise_scale = 1.0;
         let mut c = cam(cfg);
         let mut rng = ChaCha8Rng::seed_from_u64(42);
+        let table = NoiseTable::default();
         for d in [1.0, 2.0, 4.0] {
             let s = hover_at(Vector3::new(0.0, 0.0, d), 0.0);
             let n = 20_000;
@@ -687,11 +759,42 @@ mod tests {
             let sx = (sx / f64::from(n)).sqrt();
             let sz = (sz / f64::from(n)).sqrt();
             let sa = (sa / f64::from(n)).sqrt();
-            let expect = 2.625e-4 * d * d;
-            assert!((sx / expect - 1.0).abs() < 0.03, "{d}: {sx} vs {expect}");
-            assert!((sz / (2.0 * expect) - 1.0).abs() < 0.03, "{d}: {sz}");
-            assert!((sa / (2e-3 * d * d) - 1.0).abs() < 0.03, "{d}: {sa}");
+            // a 0.16 m tag facing the camera at d: side 500 * 0.16 / d px
+            let want = table.sigma(80.0 / d);
+            let lat = want.lateral * d;
+            assert!((sx / lat - 1.0).abs() < 0.03, "{d}: {sx} vs {lat}");
+            assert!((sz / (want.depth * d) - 1.0).abs() < 0.03, "{d}: {sz}");
+            assert!((sa / want.attitude - 1.0).abs() < 0.03, "{d}: {sa}");
         }
+    }
+
+    #[test]
+    fn pose_leads_the_detections_by_two_periods() {
+        // 30 Hz block, base 33000 Hz (1100 ticks), latency 0.1 s = 3 periods
+        let period = 1100;
+        let mut c = MarkerCamera::new(quiet(), &World::default(), 1, 3, period);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let s = hover_at(Vector3::new(0.1, 0.2, 4.0), 0.3);
+        let (mut poses, mut frames) = (vec![], vec![]);
+        for k in 0..10u64 {
+            let tick = k * period;
+            let (f, p) = c.release_both(Some(&s), tick, k, &mut rng);
+            if let Some(p) = p {
+                poses.push((tick + period, p));
+            }
+            if let Some(f) = f {
+                frames.push((tick + period, f.capture_tick));
+            }
+        }
+        for (published, p) in &poses {
+            assert_eq!(published - p.capture_tick, period);
+            let (p_cam, q) = c.camera_pose(&s);
+            assert!((p.p_cam_fixed - p_cam).norm() < 1e-15 && p.q_fixed_cam.angle_to(&q) < 1e-15);
+        }
+        for (published, cap) in &frames {
+            assert_eq!(published - cap, 3 * period);
+        }
+        assert_eq!((poses.len(), frames.len()), (10, 8));
     }
 
     #[test]

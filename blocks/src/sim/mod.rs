@@ -16,6 +16,7 @@ pub mod delay;
 pub mod flight_controller;
 pub mod imu_sensor;
 pub mod marker_camera;
+pub mod noise_table;
 pub mod pilot;
 pub mod quadrotor;
 pub mod t265;

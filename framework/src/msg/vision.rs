@@ -16,8 +16,11 @@ pub struct CameraPose {
     /// Camera axes (x right, y down, z optical axis) expressed in the fixed frame:
     /// rotates camera vectors into the fixed frame.
     pub q_fixed_cam: UnitQuaternion<f64>,
+    /// Tick at which the camera is at this pose (the shutter time of the frame
+    /// rendered from it, which becomes the frame's and the detections' `capture_tick`).
+    pub capture_tick: u64,
 }
-message!(CameraPose, "CameraPose", { p_cam_fixed, q_fixed_cam });
+message!(CameraPose, "CameraPose", { p_cam_fixed, q_fixed_cam, capture_tick });
 
 /// One detected tag: id and its four image corners, px (distorted image).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
