@@ -41,6 +41,13 @@ pub struct DetectArgs {
     /// AprilTag quad_decimate.
     #[arg(long, default_value_t = 1.0)]
     pub decimate: f32,
+    /// AprilTag quad_sigma, px (Gaussian blur before segmentation; 0 = none). On the
+    /// real photographs of vision/tests/data, 0.8 finds 25 of 47 small tags, 0 finds 45.
+    #[arg(long, default_value_t = 0.0)]
+    pub sigma: f32,
+    /// AprilTag refine_edges (true or false).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub refine_edges: bool,
     /// JSON output.
     #[arg(long)]
     pub json: bool,
@@ -78,12 +85,17 @@ pub fn detect(a: DetectArgs) -> Result<ExitCode, String> {
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err("--tag-size must be positive".into());
     }
+    if !(0.0..=5.0).contains(&a.sigma) {
+        return Err("--sigma must be in 0..5 px".into());
+    }
     let cfg = DetectorConfig {
         backend: a.backend.clone(),
         dict: a.dict.clone(),
         refine: a.refine.clone(),
         april: AprilParams {
             quad_decimate: a.decimate.max(1.0),
+            quad_sigma: a.sigma,
+            refine_edges: a.refine_edges,
             ..AprilParams::default()
         },
     };

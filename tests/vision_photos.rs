@@ -1,0 +1,296 @@
+//! End-to-end tests of `dart detect` and `dart calibrate` on REAL photographs of
+//! printed tags and chessboards (vision/tests/data, origin and licences in its
+//! README.md), with the published results where the source gives them.
+//!
+//! Measured here (Debian 12: AprilTag 3.3.0, OpenCV 4.6), on the 47 tag36h11 tags of
+//! the AprilTag library's three test photographs (tags of about 15-45 px):
+//! - AprilTag backend, `dart detect` defaults (decimate 1, sigma 0, refine_edges,
+//!   max_hamming 1): 45 found, all at published tags; corners median 0.50 px, max
+//!   2.35 px from the published (unrefined) corners.
+//! - AprilTag backend with the published settings (`--refine-edges false`): 46 of 47,
+//!   corners max 0.14 px from the published ones (the 47th needs 2 corrected bits).
+//! - AprilTag backend with the block's defaults (decimate 2, sigma 0.8): 15 of 47.
+//! - OpenCV 4.6 aruco (DICT_APRILTAG_36h11, default parameters): 22 found, 20 at
+//!   published tags and 2 real tags seen edge-on that the published list lacks;
+//!   corners median 2.37 px (subpix refinement), 1.30 px (none), 0.90 px (contour).
+
+use std::path::{Path, PathBuf};
+
+mod common;
+use common::dart;
+
+fn data(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("vision/tests/data")
+        .join(rel)
+}
+
+/// The three AprilTag test photographs (without extension).
+const PHOTOS: [&str; 3] = [
+    "33369213973_9d9bb4cc96_c",
+    "34085369442_304b6bafd9_c",
+    "34139872896_defdb2f8d9_c",
+];
+
+type Quad = [[f64; 2]; 4];
+
+/// The published detections of a photograph, converted to the DART convention: the
+/// file has the AprilTag library's order (bottom-left, bottom-right, top-right,
+/// top-left of the upright tag) and pixel origin (the top-left corner of the top-left
+/// pixel); DART's order is the reverse and (0, 0) is the centre of that pixel.
+fn published(name: &str) -> Vec<(u32, Quad)> {
+    let text = std::fs::read_to_string(data(&format!("apriltag/{name}.txt"))).unwrap();
+    text.lines()
+        .map(|l| {
+            let v: Vec<f64> = l
+                .replace(['(', ')', ','], " ")
+                .split_whitespace()
+                .map(|s| s.parse().unwrap())
+                .collect();
+            assert_eq!(v.len(), 9, "{l}");
+            let p = |i: usize| [v[1 + 2 * i] - 0.5, v[2 + 2 * i] - 0.5];
+            (v[0] as u32, [p(3), p(2), p(1), p(0)])
+        })
+        .collect()
+}
+
+/// `dart detect --json ARGS PHOTOS...`: per photograph, the (id, corners) found.
+fn detect(args: &[&str]) -> Vec<Vec<(u32, Quad)>> {
+    let paths: Vec<String> = PHOTOS
+        .iter()
+        .map(|n| {
+            data(&format!("apriltag/{n}.jpg"))
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    let mut a = vec!["detect", "--json"];
+    a.extend_from_slice(args);
+    a.extend(paths.iter().map(String::as_str));
+    let (code, out, err) = dart(&a);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|img| {
+            img.as_array()
+                .unwrap()
+                .iter()
+                .map(|d| {
+                    let c = |i: usize, j: usize| d["corners"][i][j].as_f64().unwrap();
+                    let q = [0, 1, 2, 3].map(|i| [c(i, 0), c(i, 1)]);
+                    (d["id"].as_u64().unwrap() as u32, q)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn centre(q: &Quad) -> [f64; 2] {
+    [
+        q.iter().map(|c| c[0]).sum::<f64>() / 4.0,
+        q.iter().map(|c| c[1]).sum::<f64>() / 4.0,
+    ]
+}
+
+/// Largest corner distance between two quads (same order), px.
+fn corner_error(a: &Quad, b: &Quad) -> f64 {
+    (0..4)
+        .map(|i| (a[i][0] - b[i][0]).hypot(a[i][1] - b[i][1]))
+        .fold(0.0, f64::max)
+}
+
+/// Matching of detections to the published tags (same id, centres within 6 px, a
+/// quarter of the smallest tag): (matched per photograph, unmatched detections,
+/// the largest corner error of each matched tag).
+fn score(found: &[Vec<(u32, Quad)>]) -> (Vec<usize>, usize, Vec<f64>) {
+    let (mut per, mut other, mut errs) = (vec![], 0, vec![]);
+    for (name, dets) in PHOTOS.iter().zip(found) {
+        let truth = published(name);
+        let mut used = vec![false; truth.len()];
+        let mut m = 0;
+        for (id, q) in dets {
+            let c = centre(q);
+            let hit = truth.iter().enumerate().position(|(k, (tid, tq))| {
+                let t = centre(tq);
+                !used[k] && tid == id && (t[0] - c[0]).hypot(t[1] - c[1]) < 6.0
+            });
+            match hit {
+                Some(k) => {
+                    used[k] = true;
+                    m += 1;
+                    errs.push(corner_error(q, &truth[k].1));
+                }
+                None => other += 1,
+            }
+        }
+        per.push(m);
+    }
+    errs.sort_by(f64::total_cmp);
+    (per, other, errs)
+}
+
+fn median(v: &[f64]) -> f64 {
+    v[v.len() / 2]
+}
+
+#[test]
+fn published_files_hold_47_tags_of_id_0() {
+    let n: Vec<usize> = PHOTOS.iter().map(|p| published(p).len()).collect();
+    assert_eq!(n, [12, 25, 10]);
+    assert!(
+        PHOTOS
+            .iter()
+            .flat_map(|p| published(p))
+            .all(|(id, _)| id == 0)
+    );
+}
+
+#[test]
+fn apriltag_reproduces_the_published_corners_of_real_photographs() {
+    // The published settings (decimate 1, no edge refinement, sigma 0); our library is
+    // Debian's 3.3.0 (the corners were published with 3.4.5) and the JPEG is decoded by
+    // OpenCV instead of the library's pjpeg: measured max 0.14 px, bound 0.25 px.
+    let found = detect(&["--refine-edges", "false"]);
+    let (per, other, errs) = score(&found);
+    // the 47th (second photograph) needs 2 corrected bits; `dart detect` accepts 1
+    assert_eq!(per, [12, 24, 10], "{found:?}");
+    assert_eq!(other, 0, "{found:?}");
+    let worst = errs.last().copied().unwrap();
+    assert!(worst < 0.25, "worst corner error {worst} px");
+    assert!(median(&errs) < 0.01, "median {}", median(&errs));
+}
+
+#[test]
+fn default_backend_finds_the_most_tags_on_real_photographs() {
+    // `dart detect` with no option: the AprilTag backend, sigma 0, refine_edges.
+    let april = detect(&[]);
+    let (per_a, other_a, errs_a) = score(&april);
+    let n_a: usize = per_a.iter().sum();
+    assert_eq!(per_a, [12, 23, 10], "{april:?}");
+    assert_eq!(other_a, 0);
+    // refine_edges moves the corners from the published (unrefined) ones: measured
+    // median 0.50 px, max 2.35 px (a tag seen at a grazing angle); which of the two is
+    // nearer the truth these photographs cannot tell (no hand-measured corners).
+    assert!(median(&errs_a) < 0.8, "median {}", median(&errs_a));
+    assert!(*errs_a.last().unwrap() < 3.0, "{errs_a:?}");
+
+    let opencv = detect(&["--backend", "opencv"]);
+    let (per_o, other_o, errs_o) = score(&opencv);
+    let n_o: usize = per_o.iter().sum();
+    // measured with OpenCV 4.6: 10 + 4 + 6 = 20 published tags and 2 tags seen
+    // edge-on that are missing from the published list (real tags, checked by eye)
+    assert!((15..=25).contains(&n_o), "{per_o:?}");
+    assert!(other_o <= 3, "{other_o}");
+    assert!(median(&errs_o) < 3.0, "{errs_o:?}");
+    assert!(
+        n_a >= n_o + other_o + 15,
+        "apriltag {n_a} vs opencv {n_o} + {other_o}"
+    );
+
+    // the blur of sigma 0.8 loses most small tags
+    let blurred = detect(&["--sigma", "0.8"]);
+    let (per_b, _, _) = score(&blurred);
+    assert_eq!(per_b.iter().sum::<usize>(), 25, "{per_b:?}");
+    let (code, _, err) = dart(&["detect", "--sigma=9", "x.jpg"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("--sigma"), "{err}");
+}
+
+#[test]
+fn opencv_reads_the_printed_aruco_markers_of_its_tutorial_photograph() {
+    // OpenCV's aruco tutorial photograph: 6 printed DICT_6X6_250 markers (its sample
+    // runs with -d=10, DICT_6X6_250), several of them rotated in the page.
+    let img = data("aruco/singlemarkersoriginal.jpg");
+    let img = img.to_str().unwrap();
+    let (code, out, err) = dart(&[
+        "detect",
+        img,
+        "--json",
+        "--backend",
+        "opencv",
+        "--dict",
+        "aruco_6x6_250",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let mut ids: Vec<u64> = vec![];
+    for d in v[0].as_array().unwrap() {
+        ids.push(d["id"].as_u64().unwrap());
+        let c: Vec<[f64; 2]> = (0..4)
+            .map(|i| {
+                [
+                    d["corners"][i][0].as_f64().unwrap(),
+                    d["corners"][i][1].as_f64().unwrap(),
+                ]
+            })
+            .collect();
+        // a front view of a printed marker keeps its winding: top-left, top-right,
+        // bottom-right, bottom-left run clockwise on screen (u right, v down), i.e. a
+        // positive shoelace sum in these axes, whatever the marker's rotation
+        let area: f64 = (0..4)
+            .map(|i| {
+                let (a, b) = (c[i], c[(i + 1) % 4]);
+                a[0] * b[1] - b[0] * a[1]
+            })
+            .sum::<f64>()
+            / 2.0;
+        // the markers are 25-50 px wide in this 640x480 photograph
+        assert!(
+            (600.0..2500.0).contains(&area),
+            "id {} area {area}",
+            d["id"]
+        );
+    }
+    ids.sort();
+    assert_eq!(ids, [23, 40, 62, 98, 124, 203], "{out}");
+    // the AprilTag backend reads the AprilTag families only
+    let (code, _, err) = dart(&["detect", img, "--dict", "aruco_6x6_250"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("unknown family"), "{err}");
+}
+
+#[test]
+fn calibrate_on_opencvs_real_chessboard_photographs() {
+    // OpenCV's samples/data/left01..left14.jpg (left10 does not exist): 640x480, 9x6
+    // inner corners. Measured: all 13 boards found; thesis model rho 533.65 / 534.17,
+    // (u0, v0) (342.48, 233.94), k_ud 0.328, RMS 0.215 px; OpenCV's model RMS 0.195 px.
+    let out_file = common::tmp("vision-photos", "left.ron");
+    let (code, out, err) = dart(&[
+        "calibrate",
+        "--images",
+        data("chessboard").to_str().unwrap(),
+        "--board",
+        "9x6",
+        "--square",
+        "0.025",
+        "--out",
+        out_file.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert_eq!(out.matches("board found").count(), 13, "{out}");
+    let rms: Vec<f64> = out
+        .split("reprojection RMS ")
+        .skip(1)
+        .map(|s| s.split(' ').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(rms.len(), 2, "{out}");
+    assert!(
+        rms[0] < 0.3 && rms[1] < 0.3,
+        "thesis {} opencv {}",
+        rms[0],
+        rms[1]
+    );
+    let c: dart_blocks::camera_model::CameraModel =
+        ron::from_str(&std::fs::read_to_string(&out_file).unwrap()).unwrap();
+    assert_eq!((c.width, c.height), (640, 480));
+    assert!((525.0..545.0).contains(&c.rho_x), "{c:?}");
+    assert!((c.rho_x - c.rho_y).abs() < 3.0, "square pixels: {c:?}");
+    assert!(
+        (330.0..355.0).contains(&c.u0) && (222.0..246.0).contains(&c.v0),
+        "{c:?}"
+    );
+    // strong barrel distortion (OpenCV k1 -0.28): undistorting pushes points out
+    assert!((0.25..0.40).contains(&c.k_ud), "{c:?}");
+}
