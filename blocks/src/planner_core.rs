@@ -22,6 +22,10 @@
 //!   `setpoint.psi`.
 //! * out `status` ([`MissionStatus`]): `status.target_index`, `status.target_id`,
 //!   `status.crossed`, `status.waiting`, `status.complete`.
+//! * out `target` ([`GateTarget`]): the current gate and its map entry, for the
+//!   display overlay of Fig. 5.8 (5.7): `target.gate_id`, `target.known`,
+//!   `target.phase` (0 off, 1 waiting, 2 approach, 3 cross, 4 complete),
+//!   `target.e1_fixed.*`, `target.e2_fixed.*`, `target.psi_d`, `target.p_gate_fixed.*`.
 //!
 //! # Pairing detections with the pose at capture time (5.4)
 //! (5.4) insists that ψ_b^f and ψ_g^c (and, for 5.11-5.13, the whole body pose) come
@@ -86,7 +90,10 @@ use crate::go_to_point::{GoToPoint, Trapezoid};
 use crate::update_map::{MAP_CAPACITY, MissionMap, Norm};
 use dart_framework::block::BuildContext;
 use dart_framework::msg::frames::wrap_pi;
-use dart_framework::msg::{FlightMode, MarkerDetections, MissionStatus, Pose, Setpoint};
+use dart_framework::msg::mission::phase;
+use dart_framework::msg::{
+    FlightMode, GateTarget, MarkerDetections, MissionStatus, Pose, Setpoint,
+};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec, Tick,
@@ -98,6 +105,7 @@ const GATES: In<MarkerDetections> = In::new(1);
 const MODE: In<FlightMode> = In::new(2);
 const SETPOINT: Out<Setpoint> = Out::new(0);
 const STATUS: Out<MissionStatus> = Out::new(1);
+const TARGET: Out<GateTarget> = Out::new(2);
 
 /// Pose samples kept for pairing detections with their capture instant.
 pub const POSE_HISTORY: usize = 64;
@@ -129,6 +137,10 @@ pub const SPEC: BlockSpec = BlockSpec {
     outputs: &[
         SETPOINT.spec("setpoint", "set-point, fixed frame"),
         STATUS.spec("status", "mission progress"),
+        TARGET.spec(
+            "target",
+            "current gate id and endpoints E1, E2 (fixed frame), for the display",
+        ),
     ],
     params: &[
         ParamSpec::new(
@@ -663,6 +675,32 @@ impl PlannerCore {
             complete: self.index >= n,
         }
     }
+
+    /// The current gate and its map entry (out `target`).
+    fn target(&self) -> GateTarget {
+        let id = self.sequence.get(self.index).copied();
+        let entry = id.and_then(|id| self.map.get(id));
+        let phase = match self.phase {
+            Phase::Off => phase::OFF,
+            Phase::Waiting => phase::WAITING,
+            Phase::Approach => phase::APPROACH,
+            Phase::Cross => phase::CROSS,
+            Phase::Complete => phase::COMPLETE,
+        };
+        let mut t = GateTarget {
+            gate_id: id.unwrap_or(u32::MAX),
+            known: entry.is_some(),
+            phase,
+            ..GateTarget::default()
+        };
+        if let Some(e) = entry {
+            t.e1_fixed = e.gate.e1_fixed;
+            t.e2_fixed = e.gate.e2_fixed;
+            t.psi_d = e.gate.psi_d;
+            t.p_gate_fixed = e.gate.p_gate_fixed;
+        }
+        t
+    }
 }
 
 impl Block for PlannerCore {
@@ -692,6 +730,7 @@ impl Block for PlannerCore {
             },
         );
         io.write(STATUS, self.status());
+        io.write(TARGET, self.target());
         if let (Some(done), Some(after)) = (self.complete_tick, self.stop_ticks)
             && !self.stop_sent
             && tick.saturating_sub(done) >= after
@@ -778,6 +817,14 @@ mod tests {
                 .unwrap()
                 .value;
             (sp, st)
+        }
+
+        fn target(&self) -> GateTarget {
+            self.outputs[2]
+                .as_any()
+                .downcast_ref::<Slot<GateTarget>>()
+                .unwrap()
+                .value
         }
     }
 
@@ -911,6 +958,13 @@ mod tests {
                         let g = world[st.target_index as usize];
                         assert!(close(&sp.p_fixed, &g.e1(), 1e-9), "E1 of {}", g.id);
                         assert!(wrap_pi(sp.psi - g.yaw).abs() < 1e-9);
+                        // out `target`: this gate and its true endpoints
+                        let tg = h.target();
+                        assert_eq!((tg.gate_id, tg.known, tg.phase), (g.id, true, phase::CROSS));
+                        assert!(close(&tg.e1_fixed, &g.e1(), 1e-9));
+                        assert!(close(&tg.e2_fixed, &g.e2(), 1e-9));
+                        assert!(close(&tg.p_gate_fixed, &g.p, 1e-9));
+                        assert!(wrap_pi(tg.psi_d - g.yaw).abs() < 1e-9);
                     }
                     Phase::Waiting | Phase::Complete if t > mission_on_at + 1 => {
                         let g = world[st.target_index as usize - 1];
@@ -933,12 +987,20 @@ mod tests {
                 assert!(close(&sp.p_fixed, &world[0].e2(), 1e-9));
                 assert_eq!(sp.v_fixed, Vector3::zeros());
                 assert!(!h.block.map().contains(1));
+                let tg = h.target();
+                assert_eq!((tg.gate_id, tg.known, tg.phase), (1, false, phase::WAITING));
+                assert_eq!(tg.e1_fixed, Vector3::zeros());
                 if t - since >= 200 {
                     gate1_revealed = true;
                 }
             }
             if st.complete {
                 assert!(close(&sp.p_fixed, &world[2].e2(), 1e-9));
+                let tg = h.target();
+                assert_eq!(
+                    (tg.gate_id, tg.known, tg.phase),
+                    (u32::MAX, false, phase::COMPLETE)
+                );
             }
             last_status = st;
             if h.stop.is_some() {

@@ -10,6 +10,7 @@ pub mod core;
 pub mod estimators;
 pub mod fields;
 pub mod frames;
+pub mod mission;
 pub mod rc;
 pub mod sim;
 pub mod slot;
@@ -22,6 +23,7 @@ pub use estimators::*;
 pub use fields::{
     Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves, set_leaves,
 };
+pub use mission::GateTarget;
 pub use rc::*;
 pub use slot::{AnySlot, Slot};
 pub use vision::*;
