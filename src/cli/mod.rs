@@ -2,6 +2,7 @@
 
 mod block_csv;
 mod blocks;
+pub mod display;
 mod graph;
 mod replay;
 mod run;

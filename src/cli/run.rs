@@ -1,13 +1,11 @@
 //! `dart run`.
 
+use super::display::{self, Tee};
 use super::load_graph;
 use clap::Args;
 use dart_framework::exec::{Observer, RtConfig, RtExecutor, RunEnd, Runtime, StopHandle};
 use dart_framework::graph::Override;
-use dart_framework::msg::AnySlot;
 use dart_framework::record::McapRecorder;
-use dart_framework::time::Tick;
-use dart_vision::video::VideoRecorder;
 use std::process::ExitCode;
 
 #[derive(Args)]
@@ -44,12 +42,16 @@ pub struct RunArgs {
     /// Comma-separated outputs to record (`block.port`); source outputs are always recorded.
     #[arg(long, value_delimiter = ',')]
     pub wires: Vec<String>,
-    /// Record the processed video: every published grey frame with the latest tag
-    /// corners and a telemetry line drawn on it, as an MJPG AVI at 30 frames/s (the
-    /// frame size of the thesis camera, 660x660). Live windows (--windows) are not
-    /// implemented yet.
+    /// Record the processed video with the telemetry overlay of the thesis (Fig. 5.8:
+    /// current gate and endpoints, position, error vector, attitude, flight mode,
+    /// detected markers) as an MJPG AVI (660x660, at the camera's rate). One frame per
+    /// published camera image (else per MarkerDetections, on black).
     #[arg(long, value_name = "FILE.avi")]
     pub rec: Option<String>,
+    /// Show the processed video with the overlay live in a window (5.7). Needs a
+    /// display (DISPLAY or WAYLAND_DISPLAY); refreshed at every frame, non-blocking.
+    #[arg(long)]
+    pub windows: bool,
     /// Override a parameter: BLOCK.NAME=VALUE (VALUE in RON syntax), repeatable.
     #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
     pub params: Vec<Override>,
@@ -64,34 +66,26 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
     }
     let graph = load_graph(&a.graph, &a.params)?;
     let end_tick = graph.time.ticks_ceil(a.duration);
+    let mut video = display::open(&graph, a.rec.as_deref(), a.windows, &[])?;
     if !a.lockstep {
-        return run_realtime(&a, graph, end_tick);
+        let r = run_realtime(&a, graph, end_tick, video.as_mut());
+        display::close(video, a.rec.as_deref())?;
+        return r;
     }
     let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
     let started = std::time::Instant::now();
-    let mut video = match &a.rec {
-        Some(path) => {
-            let n = dart_framework::msg::FRAME_SIZE as u32;
-            let base = rt.graph.time.base_hz as f64;
-            Some(VideoRecorder::create(path, n, n, 30.0, base)?)
-        }
-        None => None,
-    };
     let end = match &a.record {
         Some(path) => {
             let mut rec =
                 McapRecorder::create(path, &rt, a.seed, &a.wires).map_err(|e| e.to_string())?;
-            let end = rt.run_until(end_tick, &mut Both(&mut rec, video.as_mut()));
+            let end = rt.run_until(end_tick, &mut Tee(&mut rec, video.as_mut()));
             rec.finish(&end).map_err(|e| e.to_string())?;
             eprintln!("recorded {} messages to {path}", rec.messages);
             end
         }
-        None => rt.run_until(end_tick, &mut Both(&mut (), video.as_mut())),
+        None => rt.run_until(end_tick, &mut Tee(&mut (), video.as_mut())),
     };
-    if let (Some(v), Some(path)) = (video, &a.rec) {
-        let n = v.finish()?;
-        eprintln!("wrote {n} video frames to {path}");
-    }
+    display::close(video, a.rec.as_deref())?;
     let wall = started.elapsed().as_secs_f64();
     let sim = rt.graph.time.seconds(end.tick());
     match &end {
@@ -114,6 +108,7 @@ fn run_realtime(
     a: &RunArgs,
     graph: dart_framework::Graph,
     end_tick: dart_framework::Tick,
+    video: Option<&mut dart_vision::display::Display>,
 ) -> Result<ExitCode, String> {
     let cfg = RtConfig {
         priority: (a.rt_priority > 0).then_some(i32::from(a.rt_priority)),
@@ -139,9 +134,11 @@ fn run_realtime(
         "running {} in real time for {} s (Ctrl-C to stop)",
         a.graph, a.duration
     );
-    let report = match rec.as_mut() {
-        Some(r) => ex.run(end_tick, Some(r)),
-        None => ex.run(end_tick, None),
+    // the observer runs on this thread, in tick order: the display sees what lockstep sees
+    let report = match (rec.as_mut(), video) {
+        (Some(r), v) => ex.run(end_tick, Some(&mut Tee(r, v))),
+        (None, Some(v)) => ex.run(end_tick, Some(v as &mut dyn Observer)),
+        (None, None) => ex.run(end_tick, None),
     };
     if let (Some(r), Some(path)) = (rec.as_mut(), &a.record) {
         r.finish(&report.end).map_err(|e| e.to_string())?;
@@ -158,16 +155,4 @@ fn run_realtime(
         }
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// An observer followed by an optional video sink.
-struct Both<'a, A: Observer>(&'a mut A, Option<&'a mut VideoRecorder>);
-
-impl<A: Observer> Observer for Both<'_, A> {
-    fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
-        self.0.published(tick, channel, slot);
-        if let Some(v) = self.1.as_mut() {
-            v.published(tick, channel, slot);
-        }
-    }
 }

@@ -11,10 +11,10 @@ pub mod calib;
 pub mod camera_pose;
 pub mod detect;
 pub mod detector;
+pub mod display;
 pub mod render;
 pub mod testutil;
 pub mod tools;
-pub mod video;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
