@@ -1,4 +1,5 @@
-//! End-to-end tests of `dart detect` and `dart calibrate` on rendered images.
+//! End-to-end tests of `dart detect` and `dart calibrate` on rendered images, and of
+//! the display sink (`--rec`, `--windows`) of `dart run` and `dart sim`.
 
 use dart_blocks::camera_model::CameraModel;
 use dart_vision::calib::{Board, render_chessboard};
@@ -9,7 +10,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 
 mod common;
-use common::dart;
+use common::{dart, dart_env};
 
 fn tmp(name: &str) -> std::path::PathBuf {
     common::tmp("vision-cli", name)
@@ -137,9 +138,8 @@ fn calibrate_writes_a_camera_file_the_model_reads() {
     assert!(err.contains("COLSxROWS"), "{err}");
 }
 
-#[test]
-fn run_rec_writes_the_processed_video() {
-    // a closed vision chain: fixed camera pose -> rendered camera -> detector
+/// A closed vision chain: fixed camera pose -> rendered camera -> detector.
+fn vision_graph() -> std::path::PathBuf {
     let graph = tmp("vision.ron");
     std::fs::write(
         &graph,
@@ -153,6 +153,21 @@ fn run_rec_writes_the_processed_video() {
 )"#,
     )
     .unwrap();
+    graph
+}
+
+/// The number N of "wrote N video frames" on stderr.
+fn frames_written(err: &str) -> u64 {
+    err.split("wrote ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no frame count in {err}"))
+}
+
+#[test]
+fn run_rec_writes_the_processed_video() {
+    let graph = vision_graph();
     let avi = tmp("run.avi");
     let (code, _, err) = dart(&[
         "run",
@@ -164,13 +179,117 @@ fn run_rec_writes_the_processed_video() {
         avi.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
-    assert!(err.contains("video frames"), "{err}");
-    let n: u64 = err
-        .split("wrote ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap();
-    assert!((12..=15).contains(&n), "{err}");
+    // 30 Hz renderer, 0.5 s: 14 publications, the first without a camera pose
+    assert_eq!(frames_written(&err), 13, "{err}");
     assert!(std::fs::metadata(&avi).unwrap().len() > 10_000);
+    // real time: same sink, fed on the observer thread
+    let avi = tmp("run-rt.avi");
+    let (code, _, err) = dart(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--duration",
+        "0.5",
+        "--rt-priority",
+        "0",
+        "--rec",
+        avi.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(frames_written(&err), 13, "{err}");
+}
+
+#[test]
+fn sim_rec_writes_the_telemetry_video() {
+    // the gate mission has no rendered images: frames are clocked by the markers
+    let avi = tmp("sim.avi");
+    let (code, _, err) = dart(&["sim", "--duration", "2", "--rec", avi.to_str().unwrap()]);
+    assert!(code == 0 || code == 1, "{err}"); // 1: mission not complete in 2 s
+    let n = frames_written(&err);
+    assert!(
+        (50..=60).contains(&n),
+        "{n} frames of 30 Hz markers in 2 s: {err}"
+    );
+    assert!(std::fs::metadata(&avi).unwrap().len() > 10_000);
+}
+
+#[test]
+fn windows_without_a_display_fail_early() {
+    let graph = vision_graph();
+    let no_display = [("DISPLAY", None), ("WAYLAND_DISPLAY", None)];
+    for args in [
+        vec!["run", graph.to_str().unwrap(), "--lockstep", "--windows"],
+        vec!["run", graph.to_str().unwrap(), "--windows"],
+        vec!["sim", "--duration", "1", "--windows"],
+    ] {
+        let (code, out, err) = dart_env(&args, &no_display);
+        assert_eq!(code, 2, "{args:?}: {out}{err}");
+        assert!(err.contains("neither DISPLAY nor WAYLAND_DISPLAY"), "{err}");
+        assert!(!err.contains("panicked") && out.is_empty(), "{out}{err}");
+    }
+    // a local display nobody serves
+    let dead = [("DISPLAY", Some(":987")), ("WAYLAND_DISPLAY", None)];
+    let (code, _, err) = dart_env(
+        &["run", graph.to_str().unwrap(), "--lockstep", "--windows"],
+        &dead,
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("no X server answers on /tmp/.X11-unix/X987"),
+        "{err}"
+    );
+}
+
+#[test]
+fn windows_show_every_frame_on_xvfb() {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let Ok(mut xvfb) = Command::new("Xvfb")
+        .args([
+            "-displayfd",
+            "1",
+            "-screen",
+            "0",
+            "800x800x24",
+            "-nolisten",
+            "tcp",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+    else {
+        println!("SKIPPED windows_show_every_frame_on_xvfb: Xvfb is not installed");
+        return;
+    };
+    let mut line = String::new();
+    BufReader::new(xvfb.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let display = format!(":{}", line.trim());
+    let graph = vision_graph();
+    let avi = tmp("windows.avi");
+    let env = [
+        ("DISPLAY", Some(display.as_str())),
+        ("WAYLAND_DISPLAY", None),
+    ];
+    let (code, _, err) = dart_env(
+        &[
+            "run",
+            graph.to_str().unwrap(),
+            "--lockstep",
+            "--duration",
+            "0.5",
+            "--windows",
+            "--rec",
+            avi.to_str().unwrap(),
+        ],
+        &env,
+    );
+    let _ = xvfb.kill();
+    let _ = xvfb.wait();
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("showed 13 frames in the display window"),
+        "{err}"
+    );
+    assert_eq!(frames_written(&err), 13, "{err}");
 }

@@ -11,6 +11,7 @@ use dart_framework::exec::{Observer, RunEnd, Runtime};
 use dart_framework::graph::Override;
 use dart_framework::msg::AnySlot;
 use dart_framework::record::McapRecorder;
+use dart_vision::display::Display;
 use metrics::{Channels, Figures, Tracker};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -76,6 +77,15 @@ pub struct SimArgs {
     /// Record every wire to this MCAP log (replay it with `dart replay`).
     #[arg(long, value_name = "LOG")]
     pub record: Option<String>,
+    /// Record the processed video with the telemetry overlay of the thesis (Fig. 5.8:
+    /// gate and endpoints, position, error vector, attitude, flight mode, markers) as an
+    /// MJPG AVI; one frame per camera image, or per marker detection (on black) when the
+    /// graph renders no images.
+    #[arg(long, value_name = "FILE.avi")]
+    pub rec: Option<String>,
+    /// Show the same video live in a window (5.7); needs DISPLAY or WAYLAND_DISPLAY.
+    #[arg(long)]
+    pub windows: bool,
     /// Write CSV samples and PNG plots (3-D trajectory, axes over time) into DIR.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
@@ -134,10 +144,12 @@ pub struct Xyz {
     pub z: f64,
 }
 
-/// Feeds every publication to the tracker and, optionally, the recorder.
+/// Feeds every publication to the tracker and, optionally, the recorder and the
+/// display sink (`--rec`, `--windows`).
 struct Both<'a, R: Observer> {
     tracker: &'a mut Tracker,
     rec: Option<&'a mut R>,
+    video: Option<&'a mut Display>,
 }
 
 impl<R: Observer> Observer for Both<'_, R> {
@@ -145,6 +157,9 @@ impl<R: Observer> Observer for Both<'_, R> {
         self.tracker.published(tick, ch, slot);
         if let Some(r) = self.rec.as_mut() {
             r.published(tick, ch, slot);
+        }
+        if let Some(v) = self.video.as_mut() {
+            v.published(tick, ch, slot);
         }
     }
 }
@@ -178,12 +193,19 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     let end_tick = graph.time.ticks_ceil(a.duration);
     let base_hz = graph.time.base_hz;
     let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
+    let names = [
+        a.estimate.as_deref().unwrap_or(d.estimate),
+        a.setpoint.as_deref().unwrap_or(d.setpoint),
+        a.status.as_deref().unwrap_or(d.status),
+    ];
     let ch = Channels {
         truth: channel(&rt, &a.truth, "truth")?,
-        estimate: channel(&rt, a.estimate.as_deref().unwrap_or(d.estimate), "estimate")?,
-        setpoint: channel(&rt, a.setpoint.as_deref().unwrap_or(d.setpoint), "setpoint")?,
-        status: rt.channel(a.status.as_deref().unwrap_or(d.status)),
+        estimate: channel(&rt, names[0], "estimate")?,
+        setpoint: channel(&rt, names[1], "setpoint")?,
+        status: rt.channel(names[2]),
     };
+    // the display reads the scenario's estimate, set-point and status channels
+    let mut video = crate::cli::display::open(&rt.graph, a.rec.as_deref(), a.windows, &names)?;
     let mut tracker = Tracker::new(ch, base_hz);
     let mut rec = match &a.record {
         Some(p) => Some(McapRecorder::create(p, &rt, a.seed, &[]).map_err(|e| e.to_string())?),
@@ -192,10 +214,16 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     let wall = std::time::Instant::now();
     if a.realtime {
         let graph = rt.graph.clone();
-        let end = run_realtime(a, graph, end_tick, &mut tracker, rec.as_mut())?;
+        let obs = Both {
+            tracker: &mut tracker,
+            rec: rec.as_mut(),
+            video: video.as_mut(),
+        };
+        let end = run_realtime(a, graph, end_tick, obs)?;
         if let Some(r) = rec.as_mut() {
             r.finish(&end).map_err(|e| e.to_string())?;
         }
+        crate::cli::display::close(video, a.rec.as_deref())?;
         return Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall));
     }
     let bar = progress_bar(a, end_tick, base_hz);
@@ -207,6 +235,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         let mut obs = Both {
             tracker: &mut tracker,
             rec: rec.as_mut(),
+            video: video.as_mut(),
         };
         end = rt.run_until(until, &mut obs);
         if let Some(b) = &bar {
@@ -225,6 +254,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     if let Some(r) = rec.as_mut() {
         r.finish(&end).map_err(|e| e.to_string())?;
     }
+    crate::cli::display::close(video, a.rec.as_deref())?;
     Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall))
 }
 
@@ -293,8 +323,7 @@ fn run_realtime<R: Observer>(
     a: &SimArgs,
     graph: dart_framework::Graph,
     end_tick: Tick,
-    tracker: &mut Tracker,
-    rec: Option<&mut R>,
+    both: Both<'_, R>,
 ) -> Result<RunEnd, String> {
     use dart_framework::exec::{RtConfig, RtExecutor};
     let cfg = RtConfig {
@@ -308,7 +337,7 @@ fn run_realtime<R: Observer>(
     }
     crate::cli::on_interrupt(ex.stop_handle());
     let mut obs = RtSim {
-        both: Both { tracker, rec },
+        both,
         stop: ex.stop_handle(),
         base_hz,
         linger: 3.0,

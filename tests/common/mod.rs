@@ -16,6 +16,24 @@ pub fn dart(args: &[&str]) -> (i32, String, String) {
     )
 }
 
+/// Runs `dart ARGS` with environment changes (`None`: unset): (code, stdout, stderr).
+pub fn dart_env(args: &[&str], env: &[(&str, Option<&str>)]) -> (i32, String, String) {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dart"));
+    c.args(args);
+    for (k, v) in env {
+        match v {
+            Some(v) => c.env(k, v),
+            None => c.env_remove(k),
+        };
+    }
+    let out = c.output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 /// A path in a per-process temporary directory named after `suite`.
 pub fn tmp(suite: &str, name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("dart-{suite}-{}", std::process::id()));
