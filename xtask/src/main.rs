@@ -8,7 +8,14 @@
 use std::process::{Command, ExitCode};
 
 /// Debian packages the workspace needs to build and test.
-const PACKAGES: &[&str] = &["libopencv-dev", "clang", "libclang-dev", "libapriltag-dev"];
+// xvfb: the live-window tests of the display sink (`--windows`) run on a private Xvfb
+const PACKAGES: &[&str] = &[
+    "libopencv-dev",
+    "clang",
+    "libclang-dev",
+    "libapriltag-dev",
+    "xvfb",
+];
 
 fn installed(pkg: &str) -> bool {
     Command::new("dpkg-query")
