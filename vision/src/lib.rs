@@ -11,11 +11,11 @@ pub mod calib;
 pub mod camera_pose;
 pub mod detect;
 pub mod detector;
+pub mod display;
 pub mod noise_fit;
 pub mod render;
 pub mod testutil;
 pub mod tools;
-pub mod video;
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
