@@ -294,3 +294,25 @@ fn calibrate_on_opencvs_real_chessboard_photographs() {
     // strong barrel distortion (OpenCV k1 -0.28): undistorting pushes points out
     assert!((0.25..0.40).contains(&c.k_ud), "{c:?}");
 }
+
+#[test]
+fn opencv_apriltag_refinement_matches_the_library_on_real_photographs() {
+    // OpenCV's CORNER_REFINE_APRILTAG runs the AprilTag code, whose pixel origin is the
+    // corner of the first pixel; detect.rs shifts its corners by half a pixel, so they
+    // land on the library's own (published) corners instead of √2/2 px away
+    let found = detect(&["--backend", "opencv", "--refine", "apriltag"]);
+    let (per, _, errs) = score(&found);
+    assert!(per.iter().sum::<usize>() >= 10, "{per:?}");
+    assert!(median(&errs) < 0.2, "median {} px: {errs:?}", median(&errs));
+}
+
+#[test]
+fn the_blocks_decimation_trades_small_tags_for_speed() {
+    // marker_detector's defaults (decimate 2, sigma 0, min_white_black_diff 20: the
+    // 2 ms budget on a 660x660 frame) find 30 of the 47 small tags that decimate 1
+    // finds 45 of; the contrast threshold loses none of them
+    let (per, other, _) = score(&detect(&["--decimate", "2"]));
+    assert_eq!((per.iter().sum::<usize>(), other), (30, 0), "{per:?}");
+    let (per5, _, _) = score(&detect(&["--min-white-black-diff", "5"]));
+    assert_eq!(per5.iter().sum::<usize>(), 45, "{per5:?}");
+}

@@ -52,6 +52,8 @@ enum Cmd {
     Detect(vision::DetectArgs),
     /// Calibrate a camera from chessboard images; writes a camera file (RON).
     Calibrate(vision::CalibrateArgs),
+    /// Fit marker_camera's noise model to rendered frames through the detector.
+    VisionFit(vision::VisionFitArgs),
 }
 
 pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
@@ -64,6 +66,7 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
         Cmd::Sim(a) => crate::sim::sim(a),
         Cmd::Detect(a) => vision::detect(a),
         Cmd::Calibrate(a) => vision::calibrate(a),
+        Cmd::VisionFit(a) => vision::vision_fit(a),
     }
 }
 

@@ -5,6 +5,7 @@ use dart_blocks::camera_model::CameraModel;
 use dart_vision::april::AprilParams;
 use dart_vision::calib::Board;
 use dart_vision::detect::{BACKENDS, DICTS, DetectorConfig, REFINES};
+use dart_vision::noise_fit;
 use serde_json::json;
 use std::process::ExitCode;
 
@@ -48,9 +49,42 @@ pub struct DetectArgs {
     /// AprilTag refine_edges (true or false).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub refine_edges: bool,
+    /// AprilTag qtp.min_white_black_diff: tiles with a smaller grey range are not
+    /// segmented (the marker_detector default; the library's own is 5).
+    #[arg(long, default_value_t = 20)]
+    pub min_white_black_diff: u8,
     /// JSON output.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Fit the noise model of the modelled vision to rendered frames.
+///
+/// Renders FRAMES frames of one tag at random known poses (camera_render: thesis
+/// camera model, blur, noise), detects them with marker_detector's defaults (AprilTag
+/// 3, edge refinement, IPPE), and prints, by apparent tag side and view angle, the
+/// error statistics and detection rate, then the `noise_table` and `min_pixels`
+/// parameters of marker_camera that reproduce them (vision/src/noise_fit.rs).
+#[derive(Args)]
+pub struct VisionFitArgs {
+    /// Frames to render.
+    #[arg(long, default_value_t = 8000)]
+    pub frames: usize,
+    /// Seed of the poses and the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Camera file (RON CameraModel; default: 660x660, rho 500 px, k_ud 0.1).
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// Edge of the black square of the tag, m.
+    #[arg(long, default_value_t = 0.16)]
+    pub tag_size: f64,
+    /// Sensor noise, grey levels (std).
+    #[arg(long, default_value_t = 2.0)]
+    pub noise: f32,
+    /// Nearest and farthest distance of the tag, m.
+    #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], default_values_t = [0.7, 7.0])]
+    pub distance: Vec<f64>,
 }
 
 /// Calibrate a camera from chessboard images: OpenCV's calibrateCamera, then a fit of
@@ -96,6 +130,7 @@ pub fn detect(a: DetectArgs) -> Result<ExitCode, String> {
             quad_decimate: a.decimate.max(1.0),
             quad_sigma: a.sigma,
             refine_edges: a.refine_edges,
+            min_white_black_diff: a.min_white_black_diff,
             ..AprilParams::default()
         },
     };
@@ -179,5 +214,63 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
     std::fs::write(&a.out, dart_vision::tools::camera_file(&cal))
         .map_err(|e| format!("{}: {e}", a.out))?;
     println!("wrote {}", a.out);
+    Ok(ExitCode::SUCCESS)
+}
+
+pub fn vision_fit(a: VisionFitArgs) -> Result<ExitCode, String> {
+    let camera = match &a.camera {
+        Some(f) => {
+            let t = std::fs::read_to_string(f).map_err(|e| format!("{f}: {e}"))?;
+            ron::from_str::<CameraModel>(&t).map_err(|e| format!("{f}:{e}"))?
+        }
+        None => CameraModel {
+            k_ud: 0.1,
+            ..CameraModel::default()
+        },
+    };
+    camera.validate()?;
+    let (d_min, d_max) = match a.distance[..] {
+        [lo, hi] if lo.is_finite() && hi.is_finite() && 0.05 <= lo && lo < hi => (lo, hi),
+        _ => return Err("--distance MIN MAX: 0.05 <= MIN < MAX".into()),
+    };
+    if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
+        return Err("--tag-size must be positive".into());
+    }
+    if !(a.noise.is_finite() && a.noise >= 0.0) || a.frames == 0 {
+        return Err("--noise must be >= 0 and --frames > 0".into());
+    }
+    let samples = noise_fit::measure(
+        a.frames,
+        a.seed,
+        camera,
+        a.tag_size,
+        (d_min, d_max),
+        a.noise,
+    )?;
+    let fit = noise_fit::fit(&samples);
+    println!(
+        "{} frames, {} detections; per cell (side px, view rad): found/frames, sigma of \
+         lateral/d, depth/d (about its median), attitude; flips; depth bias",
+        samples.len(),
+        fit.found
+    );
+    for r in &fit.table {
+        println!(
+            "  side {:5.1} view {:.2}: {:4}/{:<4} lateral {:.2e} depth {:.2e} attitude {:.2e} \
+             flip {:.3} bias {:+.2e}",
+            r.side_px,
+            r.view,
+            r.found,
+            r.frames,
+            r.lateral,
+            r.depth,
+            r.attitude,
+            r.flip,
+            r.depth_bias
+        );
+    }
+    println!("marker_camera parameters:");
+    println!("  min_pixels: {:.1},", fit.min_pixels);
+    println!("  noise_table: {},", fit.table_ron());
     Ok(ExitCode::SUCCESS)
 }

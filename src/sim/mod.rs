@@ -26,6 +26,30 @@ pub enum Scenario {
     Gates,
 }
 
+/// How the simulated camera reaches the stack.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Vision {
+    /// `marker_camera` detections with the noise model fitted to rendered frames (fast).
+    Modelled,
+    /// Rendered 660x660 frames through the real detector: `camera_render` →
+    /// `marker_detector` (AprilTag 3 + IPPE), the graph's `_rendered` variant.
+    Rendered,
+}
+
+/// The graph to fly: `name`, or its `_rendered` variant with rendered vision.
+fn vision_graph(name: &str, vision: Vision) -> String {
+    match vision {
+        Vision::Modelled => name.to_string(),
+        Vision::Rendered if name.ends_with("_rendered.ron") || name.ends_with("_rendered") => {
+            name.to_string()
+        }
+        Vision::Rendered => {
+            let stem = name.strip_suffix(".ron").unwrap_or(name);
+            format!("{stem}_rendered.ron")
+        }
+    }
+}
+
 struct ScenarioDefaults {
     graph: &'static str,
     estimate: &'static str,
@@ -65,6 +89,11 @@ pub struct SimArgs {
     /// Mission to fly.
     #[arg(long, value_enum, default_value = "gates")]
     pub scenario: Scenario,
+    /// Vision in the loop: modelled detections, or rendered frames through the real
+    /// detector (the graph's `_rendered.ron` variant; built in for the default graphs of
+    /// both scenarios).
+    #[arg(long, value_enum, default_value = "modelled")]
+    pub vision: Vision,
     /// Cruise speed in m/s (gates: 0.8 or 0.1 in the thesis; line: peak speed, 0.1).
     #[arg(long)]
     pub speed: Option<f64>,
@@ -173,7 +202,7 @@ fn channel(rt: &Runtime, name: &str, what: &str) -> Result<usize, String> {
 /// Runs a simulated mission and returns its summary and samples.
 pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> {
     let d = a.scenario.defaults();
-    let graph_name = a.graph.clone().unwrap_or_else(|| d.graph.to_string());
+    let graph_name = vision_graph(a.graph.as_deref().unwrap_or(d.graph), a.vision);
     let mut overrides = a.params.clone();
     let speed = a.speed.unwrap_or(d.speed);
     if !(speed.is_finite() && speed > 0.0) {
@@ -189,7 +218,13 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     if !(a.duration.is_finite() && a.duration > 0.0) {
         return Err(format!("--duration {} must be positive", a.duration));
     }
-    let graph = load_graph(&graph_name, &overrides)?;
+    let graph = load_graph(&graph_name, &overrides).map_err(|e| match a.vision {
+        Vision::Rendered => format!(
+            "{e}\n(--vision rendered flies the `_rendered.ron` variant of a graph; built in: \
+             dart2_gates_rendered.ron, dart12_scf_mf_3dof_rendered.ron)"
+        ),
+        Vision::Modelled => e,
+    })?;
     let end_tick = graph.time.ticks_ceil(a.duration);
     let base_hz = graph.time.base_hz;
     let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;

@@ -73,6 +73,8 @@ struct OpenCvDetector {
     rejected: Vector<Vector<Point2f>>,
     /// Corner list rotation to the DART order.
     rotate: usize,
+    /// Added to both coordinates of every corner (pixel convention of the refiner).
+    shift: f64,
 }
 
 enum Backend {
@@ -140,6 +142,13 @@ impl TagDetector {
                     ids: Vector::new(),
                     rejected: Vector::new(),
                     rotate,
+                    // OpenCV's CORNER_REFINE_APRILTAG runs the AprilTag code, whose
+                    // pixel (0, 0) is the top-left corner of the first pixel (april.rs)
+                    shift: if m == aruco::CORNER_REFINE_APRILTAG {
+                        -0.5
+                    } else {
+                        0.0
+                    },
                 }))
             }
             b => return Err(format!("unknown backend {b}")),
@@ -185,7 +194,7 @@ impl TagDetector {
                     };
                     for (i, slot) in t.corners.iter_mut().enumerate() {
                         let p = c.get((i + o.rotate) % 4).unwrap_or_default();
-                        *slot = [f64::from(p.x), f64::from(p.y)];
+                        *slot = [f64::from(p.x) + o.shift, f64::from(p.y) + o.shift];
                     }
                     f(&t);
                     count += 1;

@@ -436,6 +436,47 @@ mod tests {
     }
 
     #[test]
+    fn opencv_apriltag_refinement_has_our_pixel_convention() {
+        // CORNER_REFINE_APRILTAG reports corners half a pixel right and down (the
+        // AprilTag convention); detect.rs shifts them back: no mean offset remains
+        let cfg = DetectorConfig {
+            backend: "opencv".into(),
+            refine: "apriltag".into(),
+            ..DetectorConfig::default()
+        };
+        let camera = cam(0.0);
+        let mut det = MarkerDetector::new(&cfg, camera, 0.16, vec![], vec![]).unwrap();
+        det.edge_refine = false;
+        let (mut dx, mut dy, mut n) = (0.0, 0.0, 0.0);
+        for seed in 0..4u64 {
+            let tag = WorldTag {
+                id: 7,
+                size: 0.16,
+                p_fixed: (0.0, 0.0, 0.0),
+                psi: 0.1 * seed as f64,
+            };
+            let pose = look_at(
+                Vector3::new(0.05 * seed as f64, 0.1, 1.0),
+                Vector3::zeros(),
+                0.3,
+            );
+            let (frame, truth, _, _) = render_tag(camera, tag, &pose, 1.0, seed);
+            let (_, tags) = det.process(&frame).unwrap();
+            let t = tags.iter().find(|t| t.id == 7).expect("found");
+            for (a, b) in t.corners.iter().zip(truth.iter()) {
+                dx += a.x - b.x;
+                dy += a.y - b.y;
+                n += 1.0;
+            }
+        }
+        let (dx, dy) = (dx / n, dy / n);
+        assert!(
+            dx.abs() < 0.15 && dy.abs() < 0.15,
+            "mean offset ({dx}, {dy}) px"
+        );
+    }
+
+    #[test]
     fn edge_refinement_is_exact_on_a_clean_frame() {
         // no noise, no blur: the refined normalised corners are those of the true pose
         let camera = cam(0.2);

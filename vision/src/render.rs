@@ -4,7 +4,8 @@
 //!
 //! # Rendering by inverse mapping
 //!
-//! For each pixel `(u, v)` and each of its 2x2 sub-samples `(u ± ¼, v ± ¼)` the ray
+//! For each pixel `(u, v)` and each of its n x n sub-samples (n = 2 for tags whose cells
+//! cover 6 px or more, up to 6 for cells of 2 px: ceil(12 / cell px)) the ray
 //! through it is `r = pixel_to_ray(u, v) = (x^c/z^c, y^c/z^c, 1)` (4.2-4.3), in the
 //! camera frame. In the frame of a tag (x right, y up, z out of its face, origin at its
 //! centre), the ray starts at `o = R_marker_cam (0 − t)` with direction
@@ -13,9 +14,10 @@
 //! cell `(col, row) = (x / c + W/2, −y / c + W/2)` of the tag image (W = `total_width`
 //! cells, 10 for tag36h11 including its one-cell white border, c = size / 8: `size` is
 //! the edge of the black square), outside it in a white margin of `margin` cells. The
-//! nearest tag hit wins. A pixel's grey level is the mean of its four samples
-//! (anti-aliasing); then an optional 3x3 binomial blur ([1 2 1]ᵀ[1 2 1]/16, focus blur)
-//! and Gaussian noise (σ `noise` grey levels, from `ctx.rng`), rounded and clamped.
+//! nearest tag hit wins. A pixel's grey level is the mean of its samples (the pixel's
+//! area integral, anti-aliasing); then an optional 3x3 binomial blur ([1 2 1]ᵀ[1 2 1]/16, focus blur)
+//! and Gaussian noise (σ `noise` grey levels, from `ctx.rng`, see [`Renderer`]'s
+//! `add_noise`: each row a random window of a pre-drawn table), rounded and clamped.
 //!
 //! Only pixels inside the bounding box of each tag's projected outline (edges sampled
 //! with `project`, since distortion bends them) are ray-traced; the rest is background.
@@ -211,6 +213,8 @@ struct Prepared {
     half_cells: f64,
     extent: f64,
     bbox: (usize, usize, usize, usize),
+    /// Sub-samples per pixel axis.
+    sub: usize,
 }
 
 /// The renderer with its preallocated buffers.
@@ -348,6 +352,12 @@ impl Renderer {
                 clampi(u_max.ceil() + 2.0, w),
                 clampi(v_max.ceil() + 2.0, h),
             );
+            // finer sampling of small tags: a cell of c px gets ceil(12 / c) samples per
+            // pixel axis (2..6). With 2x2 a 20 px tag's edges land on quarter pixels,
+            // and its range error follows the sub-pixel phase as the camera drifts
+            // (3.5 cm std at 4 m in the line mission, 1.7 cm with 5x5)
+            let cell_px = cam.rho_x * cell / t.norm();
+            let sub = (12.0 / cell_px).ceil().clamp(2.0, 6.0) as usize;
             self.prepared.push(Prepared {
                 index,
                 r_tag_cam,
@@ -356,6 +366,7 @@ impl Renderer {
                 half_cells,
                 extent,
                 bbox,
+                sub,
             });
         }
     }
@@ -412,25 +423,29 @@ impl Renderer {
         let (w, h) = (cam.width as usize, cam.height as usize);
         let bg = self.scene.background;
         self.img.fill(bg);
-        const SUB: [(f64, f64); 4] = [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)];
         for i in 0..self.prepared.len() {
             let Some(&p) = self.prepared.get(i) else {
                 continue;
             };
             let (u0, v0, u1, v1) = p.bbox;
+            let n = p.sub;
+            let step = 1.0 / n as f64;
+            let offset = |k: usize| (k as f64 + 0.5) * step - 0.5;
+            let norm = 1.0 / (n * n) as f32;
             for v in v0..=v1 {
                 for u in u0..=u1 {
                     let mut acc = 0.0f32;
-                    for (du, dv) in SUB {
-                        let px = Vector2::new(u as f64 + du, v as f64 + dv);
-                        let s = cam
-                            .pixel_to_ray(&px)
-                            .and_then(|r| self.shade(u, v, &r))
-                            .unwrap_or(bg);
-                        acc += s;
+                    for a in 0..n {
+                        for b in 0..n {
+                            let px = Vector2::new(u as f64 + offset(b), v as f64 + offset(a));
+                            acc += cam
+                                .pixel_to_ray(&px)
+                                .and_then(|r| self.shade(u, v, &r))
+                                .unwrap_or(bg);
+                        }
                     }
                     if let Some(x) = self.img.get_mut(v * w + u) {
-                        *x = acc * 0.25;
+                        *x = acc * norm;
                     }
                 }
             }

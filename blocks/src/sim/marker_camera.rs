@@ -27,16 +27,20 @@
 //! side s = fx·size/z^c, for a tag at distance d = |Q^c|:
 //!
 //! ```text
-//! Q^c_meas = Q^c + d · (σ_lat(s) n_x, σ_lat(s) n_y, σ_depth(s) n_z)
-//! q_meas   = F · q_cam_marker · exp(σ_att(s) · n)    (rotation vector, marker frame)
+//! Q^c_meas = Q^c + d · L (σ_lat n_1, σ_lat n_2, b_depth + σ_depth n_3)   (all of (s, θ))
+//! q_meas   = F · q_cam_marker · exp(σ_att · n)       (rotation vector, marker frame)
 //! ```
 //!
-//! all σ multiplied by `noise_scale`; F is the identity, or with probability flip(s)
-//! the planar pose ambiguity ([`flip_ambiguity`]: the other IPPE solution). The default table and `min_pixels` (13.7 px) are
+//! with L the line-of-sight axes (bearing across, range along,
+//! [`line_of_sight_axes`]), all σ and b_depth (the range bias of small blurred tags) multiplied by
+//! `noise_scale`; F is the identity, or with probability flip(s, θ)
+//! the planar pose ambiguity ([`flip_ambiguity`]: the other IPPE solution). The default table and `min_pixels` (14.1 px) are
 //! fitted to the rendered path (`camera_render` → `marker_detector`, `dart
-//! vision-fit`), so that `dart sim` and `dart sim --vision rendered` agree on accuracy;
-//! the thesis's real system (4.2 mm std of the altitude at 4 m, 4.6.1, real images,
-//! 3-DOF gimbal) is 1.1 times the table there (`noise_scale` 1.1 reproduces it).
+//! vision-fit`), so that `dart sim` and `dart sim --vision rendered` agree on accuracy.
+//! The thesis's real system measured 4.2 mm std of the altitude at 4 m (4.6.1, real
+//! images, 3-DOF gimbal, "likely explained by the transient dynamics of the gimbal"):
+//! a bearing error 17 times the rendered one (0.24 mm there), which `noise_scale`
+//! cannot reproduce alone since it scales the range error too.
 //!
 //! **Latency** (LET): frames are captured every rate/`fps` releases; each is held in
 //! a fixed ring and written by the release whose publication tick is capture +
@@ -57,7 +61,9 @@
 //! Safe behaviour: a non-finite state skips the capture (counted in `rejected`); tags
 //! beyond [`dart_framework::msg::MAX_MARKERS`] in one frame are dropped (counted in `overflow`).
 
-use super::noise_table::{DEFAULT_NOISE_TABLE, NoiseTable, Row, flip_ambiguity};
+use super::noise_table::{
+    DEFAULT_NOISE_TABLE, NoiseTable, Row, flip_ambiguity, line_of_sight_axes, view_angle,
+};
 use super::world::{DEFAULT_WORLD, Tag, World};
 use super::{delay::DelayLine, delay::latency_periods, finite_state, gauss, gauss3};
 use dart_framework::block::BuildContext;
@@ -201,7 +207,7 @@ pub const SPEC: BlockSpec = BlockSpec {
             "min_pixels",
             0.0,
             10_000.0,
-            "13.7",
+            "14.1",
             "px",
             "minimum apparent tag side",
         ),
@@ -215,18 +221,20 @@ pub const SPEC: BlockSpec = BlockSpec {
         ),
         ParamSpec::new(
             "noise_table",
-            ParamKind::ron::<Vec<Row>>("[(side, lateral, depth, attitude, flip)]"),
-            "px, rad, 1, rad, 1",
+            ParamKind::ron::<Vec<Row>>(
+                "[(side, view, lateral, depth, attitude, flip, depth_bias)]",
+            ),
+            "px, rad, rad, 1, rad, 1, 1",
         )
         .default(DEFAULT_NOISE_TABLE)
-        .doc("by apparent tag side: std of lateral/d, depth/d, attitude; flip probability"),
+        .doc("grid by apparent side and view angle: std of lateral/d, depth/d, attitude; flip probability; mean depth/d"),
         float(
             "noise_scale",
             0.0,
             100.0,
             "1.0",
             "1",
-            "multiplies every std of noise_table",
+            "multiplies every std and the bias of noise_table",
         ),
         float(
             "dropout",
@@ -284,7 +292,7 @@ impl Default for CameraConfig {
             height: 660.0,
             margin: 2.0,
             max_range: 6.0,
-            min_pixels: 13.7,
+            min_pixels: 14.1,
             max_view_angle: 1.2,
             noise_scale: 1.0,
             dropout: 0.02,
@@ -469,13 +477,22 @@ impl MarkerCamera {
                 continue;
             }
             let d = p_marker_cam.norm();
-            let sigma = self.noise.sigma(c.fx * tag.size / p_marker_cam.z);
+            let q_true = q_cam_fixed * tag.q_fixed_marker;
+            let sigma = self.noise.sigma(
+                c.fx * tag.size / p_marker_cam.z,
+                view_angle(&p_marker_cam, &q_true),
+            );
             let (s_lat, s_depth) = (
                 c.noise_scale * sigma.lateral * d,
                 c.noise_scale * sigma.depth * d,
             );
-            let noise = Vector3::new(gauss(rng) * s_lat, gauss(rng) * s_lat, gauss(rng) * s_depth);
-            let q_true = q_cam_fixed * tag.q_fixed_marker;
+            // bearing across the line of sight, range along it
+            let noise = line_of_sight_axes(&p_marker_cam)
+                * Vector3::new(
+                    gauss(rng) * s_lat,
+                    gauss(rng) * s_lat,
+                    gauss(rng) * s_depth + c.noise_scale * sigma.depth_bias * d,
+                );
             let q_solved = if sigma.flip > 0.0 && rng.random::<f64>() < sigma.flip {
                 flip_ambiguity(&p_marker_cam, &q_true) * q_true
             } else {
@@ -666,13 +683,13 @@ mod tests {
             seen(&mut c, hover_at(Vector3::new(2.8, 0.0, 4.0), 0.0), &mut rng),
             0
         );
-        // min_pixels 13.7: a 0.16 m tag (80 px at 1 m) is lost between 5.8 and 5.9 m
+        // min_pixels 14.1: a 0.16 m tag (80 px at 1 m) is lost between 5.6 and 5.7 m
         assert_eq!(
-            seen(&mut c, hover_at(Vector3::new(0.0, 0.0, 5.8), 0.0), &mut rng),
+            seen(&mut c, hover_at(Vector3::new(0.0, 0.0, 5.6), 0.0), &mut rng),
             1
         );
         assert_eq!(
-            seen(&mut c, hover_at(Vector3::new(0.0, 0.0, 5.9), 0.0), &mut rng),
+            seen(&mut c, hover_at(Vector3::new(0.0, 0.0, 5.7), 0.0), &mut rng),
             0
         );
         // range 6 m
@@ -745,10 +762,11 @@ mod tests {
         for d in [1.0, 2.0, 4.0] {
             let s = hover_at(Vector3::new(0.0, 0.0, d), 0.0);
             let n = 20_000;
-            let (mut sx, mut sz, mut sa) = (0.0, 0.0, 0.0);
+            let (mut sx, mut mz, mut sz, mut sa) = (0.0, 0.0, 0.0, 0.0);
             for _ in 0..n {
                 let m = c.capture(&s, 0, &mut rng).markers[0];
                 sx += m.p_marker_cam.x.powi(2);
+                mz += m.p_marker_cam.z - d;
                 sz += (m.p_marker_cam.z - d).powi(2);
                 let e = (UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0)
                     .inverse()
@@ -757,13 +775,17 @@ mod tests {
                 sa += e.x.powi(2);
             }
             let sx = (sx / f64::from(n)).sqrt();
-            let sz = (sz / f64::from(n)).sqrt();
+            let mz = mz / f64::from(n);
+            let sz = (sz / f64::from(n) - mz * mz).sqrt();
             let sa = (sa / f64::from(n)).sqrt();
             // a 0.16 m tag facing the camera at d: side 500 * 0.16 / d px
-            let want = table.sigma(80.0 / d);
+            let want = table.sigma(80.0 / d, 0.0);
             let lat = want.lateral * d;
             assert!((sx / lat - 1.0).abs() < 0.03, "{d}: {sx} vs {lat}");
             assert!((sz / (want.depth * d) - 1.0).abs() < 0.03, "{d}: {sz}");
+            // the mean depth error is the bias, to 3 standard errors
+            let se = want.depth * d / f64::from(n).sqrt();
+            assert!((mz - want.depth_bias * d).abs() < 3.0 * se, "{d}: {mz}");
             assert!((sa / want.attitude - 1.0).abs() < 0.03, "{d}: {sa}");
         }
     }
