@@ -109,7 +109,19 @@ fn vision_fit_prints_a_noise_table_marker_camera_accepts() {
     // the printed table is a valid marker_camera parameter: the gate mission flies with it
     let noise = format!("camera.noise_table={table}");
     let pixels = format!("camera.min_pixels={min_pixels}");
-    let s = sim(&["--duration", "4", "--param", &noise, "--param", &pixels]);
+    let (code, out, err) = dart(&[
+        "sim",
+        "--duration",
+        "4",
+        "--param",
+        &noise,
+        "--param",
+        &pixels,
+        "--json",
+    ]);
+    // 1: the mission is not complete after 4 s; 2 would be an error
+    assert_eq!(code, 1, "{out}{err}");
+    let s: Value = serde_json::from_str(&out).unwrap();
     assert!(f(&s, &["sim_seconds"]) >= 4.0 - 1e-9, "{s}");
     // and a broken one is refused with the parameter's name
     let (code, _, err) = dart(&[

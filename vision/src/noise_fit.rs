@@ -77,27 +77,6 @@ pub fn measure(
     noise: f32,
 ) -> Result<Vec<Sample>, String> {
     let mut det = MarkerDetector::new(&DetectorConfig::default(), camera, size, vec![], vec![])?;
-    Ok(measure_with(
-        &mut det,
-        n,
-        seed,
-        camera,
-        size,
-        (d_min, d_max),
-        noise,
-    ))
-}
-
-/// [`measure`] with a given detector (other settings than the block's defaults).
-pub fn measure_with(
-    det: &mut MarkerDetector,
-    n: usize,
-    seed: u64,
-    camera: CameraModel,
-    size: f64,
-    (d_min, d_max): (f64, f64),
-    noise: f32,
-) -> Vec<Sample> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::with_capacity(n);
     for i in 0..n {
@@ -155,7 +134,7 @@ pub fn measure_with(
             },
         });
     }
-    out
+    Ok(out)
 }
 
 /// One row of the noise table of `marker_camera`: errors of the tags whose apparent
@@ -365,11 +344,11 @@ mod tests {
             k_ud: 0.1,
             ..CameraModel::default()
         };
-        let samples = measure(1500, 7, camera, 0.16, (0.7, 7.0), 2.0).unwrap();
+        let samples = measure(3000, 7, camera, 0.16, (0.7, 7.0), 2.0).unwrap();
         let fresh = fit(&samples);
         let shipped = NoiseTable::default();
         let mut compared = 0;
-        for r in fresh.table.iter().filter(|r| r.found >= 40) {
+        for r in fresh.table.iter().filter(|r| r.found >= 80) {
             let s = shipped.sigma(r.side_px, r.view);
             let ratio = |a: f64, b: f64| a / b;
             for (name, a, b) in [

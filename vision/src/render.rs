@@ -792,17 +792,25 @@ mod tests {
         let mut h = BlockHarness::new(&SPEC, &[("noise", "0.0")], 30).unwrap();
         h.step();
         assert!(h.written::<GrayFrame>(0).is_none(), "no pose yet");
-        let pose = look_at(Vector3::new(0.1, 0.05, 1.2), Vector3::zeros(), 0.1);
+        let pose = CameraPose {
+            capture_tick: 7,
+            ..look_at(Vector3::new(0.1, 0.05, 1.2), Vector3::zeros(), 0.1)
+        };
         h.set_input(0, pose);
         h.step();
         let f1 = h.written::<GrayFrame>(0).unwrap().pixels.0.to_vec();
-        assert_eq!(h.written::<GrayFrame>(0).unwrap().capture_tick, 1);
+        // the frame carries the shutter time of its pose
+        assert_eq!(h.written::<GrayFrame>(0).unwrap().capture_tick, 7);
+        // no fresh pose, no frame
+        h.step();
+        assert!(h.written::<GrayFrame>(0).is_none(), "stale pose");
         let mut bad = pose;
         bad.p_cam_fixed.x = f64::NAN;
+        bad.capture_tick = 9;
         h.set_input(0, bad);
         h.step();
         let f2 = h.written::<GrayFrame>(0).unwrap();
-        assert!(f2.pixels.0[..] == f1[..] && f2.capture_tick == 2);
+        assert!(f2.pixels.0[..] == f1[..] && f2.capture_tick == 9);
         // the detector finds tag 0 where it is, in the closed loop
         let mut d = BlockHarness::new(&crate::detector::SPEC, &[], 30).unwrap();
         d.set_input(0, *f2);
@@ -817,7 +825,7 @@ mod tests {
             "{} vs {t}",
             m.p_marker_cam
         );
-        assert_eq!(det.capture_tick, 2);
+        assert_eq!(det.capture_tick, 9);
     }
 
     #[test]
