@@ -81,10 +81,37 @@ fn line_mission_with_rendered_vision() {
 }
 
 #[test]
+fn chapter_4_rendered_variants_keep_the_thesis_ordering() {
+    // 4.6.2 along y: SCF-MF-2DOF beats FCF-MF; with the real detector in the loop too
+    let mf = sim(&[
+        "dart10_fcf_mf",
+        "--scenario",
+        "line",
+        "--vision",
+        "rendered",
+    ]);
+    let s2 = sim(&[
+        "dart11_scf_mf_2dof",
+        "--scenario",
+        "line",
+        "--vision",
+        "rendered",
+    ]);
+    for s in [&mf, &s2] {
+        assert_eq!(s["completed"], true, "{s}");
+    }
+    let y = |s: &Value| f(s, &["sigma_truth_cm", "y"]);
+    assert!(y(&s2) < y(&mf), "2dof {} mf {}", y(&s2), y(&mf));
+    // the thesis's estimate figures (4.01, 1.77 cm) hold
+    assert!(f(&mf, &["sigma_estimate_cm", "y"]) < 4.01, "{mf}");
+    assert!(f(&s2, &["sigma_estimate_cm", "y"]) < 1.77, "{s2}");
+}
+
+#[test]
 fn rendered_vision_needs_a_rendered_variant() {
-    let (code, _, err) = dart(&["sim", "dart10_fcf_cf", "--vision", "rendered"]);
+    let (code, _, err) = dart(&["sim", "sim_hover", "--vision", "rendered"]);
     assert_ne!(code, 0);
-    assert!(err.contains("dart10_fcf_cf_rendered.ron"), "{err}");
+    assert!(err.contains("sim_hover_rendered.ron"), "{err}");
     assert!(err.contains("dart2_gates_rendered.ron"), "{err}");
 }
 

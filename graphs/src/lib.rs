@@ -9,12 +9,24 @@ pub const FILES: &[(&str, &str)] = &[
         include_str!("../files/dart10_fcf_cf.ron"),
     ),
     (
+        "dart10_fcf_cf_rendered.ron",
+        include_str!("../files/dart10_fcf_cf_rendered.ron"),
+    ),
+    (
         "dart10_fcf_mf.ron",
         include_str!("../files/dart10_fcf_mf.ron"),
     ),
     (
+        "dart10_fcf_mf_rendered.ron",
+        include_str!("../files/dart10_fcf_mf_rendered.ron"),
+    ),
+    (
         "dart11_scf_mf_2dof.ron",
         include_str!("../files/dart11_scf_mf_2dof.ron"),
+    ),
+    (
+        "dart11_scf_mf_2dof_rendered.ron",
+        include_str!("../files/dart11_scf_mf_2dof_rendered.ron"),
     ),
     (
         "dart12_scf_mf_3dof.ron",

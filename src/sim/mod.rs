@@ -221,7 +221,9 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     let graph = load_graph(&graph_name, &overrides).map_err(|e| match a.vision {
         Vision::Rendered => format!(
             "{e}\n(--vision rendered flies the `_rendered.ron` variant of a graph; built in: \
-             dart2_gates_rendered.ron, dart12_scf_mf_3dof_rendered.ron)"
+             dart2_gates_rendered.ron and the chapter 4 variants dart10_fcf_cf_rendered.ron, \
+             dart10_fcf_mf_rendered.ron, dart11_scf_mf_2dof_rendered.ron, \
+             dart12_scf_mf_3dof_rendered.ron)"
         ),
         Vision::Modelled => e,
     })?;
