@@ -293,3 +293,37 @@ fn windows_show_every_frame_on_xvfb() {
     );
     assert_eq!(frames_written(&err), 13, "{err}");
 }
+
+#[test]
+fn strict_real_time_run_fails_when_not_reproducible() {
+    // a 120 Hz camera whose frames (a tag filling half the image, 0.4 m away) take
+    // tens of milliseconds to render: every release overruns its 8.3 ms deadline
+    let g = tmp("overrun.ron");
+    std::fs::write(
+        &g,
+        r#"(
+    blocks: {
+        "pose": (kind: "camera_pose", rate: 120, params: (p_cam_fixed: (0.0, 0.0, 0.4))),
+        "render": (kind: "camera_render", rate: 120),
+        "detector": (kind: "marker_detector", rate: 120),
+    },
+    wires: ["pose.pose -> render.pose", "render.frame -> detector.frame"],
+)"#,
+    )
+    .unwrap();
+    let g = g.to_str().unwrap();
+    let args = ["run", g, "--duration", "0.25", "--rt-priority", "0"];
+    let (code, _, err) = dart(&args);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("NOT REPRODUCIBLE"), "{err}");
+    let strict = [&args[..], &["--strict"]].concat();
+    let (code, _, err) = dart(&strict);
+    assert_eq!(code, 3, "{err}");
+    assert!(
+        err.contains("--strict: the run was not reproducible"),
+        "{err}"
+    );
+    // lockstep is reproducible by construction
+    let (code, _, err) = dart(&["run", g, "--duration", "0.1", "--lockstep", "--strict"]);
+    assert_eq!(code, 0, "{err}");
+}

@@ -55,6 +55,11 @@ pub struct RunArgs {
     /// Override a parameter: BLOCK.NAME=VALUE (VALUE in RON syntax), repeatable.
     #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
     pub params: Vec<Override>,
+    /// Real time: exit with status 3 when the run was not reproducible (a deadline
+    /// missed with a read affected, a late source sample, an overwritten slot), so that
+    /// a run on the target can gate a regression test.
+    #[arg(long)]
+    pub strict: bool,
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode, String> {
@@ -153,6 +158,10 @@ fn run_realtime(
         RunEnd::Stopped { tick, reason } => {
             eprintln!("stopped at {:.3} s ({reason})", *tick as f64 / sim)
         }
+    }
+    if a.strict && !report.reproducible() {
+        eprintln!("error: --strict: the run was not reproducible (see the summary above)");
+        return Ok(ExitCode::from(3));
     }
     Ok(ExitCode::SUCCESS)
 }
