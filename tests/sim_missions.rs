@@ -1,27 +1,14 @@
 //! Every DART variant flies its scenario in the built-in simulator (issue: simulator),
 //! with the thesis's result tables as bounds, and a recorded mission replays bit-exactly.
 
+mod common;
+
+use common::{json_f64 as f, sim_json};
 use serde_json::Value;
 use std::process::Command;
 
 fn sim(args: &[&str]) -> Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_dart"))
-        .arg("sim")
-        .args(args)
-        .arg("--json")
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    serde_json::from_str(&text)
-        .unwrap_or_else(|e| panic!("{e}: {text}\n{}", String::from_utf8_lossy(&out.stderr)))
-}
-
-fn f(v: &Value, path: &[&str]) -> f64 {
-    let mut x = v;
-    for p in path {
-        x = &x[*p];
-    }
-    x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
+    sim_json(args).1
 }
 
 #[test]

@@ -4,24 +4,13 @@
 
 mod common;
 
-use common::dart;
+use common::{dart, json_f64 as f, sim_json};
 use serde_json::Value;
 
 fn sim(args: &[&str]) -> Value {
-    let mut all = vec!["sim"];
-    all.extend_from_slice(args);
-    all.push("--json");
-    let (code, out, err) = dart(&all);
-    assert_eq!(code, 0, "{out}{err}");
-    serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"))
-}
-
-fn f(v: &Value, path: &[&str]) -> f64 {
-    let mut x = v;
-    for p in path {
-        x = &x[*p];
-    }
-    x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
+    let (code, s) = sim_json(args);
+    assert_eq!(code, 0, "{s}");
+    s
 }
 
 /// |a − b| within `rel` of b.

@@ -106,16 +106,16 @@ pub struct CalibrateArgs {
     pub out: String,
 }
 
+/// A camera file (RON `CameraModel`, as `dart calibrate` writes), validated.
+fn read_camera(f: &str) -> Result<CameraModel, String> {
+    let t = std::fs::read_to_string(f).map_err(|e| format!("{f}: {e}"))?;
+    let c: CameraModel = ron::from_str(&t).map_err(|e| format!("{f}:{e}"))?;
+    c.validate().map_err(|e| format!("{f}: {e}"))?;
+    Ok(c)
+}
+
 pub fn detect(a: DetectArgs) -> Result<ExitCode, String> {
-    let camera = match &a.camera {
-        Some(f) => {
-            let t = std::fs::read_to_string(f).map_err(|e| format!("{f}: {e}"))?;
-            let c: CameraModel = ron::from_str(&t).map_err(|e| format!("{f}:{e}"))?;
-            c.validate().map_err(|e| format!("{f}: {e}"))?;
-            Some(c)
-        }
-        None => None,
-    };
+    let camera = a.camera.as_deref().map(read_camera).transpose()?;
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err("--tag-size must be positive".into());
     }
@@ -219,16 +219,12 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
 
 pub fn vision_fit(a: VisionFitArgs) -> Result<ExitCode, String> {
     let camera = match &a.camera {
-        Some(f) => {
-            let t = std::fs::read_to_string(f).map_err(|e| format!("{f}: {e}"))?;
-            ron::from_str::<CameraModel>(&t).map_err(|e| format!("{f}:{e}"))?
-        }
+        Some(f) => read_camera(f)?,
         None => CameraModel {
             k_ud: 0.1,
             ..CameraModel::default()
         },
     };
-    camera.validate()?;
     let (d_min, d_max) = match a.distance[..] {
         [lo, hi] if lo.is_finite() && hi.is_finite() && 0.05 <= lo && lo < hi => (lo, hi),
         _ => return Err("--distance MIN MAX: 0.05 <= MIN < MAX".into()),

@@ -41,7 +41,9 @@
 //! # Parameters
 //! `camera` (CameraModel RON, at most 660x660), `tags` (list of `(id, size [m], p_fixed
 //! [m], psi [rad])`), `world` (more tags, as the `world` of `marker_camera`: a rendered
-//! graph copies the modelled camera's world literally, test `world_tags_match_the_modelled_camera`), `family`, `margin` (white cells around the tag's own border),
+//! graph copies the modelled camera's world literally and sets `tags: []`, tests
+//! `world_tags_match_the_modelled_camera` and `tests/rendered_graphs.rs`), `family`,
+//! `margin` (white cells around the tag's own border),
 //! `black`, `white`, `background` (grey levels), `noise` (σ, grey levels), `blur`.
 //!
 //! # Safe behaviour
@@ -223,9 +225,11 @@ pub struct Renderer {
     img: Vec<f32>,
     tmp: Vec<f32>,
     prepared: Vec<Prepared>,
-    /// Sensor noise table and the noisy background levels (drawn at the first frame).
+    /// Sensor noise table and the noisy background levels (allocated here, drawn at
+    /// the first frame: the generator is only available in `step`).
     noise: Vec<f32>,
     noise_bg: Vec<u8>,
+    noise_drawn: bool,
 }
 
 impl Scene {
@@ -289,13 +293,15 @@ impl Renderer {
     pub fn new(scene: Scene) -> Self {
         let n = scene.camera.width as usize * scene.camera.height as usize;
         let k = scene.tags.len();
+        let table = NOISE_TABLE + scene.camera.width as usize;
         Self {
             scene,
             img: vec![0.0; n],
             tmp: vec![0.0; n],
             prepared: Vec::with_capacity(k),
-            noise: Vec::new(),
-            noise_bg: Vec::new(),
+            noise: vec![0.0; table],
+            noise_bg: vec![0; table],
+            noise_drawn: false,
         }
     }
 
@@ -490,7 +496,7 @@ impl Renderer {
     fn add_noise(&mut self, rng: &mut rand_chacha::ChaCha8Rng, frame: &mut GrayFrame) {
         let w = self.scene.camera.width as usize;
         let h = self.scene.camera.height as usize;
-        if self.noise.is_empty() {
+        if !self.noise_drawn {
             self.fill_noise_tables(rng);
         }
         let (noise, noise_bg) = (&self.noise, &self.noise_bg);
@@ -524,23 +530,15 @@ impl Renderer {
 
     /// Draws the noise table (once, from the block's generator, at the first frame).
     fn fill_noise_tables(&mut self, rng: &mut rand_chacha::ChaCha8Rng) {
-        let w = self.scene.camera.width as usize;
         let sigma = self.scene.noise;
         let bg = self.scene.background;
-        self.noise = (0..NOISE_TABLE + w)
-            .map(|_| {
-                if sigma > 0.0 {
-                    sigma * rng.sample::<f32, _>(StandardNormal)
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        self.noise_bg = self
-            .noise
-            .iter()
-            .map(|n| (bg + n).round().clamp(0.0, 255.0) as u8)
-            .collect();
+        for (n, b) in self.noise.iter_mut().zip(self.noise_bg.iter_mut()) {
+            if sigma > 0.0 {
+                *n = sigma * rng.sample::<f32, _>(StandardNormal);
+            }
+            *b = (bg + *n).round().clamp(0.0, 255.0) as u8;
+        }
+        self.noise_drawn = true;
     }
 }
 

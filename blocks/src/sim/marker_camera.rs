@@ -520,20 +520,9 @@ impl MarkerCamera {
             .max(self.period_ticks)
     }
 
-    /// One release at tick `tick`, number `k`: capture when due, then the frame to
-    /// write now (published at `tick` + one period), if any.
+    /// One release at tick `tick`, number `k`: capture when due, then the detections
+    /// and the camera pose to write now (published at `tick` + one period), if any.
     pub fn release(
-        &mut self,
-        s: Option<&BodyState>,
-        tick: u64,
-        k: u64,
-        rng: &mut impl Rng,
-    ) -> Option<MarkerDetections> {
-        self.release_both(s, tick, k, rng).0
-    }
-
-    /// As [`Self::release`], with the camera pose due now as well.
-    pub fn release_both(
         &mut self,
         s: Option<&BodyState>,
         tick: u64,
@@ -563,7 +552,7 @@ impl MarkerCamera {
 impl Block for MarkerCamera {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
         let s = io.read(STATE).copied();
-        let (frame, pose) = self.release_both(s.as_ref(), ctx.tick, ctx.k, ctx.rng);
+        let (frame, pose) = self.release(s.as_ref(), ctx.tick, ctx.k, ctx.rng);
         if let Some(f) = frame {
             io.write(MARKERS, f);
         }
@@ -800,7 +789,7 @@ mod tests {
         let (mut poses, mut frames) = (vec![], vec![]);
         for k in 0..10u64 {
             let tick = k * period;
-            let (f, p) = c.release_both(Some(&s), tick, k, &mut rng);
+            let (f, p) = c.release(Some(&s), tick, k, &mut rng);
             if let Some(p) = p {
                 poses.push((tick + period, p));
             }
@@ -843,7 +832,7 @@ mod tests {
         let mut published = Vec::new();
         for k in 0..60u64 {
             let tick = k * period;
-            if let Some(f) = c.release(Some(&s), tick, k, &mut rng) {
+            if let (Some(f), _) = c.release(Some(&s), tick, k, &mut rng) {
                 published.push((tick + period, f.capture_tick));
             }
         }
@@ -877,7 +866,7 @@ mod tests {
         assert_eq!(c.overflow, 4);
         let mut bad = hover_at(Vector3::new(0.0, 0.0, 4.0), 0.0);
         bad.p_fixed.x = f64::NAN;
-        assert!(c.release(Some(&bad), 0, 0, &mut rng).is_none());
+        assert!(c.release(Some(&bad), 0, 0, &mut rng).0.is_none());
         assert_eq!(c.rejected, 1);
     }
 
