@@ -4,7 +4,6 @@
 //! elements: one element = one simulated millisecond.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use dart_framework::Registry;
 use dart_framework::exec::Runtime;
 use dart_framework::graph::{self, MemSource};
 
@@ -15,7 +14,7 @@ fn bench(c: &mut Criterion) {
             .map(|(n, t)| (n.to_string(), t.to_string()))
             .collect(),
     };
-    let reg = Registry::new().with(&dart_blocks::all());
+    let reg = dart::registry();
     let g =
         graph::load_checked(&src, "dart2_gates.ron", &reg, &[]).unwrap_or_else(|e| panic!("{e:?}"));
     let seconds = 10.0;

@@ -7,7 +7,6 @@
 //! `cargo bench --bench realtime -- --quick`
 
 use criterion::Criterion;
-use dart_framework::Registry;
 use dart_framework::exec::let_ring::{LetRing, Pick};
 use dart_framework::exec::stats::Histogram;
 use dart_framework::exec::{RtConfig, RtExecutor};
@@ -38,7 +37,7 @@ fn executor_jitter(priority: Option<i32>) -> Histogram {
     let src = MemSource {
         files: vec![("g.ron".into(), text.into())],
     };
-    let reg = Registry::new().with(&dart_blocks::all());
+    let reg = dart::registry();
     let g = graph::load_checked(&src, "g.ron", &reg, &[]).expect("graph");
     let end = g.time.ticks_ceil(SECONDS);
     let cfg = RtConfig {

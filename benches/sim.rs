@@ -1,10 +1,10 @@
 //! Step time of the simulator blocks (`docs/simulator.md`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use dart_blocks::sim;
 use dart_framework::block::BuildContext;
 use dart_framework::msg::{BodyState, MotorCommands, MsgType, RcChannels, Slot};
 use dart_framework::{BlockSpec, Context, Io, Params};
+use dart_sim as sim;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;

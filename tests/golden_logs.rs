@@ -8,7 +8,10 @@ mod common;
 use common::dart;
 
 fn replays(name: &str) {
-    let path = format!("{}/tests/data/golden/{name}.mcap", env!("CARGO_MANIFEST_DIR"));
+    let path = format!(
+        "{}/tests/data/golden/{name}.mcap",
+        env!("CARGO_MANIFEST_DIR")
+    );
     let (code, out, err) = dart(&["replay", &path]);
     assert_eq!(code, 0, "{name}: {out}{err}");
     assert!(out.contains("replay ok"), "{name}: {out}");

@@ -5,14 +5,12 @@
 //! only wire of X that X_rendered changes is the one carrying the detections.
 
 use dart_blocks::camera_model::CameraModel;
-use dart_blocks::sim::world::World;
+use dart_framework::Graph;
 use dart_framework::graph::{FsSource, MemSource, load_checked};
-use dart_framework::{Graph, Registry};
+use dart_sim::world::World;
 
 fn load(name: &str) -> Graph {
-    let reg = Registry::new()
-        .with(&dart_blocks::all())
-        .with(&dart_vision::all());
+    let reg = dart::registry();
     let builtin = MemSource {
         files: dart_graphs::FILES
             .iter()
@@ -104,7 +102,7 @@ fn rendered_graphs_are_their_modelled_twins_plus_rendering() {
         let w_model: World = param(&m, "camera", "world");
         let w_drawn: World = param(&r, "render", "world");
         assert_eq!(w_model, w_drawn, "{name}");
-        let tags: Vec<dart_vision::render::WorldTag> = param(&r, "render", "tags");
+        let tags: Vec<dart_sim::camera_render::WorldTag> = param(&r, "render", "tags");
         assert!(tags.is_empty(), "{name}: extra tags {tags:?}");
         // one camera model for drawing and measuring
         let c_render: CameraModel = param(&r, "render", "camera");

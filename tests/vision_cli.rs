@@ -2,9 +2,9 @@
 //! the display sink (`--rec`, `--windows`) of `dart run` and `dart sim`.
 
 use dart_blocks::camera_model::CameraModel;
+use dart_sim::camera_render::WorldTag;
+use dart_sim::scene::{look_at, render_tag};
 use dart_vision::calib::{Board, render_chessboard};
-use dart_vision::render::WorldTag;
-use dart_vision::testutil::{look_at, render_tag};
 use dart_vision::tools::save_gray;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;

@@ -668,8 +668,14 @@ mod tests {
             build: build_pilot,
         };
 
-        /// (name, kind, rate, params) of the chain.
-        const BLOCKS: &[(&str, &str, u32, &[(&str, &str)])] = &[
+        /// (name, kind, rate, params) of one block of the chain.
+        type BlockRow = (
+            &'static str,
+            &'static str,
+            u32,
+            &'static [(&'static str, &'static str)],
+        );
+        const BLOCKS: &[BlockRow] = &[
             ("cyber", "test_cmd_src", 22, &[("stop_after", "22")]),
             ("enc", "rc_encoding", 44, &[]),
             ("down", "link_encode", 44, &[]),

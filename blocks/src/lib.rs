@@ -26,7 +26,6 @@ pub mod rc_encoding;
 pub mod sbus;
 pub mod scf_mf_2dof;
 pub mod scf_mf_3dof;
-pub mod sim;
 pub mod update_map;
 
 /// Every block kind of this crate.
@@ -51,12 +50,6 @@ pub fn all() -> Vec<BlockSpec> {
         sbus::DECODE_SPEC,
         scf_mf_2dof::SPEC,
         scf_mf_3dof::SPEC,
-        sim::flight_controller::SPEC,
-        sim::imu_sensor::SPEC,
-        sim::marker_camera::SPEC,
-        sim::pilot::SPEC,
-        sim::quadrotor::SPEC,
-        sim::t265::SPEC,
     ];
     v
 }

@@ -11,8 +11,7 @@ mod vision;
 pub use run::on_interrupt;
 
 use clap::{Parser, Subcommand};
-use dart_framework::Registry;
-use dart_framework::graph::{FsSource, GraphError, MemSource, Override};
+use dart_framework::graph::{FsSource, GraphError, Override};
 use std::process::ExitCode;
 
 /// DART: a deterministic dataflow navigation stack for small autonomous quadrotors.
@@ -70,22 +69,7 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
     }
 }
 
-/// Every block kind of the binary.
-pub fn registry() -> Registry {
-    Registry::new()
-        .with(&dart_blocks::all())
-        .with(&dart_vision::all())
-}
-
-/// The graph files compiled into the binary (`graphs/files/`).
-pub fn builtin_graphs() -> MemSource {
-    MemSource {
-        files: dart_graphs::FILES
-            .iter()
-            .map(|(n, t)| (n.to_string(), t.to_string()))
-            .collect(),
-    }
-}
+pub use dart::{builtin_graphs, registry};
 
 /// Loads and checks a graph file (falling back to a built-in graph of that name).
 pub fn load_graph(path: &str, overrides: &[Override]) -> Result<dart_framework::Graph, String> {

@@ -2,10 +2,10 @@
 
 use clap::Args;
 use dart_blocks::camera_model::CameraModel;
+use dart_sim::noise_fit;
 use dart_vision::april::AprilParams;
 use dart_vision::calib::Board;
 use dart_vision::detect::{BACKENDS, DICTS, DetectorConfig, REFINES};
-use dart_vision::noise_fit;
 use serde_json::json;
 use std::process::ExitCode;
 
@@ -64,7 +64,7 @@ pub struct DetectArgs {
 /// camera model, blur, noise), detects them with marker_detector's defaults (AprilTag
 /// 3, edge refinement, IPPE), and prints, by apparent tag side and view angle, the
 /// error statistics and detection rate, then the `noise_table` and `min_pixels`
-/// parameters of marker_camera that reproduce them (vision/src/noise_fit.rs).
+/// parameters of marker_camera that reproduce them (sim/src/noise_fit.rs).
 #[derive(Args)]
 pub struct VisionFitArgs {
     /// Frames to render.

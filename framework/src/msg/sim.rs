@@ -1,4 +1,4 @@
-//! Messages of the built-in simulator (`blocks/src/sim`): motor commands from the
+//! Messages of the built-in simulator (crate `dart-sim`, `sim/`): motor commands from the
 //! simulated flight controller to the plant, and the plant's ground truth.
 //!
 //! Frames (see [`super::frames`]): the simulator's world frame IS the fixed frame

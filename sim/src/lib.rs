@@ -1,26 +1,53 @@
-//! The built-in simulator: pure, seeded blocks so that a simulated mission runs in
-//! lockstep and replays bit-exactly (docs/simulator.md).
+//! `dart-sim`: the built-in simulator, apart from the flight code (DESIGN.md §3): pure,
+//! seeded blocks so that a simulated mission runs in lockstep and replays bit-exactly
+//! (docs/simulator.md). Nothing in `dart-blocks` or `dart-vision` depends on this crate;
+//! the `dart` binary combines the registries.
 //!
 //! * [`quadrotor`]: 6-DOF rigid-body plant with rotor lag, RK4 at >= 1 kHz.
 //! * [`flight_controller`]: a commercial flight controller in angle mode.
 //! * [`imu_sensor`]: gyro and accelerometer with white noise, bias walk, vibration.
 //! * [`marker_camera`]: marker/gate-tag detections with gimbal, FOV, noise, latency.
+//! * [`camera_render`]: the camera's rendered view of the tags (for the real detector).
+//! * [`camera_pose`]: a fixed camera pose for vision graphs and demos.
 //! * [`t265`]: the RealSense T265 pose with latency, white noise and drift.
 //! * [`pilot`]: the human pilot: sticks centred, hover throttle, mode switches.
 //! * [`world`]: the world description (markers and gates) shared by the above.
+//! * [`noise_table`], [`noise_fit`]: the modelled camera's noise table and its fit to
+//!   rendered frames through the real detector (`dart vision-fit`).
+//! * [`scene`]: look-at camera poses and single-tag renders for tests, benches and tools.
 //!
 //! The world frame is the fixed frame of `frames.rs`; gravity is (0, −9.81, 0).
 
+use dart_framework::BlockSpec;
+
 pub mod airframe;
+pub mod camera_pose;
+pub mod camera_render;
 pub mod delay;
 pub mod flight_controller;
 pub mod imu_sensor;
 pub mod marker_camera;
+pub mod noise_fit;
 pub mod noise_table;
 pub mod pilot;
 pub mod quadrotor;
+pub mod scene;
 pub mod t265;
 pub mod world;
+
+/// Every block kind of the simulator.
+pub fn all() -> Vec<BlockSpec> {
+    vec![
+        camera_pose::SPEC,
+        camera_render::SPEC,
+        flight_controller::SPEC,
+        imu_sensor::SPEC,
+        marker_camera::SPEC,
+        pilot::SPEC,
+        quadrotor::SPEC,
+        t265::SPEC,
+    ]
+}
 
 /// A standard normal sample from the block's generator.
 pub(crate) fn gauss(rng: &mut impl rand::Rng) -> f64 {
@@ -142,7 +169,7 @@ mod tests {
     }
 
     /// Prints the parameter tables of docs/simulator.md
-    /// (`cargo test -p dart-blocks param_tables -- --ignored --nocapture`).
+    /// (`cargo test -p dart-sim param_tables -- --ignored --nocapture`).
     #[test]
     #[ignore]
     fn param_tables() {

@@ -1,4 +1,4 @@
-//! The noise model of the modelled-detection path (`marker_camera`, blocks/src/sim)
+//! The noise model of the modelled-detection path (`marker_camera`, sim/src/marker_camera.rs)
 //! fitted to what the rendered path measures: `camera_render` frames of one tag at
 //! random known poses, through `marker_detector` with its defaults.
 //!
@@ -6,7 +6,7 @@
 //! it is seen, so the model is a table indexed by the apparent side `s = ρ · size / z^c`
 //! (px), whatever the tag's size or distance d, and by θ (rad). Position errors are
 //! taken in the tag's line-of-sight frame
-//! (`dart_blocks::sim::noise_table::line_of_sight_axes`): across the line of sight (the
+//! (`crate::noise_table::line_of_sight_axes`): across the line of sight (the
 //! bearing, tiny: the tag's centre is well defined) σ = d · `lateral`, along it (the
 //! range, from the apparent size) σ = d · `depth` about a bias d · `depth_bias`; each
 //! attitude component (rotation vector of q_true⁻¹ q_meas, marker frame) σ =
@@ -30,12 +30,12 @@
 //! `dart vision-fit` prints the fitted table as the RON of `marker_camera`'s
 //! `noise_table` parameter; docs/vision.md has the figures.
 
-use crate::detect::DetectorConfig;
-use crate::detector::MarkerDetector;
-use crate::render::{WorldTag, tag_in_camera};
-use crate::testutil::{look_at, render_tag};
+use crate::camera_render::{WorldTag, tag_in_camera};
+use crate::noise_table::{flip_ambiguity, line_of_sight_axes, view_angle};
+use crate::scene::{look_at, render_tag};
 use dart_blocks::camera_model::CameraModel;
-use dart_blocks::sim::noise_table::{flip_ambiguity, line_of_sight_axes, view_angle};
+use dart_vision::detect::DetectorConfig;
+use dart_vision::detector::MarkerDetector;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -59,7 +59,7 @@ pub struct Sample {
     pub e_att: Vector3<f64>,
     /// The solver returned the other solution of the planar ambiguity: the measured
     /// attitude is nearer the truth mirrored about the line of sight
-    /// ([`dart_blocks::sim::noise_table::flip_ambiguity`]) than the truth.
+    /// ([`crate::noise_table::flip_ambiguity`]) than the truth.
     pub flipped: bool,
 }
 
@@ -314,7 +314,7 @@ fn half_detection_side(samples: &[Sample]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dart_blocks::sim::noise_table::NoiseTable;
+    use crate::noise_table::NoiseTable;
 
     #[test]
     fn robust_sigma_ignores_a_few_outliers() {

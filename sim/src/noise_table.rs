@@ -17,7 +17,7 @@
 //!
 //! The default table is fitted to the rendered path (`camera_render` →
 //! `marker_detector` with its defaults, 660x660, ρ 500 px, k_ud 0.1, noise σ 2 grey
-//! levels, blur) by `dart vision-fit` (vision/src/noise_fit.rs, docs/vision.md). The
+//! levels, blur) by `dart vision-fit` (sim/src/noise_fit.rs, docs/vision.md). The
 //! thesis's one real-system figure, 4.2 mm std of the altitude at 4 m with a 0.16 m tag
 //! (4.6.1, with gimbal dynamics), is a bearing error of 1.05e-3 rad at s = 20 px, 17
 //! times this table's 6e-5 rad.

@@ -1,7 +1,7 @@
 //! Helpers shared by the tests, benches and tools: look-at camera poses and rendered
 //! frames of one tag at a known pose.
 
-use crate::render::{Renderer, Scene, WorldTag, tag_in_camera};
+use crate::camera_render::{Renderer, Scene, WorldTag, tag_in_camera};
 use dart_blocks::camera_model::CameraModel;
 use dart_framework::msg::{CameraPose, GrayFrame};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};

@@ -442,11 +442,11 @@ mod tests {
         let mut pending: Option<(u64, [f64; 4])> = None;
         let n = (seconds * 1000.0).round() as u64;
         for k in 0..n {
-            if let Some((due, c)) = pending {
-                if due == k {
-                    plant.set_throttle(&c);
-                    pending = None;
-                }
+            if let Some((due, c)) = pending
+                && due == k
+            {
+                plant.set_throttle(&c);
+                pending = None;
             }
             if k % 2 == 0 {
                 let r = rc_of_t(k as f64 / 1000.0);

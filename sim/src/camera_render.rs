@@ -52,15 +52,15 @@
 //! good pose is rendered instead, stamped with the rejected pose's capture tick, so the
 //! frame rate holds. Until a first good pose arrives nothing is published.
 
-use crate::april::Family;
+use crate::world::{World, q_fixed_marker};
 use dart_blocks::camera_model::CameraModel;
-use dart_blocks::sim::world::{World, q_fixed_marker};
 use dart_framework::block::BuildContext;
 use dart_framework::msg::{CameraPose, FRAME_SIZE, GrayFrame};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
 };
+use dart_vision::april::Family;
 use nalgebra::{Rotation3, UnitQuaternion, Vector2, Vector3};
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -118,7 +118,7 @@ pub const SPEC: BlockSpec = BlockSpec {
         ParamSpec::new(
             "family",
             ParamKind::Str {
-                choices: crate::april::FAMILIES,
+                choices: dart_vision::april::FAMILIES,
             },
             "1",
         )
@@ -630,7 +630,7 @@ impl Block for CameraRender {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testutil::look_at;
+    use crate::scene::look_at;
     use dart_framework::testing::BlockHarness;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -810,7 +810,7 @@ mod tests {
         let f2 = h.written::<GrayFrame>(0).unwrap();
         assert!(f2.pixels.0[..] == f1[..] && f2.capture_tick == 9);
         // the detector finds tag 0 where it is, in the closed loop
-        let mut d = BlockHarness::new(&crate::detector::SPEC, &[], 30).unwrap();
+        let mut d = BlockHarness::new(&dart_vision::detector::SPEC, &[], 30).unwrap();
         d.set_input(0, *f2);
         d.step();
         let det = d

@@ -8,7 +8,7 @@
 //! `pose.capture_tick` = the release tick, ...), every release. Parameters are validated (target distinct from the camera position and not
 //! straight above or below it); no runtime failure modes.
 
-use crate::testutil::look_at;
+use crate::scene::look_at;
 use dart_framework::block::BuildContext;
 use dart_framework::msg::CameraPose;
 use dart_framework::param::ParamError;
