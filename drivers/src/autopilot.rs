@@ -27,8 +27,8 @@
 //! follows our commands only while armed in PX4 `OFFBOARD` (custom main mode 6) or
 //! ArduCopter `GUIDED` (4) / `GUIDED_NOGPS` (20, for flight without GPS, as here);
 //! the pilot takes over by flipping the mode switch to a manual mode, and the
-//! autopilot's own failsafe (PX4 `COM_OF_LOSS_T` / `COM_OBL_RC_ACT`, ArduPilot's guided
-//! timeout) acts when our commands stop. [`AutopilotStatus::offboard`] reports
+//! autopilot's own failsafe (PX4 `COM_OF_LOSS_T` / `COM_OBL_RC_ACT`, ArduPilot
+//! `GUID_TIMEOUT`) acts when our commands stop. [`AutopilotStatus::offboard`] reports
 //! whether the vehicle is following us. What the block graph must do with the status
 //! (a later task wires it):
 //! * `offboard == false` is the autonomous switch off (like `FlightMode.autonomous`

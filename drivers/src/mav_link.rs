@@ -5,9 +5,9 @@
 //!
 //! **Addresses** ([`MavAddress`], the `mavlink` crate's notation): `udpin:HOST:PORT`
 //! binds and answers whoever sent the last valid frame (a VIO or a MAVLink router
-//! sending to us); `udpout:HOST:PORT` sends to that address from an ephemeral port
-//! and receives the replies (PX4 SITL `udpout:127.0.0.1:14580`, a companion port
-//! of an autopilot); `serial:PATH:BAUD` uses [`crate::serial`] (8N1, exclusive).
+//! sending to us: PX4 SITL's offboard link sends to port 14540); `udpout:HOST:PORT`
+//! sends to that address from an ephemeral port and receives the replies;
+//! `serial:PATH:BAUD` uses [`crate::serial`] (8N1, exclusive).
 //!
 //! **Frames** (<https://mavlink.io/en/guide/serialization.html>): MAVLink 1 `FE len seq
 //! sys comp msgid payload crc` and MAVLink 2 `FD len incompat compat seq sys comp
@@ -168,6 +168,10 @@ pub struct MavStats {
     pub sent: u64,
     /// Sends that failed or had no peer yet.
     pub send_failures: u64,
+    /// Receive errors other than timeouts (none are expected on the unconnected UDP
+    /// sockets used here; each one costs a read timeout, so a persistent error cannot
+    /// make the poll loop spin).
+    pub socket_errors: u64,
 }
 
 /// One accepted frame.
@@ -620,8 +624,12 @@ impl MavLink {
                     decoder.stats.link.timeouts += 1;
                     Some(MavPoll::Idle { silent_for_ns: 0 })
                 }
-                // e.g. ECONNREFUSED after an ICMP port-unreachable on a udpout socket
-                Err(_) => Some(MavPoll::Idle { silent_for_ns: 0 }),
+                Err(_) => {
+                    // returned at once: wait like a timeout instead of spinning
+                    decoder.stats.socket_errors += 1;
+                    std::thread::sleep(self.cfg.read_timeout);
+                    Some(MavPoll::Idle { silent_for_ns: 0 })
+                }
             },
             Transport::Serial { reader, .. } => match reader.read() {
                 ReadEvent::Data(c) => {
