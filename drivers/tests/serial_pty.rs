@@ -400,8 +400,10 @@ fn open_errors_name_the_device() {
 
 const CHILD_ENV: &str = "DART_TEST_SERIAL_PATH";
 
-/// Root ignores file permissions, so as root the open is tried by this test binary
-/// re-run as `nobody` (uid 65534); otherwise the pty is made unreadable.
+/// Root ignores file permissions, so as root the open is tried by a copy of this test
+/// binary run as `nobody` (uid 65534; the copy sits in a world-readable temporary
+/// directory, whatever the permissions of the build directory); otherwise the pty is
+/// made unreadable.
 #[test]
 fn permission_denied_names_the_device() {
     use std::os::unix::fs::PermissionsExt;
@@ -409,7 +411,13 @@ fn permission_denied_names_the_device() {
     let (_m, _s, path) = pty();
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } == 0 {
-        let out = std::process::Command::new(std::env::current_exe().unwrap())
+        let dir = std::env::temp_dir().join(format!("dart-perm-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let exe = dir.join("serial_pty_child");
+        std::fs::copy(std::env::current_exe().unwrap(), &exe).unwrap();
+        std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let out = std::process::Command::new(&exe)
             .args([
                 "--ignored",
                 "--exact",
@@ -417,10 +425,12 @@ fn permission_denied_names_the_device() {
                 "--nocapture",
             ])
             .env(CHILD_ENV, &path)
+            .current_dir(&dir)
             .uid(65534)
             .gid(65534)
             .output()
             .expect("runs the child");
+        let _ = std::fs::remove_dir_all(&dir);
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(
             out.status.success(),
