@@ -79,7 +79,7 @@ fn bench(c: &mut Criterion) {
     });
     for n in [1usize, 10, 50] {
         let graph = chain_graph(n, &[200]);
-        let end = graph.time.ticks_ceil(1.0);
+        let end = graph.time.ticks(1.0).expect("duration");
         g.throughput(Throughput::Elements((n * 200) as u64));
         g.bench_function(format!("chain/{n}"), |b| {
             b.iter_batched(
@@ -90,7 +90,7 @@ fn bench(c: &mut Criterion) {
         });
     }
     let graph = chain_graph(10, &[200, 44, 30, 22, 20]);
-    let end = graph.time.ticks_ceil(1.0);
+    let end = graph.time.ticks(1.0).expect("duration");
     g.throughput(Throughput::Elements(end));
     g.bench_function("ticks/thesis_rates", |b| {
         b.iter_batched(

@@ -19,7 +19,7 @@ fn bench(c: &mut Criterion) {
     let g =
         graph::load_checked(&src, "dart2_gates.ron", &reg, &[]).unwrap_or_else(|e| panic!("{e:?}"));
     let seconds = 10.0;
-    let end = g.time.ticks_ceil(seconds);
+    let end = g.time.ticks(seconds).expect("duration");
     let mut group = c.benchmark_group("mission");
     group.sample_size(10);
     group.throughput(Throughput::Elements((seconds * 1000.0) as u64));

@@ -40,7 +40,7 @@ fn executor_jitter(priority: Option<i32>) -> Histogram {
     };
     let reg = Registry::new().with(&dart_blocks::all());
     let g = graph::load_checked(&src, "g.ron", &reg, &[]).expect("graph");
-    let end = g.time.ticks_ceil(SECONDS);
+    let end = g.time.ticks(SECONDS).expect("duration");
     let cfg = RtConfig {
         priority,
         ..RtConfig::default()

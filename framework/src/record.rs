@@ -261,10 +261,8 @@ impl Log {
                 .map_err(|e| format!("metadata `{k}`: {e}"))
         };
         let base_hz = num(&meta, "base_hz")?;
-        if base_hz == 0 || base_hz >= 1_000_000_000 {
-            return Err(format!("metadata base_hz {base_hz} out of range"));
-        }
-        let time = TimeBase { base_hz };
+        let time =
+            TimeBase::new(base_hz).map_err(|e| format!("metadata base_hz {base_hz}: {e}"))?;
         let mut messages = Vec::with_capacity(raw.len());
         for (h, data) in raw {
             let topic = *ids

@@ -1,19 +1,15 @@
-//! Every graph error names file:line:col (issue: framework core, item 2).
+//! The graph loader and checker beyond single error messages (those are data:
+//! `graph_cases/*.ron` with their `.out`, run by `graph_cases.rs`): merge results,
+//! the merged text (`dart graph expand`) checking and running identically, overrides
+//! from the command line, the bounds on files, blocks and bytes, placement, and
+//! "check accepts exactly what run accepts".
 
 mod common;
 use common::*;
-
-fn one(text: &str) -> String {
-    error_of(&[("g.ron", text)])
-}
-
-/// The first error of a graph that reports follow-on errors too.
-fn first(text: &str) -> String {
-    load(&[("g.ron", text)])
-        .err()
-        .expect("graph unexpectedly valid")[0]
-        .to_string()
-}
+use dart_framework::exec::{Observer, Runtime};
+use dart_framework::graph::{self, Override, limits};
+use dart_framework::msg::AnySlot;
+use dart_framework::{Graph, Tick};
 
 fn assert_at(err: &str, at: &str, contains: &str) {
     assert!(
@@ -21,6 +17,32 @@ fn assert_at(err: &str, at: &str, contains: &str) {
         "wrong place: {err}"
     );
     assert!(err.contains(contains), "wrong message: {err}");
+}
+
+fn with_overrides(files: &[(&str, &str)], o: &[&str]) -> Result<Graph, Vec<String>> {
+    let o: Vec<Override> = o.iter().map(|s| s.parse().unwrap()).collect();
+    graph::load_checked(&mem(files), files[0].0, &registry(), &o)
+        .map_err(|es| es.iter().map(|e| e.to_string()).collect())
+}
+
+/// Every publication of a lockstep run: (tick, channel, CDR bytes).
+#[derive(Default)]
+struct Trace(Vec<(Tick, usize, Vec<u8>)>);
+
+impl Observer for Trace {
+    fn published(&mut self, tick: Tick, ch: usize, slot: &dyn AnySlot) {
+        let mut bytes = Vec::new();
+        slot.encode(&mut bytes);
+        self.0.push((tick, ch, bytes));
+    }
+}
+
+fn trace(g: Graph, seconds: f64, seed: u64) -> Trace {
+    let end = g.time.ticks(seconds).unwrap();
+    let mut rt = Runtime::new(g, seed).unwrap();
+    let mut t = Trace::default();
+    rt.run_until(end, &mut t);
+    t
 }
 
 #[test]
@@ -38,232 +60,11 @@ fn valid_graph_checks() {
     .unwrap();
     assert_eq!(g.blocks.len(), 2);
     assert_eq!(g.time.base_hz, 600);
+    assert_eq!(g.processes(), ["main"]);
+    assert_eq!(g.cross_process_wires().count(), 0);
 }
 
-#[test]
-fn ron_syntax_error() {
-    let e = one("(\n    blocks: {\n        \"src\": (kind: \"counter\" rate: 200),\n    },\n)");
-    assert_at(&e, "g.ron:3:33", "syntax");
-}
-
-#[test]
-fn unknown_top_level_field() {
-    let e = one("(\n  blox: {},\n)");
-    assert_at(&e, "g.ron:2:3", "unknown field `blox`");
-}
-
-#[test]
-fn unknown_kind_with_suggestion() {
-    let e = one("(\n  blocks: {\n    \"a\": (kind: \"countr\"),\n  },\n)");
-    assert_at(
-        &e,
-        "g.ron:3:18",
-        "unknown block kind `countr` (did you mean `counter`?)",
-    );
-}
-
-#[test]
-fn unknown_output_port() {
-    let e = first(
-        "(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n    \"b\": (kind: \"gain\", params: (k: 1)),\n  },\n  wires: [\"a.out -> b.x\"],\n)",
-    );
-    assert_at(
-        &e,
-        "g.ron:6:14",
-        "has no output port `out` (its outputs: y)",
-    );
-}
-
-#[test]
-fn unknown_input_port() {
-    let e = one(
-        "(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n    \"b\": (kind: \"gain\", params: (k: 1)),\n  },\n  wires: [\"a.y -> b.x\", \"a.y ->  b.nope\"],\n)",
-    );
-    assert_at(&e, "g.ron:6:36", "has no input port `nope`");
-}
-
-#[test]
-fn unknown_block_in_wire() {
-    let e = one(
-        "(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n  },\n  wires: [\"a.y -> zz.x\"],\n)",
-    );
-    assert_at(&e, "g.ron:5:19", "no block named `zz`");
-}
-
-#[test]
-fn unknown_parameter() {
-    let e = one("(\n  blocks: {\n    \"b\": (kind: \"gain\", params: (k: 1, kk: 2)),\n  },\n)");
-    // also reports the unconnected input; check the first error's place
-    let errs = load(&[("g.ron", "(\n  blocks: {\n    \"b\": (kind: \"gain\", params: (k: 1, kk: 2)),\n    \"a\": (kind: \"counter\"),\n  },\n  wires: [\"a.y -> b.x\"],\n)")]).err().unwrap();
-    assert_eq!(errs.len(), 1);
-    assert_at(
-        &errs[0].to_string(),
-        "g.ron:3:40",
-        "unknown parameter `kk` for `gain` (did you mean `k`?)",
-    );
-    drop(e);
-}
-
-fn with_src(block_line: &str) -> String {
-    format!(
-        "(\n  blocks: {{\n    \"a\": (kind: \"counter\"),\n{block_line}\n  }},\n  wires: [\"a.y -> b.x\"],\n)"
-    )
-}
-
-#[test]
-fn missing_parameter() {
-    let e = one(&with_src("    \"b\": (kind: \"gain\"),"));
-    assert_at(&e, "g.ron:4:6", "missing parameter `k`");
-}
-
-#[test]
-fn wrong_parameter_type_names_the_parameter() {
-    let e = one(&with_src(
-        "    \"b\": (kind: \"gain\", params: (k: \"big\")),",
-    ));
-    assert_at(
-        &e,
-        "g.ron:4:37",
-        "parameter `k`: expected a number, found `\"big\"`",
-    );
-}
-
-#[test]
-fn parameter_out_of_range() {
-    let e = one(&with_src(
-        "    \"b\": (kind: \"gain\", params: (k: 1000.0)),",
-    ));
-    assert_at(
-        &e,
-        "g.ron:4:37",
-        "parameter `k`: value 1000 is outside [-100, 100]",
-    );
-}
-
-#[test]
-fn parameter_not_among_choices() {
-    let e = one(&with_src(
-        "    \"b\": (kind: \"gain\", params: (k: 1, mode: \"thrice\")),",
-    ));
-    assert_at(&e, "g.ron:4:46", "\"thrice\" is not one of plain, twice");
-}
-
-#[test]
-fn rate_not_allowed() {
-    let e = one(&with_src(
-        "    \"b\": (kind: \"gain\", rate: 100, params: (k: 1)),",
-    ));
-    assert_at(
-        &e,
-        "g.ron:4:31",
-        "rate 100 Hz is not allowed for `gain` (allowed: 20|22|30|44|200 Hz)",
-    );
-}
-
-#[test]
-fn deadline_zero_rejected() {
-    let e = one(&with_src(
-        "    \"b\": (kind: \"gain\", deadline: 0.0, params: (k: 1)),",
-    ));
-    assert_at(&e, "g.ron:4:35", "0 is not allowed");
-}
-
-#[test]
-fn deadline_longer_than_period_rejected() {
-    let e = one(&with_src(
-        "    \"b\": (kind: \"gain\", rate: 200, deadline: 0.01, params: (k: 1)),",
-    ));
-    assert_at(&e, "g.ron:4:46", "at most the period");
-}
-
-#[test]
-fn type_mismatch_on_wire() {
-    let e = first(
-        "(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n    \"s\": (kind: \"att_sink\"),\n  },\n  wires: [\"a.y -> s.q\"],\n)",
-    );
-    assert_at(
-        &e,
-        "g.ron:6:19",
-        "type mismatch: `a.y` publishes Scalar but `s.q` expects Attitude",
-    );
-}
-
-#[test]
-fn unconnected_required_input() {
-    let e = one("(\n  blocks: {\n    \"b\": (kind: \"gain\", params: (k: 1)),\n  },\n)");
-    assert_at(
-        &e,
-        "g.ron:3:6",
-        "required input `b.x` (Scalar) is not connected",
-    );
-}
-
-#[test]
-fn duplicate_block_name() {
-    let e = one(
-        "(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n    \"a\": (kind: \"counter\"),\n  },\n)",
-    );
-    assert_at(
-        &e,
-        "g.ron:4:6",
-        "duplicate block name `a` (first declared at g.ron:3:6)",
-    );
-}
-
-#[test]
-fn input_fed_twice() {
-    let e = one(
-        "(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n    \"c\": (kind: \"counter\"),\n    \"b\": (kind: \"gain\", params: (k: 1)),\n  },\n  wires: [\n    \"a.y -> b.x\",\n    \"c.y -> b.x\",\n  ],\n)",
-    );
-    assert_at(&e, "g.ron:9:13", "input `b.x` is fed twice");
-}
-
-#[test]
-fn malformed_wire() {
-    let e =
-        one("(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n  },\n  wires: [\"a.y => b.x\"],\n)");
-    assert_at(&e, "g.ron:5:12", "must look like");
-}
-
-#[test]
-fn include_not_found_points_at_the_include() {
-    let e = error_of(&[("g.ron", "(\n  include: [\"nope.ron\"],\n)")]);
-    assert_at(&e, "g.ron:2:14", "no graph named `nope.ron`");
-}
-
-#[test]
-fn errors_in_included_files_name_that_file() {
-    let base = "(\n  blocks: {\n    \"a\": (kind: \"counter\", rate: 0),\n  },\n)";
-    let e = error_of(&[
-        ("top.ron", "(\n  include: [\"base.ron\"],\n)"),
-        ("base.ron", base),
-    ]);
-    assert_at(&e, "base.ron:3:34", "rate 0 Hz is not allowed");
-}
-
-#[test]
-fn include_cycle_rejected() {
-    let e = error_of(&[
-        ("a.ron", "(include: [\"b.ron\"])"),
-        ("b.ron", "(include: [\"a.ron\"])"),
-    ]);
-    assert!(e.contains("include cycle"), "{e}");
-}
-
-#[test]
-fn several_errors_are_all_reported() {
-    let errs = load(&[(
-        "g.ron",
-        "(\n  blocks: {\n    \"a\": (kind: \"nope\"),\n    \"b\": (kind: \"gain\", params: (k: 500)),\n  },\n)",
-    )])
-    .err()
-    .unwrap();
-    assert_eq!(errs.len(), 2, "{errs:#?}");
-}
-
-#[test]
-fn includes_override_and_remove() {
-    let base = r#"(
+const BASE: &str = r#"(
     blocks: {
         "src": (kind: "counter", rate: 200),
         "amp": (kind: "gain", rate: 30, params: (k: 2.0, mode: "twice")),
@@ -272,6 +73,9 @@ fn includes_override_and_remove() {
     },
     wires: ["src.y -> amp.x", "extra.y -> p.x"],
 )"#;
+
+#[test]
+fn includes_override_and_remove() {
     let top = r#"(
     include: ["base.ron"],
     blocks: {
@@ -281,7 +85,7 @@ fn includes_override_and_remove() {
     remove: ["extra", "p"],
     wires: ["src2.y -> amp.x"],
 )"#;
-    let g = load(&[("top.ron", top), ("base.ron", base)]).unwrap();
+    let g = load(&[("top.ron", top), ("base.ron", BASE)]).unwrap();
     let names: Vec<&str> = g.blocks.iter().map(|b| b.name.as_str()).collect();
     assert_eq!(names, ["src", "amp", "src2"]);
     let amp = &g.blocks[1];
@@ -296,58 +100,306 @@ fn includes_override_and_remove() {
     assert_eq!(g.wires[0].from, 2);
     // changing the kind drops the base parameters
     let top2 = "(\n  include: [\"base.ron\"],\n  blocks: { \"amp\": (kind: \"probe\") },\n)";
-    let g2 = load(&[("top.ron", top2), ("base.ron", base)]).unwrap();
+    let g2 = load(&[("top.ron", top2), ("base.ron", BASE)]).unwrap();
     assert!(g2.blocks[1].params.text("k").is_err());
 }
 
+/// The merged text of a graph with includes, overrides, removals, placement and
+/// command-line parameters loads to the same graph and runs to the same publications.
 #[test]
-fn merged_text_reloads_to_the_same_graph() {
-    let base = "(\n  blocks: {\n    \"a\": (kind: \"counter\", rate: 200, params: (noise: 0.5)),\n    \"b\": (kind: \"gain\", rate: 30, deadline: 0.01, params: (k: -1.5)),\n  },\n  wires: [\"a.y -> b.x\"],\n)";
-    let g = load(&[("g.ron", base)]).unwrap();
-    let g2 = load(&[("m.ron", &g.text)]).unwrap();
-    assert_eq!(g2.text, g.text);
-    assert_eq!(g2.blocks[1].deadline_ticks, g.blocks[1].deadline_ticks);
-    assert_eq!(g.blocks[1].deadline_ticks, 6); // 0.01 s at 600 Hz
+fn merged_text_checks_and_runs_identically() {
+    let nav = r#"(
+    partial: true,
+    process: "nav",
+    blocks: {
+        "amp": (kind: "gain", rate: 30, deadline: 0.01, params: (k: 2.0, mode: "twice")),
+        "p": (kind: "probe", rate: 20, wcet: 0.0005, process: "log"),
+    },
+    wires: ["amp.y -> p.x"],
+)"#;
+    let top = r#"(
+    include: ["base.ron", "nav.ron"],
+    process: "sim",
+    blocks: {
+        // noise draws from each block's generator: a changed seed or name would show
+        "src": (kind: "counter", params: (noise: 0.5 /* a comment inside */)),
+        "amp": (params: (k: -1.5)),
+    },
+    remove: ["extra"],
+)"#;
+    let files = [("top.ron", top), ("base.ron", BASE), ("nav.ron", nav)];
+    let g = with_overrides(&files, &["src.noise=0.25"]).unwrap();
+    assert_eq!(g.processes(), ["sim", "nav", "log"]);
+    let g2 = load(&[("merged.ron", &g.text)]).unwrap();
+    assert_eq!(g2.text, g.text, "the merged text is a fixed point");
+    assert_eq!(g2.blocks.len(), g.blocks.len());
+    for (a, b) in g.blocks.iter().zip(&g2.blocks) {
+        assert_eq!(
+            (
+                &a.name,
+                &a.kind,
+                a.rate_hz,
+                a.deadline_ticks,
+                &a.process,
+                a.wcet_s
+            ),
+            (
+                &b.name,
+                &b.kind,
+                b.rate_hz,
+                b.deadline_ticks,
+                &b.process,
+                b.wcet_s
+            )
+        );
+        for p in a.spec.params {
+            assert_eq!(a.params.text(p.name).ok(), b.params.text(p.name).ok());
+        }
+    }
+    assert_eq!(g.wires, g2.wires);
+    let cross: Vec<_> = g.cross_process_wires().copied().collect();
+    assert_eq!(cross, g2.cross_process_wires().copied().collect::<Vec<_>>());
+    assert_eq!(
+        cross.len(),
+        2,
+        "src -> amp (sim -> nav), amp -> p (nav -> log)"
+    );
+    assert_eq!(g.blocks[g.block("amp").unwrap()].deadline_ticks, 6); // 0.01 s at 600 Hz
+    assert_eq!(
+        g.blocks[g.block("src").unwrap()]
+            .params
+            .f64("noise")
+            .unwrap(),
+        0.25
+    );
+    let (t1, t2) = (trace(g, 2.0, 7), trace(g2, 2.0, 7));
+    assert!(t1.0.len() > 400, "{} publications", t1.0.len());
+    assert!(t1.0 == t2.0, "the merged graph runs differently");
 }
 
 #[test]
-fn partial_base_files_allow_unconnected_inputs_but_includers_do_not() {
+fn a_comment_in_a_command_line_value_does_not_break_the_merged_text() {
+    let g = with_overrides(&[("g.ron", BASE)], &["amp.k=4.0 // four", "src.noise=0.5"]).unwrap();
+    let g2 = load(&[("m.ron", &g.text)]).unwrap();
+    assert_eq!(g2.blocks[1].params.f64("k").unwrap(), 4.0);
+    assert_eq!(g2.blocks[0].params.f64("noise").unwrap(), 0.5);
+}
+
+#[test]
+fn partial_base_merged_text_stays_partial() {
     let base =
         "(\n  partial: true,\n  blocks: {\n    \"b\": (kind: \"gain\", params: (k: 1)),\n  },\n)";
-    assert!(load(&[("base.ron", base)]).is_ok());
-    let top = "(\n  include: [\"base.ron\"],\n)";
-    let e = error_of(&[("top.ron", top), ("base.ron", base)]);
-    assert_at(
-        &e,
-        "base.ron:4:6",
-        "required input `b.x` (Scalar) is not connected",
-    );
-}
-
-#[test]
-fn wcet_must_be_positive_seconds() {
-    // `    "b": (kind: "gain", wcet: -1e-3, ...`: the value starts at column 31
-    let e = one(&with_src(
-        "    \"b\": (kind: \"gain\", wcet: -1e-3, params: (k: 1)),",
-    ));
-    assert_at(
-        &e,
-        "g.ron:4:31",
-        "`wcet` must be a positive number of seconds",
-    );
-    let e = one(&with_src(
-        "    \"b\": (kind: \"gain\", wcet: \"fast\", params: (k: 1)),",
-    ));
-    assert_at(&e, "g.ron:4:31", "`wcet`");
+    let g = load(&[("base.ron", base)]).unwrap();
+    assert!(g.text.contains("partial: true"), "{}", g.text);
+    assert!(load(&[("m.ron", &g.text)]).is_ok());
 }
 
 #[test]
 fn wcet_is_kept_and_survives_the_merged_text() {
-    let text = with_src("    \"b\": (kind: \"gain\", wcet: 0.0005, params: (k: 1)),");
-    let g = load(&[("g.ron", &text)]).unwrap();
+    let text = "(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n    \"b\": (kind: \"gain\", wcet: 0.0005, params: (k: 1)),\n  },\n  wires: [\"a.y -> b.x\"],\n)";
+    let g = load(&[("g.ron", text)]).unwrap();
     let b = g.block("b").unwrap();
     assert_eq!(g.blocks[b].wcet_s, Some(0.0005));
     assert_eq!(g.blocks[g.block("a").unwrap()].wcet_s, None);
     let g2 = load(&[("m.ron", &g.text)]).unwrap();
     assert_eq!(g2.blocks[g2.block("b").unwrap()].wcet_s, Some(0.0005));
+}
+
+#[test]
+fn command_line_overrides_are_checked_with_the_file() {
+    let es = with_overrides(&[("g.ron", BASE)], &["nope.k=1", "amp.k=1000", "amp.kk=1"])
+        .err()
+        .unwrap();
+    assert_eq!(es.len(), 3, "{es:#?}");
+    assert_eq!(
+        es[0],
+        "<command line>:1:1: error: --param: no block named `nope`"
+    );
+    assert_at(
+        &es[1],
+        "<command line>:1:1",
+        "unknown parameter `kk` for `gain`",
+    );
+    assert_at(
+        &es[2],
+        "<command line>:1:1",
+        "value 1000 is outside [-100, 100]",
+    );
+    // a build refusal caused by the command line points at it
+    let w = "(\n  blocks: {\n    \"w\": (kind: \"window\"),\n  },\n)";
+    let es = with_overrides(&[("w.ron", w)], &["w.hi=-5"]).err().unwrap();
+    assert_eq!(
+        es,
+        [
+            "<command line>:1:1: error: block `w` (window): parameter `hi`: must be above lo (0), is -5"
+        ]
+    );
+}
+
+#[test]
+fn a_partial_base_checks_but_does_not_run() {
+    let base =
+        "(\n  partial: true,\n  blocks: {\n    \"b\": (kind: \"gain\", params: (k: 1)),\n  },\n)";
+    let src = mem(&[("base.ron", base)]);
+    assert!(graph::load_checked(&src, "base.ron", &registry(), &[]).is_ok());
+    let es = graph::load_runnable(&src, "base.ron", &registry(), &[])
+        .err()
+        .expect("a partial graph must not run");
+    assert_eq!(es.len(), 1);
+    assert!(
+        es[0]
+            .to_string()
+            .contains("is a partial graph (`partial: true`): a base meant to be included"),
+        "{}",
+        es[0]
+    );
+    // the file that includes it is complete, and runs
+    let top = "(\n  include: [\"base.ron\"],\n  blocks: { \"a\": (kind: \"counter\") },\n  wires: [\"a.y -> b.x\"],\n)";
+    let src = mem(&[("top.ron", top), ("base.ron", base)]);
+    assert!(graph::load_runnable(&src, "top.ron", &registry(), &[]).is_ok());
+}
+
+#[test]
+fn too_many_blocks_is_one_error() {
+    let mut text = String::from("(\n  blocks: {\n");
+    for i in 0..limits::MAX_BLOCKS + 500 {
+        text.push_str(&format!("    \"c{i}\": (kind: \"counter\"),\n"));
+    }
+    text.push_str("  },\n)\n");
+    let es = load(&[("g.ron", &text)]).err().unwrap();
+    assert_eq!(es.len(), 1, "{es:#?}");
+    // block number MAX_BLOCKS (0-based) is on line MAX_BLOCKS + 3
+    assert_at(
+        &es[0].to_string(),
+        &format!("g.ron:{}:6", limits::MAX_BLOCKS + 3),
+        "more than 1024 blocks",
+    );
+}
+
+#[test]
+fn too_many_wires_is_one_error() {
+    let mut text = String::from("(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n");
+    let n = limits::MAX_WIRES + 10;
+    for i in 0..n {
+        text.push_str(&format!("    \"p{i}\": (kind: \"probe\"),\n"));
+    }
+    text.push_str("  },\n  wires: [\n");
+    for i in 0..n {
+        text.push_str(&format!("    \"a.y -> p{i}.x\",\n"));
+    }
+    text.push_str("  ],\n)\n");
+    // more blocks than allowed too: two errors, no follow-on (the graph is incomplete)
+    let es: Vec<String> = load(&[("g.ron", &text)])
+        .err()
+        .unwrap()
+        .iter()
+        .map(|e| e.to_string())
+        .collect();
+    assert_eq!(es.len(), 2, "{es:#?}");
+    assert!(es[0].contains("more than 1024 blocks"), "{}", es[0]);
+    assert!(es[1].contains("more than 8192 wires"), "{}", es[1]);
+}
+
+#[test]
+fn file_and_total_sizes_are_bounded_for_every_source() {
+    // in memory too (a log's graph text): one byte over 1 MiB
+    let big = format!(
+        "(blocks: {{ \"a\": (kind: \"counter\") }})\n{}",
+        "/".repeat(limits::MAX_FILE_BYTES as usize)
+    );
+    let es = load(&[("top.ron", "(include: [\"big.ron\"])"), ("big.ron", &big)])
+        .err()
+        .unwrap();
+    assert_eq!(es.len(), 1);
+    assert_at(
+        &es[0].to_string(),
+        "top.ron:1:13",
+        "`big.ron` is larger than 1 MiB",
+    );
+    // nine files just under 1 MiB each exceed the 8 MiB of one graph
+    let pad = |i: usize| {
+        format!(
+            "(blocks: {{ \"a{i}\": (kind: \"counter\") }})\n//{}\n",
+            "x".repeat(limits::MAX_FILE_BYTES as usize - 100)
+        )
+    };
+    let names: Vec<String> = (0..9).map(|i| format!("f{i}.ron")).collect();
+    let texts: Vec<String> = (0..9).map(pad).collect();
+    let list: Vec<String> = names.iter().map(|n| format!("{n:?}")).collect();
+    let top = format!("(include: [{}])", list.join(", "));
+    let mut files = vec![("top.ron", top.as_str())];
+    files.extend(
+        names
+            .iter()
+            .map(String::as_str)
+            .zip(texts.iter().map(String::as_str)),
+    );
+    let es = load(&files).err().unwrap();
+    assert_eq!(es.len(), 1, "{es:#?}");
+    assert!(
+        es[0]
+            .to_string()
+            .contains("larger than 8 MiB together (at `f8.ron`)"),
+        "{}",
+        es[0]
+    );
+}
+
+#[test]
+fn too_many_files_is_an_error() {
+    // a chain of 70 files, each including the next
+    let names: Vec<String> = (0..70).map(|i| format!("f{i}.ron")).collect();
+    let texts: Vec<String> = (0..70)
+        .map(|i| match names.get(i + 1) {
+            Some(next) => format!("(include: [{next:?}])"),
+            None => "(blocks: { \"a\": (kind: \"counter\") })".into(),
+        })
+        .collect();
+    let files: Vec<(&str, &str)> = names
+        .iter()
+        .map(String::as_str)
+        .zip(texts.iter().map(String::as_str))
+        .collect();
+    let es = load(&files).err().unwrap();
+    assert_eq!(es.len(), 1, "{es:#?}");
+    assert!(
+        es[0]
+            .to_string()
+            .contains("more than 64 files in one graph (`f64.ron` is one too many)"),
+        "{}",
+        es[0]
+    );
+}
+
+/// `graph check` accepts exactly what `run` accepts: every case that checks builds and
+/// runs, and the cases whose blocks refuse their parameters at build time fail the
+/// check (they are in `graph_cases/build_*.ron`).
+#[test]
+fn every_graph_that_checks_builds_and_runs() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/graph_cases");
+    let src = graph::FsSource { builtin: None };
+    let mut ran = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "ron") {
+            continue;
+        }
+        let name = p.display().to_string();
+        match graph::load_runnable(&src, &name, &registry(), &[]) {
+            Ok(g) => {
+                let end = g.time.ticks(0.2).unwrap();
+                let mut rt = Runtime::new(g, 1).unwrap_or_else(|e| panic!("{name}: {e}"));
+                rt.run_until(end, &mut ());
+                ran += 1;
+            }
+            Err(es) if name.contains("/build_error") => {
+                assert!(
+                    es[0].message.contains("(window): parameter"),
+                    "{name}: {es:?}"
+                );
+            }
+            Err(_) => {}
+        }
+    }
+    assert!(ran >= 5, "{ran} graphs ran");
 }

@@ -49,7 +49,7 @@ fn graph(src_rate: u32, probe_rate: u32, src_deadline: Option<&str>) -> String {
 fn probe_reads(text: &str, seconds: f64) -> (u64, Vec<f64>) {
     let g = load(&[("g.ron", text)]).unwrap();
     let base = g.time.base_hz;
-    let end = g.time.ticks_ceil(seconds);
+    let end = g.time.ticks(seconds).unwrap();
     let mut rt = Runtime::new(g, 1).unwrap();
     let mut tap = Tap {
         ch: rt.channel("p.y").unwrap(),

@@ -108,7 +108,7 @@ fn cfg() -> RtConfig {
 /// Runs `text` in real time for `seconds`, recording every wire to memory.
 fn record_rt(text: &str, seed: u64, seconds: f64, cfg: RtConfig) -> (RtReport, Vec<u8>) {
     let g = load_g(text);
-    let end = g.time.ticks_ceil(seconds);
+    let end = g.time.ticks(seconds).unwrap();
     let twin = Runtime::new(g.clone(), seed).unwrap();
     let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &twin, seed, &[]).unwrap();
     let mut ex = RtExecutor::new(g, seed, cfg).unwrap();
@@ -165,7 +165,7 @@ fn real_time_and_lockstep_logs_are_identical() {
         return;
     };
     let g = load_g(&text);
-    let end = g.time.ticks_ceil(0.6);
+    let end = g.time.ticks(0.6).unwrap();
     let mut ls = Runtime::new(g, 3).unwrap();
     let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &ls, 3, &[]).unwrap();
     let e = ls.run_until(end, &mut rec);
@@ -250,7 +250,7 @@ fn a_driver_fed_source_replays_bit_identically() {
 )"#;
     for attempt in 0..2 {
         let g = load_g(text);
-        let end = g.time.ticks_ceil(0.8);
+        let end = g.time.ticks(0.8).unwrap();
         let twin = Runtime::new(g.clone(), 1).unwrap();
         let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &twin, 1, &[]).unwrap();
         let mut ex = RtExecutor::new(g, 1, cfg()).unwrap();

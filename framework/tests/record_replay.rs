@@ -20,7 +20,7 @@ const GRAPH: &str = r#"(
 
 fn record(text: &str, seed: u64, seconds: f64) -> Vec<u8> {
     let g = load(&[("g.ron", text)]).unwrap();
-    let end = g.time.ticks_ceil(seconds);
+    let end = g.time.ticks(seconds).unwrap();
     let mut rt = Runtime::new(g, seed).unwrap();
     let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt, seed, &[]).unwrap();
     let e = rt.run_until(end, &mut rec);

@@ -1,8 +1,8 @@
-//! `dart graph check|dot`.
+//! `dart graph check|expand|dot`.
 
-use super::{builtin_graphs, load_graph, registry};
+use super::{builtin_graphs, duration_ticks, load_graph, registry};
 use clap::Subcommand;
-use dart_framework::graph::{self, FsSource};
+use dart_framework::graph::{self, FsSource, Override};
 use std::process::ExitCode;
 
 #[derive(Subcommand)]
@@ -29,7 +29,18 @@ pub enum GraphCmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
-    /// Print the Graphviz (dot) drawing of a graph: blocks, rates and wires.
+    /// Print the merged graph (includes, removals and overrides applied, each block's
+    /// process written out) as one self-contained RON file, which checks and runs
+    /// exactly as FILE does. Exit 1 with the errors when FILE does not check.
+    Expand {
+        /// Graph file (RON), or the name of a built-in graph.
+        file: String,
+        /// Override a parameter first: BLOCK.NAME=VALUE (VALUE in RON syntax), repeatable.
+        #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
+        params: Vec<Override>,
+    },
+    /// Print the Graphviz (dot) drawing of a graph: blocks, rates and wires; one cluster
+    /// per process, wires between processes dashed and red.
     Dot {
         /// Graph file (RON).
         file: String,
@@ -60,14 +71,10 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
             };
             let mut ok = true;
             for f in &files {
-                match graph::load_checked(&src, f, &reg, &[]) {
+                let merged = graph::load(&src, f);
+                match merged.check(&reg) {
                     Ok(g) => {
-                        println!(
-                            "{f}: ok ({} blocks, {} wires, base tick {} Hz)",
-                            g.blocks.len(),
-                            g.wires.len(),
-                            g.time.base_hz
-                        );
+                        println!("{f}: ok ({})", summary(&g, merged.partial));
                         if rta {
                             ok &= check_rta(g, calibrate, margin, seed)?;
                         }
@@ -86,12 +93,40 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
                 ExitCode::from(1)
             })
         }
+        GraphCmd::Expand { file, params } => {
+            let g = load_graph(&file, &params)?;
+            print!("{}", g.text);
+            Ok(ExitCode::SUCCESS)
+        }
         GraphCmd::Dot { file } => {
             let g = load_graph(&file, &[])?;
             print!("{}", graph::to_dot(&g));
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// `13 blocks, 19 wires, base tick 33000 Hz`, then the processes when there are
+/// several and `partial` for a base.
+fn summary(g: &dart_framework::Graph, partial: bool) -> String {
+    let mut s = format!(
+        "{} blocks, {} wires, base tick {} Hz",
+        g.blocks.len(),
+        g.wires.len(),
+        g.time.base_hz
+    );
+    let processes = g.processes();
+    if processes.len() > 1 {
+        s.push_str(&format!(
+            "; processes {}, {} wires between them",
+            processes.join(", "),
+            g.cross_process_wires().count()
+        ));
+    }
+    if partial {
+        s.push_str("; partial: a base meant to be included");
+    }
+    s
 }
 
 /// Prints the response-time analysis of `g`; true when every deadline is met.
@@ -104,7 +139,7 @@ fn check_rta(
     use dart_framework::exec::{Runtime, rta};
     let need_calibration = g.blocks.iter().any(|b| b.wcet_s.is_none());
     let measured = if need_calibration {
-        let end = g.time.ticks_ceil(calibrate);
+        let end = duration_ticks(&g.time, "calibrate", calibrate)?;
         let mut rt = Runtime::new(g.clone(), seed).map_err(|e| e.to_string())?;
         rt.enable_profiling();
         rt.run_until(end, &mut ());

@@ -96,6 +96,33 @@ pub fn load_graph(path: &str, overrides: &[Override]) -> Result<dart_framework::
     dart_framework::graph::load_checked(&src, path, &registry(), overrides).map_err(join_errors)
 }
 
+/// [`load_graph`] for a graph that is to run: a partial base (`partial: true`) is
+/// refused too.
+pub fn load_runnable(path: &str, overrides: &[Override]) -> Result<dart_framework::Graph, String> {
+    let builtin = builtin_graphs();
+    let src = FsSource {
+        builtin: Some(&builtin),
+    };
+    dart_framework::graph::load_runnable(&src, path, &registry(), overrides).map_err(join_errors)
+}
+
+/// Ticks of a duration given on the command line as `--FLAG SECONDS`.
+pub fn duration_ticks(
+    time: &dart_framework::TimeBase,
+    flag: &str,
+    seconds: f64,
+) -> Result<dart_framework::Tick, String> {
+    let shown = dart_framework::time::fmt_seconds(seconds);
+    match time.ticks(seconds) {
+        Ok(t) if t > 0 => Ok(t),
+        Ok(_) => Err(format!(
+            "--{flag} {shown}: shorter than one base tick (1/{} s)",
+            time.base_hz
+        )),
+        Err(e) => Err(format!("--{flag}: {e}")),
+    }
+}
+
 pub fn join_errors(es: Vec<GraphError>) -> String {
     es.iter()
         .map(|e| e.to_string())

@@ -1,7 +1,7 @@
 //! `dart run`.
 
 use super::display::{self, Tee};
-use super::load_graph;
+use super::{duration_ticks, load_runnable};
 use clap::Args;
 use dart_framework::exec::{Observer, RtConfig, RtExecutor, RunEnd, Runtime, StopHandle};
 use dart_framework::graph::Override;
@@ -69,8 +69,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
             a.duration
         ));
     }
-    let graph = load_graph(&a.graph, &a.params)?;
-    let end_tick = graph.time.ticks_ceil(a.duration);
+    let graph = load_runnable(&a.graph, &a.params)?;
+    let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
     let mut video = display::open(&graph, a.rec.as_deref(), a.windows, &[])?;
     if !a.lockstep {
         let r = run_realtime(&a, graph, end_tick, video.as_mut());

@@ -4,7 +4,7 @@
 pub mod metrics;
 pub mod report;
 
-use crate::cli::load_graph;
+use crate::cli::{duration_ticks, load_runnable};
 use clap::{Args, ValueEnum};
 use dart_framework::Tick;
 use dart_framework::exec::{Observer, RunEnd, Runtime};
@@ -218,7 +218,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     if !(a.duration.is_finite() && a.duration > 0.0) {
         return Err(format!("--duration {} must be positive", a.duration));
     }
-    let graph = load_graph(&graph_name, &overrides).map_err(|e| match a.vision {
+    let graph = load_runnable(&graph_name, &overrides).map_err(|e| match a.vision {
         Vision::Rendered => format!(
             "{e}\n(--vision rendered flies the `_rendered.ron` variant of a graph; built in: \
              dart2_gates_rendered.ron and the chapter 4 variants dart10_fcf_cf_rendered.ron, \
@@ -227,7 +227,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         ),
         Vision::Modelled => e,
     })?;
-    let end_tick = graph.time.ticks_ceil(a.duration);
+    let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
     let base_hz = graph.time.base_hz;
     let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
     let names = [

@@ -905,7 +905,7 @@ mod tests {
         let p = path.to_str().unwrap();
         d.record(p).unwrap();
         let mut rt = Runtime::new(g.clone(), 0).unwrap();
-        rt.run_until(g.time.ticks_ceil(0.5), &mut d);
+        rt.run_until(g.time.ticks(0.5).expect("duration"), &mut d);
         let tags = d.telemetry.tags.unwrap();
         assert_eq!(tags.count, 1, "the detector saw the tag");
         let frames = d.frames;

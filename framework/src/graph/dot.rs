@@ -1,4 +1,6 @@
-//! Graphviz view of a checked graph: blocks with kind and rate, wires with types.
+//! Graphviz view of a checked graph: blocks with kind and rate, wires with types; with
+//! more than one process, one cluster per process and the wires between processes
+//! dashed, bold and red.
 
 use super::Graph;
 
@@ -7,22 +9,39 @@ pub fn to_dot(g: &Graph) -> String {
         "digraph dart {\n  rankdir=LR;\n  node [shape=record, fontname=\"Helvetica\"];\n",
     );
     s.push_str(&format!("  label=\"base tick {} Hz\";\n", g.time.base_hz));
-    for b in &g.blocks {
-        let proc = b
-            .process
-            .as_deref()
-            .map(|p| format!("\\nprocess {p}"))
-            .unwrap_or_default();
-        s.push_str(&format!(
-            "  \"{}\" [label=\"{}|{}\\n{} Hz{}\"];\n",
-            b.name, b.name, b.kind, b.rate_hz, proc
-        ));
+    let node = |bi: usize| {
+        let b = &g.blocks[bi];
+        format!(
+            "\"{}\" [label=\"{}|{}\\n{} Hz\"];",
+            b.name, b.name, b.kind, b.rate_hz
+        )
+    };
+    let processes = g.processes();
+    if processes.len() > 1 {
+        for (pi, p) in processes.iter().enumerate() {
+            s.push_str(&format!(
+                "  subgraph \"cluster_{pi}\" {{\n    label=\"process {p}\";\n    style=rounded;\n"
+            ));
+            for bi in (0..g.blocks.len()).filter(|&bi| g.process(bi) == *p) {
+                s.push_str(&format!("    {}\n", node(bi)));
+            }
+            s.push_str("  }\n");
+        }
+    } else {
+        for bi in 0..g.blocks.len() {
+            s.push_str(&format!("  {}\n", node(bi)));
+        }
     }
     for w in &g.wires {
         let (f, t) = (&g.blocks[w.from], &g.blocks[w.to]);
         let (op, ip) = (&f.spec.outputs[w.from_port], &t.spec.inputs[w.to_port]);
+        let cross = if g.process(w.from) != g.process(w.to) {
+            ", style=\"dashed,bold\", color=red"
+        } else {
+            ""
+        };
         s.push_str(&format!(
-            "  \"{}\" -> \"{}\" [label=\"{} -> {}\\n{}\"];\n",
+            "  \"{}\" -> \"{}\" [label=\"{} -> {}\\n{}\"{cross}];\n",
             f.name, t.name, op.name, ip.name, op.msg.name
         ));
     }

@@ -5,6 +5,7 @@
 //! ```ron
 //! (
 //!     include: ["base.ron"],
+//!     process: "nav",
 //!     blocks: {
 //!         "imu":    (kind: "sim_imu", rate: 200),
 //!         "fusion": (kind: "madgwick", rate: 200, params: (beta: 0.05)),
@@ -32,6 +33,9 @@ pub struct RawFile<'a> {
     /// A base file meant to be included: unconnected required inputs are allowed.
     #[serde(default)]
     pub partial: bool,
+    /// Default process of the blocks this file declares.
+    #[serde(default, borrow)]
+    pub process: Option<&'a RawValue>,
 }
 
 #[derive(Deserialize)]

@@ -31,4 +31,5 @@ impl_fields!(LatencyFilterStatus {
 });
 impl Message for LatencyFilterStatus {
     const NAME: &'static str = "LatencyFilterStatus";
+    const IPC: bool = true;
 }

@@ -212,6 +212,8 @@ macro_rules! message {
         $crate::impl_fields!($t { $($f),* });
         impl $crate::msg::Message for $t {
             const NAME: &'static str = $name;
+            // every message of this crate is a `#[repr(C)]`, `Copy`, fixed-size value
+            const IPC: bool = true;
         }
     };
 }

@@ -34,6 +34,10 @@ use std::any::TypeId;
 pub trait Message: Fields + Copy + Default + Send + Sync + 'static {
     /// Stable type name, used in graph checks, registry listings and MCAP schemas.
     const NAME: &'static str;
+    /// Whether a value can cross processes unchanged: a fixed-size `#[repr(C)]` payload
+    /// with no pointers (an iceoryx2 zero-copy sample). Checked for every wire between
+    /// blocks placed in different processes. Off unless the type says so.
+    const IPC: bool = false;
 }
 
 /// Type-erased description of a message type.
@@ -41,6 +45,8 @@ pub trait Message: Fields + Copy + Default + Send + Sync + 'static {
 pub struct MsgType {
     pub name: &'static str,
     pub size: usize,
+    /// [`Message::IPC`] of the type.
+    ipc: bool,
     type_id: fn() -> TypeId,
     new_slot: fn() -> Box<dyn AnySlot>,
     schema: fn() -> String,
@@ -52,11 +58,17 @@ impl MsgType {
         Self {
             name: T::NAME,
             size: std::mem::size_of::<T>(),
+            ipc: T::IPC,
             type_id: TypeId::of::<T>,
             new_slot: Slot::<T>::boxed,
             schema: schema_of::<T>,
             columns: columns_of::<T>,
         }
+    }
+
+    /// Whether the type may travel on a wire between processes ([`Message::IPC`]).
+    pub fn can_cross_processes(&self) -> bool {
+        self.ipc
     }
 
     pub fn type_id(&self) -> TypeId {

@@ -190,8 +190,113 @@ impl Block for AttSink {
     fn step(&mut self, _: &mut Io<'_>, _: &mut Context<'_>) {}
 }
 
+/// A message that cannot cross processes: `Message::IPC` left at its default
+/// (`false`), as for a type that is not a fixed-size `#[repr(C)]` value.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Local {
+    pub value: f64,
+}
+dart_framework::impl_fields!(Local { value });
+impl dart_framework::Message for Local {
+    const NAME: &'static str = "Local";
+}
+
+/// `local_src`: publishes a [`Local`] (for placement tests).
+pub const LOCAL_SRC: BlockSpec = BlockSpec {
+    kind: "local_src",
+    doc: "test: publishes a message that cannot cross processes",
+    inputs: &[],
+    outputs: &[Out::<Local>::new(0).spec("y", "k")],
+    params: &[],
+    rates: RateSpec::List(&[20, 200]),
+    default_rate: 200,
+    build: |_, _| Ok(Box::new(LocalSrc)),
+};
+struct LocalSrc;
+impl Block for LocalSrc {
+    fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
+        io.write(
+            Out::<Local>::new(0),
+            Local {
+                value: ctx.k as f64,
+            },
+        );
+    }
+}
+
+/// `local_sink`: consumes a [`Local`].
+pub const LOCAL_SINK: BlockSpec = BlockSpec {
+    kind: "local_sink",
+    doc: "test: consumes a message that cannot cross processes",
+    inputs: &[In::<Local>::new(0).spec("x", true, "k")],
+    outputs: &[],
+    params: &[],
+    rates: RateSpec::List(&[20, 200]),
+    default_rate: 20,
+    build: |_, _| Ok(Box::new(AttSink)),
+};
+
+/// `window`: clamps x to [lo, hi]; its builder refuses lo >= hi, naming `hi` (a check
+/// that only the build can make, as camera models or gate lists are checked).
+pub const WINDOW: BlockSpec = BlockSpec {
+    kind: "window",
+    doc: "test: y = clamp(x, lo, hi); the build refuses lo >= hi",
+    inputs: &[X.spec("x", false, "input")],
+    outputs: &[Y.spec("y", "clamped")],
+    params: &[
+        ParamSpec::new(
+            "lo",
+            ParamKind::Float {
+                min: -100.0,
+                max: 100.0,
+            },
+            "1",
+        )
+        .default("0.0"),
+        ParamSpec::new(
+            "hi",
+            ParamKind::Float {
+                min: -100.0,
+                max: 100.0,
+            },
+            "1",
+        )
+        .default("1.0"),
+    ],
+    rates: RateSpec::List(&[20, 30, 200]),
+    default_rate: 30,
+    build: build_window,
+};
+fn build_window(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
+    let (lo, hi) = (p.f64("lo")?, p.f64("hi")?);
+    if lo >= hi {
+        return Err(ParamError::new(
+            "hi",
+            format!("must be above lo ({lo}), is {hi}"),
+        ));
+    }
+    Ok(Box::new(Window { lo, hi }))
+}
+struct Window {
+    lo: f64,
+    hi: f64,
+}
+impl Block for Window {
+    fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
+        let x = io.read(X).map_or(0.0, |s| s.value);
+        io.write(
+            Y,
+            Scalar {
+                value: x.clamp(self.lo, self.hi),
+            },
+        );
+    }
+}
+
 pub fn registry() -> Registry {
-    Registry::new().with(&[COUNTER, PROBE, GAIN, STOP_AFTER, ATT_SINK])
+    Registry::new().with(&[
+        COUNTER, PROBE, GAIN, STOP_AFTER, ATT_SINK, LOCAL_SRC, LOCAL_SINK, WINDOW,
+    ])
 }
 
 /// Files in memory for a test: the first one is the graph.

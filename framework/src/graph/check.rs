@@ -1,0 +1,486 @@
+//! Checking a merged graph against the [`Registry`], in one pass that reports every
+//! error it can: kinds, rates, deadlines, `wcet`, parameters, the time base, wires,
+//! unconnected inputs, placement, and finally building every block with its
+//! parameters (what `dart run` would do), so that `dart graph check` accepts exactly
+//! what `run` accepts.
+//!
+//! A check whose inputs are wrong is skipped rather than reported again: the wires of
+//! a block of unknown kind, the deadline of a block whose rate was refused, the build
+//! of a block with a wrong parameter, the unconnected inputs of a graph one of whose
+//! files could not be read.
+
+use super::limits::{MAX_FILE_BYTES, mib};
+use super::merge::{Decl, Item, Merged, WireDecl};
+use super::{Graph, GraphBlock, GraphError, GraphWire, Loc, placement};
+use crate::block::{BlockSpec, BuildContext, PortSpec};
+use crate::param::{self, ParamError, Params};
+use crate::registry::{Registry, closest};
+use crate::time::{TimeBase, TimeError, checked_lcm, rate_list};
+use std::collections::{HashMap, HashSet};
+
+/// What the checks of one block entry found.
+struct Checked<'r> {
+    spec: &'r BlockSpec,
+    rate_hz: u32,
+    /// The rate is admissible and part of the time base.
+    rate_ok: bool,
+    deadline: Option<(f64, Loc)>,
+    wcet_s: Option<f64>,
+    params: Params,
+    params_ok: bool,
+}
+
+impl Merged {
+    /// Checks the merged graph against `registry`; returns every error found
+    /// (loading and merging errors first).
+    pub fn check(&self, registry: &Registry) -> Result<Graph, Vec<GraphError>> {
+        let mut errors = self.errors.clone();
+        let mut checked: Vec<Option<Checked>> = self
+            .decls
+            .iter()
+            .map(|d| check_decl(d, registry, &mut errors))
+            .collect();
+        let time = time_base(&self.decls, &mut checked, &mut errors);
+        let mut blocks = Vec::new();
+        // per block: its declaration, and whether it can be built
+        let mut decl_of = Vec::new();
+        let mut buildable = Vec::new();
+        let mut index = vec![None; self.decls.len()];
+        for (i, (d, c)) in self.decls.iter().zip(checked).enumerate() {
+            let Some(c) = c else { continue };
+            let period = time.period_ticks(c.rate_hz);
+            let deadline_ticks = match (&c.deadline, c.rate_ok) {
+                (Some((secs, loc)), true) => deadline(*secs, loc, &time, &c, &mut errors),
+                _ => period,
+            };
+            index[i] = Some(blocks.len());
+            decl_of.push(d);
+            buildable.push(c.rate_ok && c.params_ok);
+            blocks.push(GraphBlock {
+                name: d.name.text.clone(),
+                kind: d.kind.text.clone(),
+                spec: *c.spec,
+                rate_hz: c.rate_hz,
+                deadline_ticks,
+                params: c.params,
+                process: self.process_of(d).map(|p| p.text.clone()),
+                wcet_s: c.wcet_s,
+                loc: d.name.loc.clone(),
+            });
+        }
+        if self.decls.is_empty() && errors.is_empty() {
+            errors.push(GraphError {
+                loc: None,
+                message: "the graph has no blocks".into(),
+            });
+        }
+        let (wires, wire_decls) = self.check_wires(&blocks, &index, &mut errors);
+        if !self.partial && !self.incomplete {
+            self.check_connected(&blocks, &index, &mut errors);
+        }
+        placement::check_wires(&blocks, &wires, &wire_decls, &mut errors);
+        for ((b, d), ok) in blocks.iter().zip(decl_of).zip(buildable) {
+            if ok {
+                build(b, d, &time, &mut errors);
+            }
+        }
+        let text = self.to_ron();
+        if text.len() as u64 > MAX_FILE_BYTES {
+            errors.push(GraphError {
+                loc: None,
+                message: format!(
+                    "the merged graph is {} bytes, larger than the {} a graph file may have",
+                    text.len(),
+                    mib(MAX_FILE_BYTES)
+                ),
+            });
+        }
+        if !errors.is_empty() {
+            return Err(errors);
+        }
+        Ok(Graph {
+            blocks,
+            wires,
+            time,
+            text,
+        })
+    }
+}
+
+fn hint(found: Option<&str>) -> String {
+    found
+        .map(|s| format!(" (did you mean `{s}`?)"))
+        .unwrap_or_default()
+}
+
+fn check_decl<'r>(
+    d: &Decl,
+    registry: &'r Registry,
+    errors: &mut Vec<GraphError>,
+) -> Option<Checked<'r>> {
+    let Some(spec) = registry.get(&d.kind.text) else {
+        errors.push(GraphError::at(
+            &d.kind.loc,
+            format!(
+                "unknown block kind `{}`{}; `dart blocks` lists them",
+                d.kind.text,
+                hint(registry.suggest(&d.kind.text))
+            ),
+        ));
+        return None;
+    };
+    let (rate_hz, rate_ok) = match &d.rate {
+        None => (spec.default_rate, true),
+        Some(r) => match ron::from_str::<u32>(&r.text) {
+            Ok(hz) if spec.rates.allows(hz) => (hz, true),
+            Ok(hz) => {
+                errors.push(GraphError::at(
+                    &r.loc,
+                    format!(
+                        "rate {hz} Hz is not allowed for `{}` (allowed: {})",
+                        spec.kind, spec.rates
+                    ),
+                ));
+                (spec.default_rate, false)
+            }
+            Err(_) => {
+                errors.push(GraphError::at(
+                    &r.loc,
+                    "`rate` must be a positive integer (Hz)",
+                ));
+                (spec.default_rate, false)
+            }
+        },
+    };
+    let deadline = d
+        .deadline
+        .as_ref()
+        .and_then(|item| match ron::from_str::<f64>(&item.text) {
+            Ok(v) if v.is_finite() && v > 0.0 => Some((v, item.loc.clone())),
+            _ => {
+                errors.push(GraphError::at(
+                    &item.loc,
+                    "`deadline` must be a positive number of seconds (0 is not allowed)",
+                ));
+                None
+            }
+        });
+    let wcet_s = d
+        .wcet
+        .as_ref()
+        .and_then(|item| match ron::from_str::<f64>(&item.text) {
+            Ok(v) if v.is_finite() && v > 0.0 && v <= 3600.0 => Some(v),
+            _ => {
+                errors.push(GraphError::at(
+                    &item.loc,
+                    "`wcet` must be a positive number of seconds (worst-case step time)",
+                ));
+                None
+            }
+        });
+    let after_fields = errors.len();
+    let params = check_params(d, spec, errors);
+    Some(Checked {
+        spec,
+        rate_hz,
+        rate_ok,
+        deadline,
+        wcet_s,
+        params,
+        params_ok: errors.len() == after_fields,
+    })
+}
+
+/// The time base of the admissible rates. The first rate that would push it above
+/// [`crate::time::MAX_BASE_HZ`] (or out of `u64`) is reported with every rate of the
+/// graph; that block and any later one that would do the same are left out of it.
+fn time_base(
+    decls: &[Decl],
+    checked: &mut [Option<Checked>],
+    errors: &mut Vec<GraphError>,
+) -> TimeBase {
+    let all: Vec<u32> = checked
+        .iter()
+        .flatten()
+        .filter(|c| c.rate_ok)
+        .map(|c| c.rate_hz)
+        .collect();
+    let mut base = 1u64;
+    let mut reported = false;
+    for (d, c) in decls.iter().zip(checked.iter_mut()) {
+        let Some(c) = c.as_mut().filter(|c| c.rate_ok) else {
+            continue;
+        };
+        match checked_lcm(base, u64::from(c.rate_hz)).map(TimeBase::new) {
+            Some(Ok(tb)) => base = tb.base_hz,
+            _ => {
+                c.rate_ok = false;
+                if !reported {
+                    reported = true;
+                    let e = TimeError::BaseTooHigh {
+                        rates: rate_list(all.iter().copied()),
+                        base: all
+                            .iter()
+                            .try_fold(1u64, |b, &r| checked_lcm(b, u64::from(r))),
+                    };
+                    let loc = d.rate.as_ref().map_or(&d.name.loc, |r| &r.loc);
+                    errors.push(GraphError::at(
+                        loc,
+                        format!("rate {} Hz of `{}`: {e}", c.rate_hz, d.name.text),
+                    ));
+                }
+            }
+        }
+    }
+    TimeBase { base_hz: base }
+}
+
+/// A deadline in ticks: at least one tick, at most the period (else the period).
+fn deadline(
+    secs: f64,
+    loc: &Loc,
+    time: &TimeBase,
+    c: &Checked,
+    errors: &mut Vec<GraphError>,
+) -> u64 {
+    let period = time.period_ticks(c.rate_hz);
+    match time.ticks(secs) {
+        Ok(t) if (1..=period).contains(&t) => t,
+        _ => {
+            errors.push(GraphError::at(
+                loc,
+                format!(
+                    "deadline {secs} s must be at least one base tick (1/{} s) and at most the period ({} s)",
+                    time.base_hz,
+                    1.0 / f64::from(c.rate_hz)
+                ),
+            ));
+            period
+        }
+    }
+}
+
+fn check_params(d: &Decl, spec: &BlockSpec, errors: &mut Vec<GraphError>) -> Params {
+    for (k, _) in &d.params {
+        if !spec.params.iter().any(|p| p.name == k.text) {
+            errors.push(GraphError::at(
+                &k.loc,
+                format!(
+                    "unknown parameter `{}` for `{}`{}",
+                    k.text,
+                    spec.kind,
+                    hint(closest(&k.text, spec.params.iter().map(|p| p.name)))
+                ),
+            ));
+        }
+    }
+    let mut values = Vec::new();
+    for p in spec.params {
+        let given = d.params.iter().find(|(k, _)| k.text == p.name);
+        let text = match (given, p.default) {
+            (Some((_, v)), _) => v,
+            (None, Some(def)) => {
+                values.push((p.name.to_string(), def.to_string()));
+                continue;
+            }
+            (None, None) => {
+                errors.push(GraphError::at(
+                    &d.name.loc,
+                    format!(
+                        "missing parameter `{}` ({}, {}) for block `{}` of kind `{}`",
+                        p.name, p.kind, p.unit, d.name.text, spec.kind
+                    ),
+                ));
+                continue;
+            }
+        };
+        if let Err(e) = param::validate(p, &text.text) {
+            let loc = match e.offset {
+                Some(off) if text.loc != Loc::command_line() => advance(&text.loc, &text.text, off),
+                _ => text.loc.clone(),
+            };
+            errors.push(GraphError::at(&loc, format!("{e}")));
+        }
+        values.push((p.name.to_string(), text.text.clone()));
+    }
+    Params::from_pairs(values)
+}
+
+/// The location `off` bytes into `text`, which starts at `loc`.
+fn advance(loc: &Loc, text: &str, off: usize) -> Loc {
+    let before = &text[..text.floor_char_boundary(off.min(text.len()))];
+    let lines = before.matches('\n').count();
+    let last = before.rsplit('\n').next().map_or(0, |l| l.chars().count());
+    Loc {
+        file: loc.file.clone(),
+        line: loc.line + lines,
+        col: if lines == 0 { loc.col + last } else { last + 1 },
+    }
+}
+
+impl Merged {
+    /// The checked wires, each with the declaration it came from.
+    fn check_wires<'m>(
+        &'m self,
+        blocks: &[GraphBlock],
+        index: &[Option<usize>],
+        errors: &mut Vec<GraphError>,
+    ) -> (Vec<GraphWire>, Vec<&'m WireDecl>) {
+        let by_name: HashMap<&str, usize> = self
+            .decls
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (d.name.text.as_str(), i))
+            .collect();
+        // "did you mean" costs a comparison with every name: for the first few only
+        let mut hints = 32;
+        // Some(Some(b)): block b; Some(None): a block whose kind is unknown (its
+        // wires cannot be checked, and that was reported); None: reported here
+        let mut find = |it: &Item, errors: &mut Vec<GraphError>| -> Option<Option<usize>> {
+            if let Some(&i) = by_name.get(it.text.as_str()) {
+                return Some(index[i]);
+            }
+            if !(self.incomplete || self.refused.contains(&it.text)) {
+                let names = self.decls.iter().map(|d| d.name.text.as_str());
+                hints -= 1;
+                errors.push(GraphError::at(
+                    &it.loc,
+                    format!(
+                        "no block named `{}`{}",
+                        it.text,
+                        hint((hints > 0).then(|| closest(&it.text, names)).flatten())
+                    ),
+                ));
+            }
+            None
+        };
+        let mut wires = Vec::new();
+        let mut decls = Vec::new();
+        for w in &self.wires {
+            let (f, t) = (find(&w.from.0, errors), find(&w.to.0, errors));
+            let (Some(Some(fb)), Some(Some(tb))) = (f, t) else {
+                continue;
+            };
+            let (from, to) = (&blocks[fb], &blocks[tb]);
+            let out = from.spec.output(&w.from.1.text);
+            let inp = to.spec.input(&w.to.1.text);
+            let (Some((op, ospec)), Some((ip, ispec))) = (out, inp) else {
+                if out.is_none() {
+                    errors.push(port_error(from, &w.from.1, "output", from.spec.outputs));
+                }
+                if inp.is_none() {
+                    errors.push(port_error(to, &w.to.1, "input", to.spec.inputs));
+                }
+                continue;
+            };
+            if ospec.msg != ispec.msg {
+                errors.push(GraphError::at(
+                    &w.to.0.loc,
+                    format!(
+                        "type mismatch: `{}.{}` publishes {} but `{}.{}` expects {}",
+                        from.name, ospec.name, ospec.msg.name, to.name, ispec.name, ispec.msg.name
+                    ),
+                ));
+                continue;
+            }
+            wires.push(GraphWire {
+                from: fb,
+                from_port: op,
+                to: tb,
+                to_port: ip,
+            });
+            decls.push(w);
+        }
+        (wires, decls)
+    }
+
+    /// Every required input must be fed by a wire. The error points at the top-level
+    /// file (the file the user checks or runs): at the block there when that file
+    /// names it, else at the `include` entry that brought the block in, naming where
+    /// the block is declared.
+    fn check_connected(
+        &self,
+        blocks: &[GraphBlock],
+        index: &[Option<usize>],
+        errors: &mut Vec<GraphError>,
+    ) {
+        let fed: HashSet<(&str, &str)> = self
+            .wires
+            .iter()
+            .map(|w| (w.to.0.text.as_str(), w.to.1.text.as_str()))
+            .chain(self.attempted.iter().map(|(b, p)| (b.as_str(), p.as_str())))
+            .collect();
+        for (d, i) in self.decls.iter().zip(index) {
+            let Some(b) = i.map(|i| &blocks[i]) else {
+                continue;
+            };
+            for p in b.spec.inputs.iter().filter(|p| p.required) {
+                if fed.contains(&(b.name.as_str(), p.name)) {
+                    continue;
+                }
+                let msg = format!(
+                    "required input `{}.{}` ({}) is not connected",
+                    b.name, p.name, p.msg.name
+                );
+                let declared = format!("block `{}` is declared at {}", b.name, d.declared_at);
+                errors.push(match &self.files[d.file].via {
+                    None if d.declared_at.file == d.name.loc.file => {
+                        GraphError::at(&d.name.loc, msg)
+                    }
+                    None => GraphError::at(&d.name.loc, format!("{msg} ({declared})")),
+                    Some(entry) => {
+                        GraphError::at(entry, format!("{msg} ({declared}, included here)"))
+                    }
+                });
+            }
+        }
+    }
+}
+
+fn port_error(b: &GraphBlock, it: &Item, dir: &str, ports: &[PortSpec]) -> GraphError {
+    let names: Vec<&str> = ports.iter().map(|p| p.name).collect();
+    GraphError::at(
+        &it.loc,
+        format!(
+            "`{}` ({}) has no {dir} port `{}` (its {dir}s: {})",
+            b.name,
+            b.kind,
+            it.text,
+            if names.is_empty() {
+                "none".into()
+            } else {
+                names.join(", ")
+            }
+        ),
+    )
+}
+
+/// Builds the block as the executors will, and reports a refusal at the parameter it
+/// names (its value in the file, or the block when the value is the default).
+fn build(b: &GraphBlock, d: &Decl, time: &TimeBase, errors: &mut Vec<GraphError>) {
+    let ctx = BuildContext {
+        name: b.name.clone(),
+        rate_hz: b.rate_hz,
+        base_hz: time.base_hz,
+    };
+    let Err(e) = (b.spec.build)(&b.params, &ctx).map(drop) else {
+        return;
+    };
+    errors.push(build_error(b, d, &e));
+}
+
+fn build_error(b: &GraphBlock, d: &Decl, e: &ParamError) -> GraphError {
+    let what = format!("block `{}` ({}): {e}", b.name, b.kind);
+    if let Some((_, v)) = d.params.iter().find(|(k, _)| k.text == e.param) {
+        return GraphError::at(&v.loc, what);
+    }
+    let default = b.spec.params.iter().any(|p| p.name == e.param);
+    GraphError::at(
+        &d.name.loc,
+        if default {
+            format!("{what} (the parameter's default value)")
+        } else {
+            what
+        },
+    )
+}

@@ -1,0 +1,465 @@
+//! Merging the files of a graph into one [`Merged`] graph, file by file in load order
+//! (each included file before the file that includes it). The rules, also in
+//! `docs/graphs.md`:
+//!
+//! * a block name seen again **in a later file** overrides the fields it gives; when
+//!   its `kind` changes, the earlier parameters are dropped, otherwise parameters are
+//!   merged name by name. The same name twice **in one file** is an error.
+//! * `remove: ["name"]` deletes an earlier block and every wire touching it.
+//! * a wire into an input that an earlier file already feeds replaces that wire; two
+//!   wires into one input in the same file are an error.
+//!
+//! Errors do not stop the merge: the faulty entry is left out, the rest goes on, and
+//! what was left out is remembered so that the checker does not report its
+//! consequences again.
+
+use super::file::RawFile;
+use super::limits::{MAX_BLOCKS, MAX_WIRES};
+use super::source::LineIndex;
+use super::{GraphError, Loc, Override, placement};
+use ron::value::RawValue;
+use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
+
+/// A value as written, with where it was written.
+#[derive(Clone, Debug)]
+pub(super) struct Item {
+    pub text: String,
+    pub loc: Loc,
+}
+
+/// One block after merging.
+#[derive(Clone, Debug)]
+pub(super) struct Decl {
+    /// The name as written in the file that mentioned the block last.
+    pub name: Item,
+    pub kind: Item,
+    pub rate: Option<Item>,
+    pub deadline: Option<Item>,
+    /// `process:` given on the block itself.
+    pub process: Option<Item>,
+    pub wcet: Option<Item>,
+    /// (name, value) pairs; the name's loc points at the key.
+    pub params: Vec<(Item, Item)>,
+    /// Index (in [`Merged::files`]) of the file that mentioned it last.
+    pub file: usize,
+    /// Index of the file that first declared the block: that file's default process
+    /// applies (a later file that swaps the `kind` keeps the placement).
+    pub origin: usize,
+    /// Where the block's `kind` was given last.
+    pub declared_at: Loc,
+}
+
+/// One wire after merging.
+#[derive(Clone, Debug)]
+pub(super) struct WireDecl {
+    /// The wire string (its first character inside the quotes).
+    pub loc: Loc,
+    pub from: (Item, Item),
+    pub to: (Item, Item),
+    pub file: usize,
+}
+
+/// A file of the graph, in load order (the top-level file is the last).
+#[derive(Clone, Debug)]
+pub(super) struct FileInfo {
+    /// The `include` entry of the top-level file through which this file came in
+    /// (`None` for the top-level file).
+    pub via: Option<Loc>,
+    /// Default process of the blocks this file declares: its own `process:`, else the
+    /// default of the last of its includes that has one.
+    pub process: Option<Item>,
+}
+
+/// The merged, not yet checked contents of a graph and its includes, with the
+/// errors found while loading and merging.
+#[derive(Clone, Debug, Default)]
+pub struct Merged {
+    pub(super) decls: Vec<Decl>,
+    pub(super) wires: Vec<WireDecl>,
+    pub(super) files: Vec<FileInfo>,
+    /// The top-level file declared `partial: true` (a base for includes).
+    pub partial: bool,
+    pub(super) errors: Vec<GraphError>,
+    /// A file could not be read or parsed: the checks that need the whole graph
+    /// (wires naming unknown blocks, unconnected inputs, removals) are skipped.
+    pub(super) incomplete: bool,
+    /// Names of blocks whose declaration was refused (reported once, not again by
+    /// the wires that name them).
+    pub(super) refused: HashSet<String>,
+    /// Inputs named by a wire that was refused (not reported as unconnected).
+    pub(super) attempted: HashSet<(String, String)>,
+}
+
+impl Merged {
+    /// Errors found while loading and merging (the checker reports them first).
+    pub fn errors(&self) -> &[GraphError] {
+        &self.errors
+    }
+
+    /// Applies command-line parameter overrides (`--param BLOCK.NAME=VALUE`).
+    pub fn apply(&mut self, overrides: &[Override]) {
+        for o in overrides {
+            let loc = Loc::command_line();
+            let Some(d) = self.decls.iter_mut().find(|d| d.name.text == o.block) else {
+                self.errors.push(GraphError::at(
+                    &loc,
+                    format!("--param: no block named `{}`", o.block),
+                ));
+                continue;
+            };
+            let key = Item {
+                text: o.param.clone(),
+                loc: loc.clone(),
+            };
+            let val = Item {
+                text: o.value.clone(),
+                loc,
+            };
+            match d.params.iter_mut().find(|(k, _)| k.text == o.param) {
+                Some(slot) => *slot = (key, val),
+                None => d.params.push((key, val)),
+            }
+        }
+    }
+
+    /// The process a block was placed in: its own `process:`, else the default of the
+    /// file that first declared it; `None` when neither says.
+    pub(super) fn process_of<'a>(&'a self, d: &'a Decl) -> Option<&'a Item> {
+        d.process.as_ref().or(self.files[d.origin].process.as_ref())
+    }
+}
+
+/// One file's text, for locating the values borrowed from it.
+pub(super) struct FileCtx<'t> {
+    pub name: Arc<str>,
+    pub text: &'t str,
+    lines: LineIndex<'t>,
+}
+
+impl<'t> FileCtx<'t> {
+    pub fn new(name: Arc<str>, text: &'t str) -> Self {
+        Self {
+            name,
+            text,
+            lines: LineIndex::new(text),
+        }
+    }
+
+    /// The location of `s`, a slice of this file's text.
+    pub fn loc_of(&self, s: &str) -> Loc {
+        let off = (s.as_ptr() as usize).saturating_sub(self.text.as_ptr() as usize);
+        self.loc_at(off)
+    }
+    pub fn loc_at(&self, off: usize) -> Loc {
+        let (line, col) = self.lines.line_col(off);
+        Loc {
+            file: self.name.clone(),
+            line,
+            col,
+        }
+    }
+    pub fn item(&self, raw: &RawValue) -> Item {
+        Item {
+            text: raw.get_ron().to_string(),
+            loc: self.loc_of(raw.get_ron()),
+        }
+    }
+    /// A string value: its contents, located at its first character inside the quotes.
+    pub fn string(&self, raw: &RawValue, what: &str) -> Result<Item, GraphError> {
+        let loc = self.loc_of(raw.get_ron());
+        let text = raw
+            .into_rust::<String>()
+            .map_err(|_| GraphError::at(&loc, format!("{what} must be a string")))?;
+        Ok(Item {
+            text,
+            loc: self.loc_of(&raw.get_ron()[1.min(raw.get_ron().len())..]),
+        })
+    }
+}
+
+/// Merges one parsed file (index `file`) into `m`.
+pub(super) fn merge_file(ctx: &FileCtx<'_>, raw: &RawFile<'_>, file: usize, m: &mut Merged) {
+    remove_blocks(ctx, raw, m);
+    let mut here: HashMap<String, Loc> = HashMap::new();
+    for (key, b) in &raw.blocks.0 {
+        let name = match ctx.string(key, "a block name") {
+            Ok(n) => n,
+            Err(e) => {
+                m.errors.push(e);
+                continue;
+            }
+        };
+        if !is_ident(&name.text) {
+            m.errors.push(GraphError::at(
+                &name.loc,
+                format!("block name `{}` must be letters, digits and `_`", name.text),
+            ));
+            m.refused.insert(name.text);
+            continue;
+        }
+        if let Some(first) = here.get(&name.text) {
+            m.errors.push(GraphError::at(
+                &name.loc,
+                format!(
+                    "duplicate block name `{}` (first declared at {first})",
+                    name.text
+                ),
+            ));
+            continue;
+        }
+        here.insert(name.text.clone(), name.loc.clone());
+        let kind = match b.kind.map(|k| ctx.string(k, "`kind`")).transpose() {
+            Ok(k) => k,
+            Err(e) => {
+                m.errors.push(e);
+                m.refused.insert(name.text);
+                continue;
+            }
+        };
+        let process = match b.process.map(|p| placement::process_name(ctx, p)) {
+            Some(Err(e)) => {
+                m.errors.push(e);
+                None
+            }
+            Some(Ok(p)) => Some(p),
+            None => None,
+        };
+        let new = Decl {
+            name: name.clone(),
+            kind: kind.clone().unwrap_or(Item {
+                text: String::new(),
+                loc: name.loc.clone(),
+            }),
+            rate: b.rate.map(|r| ctx.item(r)),
+            deadline: b.deadline.map(|r| ctx.item(r)),
+            process,
+            wcet: b.wcet.map(|r| ctx.item(r)),
+            params: params(ctx, b.params.iter().flat_map(|p| p.0.iter()), m),
+            file,
+            origin: file,
+            declared_at: name.loc.clone(),
+        };
+        let full = m.decls.len() == MAX_BLOCKS;
+        match m.decls.iter_mut().find(|d| d.name.text == name.text) {
+            Some(old) => override_decl(old, new, kind.is_some()),
+            None if kind.is_none() => {
+                m.errors.push(GraphError::at(
+                    &name.loc,
+                    format!("block `{}` has no `kind`", name.text),
+                ));
+                m.refused.insert(name.text);
+            }
+            None if full => {
+                m.errors.push(GraphError::at(
+                    &name.loc,
+                    format!(
+                        "more than {MAX_BLOCKS} blocks: the rest of this file's blocks are not read"
+                    ),
+                ));
+                m.incomplete = true;
+                break;
+            }
+            None => m.decls.push(new),
+        }
+    }
+    merge_wires(ctx, raw, file, m);
+}
+
+fn remove_blocks(ctx: &FileCtx<'_>, raw: &RawFile<'_>, m: &mut Merged) {
+    let known: HashSet<String> = m.decls.iter().map(|d| d.name.text.clone()).collect();
+    let mut gone: HashSet<String> = HashSet::new();
+    for r in &raw.remove {
+        let name = match ctx.string(r, "a removed block name") {
+            Ok(n) => n,
+            Err(e) => {
+                m.errors.push(e);
+                continue;
+            }
+        };
+        if !known.contains(&name.text) && !m.incomplete && !m.refused.contains(&name.text) {
+            m.errors.push(GraphError::at(
+                &name.loc,
+                format!(
+                    "cannot remove `{}`: no such block in the included files",
+                    name.text
+                ),
+            ));
+        }
+        gone.insert(name.text);
+    }
+    if !gone.is_empty() {
+        m.decls.retain(|d| !gone.contains(&d.name.text));
+        m.wires
+            .retain(|w| !gone.contains(&w.from.0.text) && !gone.contains(&w.to.0.text));
+    }
+}
+
+/// The parameters of one block entry; a name given twice is an error (the first wins).
+fn params<'a>(
+    ctx: &FileCtx<'_>,
+    given: impl Iterator<Item = &'a (&'a str, &'a RawValue)>,
+    m: &mut Merged,
+) -> Vec<(Item, Item)> {
+    let mut out: Vec<(Item, Item)> = Vec::new();
+    let mut first: HashMap<&str, Loc> = HashMap::new();
+    for (pname, pval) in given {
+        let key = Item {
+            text: pname.to_string(),
+            loc: ctx.loc_of(pname),
+        };
+        if let Some(at) = first.get(pname) {
+            m.errors.push(GraphError::at(
+                &key.loc,
+                format!("parameter `{}` given twice (first at {at})", key.text),
+            ));
+            continue;
+        }
+        first.insert(pname, key.loc.clone());
+        out.push((key, ctx.item(pval)));
+    }
+    out
+}
+
+fn override_decl(old: &mut Decl, new: Decl, kind_given: bool) {
+    if kind_given {
+        if new.kind.text != old.kind.text {
+            old.params.clear();
+        }
+        old.kind = new.kind;
+        old.declared_at = new.declared_at;
+    }
+    old.rate = new.rate.or(old.rate.take());
+    old.deadline = new.deadline.or(old.deadline.take());
+    old.process = new.process.or(old.process.take());
+    old.wcet = new.wcet.or(old.wcet.take());
+    let mut at: HashMap<String, usize> = old
+        .params
+        .iter()
+        .enumerate()
+        .map(|(i, (k, _))| (k.text.clone(), i))
+        .collect();
+    for (k, v) in new.params {
+        match at.get(&k.text) {
+            Some(&i) => old.params[i] = (k, v),
+            None => {
+                at.insert(k.text.clone(), old.params.len());
+                old.params.push((k, v));
+            }
+        }
+    }
+    old.name = new.name;
+    old.file = new.file;
+}
+
+fn merge_wires(ctx: &FileCtx<'_>, raw: &RawFile<'_>, file: usize, m: &mut Merged) {
+    // the wire feeding each input, and the wires replaced by this file
+    let mut feeding: HashMap<(String, String), usize> = m
+        .wires
+        .iter()
+        .enumerate()
+        .map(|(i, w)| ((w.to.0.text.clone(), w.to.1.text.clone()), i))
+        .collect();
+    let mut replaced = vec![false; m.wires.len()];
+    let mut live = m.wires.len();
+    for w in &raw.wires {
+        let wire = match parse_wire(ctx, w, file) {
+            Ok(wire) => wire,
+            Err((e, target)) => {
+                m.errors.push(e);
+                m.attempted.extend(target);
+                continue;
+            }
+        };
+        let input = (wire.to.0.text.clone(), wire.to.1.text.clone());
+        if let Some(&i) = feeding.get(&input) {
+            if m.wires[i].file == file {
+                m.errors.push(GraphError::at(
+                    &wire.to.0.loc,
+                    format!(
+                        "input `{}.{}` is fed twice (first by the wire at {})",
+                        input.0, input.1, m.wires[i].from.0.loc
+                    ),
+                ));
+                continue;
+            }
+            replaced[i] = true;
+            live -= 1;
+        }
+        if live == MAX_WIRES {
+            m.errors.push(GraphError::at(
+                &wire.loc,
+                format!("more than {MAX_WIRES} wires: the rest of this file's wires are not read"),
+            ));
+            m.incomplete = true;
+            break;
+        }
+        feeding.insert(input, m.wires.len());
+        m.wires.push(wire);
+        replaced.push(false);
+        live += 1;
+    }
+    let mut i = 0;
+    m.wires.retain(|_| {
+        i += 1;
+        !replaced[i - 1]
+    });
+}
+
+pub(super) fn is_ident(s: &str) -> bool {
+    !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// Parses `"block.port -> block.port"`, locating each part inside the string. On an
+/// error, also returns the input the wire seems to feed (the `block.port` after the
+/// last `>`), so that the checker does not call it unconnected as well.
+#[allow(clippy::type_complexity)]
+fn parse_wire(
+    ctx: &FileCtx<'_>,
+    raw: &RawValue,
+    file: usize,
+) -> Result<WireDecl, (GraphError, Option<(String, String)>)> {
+    let s = ctx.string(raw, "a wire").map_err(|e| (e, None))?;
+    let start = raw.get_ron().as_ptr() as usize - ctx.text.as_ptr() as usize + 1;
+    let bad = || {
+        let target = s.text.rsplit_once('>').and_then(|(_, t)| {
+            let (b, p) = t.trim().split_once('.')?;
+            (is_ident(b) && is_ident(p)).then(|| (b.to_string(), p.to_string()))
+        });
+        (
+            GraphError::at(
+                &s.loc,
+                format!(
+                    "wire `{}` must look like \"block.port -> block.port\"",
+                    s.text
+                ),
+            ),
+            target,
+        )
+    };
+    let arrow = s.text.find("->").ok_or_else(bad)?;
+    let end = |from: usize, part: &str| {
+        let lead = part.len() - part.trim_start().len();
+        let (b, p) = part.trim().split_once('.').ok_or_else(bad)?;
+        if !is_ident(b) || !is_ident(p) {
+            return Err(bad());
+        }
+        let b_off = start + from + lead;
+        Ok((
+            Item {
+                text: b.to_string(),
+                loc: ctx.loc_at(b_off),
+            },
+            Item {
+                text: p.to_string(),
+                loc: ctx.loc_at(b_off + b.len() + 1),
+            },
+        ))
+    };
+    Ok(WireDecl {
+        loc: s.loc.clone(),
+        from: end(0, &s.text[..arrow])?,
+        to: end(arrow + 2, &s.text[arrow + 2..])?,
+        file,
+    })
+}
