@@ -251,3 +251,142 @@ fn every_built_in_graph_checks() {
         files.len()
     );
 }
+
+#[test]
+fn graph_check_reads_are_bounded() {
+    // /dev/zero never ends: a bounded read says so instead of growing to gigabytes
+    let (code, out, _) = dart(&["graph", "check", "/dev/zero"]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        out.trim(),
+        "error: cannot read `/dev/zero`: larger than 1 MiB, the most a graph file may have"
+    );
+}
+
+#[test]
+fn a_partial_base_does_not_run() {
+    let (code, out, _) = dart(&["graph", "check", "dart2_nav"]);
+    assert_eq!(code, 0, "{out}");
+    assert!(
+        out.contains("partial: a base meant to be included"),
+        "{out}"
+    );
+    for args in [
+        &["run", "dart2_nav", "--lockstep", "--duration", "1"][..],
+        &["run", "dart1_nav.ron", "--duration", "1"],
+        &["sim", "dart2_nav.ron", "--duration", "1"],
+    ] {
+        let (code, _, err) = dart(args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(
+            err.contains("is a partial graph (`partial: true`): a base meant to be included"),
+            "{args:?}: {err}"
+        );
+    }
+}
+
+#[test]
+fn durations_are_checked_when_converted_to_ticks() {
+    for (args, says) in [
+        (
+            &["run", "example_hover", "--lockstep", "--duration", "1e19"][..],
+            "--duration: 1e19 s is longer than the longest logical time, 1e9 s",
+        ),
+        (
+            &["run", "example_hover", "--lockstep", "--duration", "0.001"],
+            "--duration 0.001: shorter than one base tick (1/22 s)",
+        ),
+        (
+            &["sim", "--duration", "1e19"],
+            "--duration: 1e19 s is longer than the longest logical time",
+        ),
+    ] {
+        let (code, _, err) = dart(args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}
+
+/// `dart graph expand` of the DART-1.2 line mission (four levels of includes, kind
+/// swaps, overrides, placement) is one file that checks, and a run of it records a
+/// log identical byte for byte to a run of the original (the log stores the merged
+/// text, which is a fixed point).
+#[test]
+fn graph_expand_prints_a_graph_that_runs_identically() {
+    let (code, merged, err) = dart(&["graph", "expand", "dart12_scf_mf_3dof"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!merged.contains("include:"), "{merged}");
+    assert!(merged.contains("\"estimator\": (kind: \"scf_mf_3dof\", rate: 200, process: \"nav\""));
+    assert!(merged.contains("\"camera\": (kind: \"marker_camera\", rate: 30, process: \"vision\""));
+    let file = tmp("expanded.ron");
+    std::fs::write(&file, &merged).unwrap();
+    let f = file.to_str().unwrap();
+    let (code, out, _) = dart(&["graph", "check", f]);
+    assert_eq!(code, 0, "{out}");
+    assert!(
+        out.contains("ok (13 blocks, 19 wires, base tick 33000 Hz; processes nav, sim, vision, 8 wires between them)"),
+        "{out}"
+    );
+    let (code, again, _) = dart(&["graph", "expand", f]);
+    assert_eq!(code, 0);
+    assert_eq!(again, merged, "expanding the expansion changes nothing");
+    let (a, b) = (tmp("original.mcap"), tmp("expanded.mcap"));
+    for (g, log) in [("dart12_scf_mf_3dof", &a), (f, &b)] {
+        let run = ["run", g, "--lockstep", "--seed", "3", "--duration", "2"];
+        let (code, _, err) = dart(&[&run[..], &["--record", log.to_str().unwrap()]].concat());
+        assert_eq!(code, 0, "{err}");
+    }
+    assert!(
+        std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+        "the logs differ"
+    );
+    // overrides apply too, and a graph with errors is not expanded
+    let (code, out, _) = dart(&[
+        "graph",
+        "expand",
+        "example_hover",
+        "--param",
+        "target.p_fixed=(1.0, 2.0, 3.0)",
+    ]);
+    assert_eq!(code, 0);
+    assert!(out.contains("params: (p_fixed: (1.0, 2.0, 3.0))"), "{out}");
+    let (code, _, err) = dart(&[
+        "graph",
+        "expand",
+        "example_hover",
+        "--param",
+        "target.nope=1",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("unknown parameter `nope` for `hover`"),
+        "{err}"
+    );
+}
+
+#[test]
+fn graph_dot_draws_one_cluster_per_process() {
+    let (code, out, _) = dart(&["graph", "dot", "dart2_gates"]);
+    assert_eq!(code, 0);
+    for p in ["nav", "sim", "vision"] {
+        assert_eq!(
+            out.matches(&format!("label=\"process {p}\"")).count(),
+            1,
+            "{out}"
+        );
+    }
+    // 8 of the 17 wires cross processes; t265 (sim) -> planner (nav) is one of them
+    assert_eq!(
+        out.matches("style=\"dashed,bold\", color=red").count(),
+        8,
+        "{out}"
+    );
+    assert!(
+        out.contains("\"t265\" -> \"planner\" [label=\"pose -> pose\\nPose\", style=\"dashed,bold\", color=red];"),
+        "{out}"
+    );
+    assert!(
+        out.contains("\"planner\" -> \"control\" [label=\"setpoint -> setpoint\\nSetpoint\"];"),
+        "{out}"
+    );
+}
