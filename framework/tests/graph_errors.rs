@@ -112,10 +112,10 @@ fn merged_text_checks_and_runs_identically() {
     partial: true,
     process: "nav",
     blocks: {
-        "amp": (kind: "gain", rate: 30, deadline: 0.01, params: (k: 2.0, mode: "twice")),
-        "p": (kind: "probe", rate: 20, wcet: 0.0005, process: "log"),
+        "filt": (kind: "gain", rate: 30, deadline: 0.01, params: (k: 2.0, mode: "twice")),
+        "p": (wcet: 0.0005, process: "log"),
     },
-    wires: ["amp.y -> p.x"],
+    wires: ["filt.y -> p.x"],
 )"#;
     let top = r#"(
     include: ["base.ron", "nav.ron"],
@@ -124,12 +124,16 @@ fn merged_text_checks_and_runs_identically() {
         // noise draws from each block's generator: a changed seed or name would show
         "src": (kind: "counter", params: (noise: 0.5 /* a comment inside */)),
         "amp": (params: (k: -1.5)),
+        "gen": (kind: "counter", rate: 20),
     },
     remove: ["extra"],
+    wires: ["src.y -> filt.x", "gen.y -> amp.fb"],
 )"#;
     let files = [("top.ron", top), ("base.ron", BASE), ("nav.ron", nav)];
     let g = with_overrides(&files, &["src.noise=0.25"]).unwrap();
-    assert_eq!(g.processes(), ["sim", "nav", "log"]);
+    // base.ron's blocks stay in `main` (its default), `p` moves to `log`, nav.ron's
+    // `filt` is in `nav`, this file's new `gen` in `sim`
+    assert_eq!(g.processes(), ["main", "log", "nav", "sim"]);
     let g2 = load(&[("merged.ron", &g.text)]).unwrap();
     assert_eq!(g2.text, g.text, "the merged text is a fixed point");
     assert_eq!(g2.blocks.len(), g.blocks.len());
@@ -159,12 +163,19 @@ fn merged_text_checks_and_runs_identically() {
     assert_eq!(g.wires, g2.wires);
     let cross: Vec<_> = g.cross_process_wires().copied().collect();
     assert_eq!(cross, g2.cross_process_wires().copied().collect::<Vec<_>>());
-    assert_eq!(
-        cross.len(),
-        2,
-        "src -> amp (sim -> nav), amp -> p (nav -> log)"
-    );
-    assert_eq!(g.blocks[g.block("amp").unwrap()].deadline_ticks, 6); // 0.01 s at 600 Hz
+    let names: Vec<String> = cross
+        .iter()
+        .map(|w| {
+            format!(
+                "{} -> {}",
+                g.output_name(w.from, w.from_port),
+                g.blocks[w.to].name
+            )
+        })
+        .collect();
+    assert_eq!(names, ["filt.y -> p", "src.y -> filt", "gen.y -> amp"]);
+    assert_eq!(g.blocks[g.block("filt").unwrap()].deadline_ticks, 6); // 0.01 s at 600 Hz
+    assert_eq!(g.blocks[g.block("p").unwrap()].wcet_s, Some(0.0005));
     assert_eq!(
         g.blocks[g.block("src").unwrap()]
             .params

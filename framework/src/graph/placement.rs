@@ -77,8 +77,7 @@ pub(super) fn check_wires(
                 ),
             ));
         }
-        // a deadline of zero ticks would leave the consumer no window: refused for
-        // every block by the deadline check, so nothing to check here
-        debug_assert!(from.deadline_ticks >= 1);
+        // the producer's deadline is at least one tick (how far the consumer may run
+        // ahead): the deadline check refuses anything shorter for every block
     }
 }
