@@ -129,10 +129,18 @@ fn check_decl<'r>(
         ));
         return None;
     };
+    if spec.default_rate == 0 {
+        // a registry mistake, not the graph's: without a rate there is no period
+        errors.push(GraphError::at(
+            &d.kind.loc,
+            format!("block kind `{}` declares a default rate of 0 Hz", spec.kind),
+        ));
+        return None;
+    }
     let (rate_hz, rate_ok) = match &d.rate {
         None => (spec.default_rate, true),
         Some(r) => match ron::from_str::<u32>(&r.text) {
-            Ok(hz) if spec.rates.allows(hz) => (hz, true),
+            Ok(hz) if hz > 0 && spec.rates.allows(hz) => (hz, true),
             Ok(hz) => {
                 errors.push(GraphError::at(
                     &r.loc,

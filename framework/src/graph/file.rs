@@ -1,6 +1,6 @@
 //! One graph file as written, before includes are merged. Every value is kept as
 //! the RON text it was written with (a `RawValue` borrowed from the file), so that
-//! each error can point at its exact line and column.
+//! each error can point at its exact line and column ([`FileCtx`]).
 //!
 //! ```ron
 //! (
@@ -15,9 +15,12 @@
 //! )
 //! ```
 
+use super::source::LineIndex;
+use super::{GraphError, Loc};
 use ron::value::RawValue;
 use serde::Deserialize;
 use serde::de::{Deserializer, MapAccess, Visitor};
+use std::sync::Arc;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields, rename = "Graph")]
@@ -96,5 +99,60 @@ impl<'de: 'a, 'a, K: Deserialize<'de>, V: Deserialize<'de>, const MAP: bool> Des
             // `deserialize_struct` with no declared fields yields the `(name: value)` pairs
             d.deserialize_struct("params", &[], V2::<K, V, MAP>(std::marker::PhantomData))
         }
+    }
+}
+
+/// A value as written, with where it was written.
+#[derive(Clone, Debug)]
+pub(super) struct Item {
+    pub text: String,
+    pub loc: Loc,
+}
+
+/// One file's text, for locating the values borrowed from it.
+pub(super) struct FileCtx<'t> {
+    pub name: Arc<str>,
+    pub text: &'t str,
+    lines: LineIndex<'t>,
+}
+
+impl<'t> FileCtx<'t> {
+    pub fn new(name: Arc<str>, text: &'t str) -> Self {
+        Self {
+            name,
+            text,
+            lines: LineIndex::new(text),
+        }
+    }
+
+    /// The location of `s`, a slice of this file's text.
+    pub fn loc_of(&self, s: &str) -> Loc {
+        let off = (s.as_ptr() as usize).saturating_sub(self.text.as_ptr() as usize);
+        self.loc_at(off)
+    }
+    pub fn loc_at(&self, off: usize) -> Loc {
+        let (line, col) = self.lines.line_col(off);
+        Loc {
+            file: self.name.clone(),
+            line,
+            col,
+        }
+    }
+    pub fn item(&self, raw: &RawValue) -> Item {
+        Item {
+            text: raw.get_ron().to_string(),
+            loc: self.loc_of(raw.get_ron()),
+        }
+    }
+    /// A string value: its contents, located at its first character inside the quotes.
+    pub fn string(&self, raw: &RawValue, what: &str) -> Result<Item, GraphError> {
+        let loc = self.loc_of(raw.get_ron());
+        let text = raw
+            .into_rust::<String>()
+            .map_err(|_| GraphError::at(&loc, format!("{what} must be a string")))?;
+        Ok(Item {
+            text,
+            loc: self.loc_of(&raw.get_ron()[1.min(raw.get_ron().len())..]),
+        })
     }
 }

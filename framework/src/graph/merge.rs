@@ -14,19 +14,11 @@
 //! consequences again.
 
 use super::file::RawFile;
+pub(super) use super::file::{FileCtx, Item};
 use super::limits::{MAX_BLOCKS, MAX_WIRES};
-use super::source::LineIndex;
 use super::{GraphError, Loc, Override, placement};
 use ron::value::RawValue;
 use std::collections::{HashMap, HashSet};
-use std::sync::Arc;
-
-/// A value as written, with where it was written.
-#[derive(Clone, Debug)]
-pub(super) struct Item {
-    pub text: String,
-    pub loc: Loc,
-}
 
 /// One block after merging.
 #[derive(Clone, Debug)]
@@ -127,54 +119,6 @@ impl Merged {
     /// file that first declared it; `None` when neither says.
     pub(super) fn process_of<'a>(&'a self, d: &'a Decl) -> Option<&'a Item> {
         d.process.as_ref().or(self.files[d.origin].process.as_ref())
-    }
-}
-
-/// One file's text, for locating the values borrowed from it.
-pub(super) struct FileCtx<'t> {
-    pub name: Arc<str>,
-    pub text: &'t str,
-    lines: LineIndex<'t>,
-}
-
-impl<'t> FileCtx<'t> {
-    pub fn new(name: Arc<str>, text: &'t str) -> Self {
-        Self {
-            name,
-            text,
-            lines: LineIndex::new(text),
-        }
-    }
-
-    /// The location of `s`, a slice of this file's text.
-    pub fn loc_of(&self, s: &str) -> Loc {
-        let off = (s.as_ptr() as usize).saturating_sub(self.text.as_ptr() as usize);
-        self.loc_at(off)
-    }
-    pub fn loc_at(&self, off: usize) -> Loc {
-        let (line, col) = self.lines.line_col(off);
-        Loc {
-            file: self.name.clone(),
-            line,
-            col,
-        }
-    }
-    pub fn item(&self, raw: &RawValue) -> Item {
-        Item {
-            text: raw.get_ron().to_string(),
-            loc: self.loc_of(raw.get_ron()),
-        }
-    }
-    /// A string value: its contents, located at its first character inside the quotes.
-    pub fn string(&self, raw: &RawValue, what: &str) -> Result<Item, GraphError> {
-        let loc = self.loc_of(raw.get_ron());
-        let text = raw
-            .into_rust::<String>()
-            .map_err(|_| GraphError::at(&loc, format!("{what} must be a string")))?;
-        Ok(Item {
-            text,
-            loc: self.loc_of(&raw.get_ron()[1.min(raw.get_ron().len())..]),
-        })
     }
 }
 
