@@ -9,8 +9,9 @@
 //! of a block with a wrong parameter, the unconnected inputs of a graph one of whose
 //! files could not be read.
 
+use super::file::Item;
 use super::limits::{MAX_FILE_BYTES, mib};
-use super::merge::{Decl, Item, Merged, WireDecl};
+use super::merge::{Decl, Merged, WireDecl};
 use super::{Graph, GraphBlock, GraphError, GraphWire, Loc, placement};
 use crate::block::{BlockSpec, BuildContext, PortSpec};
 use crate::param::{self, ParamError, Params};

@@ -7,9 +7,9 @@
 //! file that is still being read is a cycle, an error. The number of files, of
 //! `include` entries and of bytes read are bounded ([`super::limits`]).
 
-use super::file::RawFile;
+use super::file::{FileCtx, Item, RawFile};
 use super::limits::{MAX_FILE_BYTES, MAX_FILES, MAX_INCLUDE_ENTRIES, MAX_TOTAL_BYTES, mib};
-use super::merge::{FileCtx, FileInfo, Item, Merged, merge_file};
+use super::merge::{FileInfo, Merged, merge_file};
 use super::{GraphError, GraphSource, Loc, placement};
 use std::collections::HashMap;
 use std::sync::Arc;

@@ -13,8 +13,7 @@
 //! what was left out is remembered so that the checker does not report its
 //! consequences again.
 
-use super::file::RawFile;
-pub(super) use super::file::{FileCtx, Item};
+use super::file::{FileCtx, Item, RawFile};
 use super::limits::{MAX_BLOCKS, MAX_WIRES};
 use super::{GraphError, Loc, Override, placement};
 use ron::value::RawValue;

@@ -7,7 +7,7 @@
 //! | file | job |
 //! |---|---|
 //! | `source` | where files come from (disk, built in, memory), bounded reads, `file:line:col` |
-//! | `file` | one file as written (RON, every value kept with its position) |
+//! | `file` | one file as written (RON, every value kept with its position), and locating its values |
 //! | `load` | includes: depth first, each file merged once, cycles and bounds |
 //! | `merge` | the merge rules (overrides, `remove`, replaced wires), `--param` |
 //! | `check` | kinds, rates, deadlines, parameters, time base, wires, inputs, build |

@@ -19,7 +19,8 @@
 //!   synchronisation): every deadline is at least one tick already (a zero deadline
 //!   is refused for every block), so this holds for every checked graph.
 
-use super::merge::{FileCtx, Item, WireDecl, is_ident};
+use super::file::{FileCtx, Item};
+use super::merge::{WireDecl, is_ident};
 use super::{GraphBlock, GraphError, GraphWire};
 use ron::value::RawValue;
 
