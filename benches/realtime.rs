@@ -39,7 +39,7 @@ fn executor_jitter(priority: Option<i32>) -> Histogram {
     };
     let reg = dart::registry();
     let g = graph::load_checked(&src, "g.ron", &reg, &[]).expect("graph");
-    let end = g.time.ticks_ceil(SECONDS);
+    let end = g.time.ticks(SECONDS).expect("duration");
     let cfg = RtConfig {
         priority,
         ..RtConfig::default()
