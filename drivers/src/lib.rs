@@ -3,3 +3,8 @@
 pub mod camera;
 pub mod clock;
 pub mod counters;
+pub mod i2c;
+pub mod lis3mdl;
+pub mod lps;
+pub mod lsm6;
+pub mod mounting;
