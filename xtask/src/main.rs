@@ -15,6 +15,9 @@ const PACKAGES: &[&str] = &[
     "libclang-dev",
     "libapriltag-dev",
     "xvfb",
+    // the camera driver's tests: GStreamer `videotestsrc` (OpenCV's GStreamer backend is
+    // compiled in, but the element lives in plugins-base, which libopencv-dev does not pull)
+    "gstreamer1.0-plugins-base",
 ];
 
 fn installed(pkg: &str) -> bool {
