@@ -10,8 +10,8 @@
 //! blocks back at their ticks, re-executes in lockstep and compares every other
 //! recorded publication bit for bit.
 
-use crate::exec::{Injection, Observer, RunEnd, Runtime};
-use crate::graph::{self, GraphError, MemSource, Override};
+use crate::exec::{Injection, Observer, RunEnd, Runtime, Wiring};
+use crate::graph::{self, Graph, GraphError, MemSource, Override};
 use crate::msg::AnySlot;
 use crate::registry::Registry;
 use crate::time::{Tick, TimeBase};
@@ -46,21 +46,29 @@ pub struct McapRecorder<W: Write + Seek> {
 }
 
 impl McapRecorder<BufWriter<std::fs::File>> {
-    /// Creates `path` and records the channels of `rt` listed in `wires`
+    /// Creates `path` and records the outputs of `graph` listed in `wires`
     /// (`block.port`; all outputs when empty; source outputs are always included).
-    pub fn create(path: &str, rt: &Runtime, seed: u64, wires: &[String]) -> Result<Self, LogError> {
+    pub fn create(
+        path: &str,
+        graph: &Graph,
+        seed: u64,
+        wires: &[String],
+    ) -> Result<Self, LogError> {
         let file = std::fs::File::create(path).map_err(|source| LogError::Io {
             path: path.to_string(),
             source,
         })?;
-        Self::new(BufWriter::new(file), rt, seed, wires)
+        Self::new(BufWriter::new(file), graph, seed, wires)
     }
 }
 
 impl<W: Write + Seek> McapRecorder<W> {
-    pub fn new(w: W, rt: &Runtime, seed: u64, wires: &[String]) -> Result<Self, LogError> {
+    /// Records to `w`; channels are numbered by the graph's [`Wiring`], like every
+    /// executor's.
+    pub fn new(w: W, graph: &Graph, seed: u64, wires: &[String]) -> Result<Self, LogError> {
+        let wiring = Wiring::new(graph);
         for name in wires {
-            if rt.channel(name).is_none() {
+            if wiring.channel(name).is_none() {
                 return Err(LogError::Graph(format!(
                     "--wires: no output `{name}` in the graph"
                 )));
@@ -71,17 +79,15 @@ impl<W: Write + Seek> McapRecorder<W> {
             .library(concat!("dart ", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Lz4))
             .create(w)?;
-        let sources = rt.graph.sources();
+        let sources = graph.sources();
         let mut schemas: BTreeMap<&str, u16> = BTreeMap::new();
-        let mut map = vec![None; rt.channel_count()];
-        for (ch, slot) in map.iter_mut().enumerate() {
-            let (b, p) = rt.channel_owner(ch);
-            let name = rt.channel_name(ch);
-            if !(wires.is_empty() || wires.contains(&name) || sources.contains(&b)) {
+        let mut map = vec![None; wiring.len()];
+        for (c, slot) in wiring.channels.iter().zip(map.iter_mut()) {
+            if !(wires.is_empty() || wires.contains(&c.name) || sources.contains(&c.block)) {
                 continue;
             }
-            let block = &rt.graph.blocks[b];
-            let msg = block.spec.outputs[p].msg;
+            let block = &graph.blocks[c.block];
+            let msg = c.msg;
             let schema = match schemas.get(msg.name) {
                 Some(id) => *id,
                 None => {
@@ -95,21 +101,21 @@ impl<W: Write + Seek> McapRecorder<W> {
                 ("kind".to_string(), block.kind.clone()),
                 ("type".to_string(), msg.name.to_string()),
             ]);
-            *slot = Some((writer.add_channel(schema, &name, "cdr", &meta)?, 0));
+            *slot = Some((writer.add_channel(schema, &c.name, "cdr", &meta)?, 0));
         }
         writer.write_metadata(&mcap::records::Metadata {
             name: "dart".into(),
             metadata: BTreeMap::from([
-                ("graph".to_string(), rt.graph.text.clone()),
+                ("graph".to_string(), graph.text.clone()),
                 ("seed".to_string(), seed.to_string()),
-                ("base_hz".to_string(), rt.graph.time.base_hz.to_string()),
+                ("base_hz".to_string(), graph.time.base_hz.to_string()),
                 ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
             ]),
         })?;
         Ok(Self {
             writer: Some(writer),
             map,
-            time: rt.graph.time,
+            time: graph.time,
             buf: Vec::with_capacity(1024),
             error: None,
             messages: 0,

@@ -109,8 +109,7 @@ fn cfg() -> RtConfig {
 fn record_rt(text: &str, seed: u64, seconds: f64, cfg: RtConfig) -> (RtReport, Vec<u8>) {
     let g = load_g(text);
     let end = g.time.ticks_ceil(seconds);
-    let twin = Runtime::new(g.clone(), seed).unwrap();
-    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &twin, seed, &[]).unwrap();
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &g, seed, &[]).unwrap();
     let mut ex = RtExecutor::new(g, seed, cfg).unwrap();
     let report = ex.run(end, Some(&mut rec));
     let bytes = rec.finish(&report.end).unwrap().unwrap().into_inner();
@@ -167,7 +166,7 @@ fn real_time_and_lockstep_logs_are_identical() {
     let g = load_g(&text);
     let end = g.time.ticks_ceil(0.6);
     let mut ls = Runtime::new(g, 3).unwrap();
-    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &ls, 3, &[]).unwrap();
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &ls.graph, 3, &[]).unwrap();
     let e = ls.run_until(end, &mut rec);
     let ls_bytes = rec.finish(&e).unwrap().unwrap().into_inner();
     let msgs = |b: &[u8]| {
@@ -251,8 +250,7 @@ fn a_driver_fed_source_replays_bit_identically() {
     for attempt in 0..2 {
         let g = load_g(text);
         let end = g.time.ticks_ceil(0.8);
-        let twin = Runtime::new(g.clone(), 1).unwrap();
-        let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &twin, 1, &[]).unwrap();
+        let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &g, 1, &[]).unwrap();
         let mut ex = RtExecutor::new(g, 1, cfg()).unwrap();
         let mut src = ex.source("src").unwrap();
         assert!(ex.source("amp").is_err(), "only blocks without inputs");
@@ -300,8 +298,7 @@ fn a_driver_fed_source_replays_bit_identically() {
 fn interrupt_ends_the_run_and_the_log_replays() {
     let _turn = serial();
     let g = load_g(GRAPH);
-    let twin = Runtime::new(g.clone(), 2).unwrap();
-    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &twin, 2, &[]).unwrap();
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &g, 2, &[]).unwrap();
     let mut ex = RtExecutor::new(g, 2, cfg()).unwrap();
     let h = ex.stop_handle();
     let t = std::thread::spawn(move || {

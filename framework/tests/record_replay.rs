@@ -22,7 +22,7 @@ fn record(text: &str, seed: u64, seconds: f64) -> Vec<u8> {
     let g = load(&[("g.ron", text)]).unwrap();
     let end = g.time.ticks_ceil(seconds);
     let mut rt = Runtime::new(g, seed).unwrap();
-    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt, seed, &[]).unwrap();
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt.graph, seed, &[]).unwrap();
     let e = rt.run_until(end, &mut rec);
     rec.finish(&e).unwrap().unwrap().into_inner()
 }

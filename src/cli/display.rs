@@ -2,9 +2,6 @@
 //! display sink of `dart_vision::display`, fed as an executor observer.
 
 use dart_framework::Graph;
-use dart_framework::exec::Observer;
-use dart_framework::msg::AnySlot;
-use dart_framework::time::Tick;
 use dart_vision::display::Display;
 
 /// The display sink, or None when neither `--rec` nor `--windows` is asked. Fails
@@ -43,19 +40,4 @@ pub fn close(d: Option<Display>, rec: Option<&str>) -> Result<(), String> {
         eprintln!("showed {} frames in the display window", r.shown);
     }
     Ok(())
-}
-
-/// Feeds every publication to an observer, then to an optional second one.
-pub struct Tee<'a, A: Observer + ?Sized, B: Observer + ?Sized>(
-    pub &'a mut A,
-    pub Option<&'a mut B>,
-);
-
-impl<A: Observer + ?Sized, B: Observer + ?Sized> Observer for Tee<'_, A, B> {
-    fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
-        self.0.published(tick, channel, slot);
-        if let Some(b) = self.1.as_mut() {
-            b.published(tick, channel, slot);
-        }
-    }
 }

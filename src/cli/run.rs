@@ -1,9 +1,9 @@
 //! `dart run`.
 
-use super::display::{self, Tee};
+use super::display;
 use super::load_graph;
 use clap::Args;
-use dart_framework::exec::{Observer, RtConfig, RtExecutor, RunEnd, Runtime, StopHandle};
+use dart_framework::exec::{Fanout, RtConfig, RtExecutor, RunEnd, Runtime, StopHandle};
 use dart_framework::graph::Override;
 use dart_framework::record::McapRecorder;
 use std::process::ExitCode;
@@ -81,14 +81,17 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
     let started = std::time::Instant::now();
     let end = match &a.record {
         Some(path) => {
-            let mut rec =
-                McapRecorder::create(path, &rt, a.seed, &a.wires).map_err(|e| e.to_string())?;
-            let end = rt.run_until(end_tick, &mut Tee(&mut rec, video.as_mut()));
+            let mut rec = McapRecorder::create(path, &rt.graph, a.seed, &a.wires)
+                .map_err(|e| e.to_string())?;
+            let end = rt.run_until(
+                end_tick,
+                &mut Fanout::new().with(&mut rec).with(video.as_mut()),
+            );
             rec.finish(&end).map_err(|e| e.to_string())?;
             eprintln!("recorded {} messages to {path}", rec.messages);
             end
         }
-        None => rt.run_until(end_tick, &mut Tee(&mut (), video.as_mut())),
+        None => rt.run_until(end_tick, &mut Fanout::new().with(video.as_mut())),
     };
     display::close(video, a.rec.as_deref())?;
     let wall = started.elapsed().as_secs_f64();
@@ -124,9 +127,7 @@ fn run_realtime(
     };
     let mut rec = match &a.record {
         Some(path) => {
-            // the recorder's channel table comes from a lockstep build of the same graph
-            let twin = Runtime::new(graph.clone(), a.seed).map_err(|e| e.to_string())?;
-            Some(McapRecorder::create(path, &twin, a.seed, &a.wires).map_err(|e| e.to_string())?)
+            Some(McapRecorder::create(path, &graph, a.seed, &a.wires).map_err(|e| e.to_string())?)
         }
         None => None,
     };
@@ -140,10 +141,11 @@ fn run_realtime(
         a.graph, a.duration
     );
     // the observer runs on this thread, in tick order: the display sees what lockstep sees
-    let report = match (rec.as_mut(), video) {
-        (Some(r), v) => ex.run(end_tick, Some(&mut Tee(r, v))),
-        (None, Some(v)) => ex.run(end_tick, Some(v as &mut dyn Observer)),
-        (None, None) => ex.run(end_tick, None),
+    let mut obs = Fanout::new().with(rec.as_mut()).with(video);
+    let report = if obs.is_empty() {
+        ex.run(end_tick, None)
+    } else {
+        ex.run(end_tick, Some(&mut obs))
     };
     if let (Some(r), Some(path)) = (rec.as_mut(), &a.record) {
         r.finish(&report.end).map_err(|e| e.to_string())?;

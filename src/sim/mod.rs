@@ -7,11 +7,10 @@ pub mod report;
 use crate::cli::load_graph;
 use clap::{Args, ValueEnum};
 use dart_framework::Tick;
-use dart_framework::exec::{Observer, RunEnd, Runtime};
+use dart_framework::exec::{Fanout, Observer, RunEnd, Runtime};
 use dart_framework::graph::Override;
-use dart_framework::msg::AnySlot;
+use dart_framework::msg::{AnySlot, MissionStatus, Slot};
 use dart_framework::record::McapRecorder;
-use dart_vision::display::Display;
 use metrics::{Channels, Figures, Tracker};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -173,26 +172,6 @@ pub struct Xyz {
     pub z: f64,
 }
 
-/// Feeds every publication to the tracker and, optionally, the recorder and the
-/// display sink (`--rec`, `--windows`).
-struct Both<'a, R: Observer> {
-    tracker: &'a mut Tracker,
-    rec: Option<&'a mut R>,
-    video: Option<&'a mut Display>,
-}
-
-impl<R: Observer> Observer for Both<'_, R> {
-    fn published(&mut self, tick: Tick, ch: usize, slot: &dyn AnySlot) {
-        self.tracker.published(tick, ch, slot);
-        if let Some(r) = self.rec.as_mut() {
-            r.published(tick, ch, slot);
-        }
-        if let Some(v) = self.video.as_mut() {
-            v.published(tick, ch, slot);
-        }
-    }
-}
-
 fn channel(rt: &Runtime, name: &str, what: &str) -> Result<usize, String> {
     rt.channel(name).ok_or_else(|| {
         format!("{what} channel `{name}` is not an output of the graph (see --{what})")
@@ -245,18 +224,31 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     let mut video = crate::cli::display::open(&rt.graph, a.rec.as_deref(), a.windows, &names)?;
     let mut tracker = Tracker::new(ch, base_hz);
     let mut rec = match &a.record {
-        Some(p) => Some(McapRecorder::create(p, &rt, a.seed, &[]).map_err(|e| e.to_string())?),
+        Some(p) => {
+            Some(McapRecorder::create(p, &rt.graph, a.seed, &[]).map_err(|e| e.to_string())?)
+        }
         None => None,
     };
     let wall = std::time::Instant::now();
     if a.realtime {
-        let graph = rt.graph.clone();
-        let obs = Both {
-            tracker: &mut tracker,
-            rec: rec.as_mut(),
-            video: video.as_mut(),
+        let mut ex = realtime_executor(a, rt.graph.clone())?;
+        let mut mission_end = EndAfterMission {
+            status: ch.status,
+            complete_at: None,
+            stop: ex.stop_handle(),
+            base_hz,
+            linger: 3.0,
         };
-        let end = run_realtime(a, graph, end_tick, obs)?;
+        let mut obs = Fanout::new()
+            .with(&mut tracker)
+            .with(rec.as_mut())
+            .with(video.as_mut())
+            .with(&mut mission_end);
+        let report = ex.run(end_tick, Some(&mut obs));
+        if !a.json {
+            eprint!("{}", report.summary());
+        }
+        let end = report.end;
         if let Some(r) = rec.as_mut() {
             r.finish(&end).map_err(|e| e.to_string())?;
         }
@@ -269,11 +261,10 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     let linger = 3.0; // seconds of hover recorded after mission complete
     while rt.now() < end_tick {
         let until = (rt.now() + chunk).min(end_tick);
-        let mut obs = Both {
-            tracker: &mut tracker,
-            rec: rec.as_mut(),
-            video: video.as_mut(),
-        };
+        let mut obs = Fanout::new()
+            .with(&mut tracker)
+            .with(rec.as_mut())
+            .with(video.as_mut());
         end = rt.run_until(until, &mut obs);
         if let Some(b) = &bar {
             b.set_position(rt.now() / base_hz);
@@ -333,57 +324,50 @@ fn summarize(
     (summary, tracker.samples.clone())
 }
 
-/// Feeds the tracker (and recorder) from the real-time run and ends the run a few
-/// seconds after the mission completes.
-struct RtSim<'a, R: Observer> {
-    both: Both<'a, R>,
+/// Ends a real-time run `linger` seconds of logical time after the mission reported
+/// complete (what the lockstep loop checks on the tracker between chunks).
+struct EndAfterMission {
+    status: Option<usize>,
+    complete_at: Option<f64>,
     stop: dart_framework::exec::StopHandle,
     base_hz: u64,
     linger: f64,
 }
 
-impl<R: Observer> Observer for RtSim<'_, R> {
+impl Observer for EndAfterMission {
     fn published(&mut self, tick: Tick, ch: usize, slot: &dyn AnySlot) {
-        self.both.published(tick, ch, slot);
-        if self
-            .both
-            .tracker
-            .complete_at
-            .is_some_and(|t| tick as f64 / self.base_hz as f64 >= t + self.linger)
+        let t = tick as f64 / self.base_hz as f64;
+        if Some(ch) == self.status
+            && self.complete_at.is_none()
+            && slot
+                .as_any()
+                .downcast_ref::<Slot<MissionStatus>>()
+                .is_some_and(|s| s.value.complete)
         {
+            self.complete_at = Some(t);
+        }
+        if self.complete_at.is_some_and(|c| t >= c + self.linger) {
             self.stop.interrupt();
         }
     }
 }
 
-fn run_realtime<R: Observer>(
+/// The real-time executor of `--realtime`, with Ctrl-C / SIGTERM ending the run.
+fn realtime_executor(
     a: &SimArgs,
     graph: dart_framework::Graph,
-    end_tick: Tick,
-    both: Both<'_, R>,
-) -> Result<RunEnd, String> {
+) -> Result<dart_framework::exec::RtExecutor, String> {
     use dart_framework::exec::{RtConfig, RtExecutor};
     let cfg = RtConfig {
         priority: (a.rt_priority > 0).then_some(i32::from(a.rt_priority)),
         ..RtConfig::default()
     };
-    let base_hz = graph.time.base_hz;
-    let mut ex = RtExecutor::new(graph, a.seed, cfg).map_err(|e| e.to_string())?;
+    let ex = RtExecutor::new(graph, a.seed, cfg).map_err(|e| e.to_string())?;
     for w in ex.warnings() {
         eprintln!("warning: {w}");
     }
     crate::cli::on_interrupt(ex.stop_handle());
-    let mut obs = RtSim {
-        both,
-        stop: ex.stop_handle(),
-        base_hz,
-        linger: 3.0,
-    };
-    let report = ex.run(end_tick, Some(&mut obs));
-    if !a.json {
-        eprint!("{}", report.summary());
-    }
-    Ok(report.end)
+    Ok(ex)
 }
 
 fn progress_bar(a: &SimArgs, end_tick: Tick, base_hz: u64) -> Option<indicatif::ProgressBar> {

@@ -27,8 +27,8 @@
 //! one wired into the planner), `GateTarget` (the planner's `target`), `Setpoint` and
 //! `MissionStatus` (of the block publishing `GateTarget` if any), `Pose` (the one wired
 //! into that block), `FlightMode`, `CameraPose`. A name in `prefer` (`block.port`) wins
-//! over these rules. Channel numbers follow the lockstep and real-time executors (outputs
-//! in graph order).
+//! over these rules. Channel numbers are those of the graph's [`Wiring`] table, which
+//! both executors use.
 //!
 //! A frame is produced at every publication of the image channel; a graph without
 //! images (the simulator's synthetic `marker_camera`) is clocked by its
@@ -43,7 +43,7 @@
 
 use dart_blocks::camera_model::CameraModel;
 use dart_framework::Graph;
-use dart_framework::exec::Observer;
+use dart_framework::exec::{Observer, Wiring};
 use dart_framework::msg::frames::wrap_pi;
 use dart_framework::msg::mission::phase;
 use dart_framework::msg::{
@@ -308,72 +308,52 @@ pub struct Sources {
     pub rate_hz: u32,
 }
 
-struct Out {
-    ch: usize,
-    block: usize,
-    port: usize,
-    msg: MsgType,
-}
-
 impl Sources {
-    /// Picks the channels of `g` (rules in the module doc); names in `prefer`
-    /// (`block.port`) win.
-    pub fn from_graph(g: &Graph, prefer: &[&str]) -> Self {
-        let mut outs = Vec::new();
-        for (bi, b) in g.blocks.iter().enumerate() {
-            for (pi, p) in b.spec.outputs.iter().enumerate() {
-                outs.push(Out {
-                    ch: outs.len(),
-                    block: bi,
-                    port: pi,
-                    msg: p.msg,
-                });
-            }
-        }
-        let of = |t: MsgType| -> Vec<&Out> { outs.iter().filter(|o| o.msg == t).collect() };
-        let feeds = |o: &Out, to: usize| {
-            g.wires
-                .iter()
-                .any(|w| w.from == o.block && w.from_port == o.port && w.to == to)
-        };
-        let pick = |t: MsgType, rule: &dyn Fn(&Out) -> bool| -> Option<&Out> {
-            let c = of(t);
+    /// Picks the channels of `g` (rules in the module doc) from its wiring table `w`;
+    /// names in `prefer` (`block.port`) win.
+    pub fn from_graph(g: &Graph, w: &Wiring, prefer: &[&str]) -> Self {
+        let pick = |t: MsgType, rule: &dyn Fn(usize) -> bool| -> Option<usize> {
+            let c: Vec<usize> = w.of_type(t).collect();
             let named = c
                 .iter()
-                .find(|o| prefer.contains(&g.output_name(o.block, o.port).as_str()));
+                .find(|&&ch| prefer.contains(&w.channels[ch].name.as_str()));
             named
-                .or_else(|| c.iter().find(|o| rule(o)))
+                .or_else(|| c.iter().find(|&&ch| rule(ch)))
                 .or(c.first())
                 .copied()
         };
         fn ty<T: Message>() -> MsgType {
             MsgType::of::<T>()
         }
-        let block_of = |o: Option<&Out>| o.map(|o| o.block);
+        let block_of = |ch: Option<usize>| ch.map(|c| w.channels[c].block);
         let tags = pick(ty::<TagDetections>(), &|_| true);
         let target = pick(ty::<GateTarget>(), &|_| true);
         let vision = block_of(tags);
         let planner = block_of(target);
-        let frame = pick(ty::<GrayFrame>(), &|o| vision.is_some_and(|v| feeds(o, v)));
-        let markers = pick(ty::<MarkerDetections>(), &|o| {
-            Some(o.block) == vision || planner.is_some_and(|p| feeds(o, p))
+        let frame = pick(ty::<GrayFrame>(), &|c| {
+            vision.is_some_and(|v| w.feeds(c, v))
         });
-        let setpoint = pick(ty::<Setpoint>(), &|o| Some(o.block) == planner);
-        let status = pick(ty::<MissionStatus>(), &|o| Some(o.block) == planner);
+        let markers = pick(ty::<MarkerDetections>(), &|c| {
+            Some(w.channels[c].block) == vision || planner.is_some_and(|p| w.feeds(c, p))
+        });
+        let setpoint = pick(ty::<Setpoint>(), &|c| Some(w.channels[c].block) == planner);
+        let status = pick(ty::<MissionStatus>(), &|c| {
+            Some(w.channels[c].block) == planner
+        });
         let owner = block_of(setpoint);
-        let pose = pick(ty::<Pose>(), &|o| owner.is_some_and(|p| feeds(o, p)));
+        let pose = pick(ty::<Pose>(), &|c| owner.is_some_and(|p| w.feeds(c, p)));
         let clock = frame.or(markers);
         Self {
-            frame: frame.map(|o| o.ch),
-            tags: tags.map(|o| o.ch),
-            markers: markers.map(|o| o.ch),
-            target: target.map(|o| o.ch),
-            setpoint: setpoint.map(|o| o.ch),
-            status: status.map(|o| o.ch),
-            pose: pose.map(|o| o.ch),
-            mode: pick(ty::<FlightMode>(), &|_| true).map(|o| o.ch),
-            camera: pick(ty::<CameraPose>(), &|_| true).map(|o| o.ch),
-            rate_hz: clock.map_or(0, |o| g.blocks[o.block].rate_hz),
+            frame,
+            tags,
+            markers,
+            target,
+            setpoint,
+            status,
+            pose,
+            mode: pick(ty::<FlightMode>(), &|_| true),
+            camera: pick(ty::<CameraPose>(), &|_| true),
+            rate_hz: block_of(clock).map_or(0, |b| g.blocks[b].rate_hz),
         }
     }
 
@@ -385,17 +365,10 @@ impl Sources {
 
 /// The camera model of the graph: the `camera` parameter of the block publishing
 /// `TagDetections`, else of the first block that has one.
-pub fn camera_model(g: &Graph, sources: &Sources) -> Option<CameraModel> {
-    let mut owner = None;
-    let mut ch = 0;
-    for (bi, b) in g.blocks.iter().enumerate() {
-        for _ in b.spec.outputs {
-            if Some(ch) == sources.tags {
-                owner = Some(bi);
-            }
-            ch += 1;
-        }
-    }
+pub fn camera_model(g: &Graph, w: &Wiring, sources: &Sources) -> Option<CameraModel> {
+    let owner = sources
+        .tags
+        .and_then(|ch| w.channels.get(ch).map(|c| c.block));
     let parse = |bi: usize| {
         let b = g.blocks.get(bi)?;
         b.spec.params.iter().find(|p| p.name == "camera")?;
@@ -560,7 +533,8 @@ pub struct DisplayReport {
 impl Display {
     /// A display of graph `g`, with no output yet (see [`Self::record`], [`Self::window`]).
     pub fn new(g: &Graph, prefer: &[&str]) -> Result<Self, String> {
-        let sources = Sources::from_graph(g, prefer);
+        let wiring = Wiring::new(g);
+        let sources = Sources::from_graph(g, &wiring, prefer);
         if sources.clock().is_none() {
             return Err(
                 "--rec / --windows: the graph publishes neither a GrayFrame \
@@ -570,7 +544,7 @@ impl Display {
         }
         Ok(Self {
             overlay: Overlay {
-                model: camera_model(g, &sources),
+                model: camera_model(g, &wiring, &sources),
             },
             sources,
             telemetry: Telemetry::default(),

@@ -1,5 +1,7 @@
 //! The lockstep executor: one thread, virtual clock, as fast as the CPU allows.
 
+use super::Observer;
+use super::wiring::Wiring;
 use crate::block::{Block, BuildContext, Context, Io};
 use crate::graph::{Graph, GraphError};
 use crate::msg::{AnySlot, Message, Slot, fnv1a};
@@ -7,15 +9,6 @@ use crate::registry::MAX_INPUTS;
 use crate::time::Tick;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-/// Sees every publication (recorders, replay comparison, live displays).
-pub trait Observer {
-    fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot);
-}
-
-impl Observer for () {
-    fn published(&mut self, _: Tick, _: usize, _: &dyn AnySlot) {}
-}
 
 /// A sample fed from outside (a log on replay): CDR bytes published on `channel` at `tick`.
 pub struct Injection {
@@ -54,7 +47,7 @@ struct Node {
     k: u64,
     prev_release: Option<Tick>,
     inputs: Vec<Option<usize>>,
-    outputs: Vec<usize>,
+    outputs: std::ops::Range<usize>,
     pending: Vec<Box<dyn AnySlot>>,
     /// Outputs written by the last release (bit per output), published at `pending_at`.
     pending_mask: u64,
@@ -96,10 +89,9 @@ pub(crate) fn build_block(
 /// A built graph: blocks, wire slots and the logical clock.
 pub struct Runtime {
     pub graph: Graph,
+    wiring: Wiring,
     nodes: Vec<Node>,
     channels: Vec<Box<dyn AnySlot>>,
-    /// (block, output port) of each channel.
-    channel_owner: Vec<(usize, usize)>,
     injections: std::collections::VecDeque<Injection>,
     /// The next tick not yet processed.
     now: Tick,
@@ -112,19 +104,11 @@ impl Runtime {
     /// Builds every block of a checked graph. `seed` seeds each block's generator
     /// (mixed with the block's name, so adding a block changes no other stream).
     pub fn new(graph: Graph, seed: u64) -> Result<Self, BuildError> {
-        let mut channels = Vec::new();
-        let mut channel_owner = Vec::new();
+        let wiring = Wiring::new(&graph);
+        let channels = wiring.channels.iter().map(|c| c.msg.new_slot()).collect();
         let mut nodes = Vec::new();
         for (bi, b) in graph.blocks.iter().enumerate() {
             let (block, rng) = build_block(&graph, bi, seed)?;
-            let mut outputs = Vec::new();
-            let mut pending = Vec::new();
-            for (pi, p) in b.spec.outputs.iter().enumerate() {
-                outputs.push(channels.len());
-                channels.push(p.msg.new_slot());
-                channel_owner.push((bi, pi));
-                pending.push(p.msg.new_slot());
-            }
             nodes.push(Node {
                 block,
                 period: b.period_ticks(&graph.time),
@@ -132,9 +116,9 @@ impl Runtime {
                 next_release: 0,
                 k: 0,
                 prev_release: None,
-                inputs: vec![None; b.spec.inputs.len()],
-                outputs,
-                pending,
+                inputs: wiring.inputs(bi).to_vec(),
+                outputs: wiring.outputs(bi),
+                pending: b.spec.outputs.iter().map(|p| p.msg.new_slot()).collect(),
                 pending_mask: 0,
                 pending_at: None,
                 rng,
@@ -144,15 +128,11 @@ impl Runtime {
                 max_step_ns: 0,
             });
         }
-        for w in &graph.wires {
-            let ch = nodes[w.from].outputs[w.from_port];
-            nodes[w.to].inputs[w.to_port] = Some(ch);
-        }
         Ok(Self {
             graph,
+            wiring,
             nodes,
             channels,
-            channel_owner,
             injections: Default::default(),
             now: 0,
             stop: None,
@@ -161,12 +141,14 @@ impl Runtime {
         })
     }
 
+    /// Which output feeds which input (the channel numbering of every executor).
+    pub fn wiring(&self) -> &Wiring {
+        &self.wiring
+    }
+
     /// Channel index of output `block.port`.
     pub fn channel(&self, name: &str) -> Option<usize> {
-        let (b, p) = name.split_once('.')?;
-        let bi = self.graph.block(b)?;
-        let (pi, _) = self.graph.blocks[bi].spec.output(p)?;
-        Some(self.nodes[bi].outputs[pi])
+        self.wiring.channel(name)
     }
 
     pub fn channel_count(&self) -> usize {
@@ -175,13 +157,13 @@ impl Runtime {
 
     /// `block.port` of a channel.
     pub fn channel_name(&self, ch: usize) -> String {
-        let (b, p) = self.channel_owner[ch];
-        self.graph.output_name(b, p)
+        self.wiring.channels[ch].name.clone()
     }
 
     /// (block index, output port index) of a channel.
     pub fn channel_owner(&self, ch: usize) -> (usize, usize) {
-        self.channel_owner[ch]
+        let c = &self.wiring.channels[ch];
+        (c.block, c.port)
     }
 
     /// The published slot of a channel.
@@ -267,7 +249,7 @@ impl Runtime {
             }
             n.pending_at = None;
             let mask = std::mem::take(&mut n.pending_mask);
-            for (i, (slot, &ch)) in n.pending.iter_mut().zip(&n.outputs).enumerate() {
+            for (i, (slot, ch)) in n.pending.iter_mut().zip(n.outputs.clone()).enumerate() {
                 if mask & (1 << i) == 0 {
                     continue;
                 }

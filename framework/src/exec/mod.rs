@@ -11,16 +11,23 @@
 //! real-time executor [`RtExecutor`] (rate-monotonic threads on the wall clock,
 //! wait-free [`let_ring`] wires) produces the same outputs as lockstep whenever every
 //! deadline is met. [`rta`] checks that offline (response-time analysis).
+//!
+//! Both number their channels (one per output port) by one [`Wiring`] table, and hand
+//! every publication to one [`Observer`] ([`Fanout`] shares it among several).
 
 pub mod let_ring;
 mod lockstep;
+mod observer;
 mod realtime;
 pub mod rta;
 pub(crate) mod spsc;
 pub mod stats;
 mod sys;
+mod wiring;
 
-pub use lockstep::{BuildError, Injection, Observer, RunEnd, Runtime};
+pub use lockstep::{BuildError, Injection, RunEnd, Runtime};
+pub use observer::{Fanout, Observer};
 pub use realtime::{
     BlockReport, RtConfig, RtExecutor, RtReport, SourceHandle, StopHandle, ThreadReport,
 };
+pub use wiring::{Channel, Reader, Wiring};

@@ -1,0 +1,130 @@
+//! The state shared by the class threads, the observer loop and the handles other
+//! threads hold (a stop request, a driver feeding a source block).
+
+use crate::exec::let_ring::LetRing;
+use crate::exec::spsc::SampleQueue;
+use crate::exec::sys;
+use crate::exec::wiring::Wiring;
+use crate::msg::{AnySlot, Message, Slot};
+use crate::time::Tick;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering, fence};
+use std::sync::{Arc, Mutex};
+
+/// Per producer block: its schedule and how many releases have completed.
+pub(super) struct Producer {
+    pub(super) period: Tick,
+    pub(super) deadline: Tick,
+    pub(super) completed: AtomicU64,
+    /// Fed by a driver through a [`SourceHandle`]: no schedule to check.
+    pub(super) fed: AtomicBool,
+}
+
+/// What the display and the recorder see of a class thread while it runs.
+#[derive(Default)]
+pub(super) struct Live {
+    /// Every release of this class with a tick below this one has completed.
+    pub(super) done_next: AtomicU64,
+    pub(super) releases: AtomicU64,
+    pub(super) misses: AtomicU64,
+    pub(super) max_jitter_ns: AtomicU64,
+}
+
+pub(super) struct Shared {
+    pub(super) base_hz: u64,
+    /// CLOCK_MONOTONIC ns of tick 0 (0 before `run`).
+    pub(super) start_ns: AtomicU64,
+    pub(super) rings: Vec<LetRing>,
+    pub(super) queues: Vec<SampleQueue>,
+    /// Publications are queued for the observer.
+    pub(super) observed: AtomicBool,
+    pub(super) producers: Vec<Producer>,
+    pub(super) wiring: Wiring,
+    /// Releases at ticks >= end do not happen.
+    pub(super) end: AtomicU64,
+    /// The smallest tick at which a block requested a stop (u64::MAX: none).
+    pub(super) stop: AtomicU64,
+    pub(super) stop_reason: Mutex<Option<(Tick, String)>>,
+    pub(super) interrupted: AtomicBool,
+    /// The run is over: drivers' samples are refused.
+    pub(super) finished: AtomicBool,
+    pub(super) live: Vec<Live>,
+    pub(super) let_violations: AtomicU64,
+    pub(super) late_injections: AtomicU64,
+    pub(super) first_violation: AtomicU64,
+}
+
+impl Shared {
+    pub(super) fn nanos(&self, tick: Tick) -> u64 {
+        (u128::from(tick) * 1_000_000_000 / u128::from(self.base_hz)) as u64
+    }
+    /// The tick of the current wall time, rounded down (0 before the start).
+    pub(super) fn now_tick(&self) -> Tick {
+        let start = self.start_ns.load(Ordering::Acquire);
+        let el = sys::now_ns().saturating_sub(start);
+        (u128::from(el) * u128::from(self.base_hz) / 1_000_000_000) as Tick
+    }
+    pub(super) fn violation(&self, tick: Tick) {
+        if tick <= self.stop.load(Ordering::Acquire) {
+            self.let_violations.fetch_add(1, Ordering::Relaxed);
+            self.first_violation.fetch_min(tick, Ordering::Relaxed);
+        }
+    }
+}
+
+/// Ends a run from another thread (Ctrl-C, SIGTERM, tests).
+#[derive(Clone)]
+pub struct StopHandle(pub(super) Arc<Shared>);
+
+impl StopHandle {
+    /// Ends the run at the next tick: no release at or after it happens, and the
+    /// publications up to the current tick are all recorded.
+    pub fn interrupt(&self) {
+        let s = &self.0;
+        s.interrupted.store(true, Ordering::Release);
+        let end = if s.start_ns.load(Ordering::Acquire) == 0 {
+            0
+        } else {
+            s.now_tick() + 1
+        };
+        s.end.fetch_min(end, Ordering::AcqRel);
+    }
+}
+
+/// A driver's handle on a source block: publishes samples on its outputs stamped with
+/// the tick of their arrival (the first tick after the wall-clock time of the call).
+/// `Send`, one per block: each output has exactly one writer.
+pub struct SourceHandle {
+    pub(super) shared: Arc<Shared>,
+    pub(super) outputs: Vec<usize>,
+    pub(super) scratch: Vec<Box<dyn AnySlot>>,
+    pub(super) last: Vec<Option<Tick>>,
+}
+
+impl SourceHandle {
+    /// Publishes `value` on output `port`; returns its stamp, or `None` when the run has
+    /// not started or is over, or the port or type is wrong. Two samples of one port
+    /// never share a tick: a second one within a tick is stamped one tick later.
+    pub fn publish<T: Message>(&mut self, port: usize, value: T) -> Option<Tick> {
+        let s = &*self.shared;
+        let start = s.start_ns.load(Ordering::Acquire);
+        if start == 0 || sys::now_ns() < start || s.finished.load(Ordering::Acquire) {
+            return None;
+        }
+        let ch = *self.outputs.get(port)?;
+        let scratch = self.scratch.get_mut(port)?;
+        scratch.as_any_mut().downcast_mut::<Slot<T>>()?.value = value;
+        let last = self.last.get_mut(port)?;
+        let floor = last.map_or(0, |l| l + 1);
+        let stamp = s.rings[ch].publish_with(&**scratch, || (s.now_tick() + 1).max(floor))?;
+        *last = Some(stamp);
+        // the stamp must be in memory before the wall clock reaches it: check afterwards
+        fence(Ordering::SeqCst);
+        if s.now_tick() >= stamp {
+            s.late_injections.fetch_add(1, Ordering::Relaxed);
+        }
+        if s.observed.load(Ordering::Acquire) {
+            s.queues[ch].push(stamp, &**scratch);
+        }
+        Some(stamp)
+    }
+}
