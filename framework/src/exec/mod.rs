@@ -15,6 +15,8 @@
 //! Both number their channels (one per output port) by one [`Wiring`] table, and hand
 //! every publication to one [`Observer`] ([`Fanout`] shares it among several).
 
+#[cfg(feature = "ipc")]
+pub mod ipc;
 pub mod let_ring;
 mod lockstep;
 mod observer;
