@@ -14,6 +14,10 @@
 //!
 //! Both number their channels (one per output port) by one [`Wiring`] table, and hand
 //! every publication to one [`Observer`] ([`Fanout`] shares it among several).
+//!
+//! [`ipc`] (cargo feature `ipc`, on by default) holds the pieces of the multi-process
+//! executor: iceoryx2 domains, typed cross-process wires, the lockstep window protocol,
+//! child supervision.
 
 #[cfg(feature = "ipc")]
 pub mod ipc;

@@ -39,7 +39,10 @@ pub use wire::{
     Join, Payload, Qos, Received, Wire, WireHeader, WirePublisher, WireSubscriber, service_name,
 };
 
-/// iceoryx2 itself, for payload types: `#[derive(ZeroCopySend)]` needs the trait in scope.
+/// The iceoryx2 this module is built on (one version everywhere: a mismatch between
+/// processes is refused by iceoryx2).
+pub use iceoryx2;
+/// For payload types: `#[derive(ZeroCopySend)]` needs the trait in scope.
 pub use iceoryx2::prelude::ZeroCopySend;
 
 use std::path::PathBuf;
