@@ -4,7 +4,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use dart_blocks::{complementary_attitude, madgwick};
 use dart_framework::block::BuildContext;
-use dart_framework::msg::{AnySlot, Attitude, ImuSample, MarkerDetections, MarkerPose, Slot};
+use dart_framework::msg::{AnySlot, ImuSample, MarkerDetections, MarkerPose, Slot};
 use dart_framework::{Block, BlockSpec, Context, Io, MsgType, Params};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand_chacha::ChaCha8Rng;
@@ -46,14 +46,21 @@ fn markers_slot(fresh: bool) -> Box<dyn AnySlot> {
     s
 }
 
-fn run(c: &mut Criterion, name: &str, mut block: Box<dyn Block>, inputs: Vec<Box<dyn AnySlot>>) {
+fn run(
+    c: &mut Criterion,
+    name: &str,
+    spec: &BlockSpec,
+    params: &[(&str, &str)],
+    inputs: Vec<Box<dyn AnySlot>>,
+) {
+    let mut block = build(spec, params);
     let refs: Vec<Option<&dyn AnySlot>> = inputs.iter().map(|s| Some(s.as_ref())).collect();
-    let mut outputs = vec![MsgType::of::<Attitude>().new_slot()];
+    let mut outputs: Vec<_> = spec.outputs.iter().map(|p| p.msg.new_slot()).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut stop = None;
     c.bench_function(name, |b| {
         b.iter(|| {
-            let mut io = Io::new(&refs, &mut outputs, None);
+            let mut io = Io::new(spec, &refs, &mut outputs, None);
             let mut ctx = Context::new(0, 0, 200, 200, &mut rng, &mut stop);
             block.step(black_box(&mut io), &mut ctx);
         })
@@ -64,25 +71,29 @@ fn attitude(c: &mut Criterion) {
     run(
         c,
         "madgwick_beta_step",
-        build(&madgwick::SPEC, &[]),
+        &madgwick::SPEC,
+        &[],
         vec![imu_slot()],
     );
     run(
         c,
         "madgwick_fused_step",
-        build(&madgwick::SPEC, &[("form", "\"fused\"")]),
+        &madgwick::SPEC,
+        &[("form", "\"fused\"")],
         vec![imu_slot()],
     );
     run(
         c,
         "complementary_attitude_gyro_step",
-        build(&complementary_attitude::SPEC, &[]),
+        &complementary_attitude::SPEC,
+        &[],
         vec![imu_slot(), markers_slot(false)],
     );
     run(
         c,
         "complementary_attitude_vision_step",
-        build(&complementary_attitude::SPEC, &[]),
+        &complementary_attitude::SPEC,
+        &[],
         vec![imu_slot(), markers_slot(true)],
     );
 }

@@ -40,7 +40,7 @@ fn bench_block(c: &mut Criterion, name: &str, spec: &BlockSpec, inputs: Vec<Box<
     c.bench_function(name, |b| {
         b.iter(|| {
             let mut ctx = Context::new(k * 300, k, BASE_HZ, 22, &mut rng, &mut stop);
-            let mut io = Io::new(&ins, &mut outputs, None);
+            let mut io = Io::new(spec, &ins, &mut outputs, None);
             block.step(&mut io, &mut ctx);
             k = (k + 1) % 1_000_000;
         })

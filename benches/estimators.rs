@@ -36,14 +36,14 @@ fn bench_block(c: &mut Criterion, spec: &BlockSpec, inputs: Vec<Box<dyn AnySlot>
     let mut stop = None;
     // past the latency filter's 1400-sample calibration
     for k in 0..1500 {
-        let mut io = Io::new(&ins, &mut outputs, None);
+        let mut io = Io::new(spec, &ins, &mut outputs, None);
         let mut ctx = Context::new(0, k, 6600, 200, &mut rng, &mut stop);
         block.step(&mut io, &mut ctx);
     }
     c.bench_function(&format!("{}/step", spec.kind), |b| {
         b.iter(|| {
             // prev_release None: every input is fresh, so each step does the full update
-            let mut io = Io::new(black_box(&ins), &mut outputs, None);
+            let mut io = Io::new(spec, black_box(&ins), &mut outputs, None);
             let mut ctx = Context::new(0, 0, 6600, 200, &mut rng, &mut stop);
             block.step(&mut io, &mut ctx);
         })

@@ -14,8 +14,8 @@ use dart_framework::{Block, BlockSpec, Context, In, Io, Out, RateSpec, Registry}
 use rand::SeedableRng;
 use std::hint::black_box;
 
-const X: In<Scalar> = In::new(0);
-const Y: Out<Scalar> = Out::new(0);
+const X: In<Scalar> = In::new(0, "x", "");
+const Y: Out<Scalar> = Out::new(0, "y", "");
 
 struct Pass;
 impl Block for Pass {
@@ -28,8 +28,8 @@ impl Block for Pass {
 const PASS: BlockSpec = BlockSpec {
     kind: "pass",
     doc: "y = x + 1",
-    inputs: &[X.spec("x", false, "")],
-    outputs: &[Y.spec("y", "")],
+    inputs: &[X.spec()],
+    outputs: &[Y.spec()],
     params: &[],
     rates: RateSpec::Range {
         min: 1,
@@ -53,8 +53,13 @@ fn chain_graph(n: usize, rates: &[u32]) -> dart_framework::Graph {
     let src = MemSource {
         files: vec![("g.ron".into(), text)],
     };
-    graph::load_checked(&src, "g.ron", &Registry::new().with(&[PASS]), &[])
-        .unwrap_or_else(|e| panic!("{e:?}"))
+    graph::load_checked(
+        &src,
+        "g.ron",
+        &Registry::build(&[&[PASS]]).expect("registry"),
+        &[],
+    )
+    .unwrap_or_else(|e| panic!("{e:?}"))
 }
 
 fn bench(c: &mut Criterion) {
@@ -72,7 +77,7 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(1));
     g.bench_function("step/bare", |b| {
         b.iter(|| {
-            let mut io = Io::new(&inputs, &mut outputs, None);
+            let mut io = Io::new(&PASS, &inputs, &mut outputs, None);
             let mut ctx = Context::for_tool(0, 0, 200, &mut rng, &mut stop);
             blk.step(black_box(&mut io), &mut ctx);
         })

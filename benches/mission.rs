@@ -114,7 +114,7 @@ fn bench(c: &mut Criterion) {
     ] {
         c.bench_function(name, |bn| {
             bn.iter(|| {
-                let mut io = Io::new(&inputs, &mut outputs, prev);
+                let mut io = Io::new(&planner_core::SPEC, &inputs, &mut outputs, prev);
                 let mut ctx = Context::new(tick, 1001, 6600, 200, &mut rng, &mut stop);
                 block.step(&mut io, &mut ctx);
             })

@@ -14,7 +14,7 @@ fn bench(c: &mut Criterion) {
             .map(|(n, t)| (n.to_string(), t.to_string()))
             .collect(),
     };
-    let reg = dart::registry();
+    let reg = dart::registry().expect("registry");
     let g =
         graph::load_checked(&src, "dart2_gates.ron", &reg, &[]).unwrap_or_else(|e| panic!("{e:?}"));
     let seconds = 10.0;

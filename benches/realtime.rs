@@ -37,7 +37,7 @@ fn executor_jitter(priority: Option<i32>) -> Histogram {
     let src = MemSource {
         files: vec![("g.ron".into(), text.into())],
     };
-    let reg = dart::registry();
+    let reg = dart::registry().expect("registry");
     let g = graph::load_checked(&src, "g.ron", &reg, &[]).expect("graph");
     let end = g.time.ticks_ceil(SECONDS);
     let cfg = RtConfig {

@@ -34,7 +34,7 @@ fn bench_block(
     let mut k = 0u64;
     c.bench_function(name, |b| {
         b.iter(|| {
-            let mut io = Io::new(&refs, &mut outputs, None);
+            let mut io = Io::new(spec, &refs, &mut outputs, None);
             let mut cx = Context::for_tool(k, k, rate, &mut rng, &mut stop);
             block.step(&mut io, &mut cx);
             k += 1;

@@ -65,7 +65,7 @@ fn step(
     let mut stop = None;
     c.bench_function(name, |bench| {
         bench.iter(|| {
-            let mut io = Io::new(&inputs, &mut outputs, None);
+            let mut io = Io::new(spec, &inputs, &mut outputs, None);
             let mut ctx = Context::new(0, 0, 30, 30, &mut rng, &mut stop);
             b.step(&mut io, &mut ctx);
             black_box(io.written_mask())

@@ -4,14 +4,14 @@
 
 use dart_framework::Registry;
 use dart_framework::graph::MemSource;
+use dart_framework::registry::RegistryError;
 
 /// Every block kind of the binary: the flight code (`dart-blocks`, `dart-vision`) and
-/// the simulator (`dart-sim`), which is kept apart from what flies.
-pub fn registry() -> Registry {
-    Registry::new()
-        .with(&dart_blocks::all())
-        .with(&dart_vision::all())
-        .with(&dart_sim::all())
+/// the simulator (`dart-sim`), which is kept apart from what flies. Checked
+/// ([`Registry::build`]) on every start: a spec whose port list is out of order stops
+/// the binary before anything runs.
+pub fn registry() -> Result<Registry, RegistryError> {
+    Registry::build(&[&dart_blocks::all(), &dart_vision::all(), &dart_sim::all()])
 }
 
 /// The graph files compiled into the binary (`graphs/files/`).

@@ -10,7 +10,7 @@ use dart_framework::graph::{FsSource, MemSource, load_checked};
 use dart_sim::world::World;
 
 fn load(name: &str) -> Graph {
-    let reg = dart::registry();
+    let reg = dart::registry().unwrap();
     let builtin = MemSource {
         files: dart_graphs::FILES
             .iter()

@@ -63,20 +63,18 @@ use dart_framework::{
 };
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 
-const IMU: In<ImuSample> = In::new(0);
-const MARKERS: In<MarkerDetections> = In::new(1);
-const ATTITUDE: Out<Attitude> = Out::new(0);
+const IMU: In<ImuSample> = In::new(0, "imu", "IMU sample, body FRD (gyro used)").required();
+const MARKERS: In<MarkerDetections> =
+    In::new(1, "markers", "vision detections, camera frame").required();
+const ATTITUDE: Out<Attitude> = Out::new(0, "attitude", "q_ned_body, North towards the marker");
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "complementary_attitude",
     doc: "Complementary filter of FCF-CF (4.6-4.7): gyro-propagated marker attitude \
           Φ = [φ, θ, ψ] blended with the vision attitude of marker `marker_id` with weight λ; \
           gyro only between vision samples. Attitude q_ned_body out (North = towards the marker).",
-    inputs: &[
-        IMU.spec("imu", true, "IMU sample, body FRD (gyro used)"),
-        MARKERS.spec("markers", true, "vision detections, camera frame"),
-    ],
-    outputs: &[ATTITUDE.spec("attitude", "q_ned_body, North towards the marker")],
+    inputs: &[IMU.spec(), MARKERS.spec()],
+    outputs: &[ATTITUDE.spec()],
     params: &[
         ParamSpec::new("lambda", ParamKind::Float { min: 0.0, max: 1.0 }, "1")
             .default("0.9")
@@ -381,9 +379,10 @@ mod tests {
             }
             let inputs: Vec<Option<&dyn AnySlot>> =
                 self.inputs.iter().map(|s| Some(s.as_ref())).collect();
-            let mut io = Io::new(&inputs, &mut self.output, k.checked_sub(1));
+            let mut io = Io::new(&SPEC, &inputs, &mut self.output, k.checked_sub(1));
             let mut ctx = Context::new(k, k, 200, 200, &mut self.rng, &mut self.stop);
             b.step(&mut io, &mut ctx);
+            assert_eq!(io.fault(), None);
             self.k += 1;
             self.output[0]
                 .as_any()

@@ -119,10 +119,11 @@ use dart_framework::{
 };
 use nalgebra::Vector3;
 
-const POSE: In<Pose> = In::new(0);
-const SETPOINT: In<Setpoint> = In::new(1);
-const MODE: In<FlightMode> = In::new(2);
-const COMMAND: Out<AttitudeCommand> = Out::new(0);
+const POSE: In<Pose> = In::new(0, "pose", "estimated pose, fixed frame").required();
+const SETPOINT: In<Setpoint> = In::new(1, "setpoint", "set-point Q̄, ψ_d, fixed frame").required();
+const MODE: In<FlightMode> = In::new(2, "mode", "flight modes; unwired: always autonomous");
+const COMMAND: Out<AttitudeCommand> =
+    Out::new(0, "command", "attitude/thrust command to the mixer");
 
 const GAIN: ParamKind = ParamKind::Float {
     min: 0.0,
@@ -136,12 +137,8 @@ pub const SPEC: BlockSpec = BlockSpec {
           heading-mixed error e^b = R_y(psi)^-1 e^f (5.1; (5.3) as printed has the sign of psi \
           reversed) give roll, pitch, thrust and yaw rate for an angle-mode FC; integrals only \
           in autonomous mode, reset at switch-on; holds level at hover thrust on an invalid pose.",
-    inputs: &[
-        POSE.spec("pose", true, "estimated pose, fixed frame"),
-        SETPOINT.spec("setpoint", true, "set-point Q̄, ψ_d, fixed frame"),
-        MODE.spec("mode", false, "flight modes; unwired: always autonomous"),
-    ],
-    outputs: &[COMMAND.spec("command", "attitude/thrust command to the mixer")],
+    inputs: &[POSE.spec(), SETPOINT.spec(), MODE.spec()],
+    outputs: &[COMMAND.spec()],
     params: &[
         ParamSpec::new("kp_x", GAIN, "rad/m")
             .default("0.3")
@@ -945,8 +942,9 @@ mod tests {
             let mut stop = None;
             let tick = self.k * 300;
             let mut ctx = Context::new(tick, self.k, 6600, 22, &mut self.rng, &mut stop);
-            let mut io = Io::new(&ins, &mut self.outputs, None);
+            let mut io = Io::new(&SPEC, &ins, &mut self.outputs, None);
             self.block.step(&mut io, &mut ctx);
+            assert_eq!(io.fault(), None);
             self.k += 1;
             let out = self.outputs[0]
                 .as_any()

@@ -11,13 +11,13 @@ use dart_framework::param::ParamError;
 use dart_framework::{Block, BlockSpec, Context, Io, Out, ParamKind, ParamSpec, Params, RateSpec};
 use nalgebra::Vector3;
 
-const SETPOINT: Out<Setpoint> = Out::new(0);
+const SETPOINT: Out<Setpoint> = Out::new(0, "setpoint", "Set-point, fixed frame");
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "hover",
     doc: "Hover set-point: a fixed point and heading in the fixed frame, zero velocity (4.6).",
     inputs: &[],
-    outputs: &[SETPOINT.spec("setpoint", "Set-point, fixed frame")],
+    outputs: &[SETPOINT.spec()],
     params: &[
         ParamSpec::new(
             "p_fixed",

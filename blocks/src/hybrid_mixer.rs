@@ -71,11 +71,20 @@ pub const PLAUSIBLE_MIN_US: u16 = 700;
 /// Plausible range of an input channel, µs.
 pub const PLAUSIBLE_MAX_US: u16 = 2300;
 
-const PILOT: In<RcChannels> = In::new(0);
-const AUTO: In<RcChannels> = In::new(1);
-const RC: Out<RcChannels> = Out::new(0);
-const MODE: Out<FlightMode> = Out::new(1);
-const STATUS: Out<MixerStatus> = Out::new(2);
+const PILOT: In<RcChannels> =
+    In::new(0, "pilot", "Pilot's RC channels from the receiver").required();
+const AUTO: In<RcChannels> = In::new(
+    1,
+    "auto",
+    "Cyber-pilot's channels (rc_encoding / link_decode)",
+);
+const RC: Out<RcChannels> = Out::new(0, "rc", "Mixed channels to the flight controller, µs");
+const MODE: Out<FlightMode> = Out::new(
+    1,
+    "mode",
+    "Flight mode from the pilot's switches (ch4, ch5)",
+);
+const STATUS: Out<MixerStatus> = Out::new(2, "status", "Failsafe, buzzer and frame counters");
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "hybrid_mixer",
@@ -83,19 +92,8 @@ pub const SPEC: BlockSpec = BlockSpec {
           signed time intervals to the pilot's (roll/pitch/yaw: pilot + auto - 1500; throttle \
           per `throttle_mix`), clamps to 1000..2000 µs; manual: pilot passed through; \
           cyber-pilot timeout -> pilot passed through + buzzer (3.2.6).",
-    inputs: &[
-        PILOT.spec("pilot", true, "Pilot's RC channels from the receiver"),
-        AUTO.spec(
-            "auto",
-            false,
-            "Cyber-pilot's channels (rc_encoding / link_decode)",
-        ),
-    ],
-    outputs: &[
-        RC.spec("rc", "Mixed channels to the flight controller, µs"),
-        MODE.spec("mode", "Flight mode from the pilot's switches (ch4, ch5)"),
-        STATUS.spec("status", "Failsafe, buzzer and frame counters"),
-    ],
+    inputs: &[PILOT.spec(), AUTO.spec()],
+    outputs: &[RC.spec(), MODE.spec(), STATUS.spec()],
     params: &[
         ParamSpec::new(
             "timeout",
@@ -606,8 +604,8 @@ mod tests {
         };
         use dart_framework::{Graph, TimeBase};
 
-        const CMD: Out<AttitudeCommand> = Out::new(0);
-        const PILOT_RC: Out<RcChannels> = Out::new(0);
+        const CMD: Out<AttitudeCommand> = Out::new(0, "command", "");
+        const PILOT_RC: Out<RcChannels> = Out::new(0, "rc", "");
 
         struct CmdSrc(u64);
         impl Block for CmdSrc {
@@ -632,7 +630,7 @@ mod tests {
             kind: "test_cmd_src",
             doc: "test",
             inputs: &[],
-            outputs: &[CMD.spec("command", "")],
+            outputs: &[CMD.spec()],
             params: &[ParamSpec::new(
                 "stop_after",
                 ParamKind::Int {
@@ -661,7 +659,7 @@ mod tests {
             kind: "test_pilot_src",
             doc: "test",
             inputs: &[],
-            outputs: &[PILOT_RC.spec("rc", "")],
+            outputs: &[PILOT_RC.spec()],
             params: &[],
             rates: RateSpec::Range { min: 1, max: 1000 },
             default_rate: 44,
@@ -701,9 +699,7 @@ mod tests {
 
         /// Builds the checked graph directly (the RON loader is not needed for this).
         fn graph() -> Graph {
-            let reg = Registry::new()
-                .with(&crate::all())
-                .with(&[CMD_SRC, PILOT_SRC]);
+            let reg = Registry::build(&[&crate::all(), &[CMD_SRC, PILOT_SRC]]).unwrap();
             let time = TimeBase::from_rates(BLOCKS.iter().map(|b| b.2)).unwrap();
             let blocks: Vec<GraphBlock> = BLOCKS
                 .iter()

@@ -76,29 +76,25 @@ const MAX_ACCEL: f64 = 1e4;
 /// Larger vision positions (m) are garbage, rejected like NaN.
 const MAX_POSITION: f64 = 1e5;
 
-const IMU: In<ImuSample> = In::new(0);
-const ATTITUDE: In<Attitude> = In::new(1);
-const POSE_IN: In<Pose> = In::new(2);
-const POSE: Out<Pose> = Out::new(0);
-const STATUS: Out<LatencyFilterStatus> = Out::new(1);
+const IMU: In<ImuSample> =
+    In::new(0, "imu", "IMU sample, body FRD (specific force accel)").required();
+const ATTITUDE: In<Attitude> =
+    In::new(1, "attitude", "Madgwick attitude q_ned_body for (4.25)").required();
+const POSE_IN: In<Pose> = In::new(
+    2,
+    "vision",
+    "vision-based Pose from a position estimator (delayed)",
+)
+.required();
+const POSE: Out<Pose> = Out::new(0, "pose", "delay-compensated pose, fixed frame");
+const STATUS: Out<LatencyFilterStatus> = Out::new(1, "status", "calibration and diagnostics");
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "latency_filter",
     doc: "Second-order complementary latency filter (4.23-4.30): Q̂ = L_p(Q_V) + H_p/s²(a^f − a_g), \
           a^f = q ⊗ a^b ⊗ q* in the fixed frame, a_g auto-calibrated; Tustin at the block rate.",
-    inputs: &[
-        IMU.spec("imu", true, "IMU sample, body FRD (specific force accel)"),
-        ATTITUDE.spec("attitude", true, "Madgwick attitude q_ned_body for (4.25)"),
-        POSE_IN.spec(
-            "vision",
-            true,
-            "vision-based Pose from a position estimator (delayed)",
-        ),
-    ],
-    outputs: &[
-        POSE.spec("pose", "delay-compensated pose, fixed frame"),
-        STATUS.spec("status", "calibration and diagnostics"),
-    ],
+    inputs: &[IMU.spec(), ATTITUDE.spec(), POSE_IN.spec()],
+    outputs: &[POSE.spec(), STATUS.spec()],
     params: &[
         ParamSpec::new(
             "a",

@@ -58,8 +58,7 @@ pub fn all() -> Vec<BlockSpec> {
 mod tests {
     #[test]
     fn registry_is_consistent() {
-        let r = dart_framework::Registry::new().with(&super::all());
-        r.self_check().unwrap();
+        let r = dart_framework::Registry::build(&[&super::all()]).unwrap();
         assert_eq!(r.iter().count(), super::all().len(), "duplicate kind names");
     }
 }

@@ -57,9 +57,17 @@ use dart_framework::{
 };
 use nalgebra::Vector3;
 
-const MODE: In<FlightMode> = In::new(0);
-const SETPOINT: Out<Setpoint> = Out::new(0);
-const STATUS: Out<MissionStatus> = Out::new(1);
+const MODE: In<FlightMode> = In::new(
+    0,
+    "mode",
+    "flight modes: the line runs while mission is on (unwired: always)",
+);
+const SETPOINT: Out<Setpoint> = Out::new(
+    0,
+    "setpoint",
+    "set-point with feed-forward velocity, fixed frame",
+);
+const STATUS: Out<MissionStatus> = Out::new(1, "status", "complete once the end is reached");
 
 const POINT: ParamKind = ParamKind::Vec3 {
     min: -100.0,
@@ -71,18 +79,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Straight line from start to end with a triangular velocity profile peaking at \
           max_speed at the midpoint (4.6), from start_time while the mission switch is on; \
           then hovers at the end and reports complete.",
-    inputs: &[MODE.spec(
-        "mode",
-        false,
-        "flight modes: the line runs while mission is on (unwired: always)",
-    )],
-    outputs: &[
-        SETPOINT.spec(
-            "setpoint",
-            "set-point with feed-forward velocity, fixed frame",
-        ),
-        STATUS.spec("status", "complete once the end is reached"),
-    ],
+    inputs: &[MODE.spec()],
+    outputs: &[SETPOINT.spec(), STATUS.spec()],
     params: &[
         ParamSpec::new("start", POINT, "m")
             .default("(0.0, 0.0, 4.0)")
@@ -390,8 +388,9 @@ mod tests {
             let ins: [Option<&dyn AnySlot>; 1] = [wired.then_some(&*self.mode)];
             let mut stop = None;
             let mut ctx = Context::new(self.k * PERIOD, self.k, BASE, 22, &mut self.rng, &mut stop);
-            let mut io = Io::new(&ins, &mut self.outputs, None);
+            let mut io = Io::new(&SPEC, &ins, &mut self.outputs, None);
             self.block.step(&mut io, &mut ctx);
+            assert_eq!(io.fault(), None);
             assert!(stop.is_none(), "the line never stops the run");
             self.k += 1;
             let sp = self.outputs[0]

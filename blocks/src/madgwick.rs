@@ -80,20 +80,21 @@ use dart_framework::{
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector4};
 
-const IMU: In<ImuSample> = In::new(0);
-const ATTITUDE: Out<Attitude> = Out::new(0);
+const IMU: In<ImuSample> = In::new(
+    0,
+    "imu",
+    "IMU sample, body FRD (gyro rad/s, specific force m/s²)",
+)
+.required();
+const ATTITUDE: Out<Attitude> = Out::new(0, "attitude", "q_ned_body");
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "madgwick",
     doc: "Madgwick IMU attitude filter (4.11-4.18), NED: gyro integration corrected by a \
           normalised gradient step towards gravity; form \"beta\" (common gain β) or \"fused\" \
           (the thesis's γ/μ fusion of (4.18)). Quaternion q_ned_body out.",
-    inputs: &[IMU.spec(
-        "imu",
-        true,
-        "IMU sample, body FRD (gyro rad/s, specific force m/s²)",
-    )],
-    outputs: &[ATTITUDE.spec("attitude", "q_ned_body")],
+    inputs: &[IMU.spec()],
+    outputs: &[ATTITUDE.spec()],
     params: &[
         ParamSpec::new(
             "form",
@@ -716,9 +717,10 @@ mod tests {
             }
             let inputs = [Some(self.input.as_ref())];
             let prev = self.k.checked_sub(1);
-            let mut io = Io::new(&inputs, &mut self.output, prev);
+            let mut io = Io::new(&SPEC, &inputs, &mut self.output, prev);
             let mut ctx = Context::new(self.k, self.k, 200, 200, &mut self.rng, &mut self.stop);
             b.step(&mut io, &mut ctx);
+            assert_eq!(io.fault(), None);
             let written = io.written_mask() & 1 != 0;
             self.k += 1;
             let o = self.output[0].as_any().downcast_ref::<Slot<Attitude>>()?;

@@ -379,26 +379,22 @@ impl LinkDecoder {
     }
 }
 
-const SETPOINTS_IN: In<RcChannels> = In::new(0);
-const RC_INPUT_IN: In<RcChannels> = In::new(1);
-const TELEMETRY_IN: In<MixerTelemetry> = In::new(2);
-const FRAME_OUT: Out<SerialFrame> = Out::new(0);
+const SETPOINTS_IN: In<RcChannels> = In::new(
+    0,
+    "setpoints",
+    "Cyber-pilot set-points as RC intervals (down)",
+);
+const RC_INPUT_IN: In<RcChannels> = In::new(1, "rc_input", "Pilot's RC channels (up)");
+const TELEMETRY_IN: In<MixerTelemetry> = In::new(2, "telemetry", "Mixer telemetry (up)");
+const FRAME_OUT: Out<SerialFrame> = Out::new(0, "frame", "Link bytes");
 
 pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     kind: "link_encode",
     doc: "Mixer link encoder (3.2.4/3.4.3): fresh set-points, RC input and telemetry framed as \
           0xA5 0x5A | type | len | !len | payload | CRC-16/CCITT-FALSE, packed into one \
           SerialFrame per release.",
-    inputs: &[
-        SETPOINTS_IN.spec(
-            "setpoints",
-            false,
-            "Cyber-pilot set-points as RC intervals (down)",
-        ),
-        RC_INPUT_IN.spec("rc_input", false, "Pilot's RC channels (up)"),
-        TELEMETRY_IN.spec("telemetry", false, "Mixer telemetry (up)"),
-    ],
-    outputs: &[FRAME_OUT.spec("frame", "Link bytes")],
+    inputs: &[SETPOINTS_IN.spec(), RC_INPUT_IN.spec(), TELEMETRY_IN.spec()],
+    outputs: &[FRAME_OUT.spec()],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
@@ -471,23 +467,23 @@ impl Block for LinkEncode {
     }
 }
 
-const FRAME_IN: In<SerialFrame> = In::new(0);
-const SETPOINTS_OUT: Out<RcChannels> = Out::new(0);
-const RC_INPUT_OUT: Out<RcChannels> = Out::new(1);
-const TELEMETRY_OUT: Out<MixerTelemetry> = Out::new(2);
-const STATUS_OUT: Out<LinkStats> = Out::new(3);
+const FRAME_IN: In<SerialFrame> = In::new(0, "frame", "Link bytes, any chunking").required();
+const SETPOINTS_OUT: Out<RcChannels> = Out::new(0, "setpoints", "Cyber-pilot set-points, µs");
+const RC_INPUT_OUT: Out<RcChannels> = Out::new(1, "rc_input", "Pilot's RC channels, µs");
+const TELEMETRY_OUT: Out<MixerTelemetry> = Out::new(2, "telemetry", "Mixer telemetry");
+const STATUS_OUT: Out<LinkStats> = Out::new(3, "status", "Decoder counters");
 
 pub const DECODE_SPEC: BlockSpec = BlockSpec {
     kind: "link_decode",
     doc: "Mixer link streaming decoder: resynchronises after corruption, counts CRC, length and \
           type errors, skipped bytes and sequence gaps; publishes each message type only when \
           received.",
-    inputs: &[FRAME_IN.spec("frame", true, "Link bytes, any chunking")],
+    inputs: &[FRAME_IN.spec()],
     outputs: &[
-        SETPOINTS_OUT.spec("setpoints", "Cyber-pilot set-points, µs"),
-        RC_INPUT_OUT.spec("rc_input", "Pilot's RC channels, µs"),
-        TELEMETRY_OUT.spec("telemetry", "Mixer telemetry"),
-        STATUS_OUT.spec("status", "Decoder counters"),
+        SETPOINTS_OUT.spec(),
+        RC_INPUT_OUT.spec(),
+        TELEMETRY_OUT.spec(),
+        STATUS_OUT.spec(),
     ],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },

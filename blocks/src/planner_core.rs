@@ -101,12 +101,25 @@ use dart_framework::{
 };
 use nalgebra::{UnitQuaternion, Vector3};
 
-const POSE: In<Pose> = In::new(0);
-const GATES: In<MarkerDetections> = In::new(1);
-const MODE: In<FlightMode> = In::new(2);
-const SETPOINT: Out<Setpoint> = Out::new(0);
-const STATUS: Out<MissionStatus> = Out::new(1);
-const TARGET: Out<GateTarget> = Out::new(2);
+const POSE: In<Pose> = In::new(0, "pose", "body pose, fixed frame (T265)").required();
+const GATES: In<MarkerDetections> = In::new(
+    1,
+    "gates",
+    "gate tags in the camera frame, with capture_tick",
+)
+.required();
+const MODE: In<FlightMode> = In::new(
+    2,
+    "mode",
+    "flight mode: mission runs while autonomous && mission (unwired: always)",
+);
+const SETPOINT: Out<Setpoint> = Out::new(0, "setpoint", "set-point, fixed frame");
+const STATUS: Out<MissionStatus> = Out::new(1, "status", "mission progress");
+const TARGET: Out<GateTarget> = Out::new(
+    2,
+    "target",
+    "current gate id and endpoints E1, E2 (fixed frame), for the display",
+);
 
 /// Pose samples kept for pairing detections with their capture instant.
 pub const POSE_HISTORY: usize = 64;
@@ -122,27 +135,8 @@ pub const SPEC: BlockSpec = BlockSpec {
           detections paired with the pose at capture time (5.4-5.15), walks the gate \
           sequence and flies straight lines E1 -> E2 through each gate; hovers while the \
           next gate is unknown. Fixed frame: y altitude up, z towards the drone.",
-    inputs: &[
-        POSE.spec("pose", true, "body pose, fixed frame (T265)"),
-        GATES.spec(
-            "gates",
-            true,
-            "gate tags in the camera frame, with capture_tick",
-        ),
-        MODE.spec(
-            "mode",
-            false,
-            "flight mode: mission runs while autonomous && mission (unwired: always)",
-        ),
-    ],
-    outputs: &[
-        SETPOINT.spec("setpoint", "set-point, fixed frame"),
-        STATUS.spec("status", "mission progress"),
-        TARGET.spec(
-            "target",
-            "current gate id and endpoints E1, E2 (fixed frame), for the display",
-        ),
-    ],
+    inputs: &[POSE.spec(), GATES.spec(), MODE.spec()],
+    outputs: &[SETPOINT.spec(), STATUS.spec(), TARGET.spec()],
     params: &[
         ParamSpec::new(
             "sequence",
@@ -806,9 +800,10 @@ mod tests {
                 Some(&self.gates),
                 self.mode_wired.then_some(&self.mode as &dyn AnySlot),
             ];
-            let mut io = Io::new(&inputs, &mut self.outputs, self.prev);
+            let mut io = Io::new(&SPEC, &inputs, &mut self.outputs, self.prev);
             let mut ctx = Context::new(t, t, BASE, BASE as u32, &mut self.rng, &mut self.stop);
             self.block.step(&mut io, &mut ctx);
+            assert_eq!(io.fault(), None);
             self.prev = Some(t);
             let sp = self.outputs[0]
                 .as_any()

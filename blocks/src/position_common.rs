@@ -71,37 +71,36 @@ use dart_framework::{
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 /// Input `imu`: gyro used by `fcf_cf` (4.7).
-pub(crate) const IMU: In<ImuSample> = In::new(0);
+pub(crate) const IMU: In<ImuSample> = In::new(
+    0,
+    "imu",
+    "IMU sample, body FRD; fcf_cf integrates its gyro (4.7)",
+)
+.required();
 /// Input `attitude`: Madgwick output q_ned_body, used by the MF variants.
-pub(crate) const ATTITUDE: In<Attitude> = In::new(1);
+pub(crate) const ATTITUDE: In<Attitude> = In::new(
+    1,
+    "attitude",
+    "Madgwick attitude q_ned_body; MF variants are invalid until it arrives, fcf_cf ignores it",
+);
 /// Input `markers`: vision detections in the camera frame.
-pub(crate) const MARKERS: In<MarkerDetections> = In::new(2);
+pub(crate) const MARKERS: In<MarkerDetections> = In::new(
+    2,
+    "markers",
+    "marker detections Q^c, Φ in the camera frame (4.1, 4.5)",
+)
+.required();
 /// Output `pose`: centre of thrust in the fixed frame.
-pub(crate) const POSE: Out<Pose> = Out::new(0);
-
-/// The ports, identical for the four kinds so a graph swaps them by `kind` alone.
-pub(crate) const INPUTS: &[PortSpec] = &[
-    IMU.spec(
-        "imu",
-        true,
-        "IMU sample, body FRD; fcf_cf integrates its gyro (4.7)",
-    ),
-    ATTITUDE.spec(
-        "attitude",
-        false,
-        "Madgwick attitude q_ned_body; MF variants are invalid until it arrives, fcf_cf ignores it",
-    ),
-    MARKERS.spec(
-        "markers",
-        true,
-        "marker detections Q^c, Φ in the camera frame (4.1, 4.5)",
-    ),
-];
-
-pub(crate) const OUTPUTS: &[PortSpec] = &[POSE.spec(
+pub(crate) const POSE: Out<Pose> = Out::new(
+    0,
     "pose",
     "Q̂^f mapped to the fixed frame: centre of thrust p_fixed, heading psi, valid",
-)];
+);
+
+/// The ports, identical for the four kinds so a graph swaps them by `kind` alone.
+pub(crate) const INPUTS: &[PortSpec] = &[IMU.spec(), ATTITUDE.spec(), MARKERS.spec()];
+
+pub(crate) const OUTPUTS: &[PortSpec] = &[POSE.spec()];
 
 /// The parameters, identical for the four kinds (`lambda` is used by `fcf_cf` only).
 pub(crate) const PARAMS: &[ParamSpec] = &[
@@ -453,6 +452,7 @@ pub(crate) mod testkit {
 
     /// Drives one block release by release; inputs are published at the release tick.
     pub struct Harness {
+        spec: BlockSpec,
         pub block: Box<dyn Block>,
         inputs: Vec<Box<dyn AnySlot>>,
         outputs: Vec<Box<dyn AnySlot>>,
@@ -472,6 +472,7 @@ pub(crate) mod testkit {
                 base_hz,
             };
             Self {
+                spec: *spec,
                 block: (spec.build)(&p, &bc).unwrap(),
                 inputs: spec.inputs.iter().map(|s| s.msg.new_slot()).collect(),
                 outputs: spec.outputs.iter().map(|s| s.msg.new_slot()).collect(),
@@ -507,7 +508,7 @@ pub(crate) mod testkit {
             let ins: Vec<Option<&dyn AnySlot>> = self.inputs.iter().map(|s| Some(&**s)).collect();
             let mut stop = None;
             {
-                let mut io = Io::new(&ins, &mut self.outputs, prev);
+                let mut io = Io::new(&self.spec, &ins, &mut self.outputs, prev);
                 let mut ctx = Context::new(
                     tick,
                     self.k,
@@ -517,6 +518,7 @@ pub(crate) mod testkit {
                     &mut stop,
                 );
                 self.block.step(&mut io, &mut ctx);
+                assert_eq!(io.fault(), None);
             }
             self.k += 1;
             self.output(index)

@@ -202,15 +202,15 @@ impl PpmDecoder {
     }
 }
 
-const RC_IN: In<RcChannels> = In::new(0);
-const FRAME_OUT: Out<SerialFrame> = Out::new(0);
+const RC_IN: In<RcChannels> = In::new(0, "rc", "Channels to send, µs").required();
+const FRAME_OUT: Out<SerialFrame> = Out::new(0, "frame", "PPM intervals, u16 LE, µs");
 
 pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     kind: "ppm_encode",
     doc: "PPM encoder (Fig. 3.2): RC channels -> intervals (channels + sync gap, 22.5 ms frame) \
           as little-endian u16 in a SerialFrame; sends nothing while rc.failsafe.",
-    inputs: &[RC_IN.spec("rc", true, "Channels to send, µs")],
-    outputs: &[FRAME_OUT.spec("frame", "PPM intervals, u16 LE, µs")],
+    inputs: &[RC_IN.spec()],
+    outputs: &[FRAME_OUT.spec()],
     params: &[
         ParamSpec::new("channels", ParamKind::Int { min: 1, max: 16 }, "1")
             .default("8")
@@ -283,20 +283,17 @@ impl Block for PpmEncode {
     }
 }
 
-const FRAME_IN: In<SerialFrame> = In::new(0);
-const RC_OUT: Out<RcChannels> = Out::new(0);
-const STATUS: Out<LinkStats> = Out::new(1);
+const FRAME_IN: In<SerialFrame> = In::new(0, "frame", "PPM intervals, u16 LE, µs").required();
+const RC_OUT: Out<RcChannels> = Out::new(0, "rc", "Decoded channels, µs");
+const STATUS: Out<LinkStats> = Out::new(1, "status", "Decoder counters");
 
 pub const DECODE_SPEC: BlockSpec = BlockSpec {
     kind: "ppm_decode",
     doc: "PPM decoder: resynchronises on the sync gap (> 3000 µs), rejects frames with a wrong \
           channel count or intervals outside 700..2300 µs, holds the last good channels, \
           failsafe after `signal_timeout` without a good frame.",
-    inputs: &[FRAME_IN.spec("frame", true, "PPM intervals, u16 LE, µs")],
-    outputs: &[
-        RC_OUT.spec("rc", "Decoded channels, µs"),
-        STATUS.spec("status", "Decoder counters"),
-    ],
+    inputs: &[FRAME_IN.spec()],
+    outputs: &[RC_OUT.spec(), STATUS.spec()],
     params: &[
         ParamSpec::new("channels", ParamKind::Int { min: 1, max: 16 }, "1")
             .default("8")

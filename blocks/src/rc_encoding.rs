@@ -73,24 +73,18 @@ pub const SWITCH_ON_US: u16 = 1700;
 /// Channels sent by the encoder (PPM carries 8).
 pub const ENCODED_CHANNELS: u8 = 8;
 
-const COMMAND: In<AttitudeCommand> = In::new(0);
-const MODE: In<FlightMode> = In::new(1);
-const RC: Out<RcChannels> = Out::new(0);
+const COMMAND: In<AttitudeCommand> =
+    In::new(0, "command", "Attitude/thrust set-point of the cyber-pilot").required();
+const MODE: In<FlightMode> = In::new(1, "mode", "Flight mode, echoed on channels 4 and 5");
+const RC: Out<RcChannels> = Out::new(0, "rc", "RC channel intervals, µs");
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "rc_encoding",
     doc: "Communication thread (4.4.2): attitude set-points converted into RC channel time \
           intervals in µs (3.2.4), ch0 roll, ch1 pitch, ch2 throttle, ch3 yaw rate, \
           centre 1500 ± 500 full scale; clamped; non-finite command -> neutral channels.",
-    inputs: &[
-        COMMAND.spec(
-            "command",
-            true,
-            "Attitude/thrust set-point of the cyber-pilot",
-        ),
-        MODE.spec("mode", false, "Flight mode, echoed on channels 4 and 5"),
-    ],
-    outputs: &[RC.spec("rc", "RC channel intervals, µs")],
+    inputs: &[COMMAND.spec(), MODE.spec()],
+    outputs: &[RC.spec()],
     params: &[
         ParamSpec::new(
             "max_angle",

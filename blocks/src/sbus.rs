@@ -238,16 +238,16 @@ impl SbusDecoder {
     }
 }
 
-const RC_IN: In<RcChannels> = In::new(0);
-const FRAME_OUT: Out<SerialFrame> = Out::new(0);
+const RC_IN: In<RcChannels> = In::new(0, "rc", "Channels to send, µs").required();
+const FRAME_OUT: Out<SerialFrame> = Out::new(0, "frame", "One 25-byte SBUS frame");
 
 pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     kind: "sbus_encode",
     doc: "SBUS encoder (3.4.3): 16 channels, us -> raw = ceil(8 (us - 880) / 5) (exact inverse of \
           Betaflight's us = 5 raw / 8 + 880), 25-byte frame 0x0F | 22 bytes | flags | 0x00; \
           rc.failsafe -> flag bit 3.",
-    inputs: &[RC_IN.spec("rc", true, "Channels to send, µs")],
-    outputs: &[FRAME_OUT.spec("frame", "One 25-byte SBUS frame")],
+    inputs: &[RC_IN.spec()],
+    outputs: &[FRAME_OUT.spec()],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 100,
@@ -288,20 +288,17 @@ impl Block for SbusEncode {
     }
 }
 
-const FRAME_IN: In<SerialFrame> = In::new(0);
-const RC_OUT: Out<RcChannels> = Out::new(0);
-const STATUS: Out<LinkStats> = Out::new(1);
+const FRAME_IN: In<SerialFrame> = In::new(0, "frame", "SBUS bytes, any chunking").required();
+const RC_OUT: Out<RcChannels> = Out::new(0, "rc", "Decoded channels, µs");
+const STATUS: Out<LinkStats> = Out::new(1, "status", "Decoder counters");
 
 pub const DECODE_SPEC: BlockSpec = BlockSpec {
     kind: "sbus_decode",
     doc: "SBUS streaming decoder: resynchronises on header 0x0F + footer 0x00 25 bytes apart, \
           us = 5 raw / 8 + 880 (Betaflight), failsafe flag -> rc.failsafe, frame-lost only \
           counted; holds the last good channels, failsafe after `signal_timeout`.",
-    inputs: &[FRAME_IN.spec("frame", true, "SBUS bytes, any chunking")],
-    outputs: &[
-        RC_OUT.spec("rc", "Decoded channels, µs"),
-        STATUS.spec("status", "Decoder counters"),
-    ],
+    inputs: &[FRAME_IN.spec()],
+    outputs: &[RC_OUT.spec(), STATUS.spec()],
     params: &[ParamSpec::new(
         "signal_timeout",
         ParamKind::Float {

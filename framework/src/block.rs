@@ -4,14 +4,18 @@
 //! writes its typed outputs through [`Io`], and sees logical time and a seeded random
 //! generator through [`Context`]. It does no I/O, reads no clock, spawns no thread.
 //!
-//! Ports are typed handles: `const IMU: In<ImuSample> = In::new(0)` is input 0 and can
-//! only yield an `ImuSample`. The [`BlockSpec`] of a kind lists the same ports by name
-//! and message type so that graphs are checked before anything runs.
+//! Ports are typed handles, each the one declaration of its port:
+//! `const IMU: In<ImuSample> = In::new(0, "imu", "IMU sample, body frame").required()` is
+//! input 0 and can only yield an `ImuSample`. The [`BlockSpec`] of a kind lists
+//! `IMU.spec()` so that graphs are checked before anything runs; the registry refuses a
+//! list whose entry i is not port i, and [`Io`] refuses (records a [`PortFault`], which
+//! ends the run) a read or write through a handle that is not the spec's port.
 
-use crate::msg::{AnySlot, Message, MsgType, Slot};
+use crate::msg::{AnySlot, Health, Message, MsgType, Slot};
 use crate::param::{ParamError, ParamSpec, Params};
 use crate::time::Tick;
 use rand_chacha::ChaCha8Rng;
+use std::cell::Cell;
 use std::marker::PhantomData;
 
 /// An algorithm with state, stepped once per release.
@@ -20,44 +24,143 @@ pub trait Block: Send {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>);
 }
 
-/// Typed handle of input port `index`.
-pub struct In<T>(usize, PhantomData<fn() -> T>);
-/// Typed handle of output port `index`.
-pub struct Out<T>(usize, PhantomData<fn() -> T>);
+/// Typed handle of input port `index`: the port's one declaration. The block's
+/// [`BlockSpec`] lists `IMU.spec()`, so index, name, type, required-ness and doc cannot
+/// disagree between the handle and the spec; [`crate::Registry::build`] checks that the
+/// entry at position i has index i.
+///
+/// ```ignore
+/// const IMU: In<ImuSample> = In::new(0, "imu", "IMU sample, body frame").required();
+/// ```
+pub struct In<T> {
+    index: usize,
+    name: &'static str,
+    doc: &'static str,
+    required: bool,
+    msg: PhantomData<fn() -> T>,
+}
+
+/// Typed handle of output port `index` (see [`In`]).
+pub struct Out<T> {
+    index: usize,
+    name: &'static str,
+    doc: &'static str,
+    counters: &'static [CounterSpec],
+    msg: PhantomData<fn() -> T>,
+}
 
 impl<T: Message> In<T> {
-    pub const fn new(index: usize) -> Self {
-        Self(index, PhantomData)
+    /// An optional input (the graph may leave it unwired).
+    pub const fn new(index: usize, name: &'static str, doc: &'static str) -> Self {
+        Self {
+            index,
+            name,
+            doc,
+            required: false,
+            msg: PhantomData,
+        }
+    }
+    /// The graph must wire this input.
+    pub const fn required(mut self) -> Self {
+        self.required = true;
+        self
     }
     pub const fn index(&self) -> usize {
-        self.0
+        self.index
     }
-    /// The port's entry in a [`BlockSpec`]; `required` inputs must be wired.
-    pub const fn spec(&self, name: &'static str, required: bool, doc: &'static str) -> PortSpec {
+    pub const fn name(&self) -> &'static str {
+        self.name
+    }
+    /// The port's entry in the block's [`BlockSpec::inputs`].
+    pub const fn spec(&self) -> PortSpec {
         PortSpec {
-            name,
+            index: self.index,
+            name: self.name,
             msg: MsgType::of::<T>(),
-            required,
-            doc,
+            required: self.required,
+            doc: self.doc,
+            counters: &[],
         }
     }
 }
 
 impl<T: Message> Out<T> {
-    pub const fn new(index: usize) -> Self {
-        Self(index, PhantomData)
-    }
-    pub const fn index(&self) -> usize {
-        self.0
-    }
-    pub const fn spec(&self, name: &'static str, doc: &'static str) -> PortSpec {
-        PortSpec {
+    pub const fn new(index: usize, name: &'static str, doc: &'static str) -> Self {
+        Self {
+            index,
             name,
-            msg: MsgType::of::<T>(),
-            required: false,
             doc,
+            counters: &[],
+            msg: PhantomData,
         }
     }
+    pub const fn index(&self) -> usize {
+        self.index
+    }
+    pub const fn name(&self) -> &'static str {
+        self.name
+    }
+    /// The port's entry in the block's [`BlockSpec::outputs`].
+    pub const fn spec(&self) -> PortSpec {
+        PortSpec {
+            index: self.index,
+            name: self.name,
+            msg: MsgType::of::<T>(),
+            required: false,
+            doc: self.doc,
+            counters: self.counters,
+        }
+    }
+}
+
+/// Name of the standard health output.
+pub const HEALTH_PORT: &str = "health";
+
+impl Out<Health> {
+    /// The block's standard health output `health` at output `index`, with the
+    /// counters it publishes (position i = counter index i = `counts.i`).
+    pub const fn health(index: usize, counters: &'static [CounterSpec]) -> Self {
+        Self {
+            index,
+            name: HEALTH_PORT,
+            doc: "health counters (rejected or repaired samples), published when one grows",
+            counters,
+            msg: PhantomData,
+        }
+    }
+}
+
+/// A health counter of a block: `counts[index]` of its [`Health`] output.
+#[derive(Clone, Copy, Debug)]
+pub struct Counter {
+    index: usize,
+    name: &'static str,
+    doc: &'static str,
+}
+
+impl Counter {
+    pub const fn new(index: usize, name: &'static str, doc: &'static str) -> Self {
+        Self { index, name, doc }
+    }
+    pub const fn index(&self) -> usize {
+        self.index
+    }
+    /// The counter's entry in [`Out::health`].
+    pub const fn spec(&self) -> CounterSpec {
+        CounterSpec {
+            index: self.index,
+            name: self.name,
+            doc: self.doc,
+        }
+    }
+}
+
+/// A health counter as listed by the registry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CounterSpec {
+    pub index: usize,
+    pub name: &'static str,
+    pub doc: &'static str,
 }
 
 impl<T> Clone for In<T> {
@@ -73,14 +176,19 @@ impl<T> Clone for Out<T> {
 }
 impl<T> Copy for Out<T> {}
 
-/// A port of a block kind, as listed by the registry.
+/// A port of a block kind, as listed by the registry. Made by [`In::spec`] /
+/// [`Out::spec`] from the port's handle.
 #[derive(Clone, Copy, Debug)]
 pub struct PortSpec {
+    /// Position in the block's input (or output) list; checked by the registry.
+    pub index: usize,
     pub name: &'static str,
     pub msg: MsgType,
     /// Inputs only: the graph must wire it.
     pub required: bool,
     pub doc: &'static str,
+    /// The health output only: its counters.
+    pub counters: &'static [CounterSpec],
 }
 
 /// The rates (integer Hz) a block kind may run at.
@@ -149,13 +257,20 @@ pub struct BlockSpec {
 
 impl BlockSpec {
     pub fn input(&self, name: &str) -> Option<(usize, &PortSpec)> {
-        self.inputs.iter().enumerate().find(|(_, p)| p.name == name)
+        self.inputs
+            .iter()
+            .find(|p| p.name == name)
+            .map(|p| (p.index, p))
     }
     pub fn output(&self, name: &str) -> Option<(usize, &PortSpec)> {
         self.outputs
             .iter()
-            .enumerate()
-            .find(|(_, p)| p.name == name)
+            .find(|p| p.name == name)
+            .map(|p| (p.index, p))
+    }
+    /// The standard `health` output, if the kind declares one.
+    pub fn health(&self) -> Option<&PortSpec> {
+        self.outputs.iter().find(|p| p.name == HEALTH_PORT)
     }
 }
 
@@ -222,31 +337,118 @@ impl<'a> Context<'a> {
     }
 }
 
+/// A read, write or count through a handle that is not the block's declared port (or a
+/// wire of another type): recorded by [`Io`], it ends the run with an error (the read
+/// yields `None` meanwhile).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PortFault {
+    /// `"input"`, `"output"` or `"counter"`.
+    pub what: &'static str,
+    pub index: usize,
+    /// The handle used: name and message type (`""` for a counter).
+    pub handle: (&'static str, &'static str),
+    /// What the spec declares at that index: name and type (`None`: nothing).
+    pub spec: Option<(&'static str, &'static str)>,
+    /// The type of the wired slot, when the handle matches the spec but the slot does not.
+    pub wire: Option<&'static str>,
+}
+
+impl std::fmt::Display for PortFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (what, i, (hn, ht)) = (self.what, self.index, self.handle);
+        if let Some(w) = self.wire {
+            return write!(
+                f,
+                "{what} {i} `{hn}: {ht}` is wired to a slot of type `{w}`"
+            );
+        }
+        match (what, self.spec) {
+            ("counter", None) => write!(
+                f,
+                "counter {i} `{hn}` is not declared by the block's `{HEALTH_PORT}` output"
+            ),
+            ("counter", Some((sn, _))) => write!(
+                f,
+                "counter {i} `{hn}` is counted, but the `{HEALTH_PORT}` output declares counter {i} as `{sn}`"
+            ),
+            (_, None) => write!(
+                f,
+                "{what} {i} is used through the handle `{hn}: {ht}`, but the spec declares no {what} {i}"
+            ),
+            (_, Some((sn, st))) => write!(
+                f,
+                "{what} {i} is used through the handle `{hn}: {ht}`, but the spec declares {what} {i} as `{sn}: {st}`"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for PortFault {}
+
+/// A [`PortFault`] of one block instance of a graph, at the release that made it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BlockFault {
+    pub tick: Tick,
+    /// Instance name in the graph.
+    pub block: String,
+    pub kind: &'static str,
+    pub fault: PortFault,
+}
+
+impl std::fmt::Display for BlockFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "block `{}` ({}) at tick {}: {}",
+            self.block, self.kind, self.tick, self.fault
+        )
+    }
+}
+
+impl std::error::Error for BlockFault {}
+
 /// The inputs and outputs of one release. Inputs are references into the published
 /// slots (no copy per reader); outputs are the block's pending slots, published at
-/// release + deadline.
+/// release + deadline. Every access through a handle is checked against the block's
+/// [`BlockSpec`]: a handle that is not the spec's port records a [`PortFault`].
 pub struct Io<'a> {
-    pub(crate) inputs: &'a [Option<&'a dyn AnySlot>],
-    pub(crate) outputs: &'a mut [Box<dyn AnySlot>],
+    spec: &'a BlockSpec,
+    inputs: &'a [Option<&'a dyn AnySlot>],
+    outputs: &'a mut [Box<dyn AnySlot>],
     /// Tick of the previous release of this block (for freshness).
-    pub(crate) prev_release: Option<Tick>,
+    prev_release: Option<Tick>,
     /// Bit i set when output i was written during this release.
     written: u64,
+    fault: Cell<Option<PortFault>>,
+    /// Running totals of the health counters, kept by the executor.
+    health: Option<&'a mut Health>,
 }
 
 impl<'a> Io<'a> {
-    /// Builds an `Io` over explicit slots (tests, `dart block`, other executors).
+    /// Builds an `Io` of a block of kind `spec` over explicit slots (executors, tests,
+    /// `dart block`). Without [`Io::with_health`], counters accumulate in the health
+    /// output's slot (callers that keep their output slots between releases).
     pub fn new(
+        spec: &'a BlockSpec,
         inputs: &'a [Option<&'a dyn AnySlot>],
         outputs: &'a mut [Box<dyn AnySlot>],
         prev_release: Option<Tick>,
     ) -> Self {
         Self {
+            spec,
             inputs,
             outputs,
             prev_release,
             written: 0,
+            fault: Cell::new(None),
+            health: None,
         }
+    }
+
+    /// Keeps the health counters' running totals in `totals` (the executor's).
+    pub fn with_health(mut self, totals: &'a mut Health) -> Self {
+        self.health = Some(totals);
+        self
     }
 
     /// Bit i is set when output i was written during this release (at most 64 outputs).
@@ -254,9 +456,64 @@ impl<'a> Io<'a> {
         self.written
     }
 
+    /// The first fault of this release, if any: the executor ends the run with it.
+    pub fn fault(&self) -> Option<PortFault> {
+        self.fault.get()
+    }
+
+    fn record(&self, f: PortFault) {
+        if self.fault.get().is_none() {
+            self.fault.set(Some(f));
+        }
+    }
+
+    /// Whether `(index, name, type)` is the spec's port `index` of `ports`; records a
+    /// fault otherwise.
+    fn check<T: Message>(&self, what: &'static str, index: usize, name: &'static str) -> bool {
+        let ports = if what == "input" {
+            self.spec.inputs
+        } else {
+            self.spec.outputs
+        };
+        let p = ports.get(index);
+        if p.is_some_and(|p| p.index == index && p.name == name && p.msg == MsgType::of::<T>()) {
+            return true;
+        }
+        self.record(PortFault {
+            what,
+            index,
+            handle: (name, T::NAME),
+            spec: p.map(|p| (p.name, p.msg.name)),
+            wire: None,
+        });
+        false
+    }
+
+    fn wire_fault<T: Message>(
+        &self,
+        what: &'static str,
+        index: usize,
+        name: &'static str,
+        wire: &'static str,
+    ) {
+        self.record(PortFault {
+            what,
+            index,
+            handle: (name, T::NAME),
+            spec: Some((name, T::NAME)),
+            wire: Some(wire),
+        });
+    }
+
     fn slot<T: Message>(&self, port: In<T>) -> Option<&Slot<T>> {
-        let s = (*self.inputs.get(port.0)?)?;
-        let s = s.as_any().downcast_ref::<Slot<T>>()?;
+        if !self.check::<T>("input", port.index, port.name) {
+            return None;
+        }
+        let s = (*self.inputs.get(port.index)?)?;
+        let Some(s) = s.as_any().downcast_ref::<Slot<T>>() else {
+            self.wire_fault::<T>("input", port.index, port.name, s.msg_name());
+            return None;
+        };
         s.tick.is_some().then_some(s)
     }
 
@@ -281,7 +538,8 @@ impl<'a> Io<'a> {
 
     /// Whether input `port` is wired in the graph.
     pub fn is_wired<T: Message>(&self, port: In<T>) -> bool {
-        matches!(self.inputs.get(port.0), Some(Some(_)))
+        self.check::<T>("input", port.index, port.name)
+            && matches!(self.inputs.get(port.index), Some(Some(_)))
     }
 
     /// Writes an output; it is published at release + deadline.
@@ -293,9 +551,90 @@ impl<'a> Io<'a> {
 
     /// In-place access to an output (large messages); marks it written.
     pub fn output_mut<T: Message>(&mut self, port: Out<T>) -> Option<&mut T> {
-        let s = self.outputs.get_mut(port.0)?;
-        let s = s.as_any_mut().downcast_mut::<Slot<T>>()?;
-        self.written |= 1u64.checked_shl(port.0 as u32).unwrap_or(0);
-        Some(&mut s.value)
+        self.output_slot::<T>(port.index, port.name)
+            .map(|s| &mut s.value)
+    }
+
+    fn output_slot<T: Message>(
+        &mut self,
+        index: usize,
+        name: &'static str,
+    ) -> Option<&mut Slot<T>> {
+        if !self.check::<T>("output", index, name) {
+            return None;
+        }
+        let wire = self
+            .outputs
+            .get(index)
+            .map(|s| (s.as_any().is::<Slot<T>>(), s.msg_name()));
+        match wire {
+            Some((true, _)) => {}
+            Some((false, w)) => {
+                self.wire_fault::<T>("output", index, name, w);
+                return None;
+            }
+            None => {
+                self.wire_fault::<T>("output", index, name, "(no slot)");
+                return None;
+            }
+        }
+        self.written |= 1u64.checked_shl(index as u32).unwrap_or(0);
+        self.outputs
+            .get_mut(index)?
+            .as_any_mut()
+            .downcast_mut::<Slot<T>>()
+    }
+
+    /// Adds one to health counter `c` (see [`crate::msg::health`]).
+    pub fn count(&mut self, c: Counter) {
+        self.count_by(c, 1);
+    }
+
+    /// Adds `n` to health counter `c`; the `health` output is published at this
+    /// release when `n > 0`.
+    pub fn count_by(&mut self, c: Counter, n: u64) {
+        let spec: &'a BlockSpec = self.spec;
+        let Some(hp) = spec.health() else {
+            self.record(PortFault {
+                what: "counter",
+                index: c.index,
+                handle: (c.name, ""),
+                spec: None,
+                wire: None,
+            });
+            return;
+        };
+        let (port, declared) = (hp.index, hp.counters.get(c.index));
+        if declared.is_none_or(|d| d.name != c.name) || c.index >= crate::msg::MAX_COUNTERS {
+            self.record(PortFault {
+                what: "counter",
+                index: c.index,
+                handle: (c.name, ""),
+                spec: declared.map(|d| (d.name, "")),
+                wire: None,
+            });
+            return;
+        }
+        if n == 0 {
+            return;
+        }
+        let totals = self.health.take();
+        if let Some(slot) = self.output_slot::<Health>(port, HEALTH_PORT) {
+            let h = match totals {
+                Some(t) => {
+                    t.counts[c.index] = t.counts[c.index].saturating_add(n);
+                    slot.value = *t;
+                    Some(t)
+                }
+                None => {
+                    let v = &mut slot.value.counts[c.index];
+                    *v = v.saturating_add(n);
+                    None
+                }
+            };
+            self.health = h;
+        } else {
+            self.health = totals;
+        }
     }
 }

@@ -8,6 +8,9 @@
 //! * [`exec`]: the lockstep executor with logical-execution-time semantics.
 //! * [`record`]: MCAP record and bit-exact replay.
 
+// the derive macros name `::dart_framework::...`, also inside this crate
+extern crate self as dart_framework;
+
 pub mod block;
 pub mod exec;
 pub mod graph;

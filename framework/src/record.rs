@@ -128,6 +128,7 @@ impl<W: Write + Seek> McapRecorder<W> {
         let reason = match end {
             RunEnd::Duration { .. } => "duration".to_string(),
             RunEnd::Stopped { reason, .. } => reason.clone(),
+            RunEnd::Fault(f) => format!("fault: {f}"),
         };
         w.write_metadata(&mcap::records::Metadata {
             name: "dart.end".into(),
@@ -136,7 +137,7 @@ impl<W: Write + Seek> McapRecorder<W> {
                 ("reason".to_string(), reason),
                 (
                     "stopped".to_string(),
-                    matches!(end, RunEnd::Stopped { .. }).to_string(),
+                    matches!(end, RunEnd::Stopped { .. } | RunEnd::Fault(_)).to_string(),
                 ),
             ]),
         })?;

@@ -1,7 +1,15 @@
 //! The block registry compiled into the binary: every kind with its ports,
 //! parameters and allowed rates. `dart blocks` prints it.
+//!
+//! Built only by [`Registry::build`], which checks every spec before anything runs:
+//! port list entry i declares index i (a reordered list is refused), unique names,
+//! bounded port and counter counts, valid defaults and rates, and that every message
+//! type on a port walks all of its bytes ([`crate::msg::check_coverage`]).
 
-use crate::block::BlockSpec;
+use crate::block::{BlockSpec, HEALTH_PORT, PortSpec};
+use crate::msg::{Health, MAX_COUNTERS, MsgType};
+use std::any::TypeId;
+use std::collections::HashSet;
 
 /// Block kinds by name, in a stable (sorted) order.
 #[derive(Clone, Default)]
@@ -11,20 +19,46 @@ pub struct Registry {
 
 /// Most inputs a block may declare (the executor builds its input table on the stack).
 pub const MAX_INPUTS: usize = 16;
+/// Most outputs a block may declare (the written mask is a `u64`).
+pub const MAX_OUTPUTS: usize = 64;
+
+/// Why a set of block specs does not make a registry.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("block kind `{kind}`: {problem}")]
+pub struct RegistryError {
+    pub kind: &'static str,
+    pub problem: String,
+}
 
 impl Registry {
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Adds kinds; a later kind with the same name replaces an earlier one.
-    pub fn with(mut self, specs: &[BlockSpec]) -> Self {
-        for s in specs {
-            self.specs.retain(|o| o.kind != s.kind);
-            self.specs.push(*s);
+    /// Checks every spec and builds the registry. Kinds come from several crates
+    /// (`&[&dart_blocks::all(), &dart_sim::all()]`); a kind name may appear once.
+    pub fn build(groups: &[&[BlockSpec]]) -> Result<Self, RegistryError> {
+        let mut specs: Vec<BlockSpec> = Vec::new();
+        let mut checked: HashSet<TypeId> = HashSet::new();
+        for s in groups.iter().flat_map(|g| g.iter()) {
+            let err = |problem: String| RegistryError {
+                kind: s.kind,
+                problem,
+            };
+            if specs.iter().any(|o| o.kind == s.kind) {
+                return Err(err("declared twice".into()));
+            }
+            check_spec(s).map_err(err)?;
+            for p in s.inputs.iter().chain(s.outputs) {
+                if checked.insert(p.msg.type_id()) {
+                    p.msg.check_coverage().map_err(|e| {
+                        err(format!(
+                            "message type `{}` of port `{}`: {e}",
+                            p.msg.name, p.name
+                        ))
+                    })?;
+                }
+            }
+            specs.push(*s);
         }
-        self.specs.sort_by(|a, b| a.kind.cmp(b.kind));
-        self
+        specs.sort_by(|a, b| a.kind.cmp(b.kind));
+        Ok(Self { specs })
     }
 
     pub fn get(&self, kind: &str) -> Option<&BlockSpec> {
@@ -39,41 +73,87 @@ impl Registry {
     pub fn suggest(&self, kind: &str) -> Option<&'static str> {
         closest(kind, self.specs.iter().map(|s| s.kind))
     }
+}
 
-    /// Internal consistency of every spec: unique port and parameter names, at most
-    /// [`MAX_INPUTS`] inputs, default rate allowed, defaults valid. Run by tests.
-    pub fn self_check(&self) -> Result<(), String> {
-        for s in &self.specs {
-            let dup = |names: Vec<&str>| {
-                let mut n = names.clone();
-                n.sort_unstable();
-                n.windows(2)
-                    .find(|w| w[0] == w[1])
-                    .map(|w| w[0].to_string())
-            };
-            if let Some(d) = dup(s.inputs.iter().chain(s.outputs).map(|p| p.name).collect()) {
-                return Err(format!("{}: duplicate port `{d}`", s.kind));
-            }
-            if let Some(d) = dup(s.params.iter().map(|p| p.name).collect()) {
-                return Err(format!("{}: duplicate parameter `{d}`", s.kind));
-            }
-            if s.inputs.len() > MAX_INPUTS {
-                return Err(format!("{}: more than {MAX_INPUTS} inputs", s.kind));
-            }
-            if s.outputs.len() > 64 {
-                return Err(format!("{}: more than 64 outputs", s.kind));
-            }
-            if !s.rates.allows(s.default_rate) {
-                return Err(format!("{}: default rate not allowed", s.kind));
-            }
-            for p in s.params {
-                if let Some(d) = p.default {
-                    crate::param::validate(p, d).map_err(|e| format!("{}: default {e}", s.kind))?;
-                }
+/// One spec's internal consistency.
+fn check_spec(s: &BlockSpec) -> Result<(), String> {
+    check_ports("input", s.inputs, MAX_INPUTS)?;
+    check_ports("output", s.outputs, MAX_OUTPUTS)?;
+    if let Some(d) = duplicate(s.inputs.iter().chain(s.outputs).map(|p| p.name)) {
+        return Err(format!("duplicate port `{d}`"));
+    }
+    if let Some(d) = duplicate(s.params.iter().map(|p| p.name)) {
+        return Err(format!("duplicate parameter `{d}`"));
+    }
+    if let Some(p) = s.inputs.iter().find(|p| !p.counters.is_empty()) {
+        return Err(format!("input `{}` declares health counters", p.name));
+    }
+    for p in s.outputs {
+        let is_health = p.msg == MsgType::of::<Health>();
+        if (p.name == HEALTH_PORT) != is_health {
+            return Err(format!(
+                "output `{}`: the `{HEALTH_PORT}` output, and only it, is of type `Health` (use `Out::health`)",
+                p.name
+            ));
+        }
+        if !is_health && !p.counters.is_empty() {
+            return Err(format!("output `{}` declares health counters", p.name));
+        }
+        if p.counters.len() > MAX_COUNTERS {
+            return Err(format!("more than {MAX_COUNTERS} health counters"));
+        }
+        for (i, c) in p.counters.iter().enumerate() {
+            if c.index != i {
+                return Err(format!(
+                    "health counter `{}` (index {}) is entry {i} of the list: the counter list is out of order",
+                    c.name, c.index
+                ));
             }
         }
-        Ok(())
+        if let Some(d) = duplicate(p.counters.iter().map(|c| c.name)) {
+            return Err(format!("duplicate health counter `{d}`"));
+        }
     }
+    if !s.rates.allows(s.default_rate) {
+        return Err(format!(
+            "default rate {} Hz not allowed ({})",
+            s.default_rate, s.rates
+        ));
+    }
+    for p in s.params {
+        if let Some(d) = p.default {
+            crate::param::validate(p, d).map_err(|e| format!("default {e}"))?;
+        }
+    }
+    Ok(())
+}
+
+/// Entry i of a port list must be the port of index i.
+fn check_ports(what: &str, ports: &[PortSpec], max: usize) -> Result<(), String> {
+    if ports.len() > max {
+        return Err(format!("{} {what}s, at most {max} allowed", ports.len()));
+    }
+    for (i, p) in ports.iter().enumerate() {
+        if p.index != i {
+            let hint = ports
+                .iter()
+                .position(|q| q.index == i)
+                .map_or(String::new(), |j| {
+                    format!(", and `{}` (index {i}) is entry {j}", ports[j].name)
+                });
+            return Err(format!(
+                "{what} `{}` (index {}) is entry {i} of the {what} list{hint}: the list is out of order",
+                p.name, p.index
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn duplicate<'a>(names: impl Iterator<Item = &'a str>) -> Option<&'a str> {
+    let mut n: Vec<&str> = names.collect();
+    n.sort_unstable();
+    n.windows(2).find(|w| w[0] == w[1]).map(|w| w[0])
 }
 
 /// The candidate with the smallest edit distance, if reasonably close.

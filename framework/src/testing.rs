@@ -3,21 +3,33 @@
 //! ```ignore
 //! let mut h = BlockHarness::new(&madgwick::SPEC, &[("beta", "0.05")], 200)?;
 //! h.set_input(0, ImuSample { .. });   // published at the next release
-//! h.step();
+//! h.step();                           // panics on a port fault; try_step returns it
 //! let q: Option<&Attitude> = h.written(0);
 //! ```
 
-use crate::block::{Block, BlockSpec, BuildContext, Context, Io};
-use crate::msg::{AnySlot, Message, Slot};
+use crate::block::{Block, BlockSpec, BuildContext, Context, Io, PortFault};
+use crate::msg::{AnySlot, Health, Message, Slot};
 use crate::param::{ParamError, Params};
-use crate::registry::MAX_INPUTS;
+use crate::registry::{MAX_INPUTS, Registry, RegistryError};
 use crate::time::Tick;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+/// Why a [`BlockHarness`] could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum HarnessError {
+    /// The spec fails the registry's checks ([`Registry::build`]).
+    #[error("{0}")]
+    Spec(#[from] RegistryError),
+    #[error("{0}")]
+    Param(#[from] ParamError),
+}
+
 /// One block with its own input and output slots, released at its rate.
 pub struct BlockHarness {
+    spec: BlockSpec,
     block: Box<dyn Block>,
+    health: Health,
     inputs: Vec<Option<Box<dyn AnySlot>>>,
     outputs: Vec<Box<dyn AnySlot>>,
     rng: ChaCha8Rng,
@@ -30,12 +42,14 @@ pub struct BlockHarness {
 }
 
 impl BlockHarness {
-    /// Builds `spec` with the given parameters (defaults for the rest) at `rate_hz`.
+    /// Checks `spec` as the registry does, then builds it with the given parameters
+    /// (defaults for the rest) at `rate_hz`.
     pub fn new(
         spec: &BlockSpec,
         params: &[(&str, &str)],
         rate_hz: u32,
-    ) -> Result<Self, ParamError> {
+    ) -> Result<Self, HarnessError> {
+        Registry::build(&[std::slice::from_ref(spec)])?;
         let p = Params::resolve(spec.params, params)?;
         let ctx = BuildContext {
             name: spec.kind.to_string(),
@@ -43,7 +57,9 @@ impl BlockHarness {
             base_hz: u64::from(rate_hz),
         };
         Ok(Self {
+            spec: *spec,
             block: (spec.build)(&p, &ctx)?,
+            health: Health::default(),
             inputs: spec.inputs.iter().map(|_| None).collect(),
             outputs: spec.outputs.iter().map(|o| o.msg.new_slot()).collect(),
             rng: ChaCha8Rng::seed_from_u64(0),
@@ -86,14 +102,27 @@ impl BlockHarness {
     }
 
     /// One release; returns the mask of outputs written.
+    ///
+    /// # Panics
+    /// When the block used a handle that is not its declared port (a test failure,
+    /// with the fault's message); [`BlockHarness::try_step`] returns it instead.
     pub fn step(&mut self) -> u64 {
+        match self.try_step() {
+            Ok(mask) => mask,
+            Err(f) => panic!("block `{}`: {f}", self.spec.kind),
+        }
+    }
+
+    /// One release; the mask of outputs written, or the block's port fault.
+    pub fn try_step(&mut self) -> Result<u64, PortFault> {
         let mut refs: [Option<&dyn AnySlot>; MAX_INPUTS] = [None; MAX_INPUTS];
         for (r, s) in refs.iter_mut().zip(&self.inputs) {
             *r = s.as_deref();
         }
         let n = self.inputs.len().min(MAX_INPUTS);
         let prev = self.k.checked_sub(1);
-        let mut io = Io::new(&refs[..n], &mut self.outputs, prev);
+        let mut io =
+            Io::new(&self.spec, &refs[..n], &mut self.outputs, prev).with_health(&mut self.health);
         let mut ctx = Context::new(
             self.k,
             self.k,
@@ -104,11 +133,20 @@ impl BlockHarness {
         );
         self.block.step(&mut io, &mut ctx);
         self.mask = io.written_mask();
+        let fault = io.fault();
         self.k += 1;
         if let Some(s) = self.stop.take() {
             self.stopped = Some(s);
         }
-        self.mask
+        match fault {
+            Some(f) => Err(f),
+            None => Ok(self.mask),
+        }
+    }
+
+    /// The running totals of the block's health counters.
+    pub fn health(&self) -> &Health {
+        &self.health
     }
 
     /// Output `index` if the last step wrote it.

@@ -16,13 +16,16 @@ use dart_framework::record::{Log, McapRecorder, replay};
 use dart_framework::{Block, BlockSpec, Context, Graph, In, Io, Out, Params, RateSpec, Registry};
 use std::io::Cursor;
 
+const X: In<Scalar> = In::new(0, "x", "in").required();
+const Y: Out<Scalar> = Out::new(0, "y", "out");
+
 /// `sleeper`: copies x to y after sleeping 20 ms (a block that overruns its deadline;
 /// a test fixture, not a pure block).
 const SLEEPER: BlockSpec = BlockSpec {
     kind: "sleeper",
     doc: "test: overruns",
-    inputs: &[In::<Scalar>::new(0).spec("x", true, "in")],
-    outputs: &[Out::<Scalar>::new(0).spec("y", "out")],
+    inputs: &[X.spec()],
+    outputs: &[Y.spec()],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 200,
@@ -35,8 +38,8 @@ struct Sleeper;
 impl Block for Sleeper {
     fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
         std::thread::sleep(std::time::Duration::from_millis(20));
-        let v = io.read(In::<Scalar>::new(0)).copied().unwrap_or_default();
-        io.write(Out::<Scalar>::new(0), v);
+        let v = io.read(X).copied().unwrap_or_default();
+        io.write(Y, v);
     }
 }
 
@@ -45,8 +48,8 @@ impl Block for Sleeper {
 const INPLACE: BlockSpec = BlockSpec {
     kind: "inplace",
     doc: "test: y += x in place",
-    inputs: &[In::<Scalar>::new(0).spec("x", true, "in")],
-    outputs: &[Out::<Scalar>::new(0).spec("y", "out")],
+    inputs: &[X.spec()],
+    outputs: &[Y.spec()],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 200,
@@ -55,8 +58,8 @@ const INPLACE: BlockSpec = BlockSpec {
 struct InPlace;
 impl Block for InPlace {
     fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
-        let x = io.read(In::<Scalar>::new(0)).map_or(1.0, |s| s.value);
-        if let Some(y) = io.output_mut(Out::<Scalar>::new(0)) {
+        let x = io.read(X).map_or(1.0, |s| s.value);
+        if let Some(y) = io.output_mut(Y) {
             y.value = y.value * 0.5 + x;
         }
     }
@@ -71,7 +74,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 fn reg() -> Registry {
-    registry().with(&[SLEEPER, INPLACE])
+    Registry::build(&[SPECS, &[SLEEPER, INPLACE]]).expect("test specs are consistent")
 }
 
 fn load_g(text: &str) -> Graph {

@@ -14,13 +14,13 @@ use dart_framework::msg::CameraPose;
 use dart_framework::param::ParamError;
 use dart_framework::{Block, BlockSpec, Context, Io, Out, ParamKind, ParamSpec, Params, RateSpec};
 
-const POSE: Out<CameraPose> = Out::new(0);
+const POSE: Out<CameraPose> = Out::new(0, "pose", "Camera pose in the fixed frame");
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "camera_pose",
     doc: "A fixed camera pose (look-at) in the fixed frame, for vision graphs and demos.",
     inputs: &[],
-    outputs: &[POSE.spec("pose", "Camera pose in the fixed frame")],
+    outputs: &[POSE.spec()],
     params: &[
         ParamSpec::new(
             "p_cam_fixed",

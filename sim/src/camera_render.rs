@@ -66,8 +66,8 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::Deserialize;
 
-const POSE: In<CameraPose> = In::new(0);
-const FRAME: Out<GrayFrame> = Out::new(0);
+const POSE: In<CameraPose> = In::new(0, "pose", "Camera pose in the fixed frame").required();
+const FRAME: Out<GrayFrame> = Out::new(0, "frame", "Rendered grey frame");
 
 /// One tag of the rendered world.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
@@ -101,8 +101,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Simulated camera: ray-traces the tags of a world through the thesis camera model \
           with barrel distortion (4.2-4.4), 2x2 supersampling, blur and Gaussian noise, into a \
           660x660 grey frame (4.4.2).",
-    inputs: &[POSE.spec("pose", true, "Camera pose in the fixed frame")],
-    outputs: &[FRAME.spec("frame", "Rendered grey frame")],
+    inputs: &[POSE.spec()],
+    outputs: &[FRAME.spec()],
     params: &[
         ParamSpec::new("camera", ParamKind::ron::<CameraModel>("CameraModel"), "px")
             .default(DEFAULT_CAMERA)

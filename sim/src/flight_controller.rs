@@ -56,9 +56,10 @@ use dart_framework::{
 };
 use nalgebra::{Matrix4, UnitQuaternion, Vector3, Vector4};
 
-const RC: In<RcChannels> = In::new(0);
-const STATE: In<BodyState> = In::new(1);
-const MOTORS: Out<MotorCommands> = Out::new(0);
+const RC: In<RcChannels> = In::new(0, "rc", "Decoded RC channels (held between frames)").required();
+const STATE: In<BodyState> =
+    In::new(1, "state", "Plant truth: the FC's own gyro and attitude").required();
+const MOTORS: Out<MotorCommands> = Out::new(0, "motors", "Normalised throttle per rotor");
 
 const fn gain(
     name: &'static str,
@@ -82,11 +83,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     kind: "flight_controller",
     doc: "Simulated commercial flight controller in angle mode: RC channels -> angle P -> rate PID \
           -> torques -> X mixer -> motor throttles (thesis 3.2.3 low level).",
-    inputs: &[
-        RC.spec("rc", true, "Decoded RC channels (held between frames)"),
-        STATE.spec("state", true, "Plant truth: the FC's own gyro and attitude"),
-    ],
-    outputs: &[MOTORS.spec("motors", "Normalised throttle per rotor")],
+    inputs: &[RC.spec(), STATE.spec()],
+    outputs: &[MOTORS.spec()],
     params: &[
         ParamSpec::new("preset", ParamKind::Str { choices: PRESETS }, "1")
             .default("\"dart2\"")

@@ -40,8 +40,8 @@ use dart_framework::{
 use nalgebra::Vector3;
 use std::f64::consts::TAU;
 
-const STATE: In<BodyState> = In::new(0);
-const IMU: Out<ImuSample> = Out::new(0);
+const STATE: In<BodyState> = In::new(0, "state", "Plant truth").required();
+const IMU: Out<ImuSample> = Out::new(0, "imu", "Gyro (rad/s) and accelerometer (m/s^2), body FRD");
 
 const fn nonneg(
     name: &'static str,
@@ -59,8 +59,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     kind: "imu_sensor",
     doc: "Simulated MEMS IMU: body rates and specific force (FRD) with white noise, Gauss-Markov \
           bias walk (RotorS model, ADIS16448 defaults) and motor vibration.",
-    inputs: &[STATE.spec("state", true, "Plant truth")],
-    outputs: &[IMU.spec("imu", "Gyro (rad/s) and accelerometer (m/s^2), body FRD")],
+    inputs: &[STATE.spec()],
+    outputs: &[IMU.spec()],
     params: &[
         nonneg(
             "gyro_noise_density",

@@ -111,7 +111,7 @@ mod tests {
     }
 
     fn run(seed: u64, seconds: u64) -> (u64, u64, Runtime) {
-        let reg = Registry::new().with(&crate::all());
+        let reg = Registry::build(&[&crate::all()]).unwrap();
         let src = MemSource {
             files: vec![("hover.ron".into(), HOVER_GRAPH.into())],
         };
@@ -152,7 +152,7 @@ mod tests {
 
     #[test]
     fn latency_that_is_not_whole_periods_is_a_build_error() {
-        let reg = Registry::new().with(&crate::all());
+        let reg = Registry::build(&[&crate::all()]).unwrap();
         let text = HOVER_GRAPH.replace(
             r#"rate: 60, params: (gimbal: "3dof")"#,
             r#"rate: 30, params: (gimbal: "3dof")"#,

@@ -76,9 +76,17 @@ use dart_framework::{
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 
-const STATE: In<BodyState> = In::new(0);
-const MARKERS: Out<MarkerDetections> = Out::new(0);
-const POSE: Out<CameraPose> = Out::new(1);
+const STATE: In<BodyState> = In::new(0, "state", "Plant truth").required();
+const MARKERS: Out<MarkerDetections> = Out::new(
+    0,
+    "markers",
+    "Detections in the camera frame, with capture tick",
+);
+const POSE: Out<CameraPose> = Out::new(
+    1,
+    "pose",
+    "Camera pose of each frame, two periods ahead of `markers` (rendered vision)",
+);
 
 const fn float(
     name: &'static str,
@@ -98,16 +106,10 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Simulated marker vision: tags of the world seen by a fixed or gimballed pinhole camera \
           (FOV, range, facing), pose noise by apparent tag size (fitted to rendered frames), \
           dropouts, LET latency (4.2, 4.5, 5.3); camera pose for rendered vision.",
-    inputs: &[STATE.spec("state", true, "Plant truth")],
+    inputs: &[STATE.spec()],
     outputs: &[
-        MARKERS.spec(
-            "markers",
-            "Detections in the camera frame, with capture tick",
-        ),
-        POSE.spec(
-            "pose",
-            "Camera pose of each frame, two periods ahead of `markers` (rendered vision)",
-        ),
+        MARKERS.spec(),
+        POSE.spec(),
     ],
     params: &[
         ParamSpec::new("world", ParamKind::ron::<World>("World"), "m")

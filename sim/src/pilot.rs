@@ -19,7 +19,7 @@ use dart_framework::msg::RcChannels;
 use dart_framework::param::ParamError;
 use dart_framework::{Block, BlockSpec, Context, Io, Out, ParamKind, ParamSpec, Params, RateSpec};
 
-const RC: Out<RcChannels> = Out::new(0);
+const RC: Out<RcChannels> = Out::new(0, "rc", "The pilot's RC channels (µs)");
 
 /// Channel index of the autonomous switch.
 pub const CH_AUTONOMOUS: usize = 4;
@@ -31,7 +31,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Simulated human pilot: centred sticks, hover throttle, autonomous switch at autonomous_at, \
           mission switch at mission_at (4.6 procedure).",
     inputs: &[],
-    outputs: &[RC.spec("rc", "The pilot's RC channels (µs)")],
+    outputs: &[RC.spec()],
     params: &[
         ParamSpec::new("preset", ParamKind::Str { choices: PRESETS }, "1")
             .default("\"dart2\"")

@@ -50,8 +50,12 @@ use dart_framework::{
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-const MOTORS: In<MotorCommands> = In::new(0);
-const STATE: Out<BodyState> = Out::new(0);
+const MOTORS: In<MotorCommands> = In::new(
+    0,
+    "motors",
+    "Normalised throttle per rotor (unwired: hover command)",
+);
+const STATE: Out<BodyState> = Out::new(0, "state", "Ground truth at the publication tick");
 
 const fn pos(name: &'static str, max: f64, unit: &'static str, doc: &'static str) -> ParamSpec {
     ParamSpec::new(name, ParamKind::Float { min: 0.0, max }, unit)
@@ -63,8 +67,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     kind: "quadrotor",
     doc: "Simulated X quadrotor: 6-DOF rigid body, quaternion attitude, rotor lag, T = k_f w^2, \
           yaw moment, linear drag, angular damping, RK4 at physics_hz; fixed frame (y up), body FRD.",
-    inputs: &[MOTORS.spec("motors", false, "Normalised throttle per rotor (unwired: hover command)")],
-    outputs: &[STATE.spec("state", "Ground truth at the publication tick")],
+    inputs: &[MOTORS.spec()],
+    outputs: &[STATE.spec()],
     params: &[
         ParamSpec::new("preset", ParamKind::Str { choices: PRESETS }, "1")
             .default("\"dart2\"")

@@ -35,8 +35,8 @@ use dart_framework::{
 };
 use nalgebra::{UnitQuaternion, Vector3};
 
-const STATE: In<BodyState> = In::new(0);
-const POSE: Out<Pose> = Out::new(0);
+const STATE: In<BodyState> = In::new(0, "state", "Plant truth").required();
+const POSE: Out<Pose> = Out::new(0, "pose", "Pose, fixed frame, valid = true");
 
 const fn float(
     name: &'static str,
@@ -54,8 +54,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     kind: "t265",
     doc: "Simulated RealSense T265: pose of the centre of thrust in the fixed frame at 200 Hz, \
           5 ms latency, white noise plus random-walk drift (3.4.1).",
-    inputs: &[STATE.spec("state", true, "Plant truth")],
-    outputs: &[POSE.spec("pose", "Pose, fixed frame, valid = true")],
+    inputs: &[STATE.spec()],
+    outputs: &[POSE.spec()],
     params: &[
         ParamSpec::new(
             "fps",

@@ -23,9 +23,7 @@ wires: ["pose.pose -> camera.pose", "camera.frame -> vision.frame"],
     let src = MemSource {
         files: vec![("v.ron".into(), text.into())],
     };
-    let reg = Registry::new()
-        .with(&dart_vision::all())
-        .with(&dart_sim::all());
+    let reg = Registry::build(&[&dart_vision::all(), &dart_sim::all()]).unwrap();
     load_checked(&src, "v.ron", &reg, &[])
         .map_err(|e| format!("{e:?}"))
         .unwrap()

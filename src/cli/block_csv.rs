@@ -41,7 +41,7 @@ struct InputPort {
 }
 
 pub fn block(a: BlockArgs) -> Result<ExitCode, String> {
-    let reg = registry();
+    let reg = registry().map_err(|e| e.to_string())?;
     let spec = *reg
         .get(&a.kind)
         .ok_or_else(|| format!("unknown block kind `{}`", a.kind))?;
@@ -120,6 +120,7 @@ pub fn block(a: BlockArgs) -> Result<ExitCode, String> {
     let mut outputs: Vec<Box<dyn AnySlot>> =
         spec.outputs.iter().map(|p| p.msg.new_slot()).collect();
     let mut ever = vec![false; outputs.len()];
+    let mut health = dart_framework::msg::Health::default();
     let mut wtr = csv::Writer::from_path(&a.output).map_err(|e| format!("{}: {e}", a.output))?;
     let out_header: Vec<String> = spec
         .outputs
@@ -164,11 +165,14 @@ pub fn block(a: BlockArgs) -> Result<ExitCode, String> {
             .map(|p| p.as_ref().map(|p| &*p.slot))
             .collect();
         let prev = k.checked_sub(1).map(|p| p as u64);
-        let mut io = Io::new(&refs, &mut outputs, prev);
+        let mut io = Io::new(&spec, &refs, &mut outputs, prev).with_health(&mut health);
         let mut cx = dart_framework::block::Context::for_tool(
             k as u64, k as u64, rate_hz, &mut rng, &mut stop,
         );
         blk.step(&mut io, &mut cx);
+        if let Some(f) = io.fault() {
+            return Err(format!("{}:{line}: block `{}`: {f}", a.input, spec.kind));
+        }
         let mask = io.written_mask();
         let mut row = Vec::with_capacity(out_header.len());
         for (i, s) in outputs.iter().enumerate() {

@@ -74,7 +74,7 @@ fn spec_text(s: &BlockSpec) -> String {
 }
 
 pub fn blocks(a: BlocksArgs) -> Result<ExitCode, String> {
-    let reg = registry();
+    let reg = registry().map_err(|e| e.to_string())?;
     let specs: Vec<&BlockSpec> = match &a.kind {
         Some(k) => vec![reg.get(k).ok_or_else(|| {
             let hint = reg

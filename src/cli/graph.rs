@@ -53,7 +53,7 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
             if rta && !((1.0..=1000.0).contains(&margin)) {
                 return Err(format!("--margin {margin} must be in [1, 1000]"));
             }
-            let reg = registry();
+            let reg = registry().map_err(|e| e.to_string())?;
             let builtin = builtin_graphs();
             let src = FsSource {
                 builtin: Some(&builtin),

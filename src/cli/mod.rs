@@ -77,7 +77,13 @@ pub fn load_graph(path: &str, overrides: &[Override]) -> Result<dart_framework::
     let src = FsSource {
         builtin: Some(&builtin),
     };
-    dart_framework::graph::load_checked(&src, path, &registry(), overrides).map_err(join_errors)
+    dart_framework::graph::load_checked(
+        &src,
+        path,
+        &registry().map_err(|e| e.to_string())?,
+        overrides,
+    )
+    .map_err(join_errors)
 }
 
 pub fn join_errors(es: Vec<GraphError>) -> String {

@@ -23,7 +23,11 @@ pub struct ReplayArgs {
 /// (printed as `tick T block B port P` with expected and actual values).
 pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
     let log = Log::read_file(&a.log).map_err(|e| e.to_string())?;
-    let report = replay_log(&log, &registry(), &a.params, &a.sources).map_err(|e| e.to_string())?;
+    let reg = registry().map_err(|e| e.to_string())?;
+    let report = replay_log(&log, &reg, &a.params, &a.sources).map_err(|e| e.to_string())?;
+    if let dart_framework::exec::RunEnd::Fault(f) = &report.end {
+        return Err(f.to_string());
+    }
     match report.divergence {
         None => {
             println!(

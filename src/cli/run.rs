@@ -98,6 +98,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
         RunEnd::Stopped { reason, .. } => {
             eprintln!("stopped at {sim:.3} s ({reason}) after {wall:.3} s")
         }
+        RunEnd::Fault(f) => return Err(f.to_string()),
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -158,6 +159,7 @@ fn run_realtime(
         RunEnd::Stopped { tick, reason } => {
             eprintln!("stopped at {:.3} s ({reason})", *tick as f64 / sim)
         }
+        RunEnd::Fault(f) => return Err(f.to_string()),
     }
     if a.strict && !report.reproducible() {
         eprintln!("error: --strict: the run was not reproducible (see the summary above)");

@@ -261,6 +261,9 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
             r.finish(&end).map_err(|e| e.to_string())?;
         }
         crate::cli::display::close(video, a.rec.as_deref())?;
+        if let RunEnd::Fault(f) = &end {
+            return Err(f.to_string());
+        }
         return Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall));
     }
     let bar = progress_bar(a, end_tick, base_hz);
@@ -281,7 +284,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         let done_long_ago = tracker
             .complete_at
             .is_some_and(|t| rt.now() as f64 / base_hz as f64 >= t + linger);
-        if matches!(end, RunEnd::Stopped { .. }) || done_long_ago {
+        if matches!(end, RunEnd::Stopped { .. } | RunEnd::Fault(_)) || done_long_ago {
             break;
         }
     }
@@ -292,6 +295,9 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         r.finish(&end).map_err(|e| e.to_string())?;
     }
     crate::cli::display::close(video, a.rec.as_deref())?;
+    if let RunEnd::Fault(f) = &end {
+        return Err(f.to_string());
+    }
     Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall))
 }
 

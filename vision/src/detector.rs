@@ -47,9 +47,10 @@ use dart_framework::{
 };
 use nalgebra::{Vector2, Vector3};
 
-const FRAME: In<GrayFrame> = In::new(0);
-const DETECTIONS: Out<MarkerDetections> = Out::new(0);
-const TAGS: Out<TagDetections> = Out::new(1);
+const FRAME: In<GrayFrame> = In::new(0, "frame", "Grey camera frame").required();
+const DETECTIONS: Out<MarkerDetections> =
+    Out::new(0, "detections", "Tag poses in the camera frame");
+const TAGS: Out<TagDetections> = Out::new(1, "tags", "Tag image corners, px");
 
 const DEFAULT_CAMERA: &str =
     "(u0: 330.0, v0: 330.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.0, width: 660, height: 660)";
@@ -58,11 +59,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     kind: "marker_detector",
     doc: "Fiducial detector (4.4.2, ch. 5): AprilTag 3 or OpenCV aruco on a grey frame; pose \
           by solvePnP IPPE_SQUARE on corners undistorted with the thesis model (4.2-4.4).",
-    inputs: &[FRAME.spec("frame", true, "Grey camera frame")],
-    outputs: &[
-        DETECTIONS.spec("detections", "Tag poses in the camera frame"),
-        TAGS.spec("tags", "Tag image corners, px"),
-    ],
+    inputs: &[FRAME.spec()],
+    outputs: &[DETECTIONS.spec(), TAGS.spec()],
     params: &[
         ParamSpec::new("backend", ParamKind::Str { choices: BACKENDS }, "1")
             .default("\"apriltag\"")

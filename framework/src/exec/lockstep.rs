@@ -1,8 +1,8 @@
 //! The lockstep executor: one thread, virtual clock, as fast as the CPU allows.
 
-use crate::block::{Block, BuildContext, Context, Io};
+use crate::block::{Block, BlockFault, BuildContext, Context, Io};
 use crate::graph::{Graph, GraphError};
-use crate::msg::{AnySlot, Message, Slot, fnv1a};
+use crate::msg::{AnySlot, Health, Message, Slot, fnv1a};
 use crate::registry::MAX_INPUTS;
 use crate::time::Tick;
 use rand::SeedableRng;
@@ -31,12 +31,15 @@ pub enum RunEnd {
     Duration { tick: Tick },
     /// A block asked to stop (mission complete) during the release at `tick`.
     Stopped { tick: Tick, reason: String },
+    /// A block used a port handle that is not its declared port: an error.
+    Fault(BlockFault),
 }
 
 impl RunEnd {
     pub fn tick(&self) -> Tick {
         match self {
             Self::Duration { tick } | Self::Stopped { tick, .. } => *tick,
+            Self::Fault(f) => f.tick,
         }
     }
 }
@@ -66,6 +69,8 @@ struct Node {
     rate_hz: u32,
     /// Longest step so far, ns (only with [`Runtime::enable_profiling`]).
     max_step_ns: u64,
+    /// Running totals of the block's health counters.
+    health: Health,
 }
 
 /// Builds block `bi` of `graph` and its generator (seeded with `seed` mixed with the
@@ -104,6 +109,7 @@ pub struct Runtime {
     /// The next tick not yet processed.
     now: Tick,
     stop: Option<String>,
+    fault: Option<BlockFault>,
     pub injection_errors: u64,
     profiling: bool,
 }
@@ -142,6 +148,7 @@ impl Runtime {
                 steps: 0,
                 rate_hz: b.rate_hz,
                 max_step_ns: 0,
+                health: Health::default(),
             });
         }
         for w in &graph.wires {
@@ -156,6 +163,7 @@ impl Runtime {
             injections: Default::default(),
             now: 0,
             stop: None,
+            fault: None,
             injection_errors: 0,
             profiling: false,
         })
@@ -248,6 +256,9 @@ impl Runtime {
             }
             self.process_tick(t, obs);
             self.now = t + 1;
+            if let Some(f) = self.fault.take() {
+                return RunEnd::Fault(f);
+            }
             if let Some(reason) = self.stop.take() {
                 return RunEnd::Stopped { tick: t, reason };
             }
@@ -300,16 +311,18 @@ impl Runtime {
 
     fn release(&mut self, t: Tick) {
         let base_hz = self.graph.time.base_hz;
-        for n in self.nodes.iter_mut() {
+        for (bi, n) in self.nodes.iter_mut().enumerate() {
             if n.replaced || n.next_release != t {
                 continue;
             }
+            let b = &self.graph.blocks[bi];
             let mut refs: [Option<&dyn AnySlot>; MAX_INPUTS] = [None; MAX_INPUTS];
             for (r, ch) in refs.iter_mut().zip(&n.inputs) {
                 *r = ch.map(|c| &*self.channels[c]);
             }
             let inputs = &refs[..n.inputs.len()];
-            let mut io = Io::new(inputs, &mut n.pending, n.prev_release);
+            let mut io =
+                Io::new(&b.spec, inputs, &mut n.pending, n.prev_release).with_health(&mut n.health);
             let mut ctx = Context {
                 tick: t,
                 k: n.k,
@@ -326,6 +339,14 @@ impl Runtime {
                 n.block.step(&mut io, &mut ctx);
             }
             n.pending_mask = io.written_mask();
+            if let Some(fault) = io.fault() {
+                self.fault.get_or_insert(BlockFault {
+                    tick: t,
+                    block: b.name.clone(),
+                    kind: b.spec.kind,
+                    fault,
+                });
+            }
             n.steps += 1;
             if n.pending_mask != 0 {
                 n.pending_at = Some(t + n.deadline);

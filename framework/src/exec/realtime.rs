@@ -20,9 +20,9 @@ use super::lockstep::{BuildError, RunEnd, build_block};
 use super::spsc::SampleQueue;
 use super::stats::Histogram;
 use super::sys;
-use crate::block::{Block, Context, Io};
+use crate::block::{Block, BlockFault, BlockSpec, Context, Io, PortFault};
 use crate::graph::Graph;
-use crate::msg::{AnySlot, Message, Slot};
+use crate::msg::{AnySlot, Health, Message, Slot};
 use crate::registry::MAX_INPUTS;
 use crate::time::Tick;
 use rand_chacha::ChaCha8Rng;
@@ -77,6 +77,8 @@ struct RtNode {
     /// per output reproduces that exactly for blocks that write outputs in place.
     spare: Vec<Box<dyn AnySlot>>,
     stats: BlockStats,
+    spec: BlockSpec,
+    health: Health,
 }
 
 #[derive(Default)]
@@ -128,6 +130,8 @@ struct Shared {
     /// The smallest tick at which a block requested a stop (u64::MAX: none).
     stop: AtomicU64,
     stop_reason: Mutex<Option<(Tick, String)>>,
+    /// The earliest port fault: (block index, tick, fault); it also stops the run.
+    fault: Mutex<Option<(usize, Tick, PortFault)>>,
     interrupted: AtomicBool,
     /// The run is over: drivers' samples are refused.
     finished: AtomicBool,
@@ -425,6 +429,8 @@ impl RtExecutor {
                 pending: b.spec.outputs.iter().map(|p| p.msg.new_slot()).collect(),
                 spare: b.spec.outputs.iter().map(|p| p.msg.new_slot()).collect(),
                 stats: BlockStats::default(),
+                spec: b.spec,
+                health: Health::default(),
             });
         }
         // the slowest reader of each wire sizes its ring
@@ -508,6 +514,7 @@ impl RtExecutor {
             end: AtomicU64::new(u64::MAX),
             stop: AtomicU64::new(u64::MAX),
             stop_reason: Mutex::new(None),
+            fault: Mutex::new(None),
             interrupted: AtomicBool::new(false),
             finished: AtomicBool::new(false),
             live: (0..classes.len()).map(|_| Live::default()).collect(),
@@ -725,7 +732,16 @@ impl RtExecutor {
         let stop = s.stop.load(Ordering::Acquire);
         let reason = s.stop_reason.lock().ok().and_then(|g| g.clone());
         let interrupted = s.interrupted.load(Ordering::Acquire);
-        let end = if stop != u64::MAX {
+        let fault = s.fault.lock().ok().and_then(|g| *g);
+        let end = if let Some((bi, tick, fault)) = fault {
+            let b = &self.graph.blocks[bi];
+            RunEnd::Fault(BlockFault {
+                tick,
+                block: b.name.clone(),
+                kind: b.spec.kind,
+                fault,
+            })
+        } else if stop != u64::MAX {
             RunEnd::Stopped {
                 tick: stop,
                 reason: reason.map_or_else(|| "stop".into(), |r| r.1),
@@ -894,6 +910,8 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
         spare,
         stats,
         deadline,
+        spec,
+        health,
         ..
     } = n;
     let mut stop_req: Option<String> = None;
@@ -935,10 +953,18 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
             };
         }
         let n_in = inputs.len().min(MAX_INPUTS);
-        let mut io = Io::new(&refs[..n_in], pending, *prev_release);
+        let mut io = Io::new(spec, &refs[..n_in], pending, *prev_release).with_health(health);
         let mut ctx = Context::new(t, *k, s.base_hz, *rate_hz, rng, &mut stop_req);
         block.step(&mut io, &mut ctx);
         mask = io.written_mask();
+        if let Some(f) = io.fault() {
+            if let Ok(mut g) = s.fault.lock()
+                && g.is_none_or(|(_, gt, _)| t < gt)
+            {
+                *g = Some((*index, t, f));
+            }
+            stop_req.get_or_insert_with(|| "port fault".into());
+        }
     }
     let stamp = t + *deadline;
     let observed = s.observed.load(Ordering::Relaxed);

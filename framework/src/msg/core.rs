@@ -2,12 +2,13 @@
 //! Frames are those of [`super::frames`]; units SI unless the field says otherwise.
 
 use super::Bytes;
-use crate::message;
+use super::Message;
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// One IMU sample in the body frame (FRD).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "ImuSample")]
 pub struct ImuSample {
     /// Angular rate of the body, rad/s, body frame.
     pub gyro: Vector3<f64>,
@@ -15,20 +16,20 @@ pub struct ImuSample {
     /// in FRD for a level body), m/s², body frame.
     pub accel: Vector3<f64>,
 }
-message!(ImuSample, "ImuSample", { gyro, accel });
 
 /// An attitude estimate.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "Attitude")]
 pub struct Attitude {
     /// q_ned_body: rotates body vectors into NED (4.11), scalar first in CSV (`q.w`).
     pub q: UnitQuaternion<f64>,
 }
-message!(Attitude, "Attitude", { q });
 
 /// Pose of one fiducial marker (or gate tag) seen by the camera (4.1, 4.5).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "MarkerPose")]
 pub struct MarkerPose {
     pub id: u32,
     /// Q^c: the marker centre in the camera frame, m.
@@ -36,14 +37,14 @@ pub struct MarkerPose {
     /// Φ as a rotation: marker axes expressed in the camera frame (q_cam_marker).
     pub q_cam_marker: UnitQuaternion<f64>,
 }
-message!(MarkerPose, "MarkerPose", { id, p_marker_cam, q_cam_marker });
 
 /// Maximum markers reported from one frame.
 pub const MAX_MARKERS: usize = 8;
 
 /// All markers found in one camera frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "MarkerDetections")]
 pub struct MarkerDetections {
     /// Tick at which the frame was captured (vision latency = publication − capture).
     pub capture_tick: u64,
@@ -51,7 +52,6 @@ pub struct MarkerDetections {
     pub count: u32,
     pub markers: [MarkerPose; MAX_MARKERS],
 }
-message!(MarkerDetections, "MarkerDetections", { capture_tick, count, markers });
 
 impl MarkerDetections {
     pub fn iter(&self) -> impl Iterator<Item = &MarkerPose> {
@@ -77,8 +77,9 @@ impl MarkerDetections {
 
 /// Pose of the body (centre of thrust) in the fixed frame: the output of every
 /// position estimator and of the T265.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "Pose")]
 pub struct Pose {
     /// Q̂^f: position of the centre of thrust in the fixed frame, m.
     pub p_fixed: Vector3<f64>,
@@ -91,11 +92,11 @@ pub struct Pose {
     /// False until the estimator has a fix, or while it holds after losing it.
     pub valid: bool,
 }
-message!(Pose, "Pose", { p_fixed, v_fixed, q_fixed_body, psi, valid });
 
 /// A trajectory set-point in the fixed frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "Setpoint")]
 pub struct Setpoint {
     /// Desired position Q̄ of the centre of thrust, m, fixed frame.
     pub p_fixed: Vector3<f64>,
@@ -104,11 +105,11 @@ pub struct Setpoint {
     /// Desired heading ψ_d^f, rad.
     pub psi: f64,
 }
-message!(Setpoint, "Setpoint", { p_fixed, v_fixed, psi });
 
 /// The cyber-pilot's command to the angle-mode flight controller (Fig. 4.2).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "AttitudeCommand")]
 pub struct AttitudeCommand {
     /// Roll reference, rad (positive: right side down).
     pub roll: f64,
@@ -119,11 +120,11 @@ pub struct AttitudeCommand {
     /// Collective thrust, normalised 0..1 of the throttle range.
     pub thrust: f64,
 }
-message!(AttitudeCommand, "AttitudeCommand", { roll, pitch, yaw_rate, thrust });
 
 /// RC channel pulse widths in µs (1000..2000 nominal), as the receiver or mixer sees them.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "RcChannels")]
 pub struct RcChannels {
     pub us: [u16; 16],
     /// Number of meaningful channels (8 for PPM, 16 for SBUS).
@@ -131,7 +132,6 @@ pub struct RcChannels {
     /// The link reported failsafe / signal loss.
     pub failsafe: bool,
 }
-message!(RcChannels, "RcChannels", { us, count, failsafe });
 
 impl Default for RcChannels {
     fn default() -> Self {
@@ -144,13 +144,13 @@ impl Default for RcChannels {
 }
 
 /// Raw bytes of one link frame (PPM timings, SBUS frame, mixer-link frame).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "SerialFrame")]
 pub struct SerialFrame {
     pub len: u16,
     pub data: Bytes<64>,
 }
-message!(SerialFrame, "SerialFrame", { len, data });
 
 impl SerialFrame {
     pub fn bytes(&self) -> &[u8] {
@@ -171,19 +171,20 @@ impl SerialFrame {
 }
 
 /// Flight modes selected by the pilot's RC switches (3.2.4, 4.4.2).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "FlightMode")]
 pub struct FlightMode {
     /// Autonomous flight enabled (the cyber-pilot's set-points are mixed in).
     pub autonomous: bool,
     /// Mission enabled (the supervisor walks its gates / trajectory); else hover.
     pub mission: bool,
 }
-message!(FlightMode, "FlightMode", { autonomous, mission });
 
 /// Mission progress reported by a supervisor or trajectory block.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "MissionStatus")]
 pub struct MissionStatus {
     /// Index into the desired gate sequence of the gate being approached.
     pub target_index: u32,
@@ -195,23 +196,23 @@ pub struct MissionStatus {
     pub waiting: bool,
     pub complete: bool,
 }
-message!(MissionStatus, "MissionStatus", { target_index, target_id, crossed, waiting, complete });
 
 /// A scalar, for small test graphs and tools.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "Scalar")]
 pub struct Scalar {
     pub value: f64,
 }
-message!(Scalar, "Scalar", { value });
 
 /// Grey image width and height of the thesis's vision pipeline (4.4.2).
 pub const FRAME_SIZE: usize = 660;
 
 /// One 660x660 8-bit grey camera frame. 435 kB: executors hand readers a reference
 /// to the published slot, never a copy.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Message)]
 #[repr(C)]
+#[message(name = "GrayFrame")]
 pub struct GrayFrame {
     pub capture_tick: u64,
     pub width: u32,
@@ -219,7 +220,6 @@ pub struct GrayFrame {
     /// Row-major pixels, `width * height` of them used.
     pub pixels: Bytes<{ FRAME_SIZE * FRAME_SIZE }>,
 }
-message!(GrayFrame, "GrayFrame", { capture_tick, width, height, pixels });
 
 impl Default for GrayFrame {
     fn default() -> Self {

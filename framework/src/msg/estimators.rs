@@ -2,12 +2,12 @@
 //! Frames as in [`super::frames`].
 
 use super::Message;
-use crate::impl_fields;
 use nalgebra::Vector3;
 
 /// Diagnostics of the `latency_filter` block (4.23-4.30), published beside its pose.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "LatencyFilterStatus")]
 pub struct LatencyFilterStatus {
     /// True while the gravity auto-calibration runs: the pose output is then the vision
     /// position passed through unfiltered.
@@ -21,14 +21,4 @@ pub struct LatencyFilterStatus {
     pub a_fixed: Vector3<f64>,
     /// Inputs rejected as non-finite since start.
     pub rejected: u32,
-}
-impl_fields!(LatencyFilterStatus {
-    calibrating,
-    calib_samples,
-    a_g_fixed,
-    a_fixed,
-    rejected
-});
-impl Message for LatencyFilterStatus {
-    const NAME: &'static str = "LatencyFilterStatus";
 }

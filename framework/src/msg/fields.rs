@@ -48,14 +48,43 @@ pub trait WalkerMut {
     fn leaf(&mut self, leaf: LeafMut<'_>);
 }
 
-/// A value made of named fields with scalar leaves.
+/// A value made of named fields with scalar leaves. Derive it (`#[derive(Fields)]`, or
+/// `#[derive(Message)]` for a message) so that every field is walked, in declaration order.
 pub trait Fields {
     fn walk(&self, w: &mut dyn Walker);
     fn walk_mut(&mut self, w: &mut dyn WalkerMut);
 }
 
+/// Plain data: a `Copy` value with a fixed layout (`#[repr(C)]` or a primitive) and no
+/// pointer, reference, handle or index into memory outside itself, so that its bytes mean
+/// the same in another process. `#[derive(Message)]` and `#[derive(Fields)]` implement it
+/// after checking `#[repr(C)]` and that every field is `PlainData`; this is what makes
+/// their `ZeroCopySend` sound.
+///
+/// # Safety
+/// Implement it only for types that satisfy the above.
+#[diagnostic::on_unimplemented(
+    message = "`{Self}` is not plain data (PlainData)",
+    note = "message fields must be scalars, fixed arrays, `Bytes<N>`, nalgebra `Vector2/3`, `Quaternion` or `UnitQuaternion` of f64, or `#[derive(Fields)]` structs"
+)]
+pub unsafe trait PlainData: Copy + 'static {}
+
+// SAFETY: primitives without pointers; arrays and `Bytes` of plain data are plain data.
+unsafe impl<T: PlainData, const N: usize> PlainData for [T; N] {}
+unsafe impl<const N: usize> PlainData for Bytes<N> {}
+// SAFETY (nalgebra 0.35 source): `Matrix` is `#[repr(C)] { data: S, _phantoms:
+// PhantomData }`, `ArrayStorage` is `#[repr(transparent)]` over `[[T; R]; C]`,
+// `Quaternion` is `#[repr(C)] { coords: Vector4<T> }` and `Unit` is
+// `#[repr(transparent)] { value: T }`: with T = f64, arrays of f64 and nothing else.
+unsafe impl PlainData for Vector2<f64> {}
+unsafe impl PlainData for Vector3<f64> {}
+unsafe impl PlainData for Quaternion<f64> {}
+unsafe impl PlainData for UnitQuaternion<f64> {}
+
 macro_rules! scalar {
     ($t:ty, $v:ident) => {
+        // SAFETY: a primitive scalar.
+        unsafe impl PlainData for $t {}
         impl Fields for $t {
             fn walk(&self, w: &mut dyn Walker) {
                 w.leaf(Leaf::$v(*self));
@@ -180,40 +209,6 @@ impl Fields for UnitQuaternion<f64> {
     fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
         self.as_mut_unchecked().walk_mut(w);
     }
-}
-
-/// Implements [`Fields`] for a struct by listing its fields in order.
-///
-/// ```ignore
-/// impl_fields!(ImuSample { gyro, accel });
-/// ```
-#[macro_export]
-macro_rules! impl_fields {
-    ($t:ty { $($f:ident),* $(,)? }) => {
-        impl $crate::msg::Fields for $t {
-            fn walk(&self, w: &mut dyn $crate::msg::Walker) {
-                $( w.enter(stringify!($f)); $crate::msg::Fields::walk(&self.$f, w); w.leave(); )*
-            }
-            fn walk_mut(&mut self, w: &mut dyn $crate::msg::WalkerMut) {
-                $( w.enter(stringify!($f)); $crate::msg::Fields::walk_mut(&mut self.$f, w); w.leave(); )*
-            }
-        }
-    };
-}
-
-/// Implements [`Fields`] and [`crate::msg::Message`] for a message struct:
-///
-/// ```ignore
-/// message!(ImuSample, "ImuSample", { gyro, accel });
-/// ```
-#[macro_export]
-macro_rules! message {
-    ($t:ident, $name:literal, { $($f:ident),* $(,)? }) => {
-        $crate::impl_fields!($t { $($f),* });
-        impl $crate::msg::Message for $t {
-            const NAME: &'static str = $name;
-        }
-    };
 }
 
 /// Dotted leaf names (`gyro.x`) with their values, for CSV and dumps.
@@ -348,4 +343,90 @@ pub fn set_leaves<T: Fields + ?Sized>(
     };
     value.walk_mut(&mut s);
     s.missing
+}
+
+/// Checks that the leaves of `T`'s [`Fields`] cover `T`'s bytes as its fields do: each
+/// leaf lies inside the value, no two overlap, and no uncovered run of bytes is as long
+/// as `T`'s alignment.
+///
+/// Why that catches a forgotten field: in a `#[repr(C)]` struct (and in any layout that
+/// pads only for alignment) a field starts at the first offset aligned for it after the
+/// previous field, and a struct ends at the first offset aligned for it after its last
+/// field; alignments are powers of two, so the padding between the last byte of one leaf
+/// and the first byte of the next (or the end) is shorter than the largest alignment
+/// involved, which is at most `align_of::<T>()`. A run of at least that many uncovered
+/// bytes is therefore not padding but a field that the walker skipped. A forgotten `f64`,
+/// `u64` or vector of them leaves at least 8 uncovered bytes, and `T` containing it has
+/// an alignment of at most 8: always caught. (A forgotten `u8` can hide in padding.)
+pub fn check_coverage<T: Fields + Default>() -> Result<(), String> {
+    struct Spans {
+        base: usize,
+        path: Vec<String>,
+        spans: Vec<(usize, usize, String)>,
+    }
+    impl WalkerMut for Spans {
+        fn enter(&mut self, name: &str) {
+            self.path.push(name.to_string());
+        }
+        fn leave(&mut self) {
+            self.path.pop();
+        }
+        fn leaf(&mut self, leaf: LeafMut<'_>) {
+            fn at<V>(r: &V) -> (usize, usize) {
+                (r as *const V as usize, size_of::<V>())
+            }
+            let (addr, len) = match leaf {
+                LeafMut::F64(r) => at(r),
+                LeafMut::F32(r) => at(r),
+                LeafMut::U8(r) => at(r),
+                LeafMut::U16(r) => at(r),
+                LeafMut::U32(r) => at(r),
+                LeafMut::U64(r) => at(r),
+                LeafMut::I32(r) => at(r),
+                LeafMut::I64(r) => at(r),
+                LeafMut::Bool(r) => at(r),
+                LeafMut::Bytes(b) => (b.as_ptr() as usize, b.len()),
+            };
+            let off = addr.wrapping_sub(self.base);
+            let name = match self.path.join(".") {
+                n if n.is_empty() => "(value)".to_string(),
+                n => n,
+            };
+            self.spans.push((off, off.saturating_add(len), name));
+        }
+    }
+    let mut value = Box::<T>::default();
+    let mut s = Spans {
+        base: &*value as *const T as usize,
+        path: Vec::new(),
+        spans: Vec::new(),
+    };
+    value.walk_mut(&mut s);
+    let (size, align) = (size_of::<T>(), align_of::<T>());
+    s.spans.sort();
+    let mut end = 0;
+    let mut prev = "the start".to_string();
+    for (a, b, name) in &s.spans {
+        if *b > size {
+            return Err(format!(
+                "leaf `{name}` lies outside the value ({size} bytes)"
+            ));
+        }
+        if *a < end {
+            return Err(format!("leaves {prev} and `{name}` overlap"));
+        }
+        if a - end >= align {
+            return Err(format!(
+                "bytes {end}..{a} (between {prev} and `{name}`) are not walked: a field is missing from its Fields"
+            ));
+        }
+        end = *b;
+        prev = format!("`{name}`");
+    }
+    if size - end >= align {
+        return Err(format!(
+            "bytes {end}..{size} (after {prev}) are not walked: a field is missing from its Fields"
+        ));
+    }
+    Ok(())
 }

@@ -3,7 +3,7 @@
 //! Frames as in [`super::frames`]: every position is in the fixed frame (x horizontal,
 //! y altitude up, z from the origin marker towards the drone).
 
-use crate::message;
+use super::Message;
 use nalgebra::Vector3;
 
 /// Supervisor phase codes of [`GateTarget::phase`] (`planner_core::Phase`).
@@ -28,8 +28,9 @@ pub mod phase {
 }
 
 /// The gate the supervisor is flying to, with the endpoints of its map entry.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "GateTarget")]
 pub struct GateTarget {
     /// Id of the current gate (u32::MAX when none: the mission is complete).
     pub gate_id: u32,
@@ -46,9 +47,6 @@ pub struct GateTarget {
     /// P_id^f: the gate tag centre, m, fixed frame.
     pub p_gate_fixed: Vector3<f64>,
 }
-message!(GateTarget, "GateTarget", {
-    gate_id, known, phase, e1_fixed, e2_fixed, psi_d, p_gate_fixed
-});
 
 #[cfg(test)]
 mod tests {

@@ -2,14 +2,18 @@
 //! so that they can cross processes through shared memory unchanged. Each names the
 //! frame of every vector (see [`frames`]).
 //!
-//! Every message implements [`Fields`], which gives for free its CDR encoding
-//! ([`cdr`]), its `ros2msg` schema, CSV columns (`port.field.sub`) and dumps.
+//! Every message derives [`Message`] (`#[derive(Message)] #[message(name = "Pose")]`,
+//! from the `dart-derive` crate), which walks every field in declaration order
+//! ([`Fields`]) and gives for free its CDR encoding ([`cdr`]), its `ros2msg` schema, CSV
+//! columns (`port.field.sub`) and dumps, and iceoryx2's [`ZeroCopySend`] so that it can
+//! cross processes.
 
 pub mod cdr;
 pub mod core;
 pub mod estimators;
 pub mod fields;
 pub mod frames;
+pub mod health;
 pub mod mission;
 pub mod rc;
 pub mod sim;
@@ -19,10 +23,17 @@ pub mod vision;
 pub use self::core::*;
 pub use self::sim::*;
 pub use cdr::DecodeError;
+pub use dart_derive::{Fields, Message};
 pub use estimators::*;
 pub use fields::{
-    Bytes, Fields, Leaf, LeafMut, LeafValue, Walker, WalkerMut, fnv1a, leaves, set_leaves,
+    Bytes, Fields, Leaf, LeafMut, LeafValue, PlainData, Walker, WalkerMut, check_coverage, fnv1a,
+    leaves, set_leaves,
 };
+pub use health::{Health, MAX_COUNTERS};
+/// iceoryx2 0.10's marker for types that may be sent between processes without copying
+/// (`iceoryx2::prelude::ZeroCopySend` is this trait, re-exported). Derived messages
+/// implement it with `type_name()` = their [`Message::NAME`].
+pub use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 pub use mission::GateTarget;
 pub use rc::*;
 pub use slot::{AnySlot, Slot};
@@ -34,6 +45,10 @@ use std::any::TypeId;
 pub trait Message: Fields + Copy + Default + Send + Sync + 'static {
     /// Stable type name, used in graph checks, registry listings and MCAP schemas.
     const NAME: &'static str;
+    /// The type may cross processes through shared memory: `#[repr(C)]` plain data
+    /// implementing [`ZeroCopySend`]. `#[derive(Message)]` sets it; hand-written impls
+    /// keep the default `false`.
+    const IPC: bool = false;
 }
 
 /// Type-erased description of a message type.
@@ -41,10 +56,12 @@ pub trait Message: Fields + Copy + Default + Send + Sync + 'static {
 pub struct MsgType {
     pub name: &'static str,
     pub size: usize,
+    ipc: bool,
     type_id: fn() -> TypeId,
     new_slot: fn() -> Box<dyn AnySlot>,
     schema: fn() -> String,
     columns: fn() -> Vec<String>,
+    coverage: fn() -> Result<(), String>,
 }
 
 impl MsgType {
@@ -52,11 +69,24 @@ impl MsgType {
         Self {
             name: T::NAME,
             size: std::mem::size_of::<T>(),
+            ipc: T::IPC,
             type_id: TypeId::of::<T>,
             new_slot: Slot::<T>::boxed,
             schema: schema_of::<T>,
             columns: columns_of::<T>,
+            coverage: check_coverage::<T>,
         }
+    }
+
+    /// Whether the type may cross processes ([`Message::IPC`]).
+    pub fn can_cross_processes(&self) -> bool {
+        self.ipc
+    }
+
+    /// Whether its [`Fields`] walk every byte a field occupies ([`check_coverage`]);
+    /// run for every port's type when the registry is built.
+    pub fn check_coverage(&self) -> Result<(), String> {
+        (self.coverage)()
     }
 
     pub fn type_id(&self) -> TypeId {

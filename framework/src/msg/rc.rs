@@ -4,11 +4,12 @@
 //! [`super::RcChannels`] and raw frames [`super::SerialFrame`] (core.rs).
 
 use super::FlightMode;
-use crate::message;
+use super::Message;
 
 /// State of the hybrid mixer (Fig. 3.3) after one release.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "MixerStatus")]
 pub struct MixerStatus {
     /// The cyber-pilot's contribution is being mixed into the output this release.
     pub auto_active: bool,
@@ -29,14 +30,11 @@ pub struct MixerStatus {
     /// Number of times the cyber-pilot failsafe was entered.
     pub failsafe_events: u64,
 }
-message!(MixerStatus, "MixerStatus", {
-    auto_active, failsafe, buzzer, pilot_failsafe, auto_age_ticks, auto_frames,
-    pilot_frames, bad_frames, failsafe_events
-});
 
 /// Telemetry from the mixer to the high-level board (3.4.4: attitude, battery, mode).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "MixerTelemetry")]
 pub struct MixerTelemetry {
     /// Battery voltage, V.
     pub battery_v: f64,
@@ -52,14 +50,12 @@ pub struct MixerTelemetry {
     pub pitch: f64,
     pub yaw: f64,
 }
-message!(MixerTelemetry, "MixerTelemetry", {
-    battery_v, mode, mixer_failsafe, buzzer, roll, pitch, yaw
-});
 
 /// Counters of a link decoder (PPM, SBUS, mixer link). Fields a codec does not have
 /// stay zero.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "LinkStats")]
 pub struct LinkStats {
     /// Good frames decoded.
     pub frames: u64,
@@ -83,7 +79,3 @@ pub struct LinkStats {
     /// The decoder's output is in signal-loss failsafe (no good frame within its timeout).
     pub signal_lost: bool,
 }
-message!(LinkStats, "LinkStats", {
-    frames, bad_frames, bytes_skipped, resyncs, crc_errors, length_errors, type_errors,
-    frame_lost, failsafe_frames, signal_lost
-});

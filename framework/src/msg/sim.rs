@@ -5,23 +5,24 @@
 //! (origin at the reference marker, x horizontal, y altitude up, z from the marker
 //! plane towards the drone); gravity is (0, −9.81, 0) in it. Body is FRD.
 
-use crate::message;
+use super::Message;
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Normalised motor commands (ESC throttle), 0..1 per rotor.
 ///
 /// Rotor order (PX4 quad-X): 0 front-right (CCW seen from above), 1 rear-left (CCW),
 /// 2 front-left (CW), 3 rear-right (CW).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "MotorCommands")]
 pub struct MotorCommands {
     pub throttle: [f64; 4],
 }
-message!(MotorCommands, "MotorCommands", { throttle });
 
 /// Ground truth of the simulated rigid body at the tick it is published.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "BodyState")]
 pub struct BodyState {
     /// Position of the centre of thrust in the fixed frame, m.
     pub p_fixed: Vector3<f64>,
@@ -39,4 +40,3 @@ pub struct BodyState {
     /// The body rests on the ground plane.
     pub on_ground: bool,
 }
-message!(BodyState, "BodyState", { p_fixed, v_fixed, q_fixed_body, w_body, f_body, rotor_speed, on_ground });

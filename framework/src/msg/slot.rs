@@ -21,6 +21,8 @@ impl<T: Message> Slot<T> {
 /// The executor's view of a slot of any message type.
 pub trait AnySlot: Send + Sync {
     fn as_any(&self) -> &dyn Any;
+    /// The message type's name ([`Message::NAME`]).
+    fn msg_name(&self) -> &'static str;
     fn as_any_mut(&mut self) -> &mut dyn Any;
     fn tick(&self) -> Option<Tick>;
     fn set_tick(&mut self, tick: Option<Tick>);
@@ -39,6 +41,9 @@ pub trait AnySlot: Send + Sync {
 impl<T: Message> AnySlot for Slot<T> {
     fn as_any(&self) -> &dyn Any {
         self
+    }
+    fn msg_name(&self) -> &'static str {
+        T::NAME
     }
     fn as_any_mut(&mut self) -> &mut dyn Any {
         self

@@ -4,12 +4,13 @@
 //! the centre of the top-left pixel, u right, v down.
 
 use super::MAX_MARKERS;
-use crate::message;
+use super::Message;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 /// Pose of the camera in the fixed frame (input of the rendered camera).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "CameraPose")]
 pub struct CameraPose {
     /// Optical centre of the camera in the fixed frame, m.
     pub p_cam_fixed: Vector3<f64>,
@@ -20,11 +21,11 @@ pub struct CameraPose {
     /// rendered from it, which becomes the frame's and the detections' `capture_tick`).
     pub capture_tick: u64,
 }
-message!(CameraPose, "CameraPose", { p_cam_fixed, q_fixed_cam, capture_tick });
 
 /// One detected tag: id and its four image corners, px (distorted image).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "TagCorners")]
 pub struct TagCorners {
     pub id: u32,
     /// Corners in the order of the tag's own frame seen from the front: top-left,
@@ -32,11 +33,11 @@ pub struct TagCorners {
     /// (−s/2, +s/2), (+s/2, +s/2), (+s/2, −s/2), (−s/2, −s/2)), pixels.
     pub corners: [Vector2<f64>; 4],
 }
-message!(TagCorners, "TagCorners", { id, corners });
 
 /// The image corners of all tags found in one frame (companion of `MarkerDetections`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Message)]
 #[repr(C)]
+#[message(name = "TagDetections")]
 pub struct TagDetections {
     /// Tick at which the frame was captured.
     pub capture_tick: u64,
@@ -44,7 +45,6 @@ pub struct TagDetections {
     pub count: u32,
     pub tags: [TagCorners; MAX_MARKERS],
 }
-message!(TagDetections, "TagDetections", { capture_tick, count, tags });
 
 impl TagDetections {
     pub fn iter(&self) -> impl Iterator<Item = &TagCorners> {

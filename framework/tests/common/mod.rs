@@ -10,16 +10,21 @@ use dart_framework::{
 };
 use rand::Rng;
 
-const X: In<Scalar> = In::new(0);
-const Y: Out<Scalar> = Out::new(0);
-const SEEN: Out<Scalar> = Out::new(1);
+const COUNTER_Y: Out<Scalar> = Out::new(0, "y", "k");
+const PROBE_X: In<Scalar> = In::new(0, "x", "any scalar").required();
+const PROBE_Y: Out<Scalar> = Out::new(0, "y", "x as read");
+const GAIN_X: In<Scalar> = In::new(0, "x", "input").required();
+const GAIN_FB: In<Scalar> = In::new(1, "fb", "added");
+const GAIN_Y: Out<Scalar> = Out::new(0, "y", "k x + fb");
+const ATT_Q: In<Attitude> = In::new(0, "q", "attitude").required();
+const SEEN: Out<Scalar> = Out::new(1, "seen", "publication tick of x");
 
 /// `counter`: no inputs; publishes its release index k (plus optional noise).
 pub const COUNTER: BlockSpec = BlockSpec {
     kind: "counter",
     doc: "test source: publishes k (+ noise)",
     inputs: &[],
-    outputs: &[Y.spec("y", "k")],
+    outputs: &[COUNTER_Y.spec()],
     params: &[ParamSpec::new(
         "noise",
         ParamKind::Float {
@@ -51,7 +56,7 @@ impl Block for Counter {
             0.0
         };
         io.write(
-            Y,
+            COUNTER_Y,
             Scalar {
                 value: ctx.k as f64 + n,
             },
@@ -63,11 +68,8 @@ impl Block for Counter {
 pub const PROBE: BlockSpec = BlockSpec {
     kind: "probe",
     doc: "test: echoes its input and the tick it was published at",
-    inputs: &[X.spec("x", true, "any scalar")],
-    outputs: &[
-        Y.spec("y", "x as read"),
-        SEEN.spec("seen", "publication tick of x"),
-    ],
+    inputs: &[PROBE_X.spec()],
+    outputs: &[PROBE_Y.spec(), SEEN.spec()],
     params: &[],
     rates: RateSpec::Range {
         min: 1,
@@ -79,11 +81,11 @@ pub const PROBE: BlockSpec = BlockSpec {
 struct Probe;
 impl Block for Probe {
     fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
-        let (v, t) = match io.read_stamped(X) {
+        let (v, t) = match io.read_stamped(PROBE_X) {
             Some((v, t)) => (v.value, t as f64),
             None => (-1.0, -1.0),
         };
-        io.write(Y, Scalar { value: v });
+        io.write(PROBE_Y, Scalar { value: v });
         io.write(SEEN, Scalar { value: t });
     }
 }
@@ -92,11 +94,8 @@ impl Block for Probe {
 pub const GAIN: BlockSpec = BlockSpec {
     kind: "gain",
     doc: "test: y = k x",
-    inputs: &[
-        X.spec("x", true, "input"),
-        In::<Scalar>::new(1).spec("fb", false, "added"),
-    ],
-    outputs: &[Y.spec("y", "k x + fb")],
+    inputs: &[GAIN_X.spec(), GAIN_FB.spec()],
+    outputs: &[GAIN_Y.spec()],
     params: &[
         ParamSpec::new(
             "k",
@@ -130,10 +129,10 @@ struct Gain {
 }
 impl Block for Gain {
     fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
-        let x = io.read(X).map_or(0.0, |s| s.value);
-        let fb = io.read(In::<Scalar>::new(1)).map_or(0.0, |s| s.value);
+        let x = io.read(GAIN_X).map_or(0.0, |s| s.value);
+        let fb = io.read(GAIN_FB).map_or(0.0, |s| s.value);
         io.write(
-            Y,
+            GAIN_Y,
             Scalar {
                 value: self.k * x + 0.5 * fb,
             },
@@ -178,7 +177,7 @@ impl Block for StopAfter {
 pub const ATT_SINK: BlockSpec = BlockSpec {
     kind: "att_sink",
     doc: "test: consumes an attitude",
-    inputs: &[In::<Attitude>::new(0).spec("q", true, "attitude")],
+    inputs: &[ATT_Q.spec()],
     outputs: &[],
     params: &[],
     rates: RateSpec::List(&[200]),
@@ -190,8 +189,11 @@ impl Block for AttSink {
     fn step(&mut self, _: &mut Io<'_>, _: &mut Context<'_>) {}
 }
 
+/// The test kinds.
+pub const SPECS: &[BlockSpec] = &[COUNTER, PROBE, GAIN, STOP_AFTER, ATT_SINK];
+
 pub fn registry() -> Registry {
-    Registry::new().with(&[COUNTER, PROBE, GAIN, STOP_AFTER, ATT_SINK])
+    Registry::build(&[SPECS]).expect("test specs are consistent")
 }
 
 /// Files in memory for a test: the first one is the graph.
