@@ -47,16 +47,16 @@
 //! * `lambda` [0, 1], default 0.9: weight of the gyro prediction at each vision sample
 //!   (time constant ≈ T_vision/(1 − λ) ≈ 0.33 s at 30 Hz); `marker_id` (default 0).
 //! * T = `ctx.period_s()`.
-//! * Non-finite gyro: no gyro step (Φ̂ held), counted in `bad_gyro`. A non-finite or
-//!   non-unit vision quaternion: ignored, counted in `bad_vision`. The output is always
+//! * Non-finite gyro: no gyro step (Φ̂ held), counted as `bad_gyro` on the `health`
+//!   output. A non-finite or non-unit vision quaternion: ignored, counted as `bad_vision`. The output is always
 //!   written and always a unit quaternion.
 
 use crate::camera_model::{
     Euler, euler_from_q_cam_marker, euler_from_r_xyz, r_mprime_marker, r_xyz,
 };
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::{r_cam_body, r_fixed_ned, wrap_pi};
-use dart_framework::msg::{Attitude, ImuSample, MarkerDetections};
+use dart_framework::msg::{Attitude, Health, ImuSample, MarkerDetections, MarkerPose};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -67,6 +67,13 @@ const IMU: In<ImuSample> = In::new(0, "imu", "IMU sample, body FRD (gyro used)")
 const MARKERS: In<MarkerDetections> =
     In::new(1, "markers", "vision detections, camera frame").required();
 const ATTITUDE: Out<Attitude> = Out::new(0, "attitude", "q_ned_body, North towards the marker");
+const BAD_GYRO: Counter = Counter::new(0, "bad_gyro", "non-finite gyro readings (Φ̂ held)");
+const BAD_VISION: Counter = Counter::new(
+    1,
+    "bad_vision",
+    "non-finite or non-unit vision attitudes (ignored)",
+);
+const HEALTH: Out<Health> = Out::health(1, &[BAD_GYRO.spec(), BAD_VISION.spec()]);
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "complementary_attitude",
@@ -74,7 +81,7 @@ pub const SPEC: BlockSpec = BlockSpec {
           Φ = [φ, θ, ψ] blended with the vision attitude of marker `marker_id` with weight λ; \
           gyro only between vision samples. Attitude q_ned_body out (North = towards the marker).",
     inputs: &[IMU.spec(), MARKERS.spec()],
-    outputs: &[ATTITUDE.spec()],
+    outputs: &[ATTITUDE.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("lambda", ParamKind::Float { min: 0.0, max: 1.0 }, "1")
             .default("0.9")
@@ -105,10 +112,6 @@ pub struct ComplementaryAttitude {
     vision_seen: bool,
     /// Vision samples fused.
     pub vision_updates: u64,
-    /// Releases whose gyro reading was non-finite.
-    pub bad_gyro: u64,
-    /// Vision attitudes rejected as non-finite or not unit.
-    pub bad_vision: u64,
 }
 
 fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
@@ -133,8 +136,6 @@ impl ComplementaryAttitude {
             phi_hat: Euler::default(),
             vision_seen: false,
             vision_updates: 0,
-            bad_gyro: 0,
-            bad_vision: 0,
         }
     }
 
@@ -151,13 +152,15 @@ impl ComplementaryAttitude {
     }
 
     /// One release: gyro step (if `gyro` given and finite), then (4.6) with `vision`.
-    pub fn update(&mut self, gyro: Option<&Vector3<f64>>, vision: Option<&Euler>, dt: f64) {
+    /// Returns false when a non-finite gyro reading was rejected.
+    pub fn update(&mut self, gyro: Option<&Vector3<f64>>, vision: Option<&Euler>, dt: f64) -> bool {
         let mut pred = self.phi_hat;
+        let mut gyro_ok = true;
         if let Some(g) = gyro {
             if g.iter().all(|v| v.is_finite()) {
                 pred = Self::predict(&self.phi_hat, g, dt);
             } else {
-                self.bad_gyro += 1;
+                gyro_ok = false;
             }
         }
         self.phi_hat = match vision {
@@ -178,26 +181,40 @@ impl ComplementaryAttitude {
             }
             None => pred,
         };
+        gyro_ok
     }
 
-    fn vision_of(&mut self, det: &MarkerDetections) -> Option<Euler> {
-        let m = det.find(self.marker_id)?;
+    /// Φ of a detected marker: `Err` when its quaternion is non-finite or not unit,
+    /// `Ok(None)` when the angles come out non-finite.
+    fn vision_of(m: &MarkerPose) -> Result<Option<Euler>, ()> {
         let q = m.q_cam_marker.as_ref();
         let n = q.norm();
         if !(n.is_finite() && (n - 1.0).abs() < 1e-6) {
-            self.bad_vision += 1;
-            return None;
+            return Err(());
         }
         let e = euler_from_q_cam_marker(&UnitQuaternion::new_normalize(*q));
-        e.is_finite().then_some(e)
+        Ok(e.is_finite().then_some(e))
     }
 }
 
 impl Block for ComplementaryAttitude {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
         let gyro = io.fresh(IMU).map(|s| s.gyro);
-        let vision = io.fresh(MARKERS).and_then(|det| self.vision_of(det));
-        self.update(gyro.as_ref(), vision.as_ref(), ctx.period_s());
+        let marker = io
+            .fresh(MARKERS)
+            .and_then(|det| det.find(self.marker_id))
+            .copied();
+        let vision = match marker.as_ref().map(Self::vision_of) {
+            Some(Ok(e)) => e,
+            Some(Err(())) => {
+                io.count(BAD_VISION);
+                None
+            }
+            None => None,
+        };
+        if !self.update(gyro.as_ref(), vision.as_ref(), ctx.period_s()) {
+            io.count(BAD_GYRO);
+        }
         io.write(
             ATTITUDE,
             Attitude {
@@ -346,7 +363,7 @@ mod tests {
                     Slot::<ImuSample>::boxed(),
                     Slot::<MarkerDetections>::boxed(),
                 ],
-                output: vec![Slot::<Attitude>::boxed()],
+                output: SPEC.outputs.iter().map(|p| p.msg.new_slot()).collect(),
                 rng: ChaCha8Rng::seed_from_u64(0),
                 stop: None,
                 k: 0,

@@ -86,9 +86,9 @@
 //! controller has learned, clamped to the thrust limits; zero right after a
 //! switch-on), so the drone neither tilts nor sinks. The PIDs do not integrate during
 //! the hold and their derivative memories are cleared, so the return of the pose does
-//! not produce a derivative kick. Each held step is counted in
-//! [`ControlRoutine::held_steps`], non-finite inputs also in
-//! [`ControlRoutine::nonfinite_inputs`].
+//! not produce a derivative kick. Each held step is counted (`held_steps` on the
+//! `health` output, [`ControlRoutine::held_steps`]), non-finite inputs also
+//! (`nonfinite_inputs`, [`ControlRoutine::nonfinite_inputs`]).
 //!
 //! # Ports
 //!
@@ -110,9 +110,9 @@
 
 use crate::pid::{Pid, PidError, PidGains};
 use crate::pid3d::{Pid3d, Pid3dOutput};
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::{rot_heading, wrap_pi};
-use dart_framework::msg::{AttitudeCommand, FlightMode, Pose, Setpoint};
+use dart_framework::msg::{AttitudeCommand, FlightMode, Health, Pose, Setpoint};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -124,6 +124,17 @@ const SETPOINT: In<Setpoint> = In::new(1, "setpoint", "set-point Q̄, ψ_d, fixe
 const MODE: In<FlightMode> = In::new(2, "mode", "flight modes; unwired: always autonomous");
 const COMMAND: Out<AttitudeCommand> =
     Out::new(0, "command", "attitude/thrust command to the mixer");
+const HELD_STEPS: Counter = Counter::new(
+    0,
+    "held_steps",
+    "autonomous steps that held: pose or set-point missing, invalid or non-finite",
+);
+const NONFINITE_INPUTS: Counter = Counter::new(
+    1,
+    "nonfinite_inputs",
+    "autonomous steps whose pose or set-point held a NaN or infinity",
+);
+const HEALTH: Out<Health> = Out::health(1, &[HELD_STEPS.spec(), NONFINITE_INPUTS.spec()]);
 
 const GAIN: ParamKind = ParamKind::Float {
     min: 0.0,
@@ -138,7 +149,7 @@ pub const SPEC: BlockSpec = BlockSpec {
           reversed) give roll, pitch, thrust and yaw rate for an angle-mode FC; integrals only \
           in autonomous mode, reset at switch-on; holds level at hover thrust on an invalid pose.",
     inputs: &[POSE.spec(), SETPOINT.spec(), MODE.spec()],
-    outputs: &[COMMAND.spec()],
+    outputs: &[COMMAND.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("kp_x", GAIN, "rad/m")
             .default("0.3")
@@ -487,6 +498,8 @@ impl Block for ControlRoutine {
         };
         let cmd = self.update(autonomous, io.read(POSE), io.read(SETPOINT), ctx.period_s());
         io.write(COMMAND, cmd);
+        io.count_to(HELD_STEPS, self.held_steps);
+        io.count_to(NONFINITE_INPUTS, self.nonfinite_inputs);
     }
 }
 

@@ -59,8 +59,8 @@
 use crate::rc_encoding::{
     CENTRE_US, CH_AUTO, CH_MISSION, CH_PITCH, CH_ROLL, CH_THROTTLE, CH_YAW, SWITCH_ON_US,
 };
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{FlightMode, MixerStatus, RcChannels};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{FlightMode, Health, MixerStatus, RcChannels};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec, Tick,
@@ -85,6 +85,12 @@ const MODE: Out<FlightMode> = Out::new(
     "Flight mode from the pilot's switches (ch4, ch5)",
 );
 const STATUS: Out<MixerStatus> = Out::new(2, "status", "Failsafe, buzzer and frame counters");
+const BAD_FRAMES: Counter = Counter::new(
+    0,
+    "bad_frames",
+    "frames rejected: wrong channel count or a channel outside the plausible range (also `status.bad_frames`)",
+);
+const HEALTH: Out<Health> = Out::health(3, &[BAD_FRAMES.spec()]);
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "hybrid_mixer",
@@ -93,7 +99,7 @@ pub const SPEC: BlockSpec = BlockSpec {
           per `throttle_mix`), clamps to 1000..2000 µs; manual: pilot passed through; \
           cyber-pilot timeout -> pilot passed through + buzzer (3.2.6).",
     inputs: &[PILOT.spec(), AUTO.spec()],
-    outputs: &[RC.spec(), MODE.spec(), STATUS.spec()],
+    outputs: &[RC.spec(), MODE.spec(), STATUS.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new(
             "timeout",
@@ -396,6 +402,7 @@ impl Block for HybridMixer {
             io.write(MODE, mode);
         }
         io.write(STATUS, out.status);
+        io.count_to(BAD_FRAMES, out.status.bad_frames);
     }
 }
 

@@ -61,9 +61,9 @@
 //! restarts from the vision position (as after calibration), so an old state does not
 //! drag the estimate.
 
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::r_fixed_ned;
-use dart_framework::msg::{Attitude, ImuSample, LatencyFilterStatus, Pose};
+use dart_framework::msg::{Attitude, Health, ImuSample, LatencyFilterStatus, Pose};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -88,13 +88,19 @@ const POSE_IN: In<Pose> = In::new(
 .required();
 const POSE: Out<Pose> = Out::new(0, "pose", "delay-compensated pose, fixed frame");
 const STATUS: Out<LatencyFilterStatus> = Out::new(1, "status", "calibration and diagnostics");
+const REJECTED: Counter = Counter::new(
+    0,
+    "rejected",
+    "non-finite or implausible IMU, attitude or vision inputs (also `status.rejected`)",
+);
+const HEALTH: Out<Health> = Out::health(2, &[REJECTED.spec()]);
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "latency_filter",
     doc: "Second-order complementary latency filter (4.23-4.30): Q̂ = L_p(Q_V) + H_p/s²(a^f − a_g), \
           a^f = q ⊗ a^b ⊗ q* in the fixed frame, a_g auto-calibrated; Tustin at the block rate.",
     inputs: &[IMU.spec(), ATTITUDE.spec(), POSE_IN.spec()],
-    outputs: &[POSE.spec(), STATUS.spec()],
+    outputs: &[POSE.spec(), STATUS.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new(
             "a",
@@ -328,6 +334,7 @@ impl Block for LatencyFilter {
         }
         io.write(POSE, self.out);
         io.write(STATUS, self.status);
+        io.count_to(REJECTED, u64::from(self.status.rejected));
     }
 }
 

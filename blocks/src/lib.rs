@@ -15,6 +15,7 @@ pub mod hover;
 pub mod hybrid_mixer;
 pub mod latency_filter;
 pub mod line_trajectory;
+mod link_health;
 pub mod madgwick;
 pub mod mixer_link;
 pub mod pid;

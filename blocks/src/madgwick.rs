@@ -69,11 +69,11 @@
 //!   0.0017; `mu` [0, 10] default 0.1 (quaternion step, dimensionless).
 //! * Non-finite or zero-norm accelerometer (or a zero gradient): the correction is
 //!   skipped, the step is gyro only (fused form: q̂ = normalise(q_g)); unusable readings
-//!   are counted in `bad_accel` (an exactly zero gradient is not: nothing to correct). Non-finite gyro: the estimate is held (no step), counted in `bad_gyro`.
+//!   are counted on the `health` output (`bad_accel`) (an exactly zero gradient is not: nothing to correct). Non-finite gyro: the estimate is held (no step), counted as `bad_gyro`.
 //!   No fresh sample: the estimate is held. The output is always a unit quaternion.
 
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{Attitude, ImuSample};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{Attitude, Health, ImuSample};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -87,6 +87,13 @@ const IMU: In<ImuSample> = In::new(
 )
 .required();
 const ATTITUDE: Out<Attitude> = Out::new(0, "attitude", "q_ned_body");
+const BAD_GYRO: Counter = Counter::new(0, "bad_gyro", "non-finite gyro readings (estimate held)");
+const BAD_ACCEL: Counter = Counter::new(
+    1,
+    "bad_accel",
+    "unusable accelerometer readings (gyro integration only)",
+);
+const HEALTH: Out<Health> = Out::health(1, &[BAD_GYRO.spec(), BAD_ACCEL.spec()]);
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "madgwick",
@@ -94,7 +101,7 @@ pub const SPEC: BlockSpec = BlockSpec {
           normalised gradient step towards gravity; form \"beta\" (common gain β) or \"fused\" \
           (the thesis's γ/μ fusion of (4.18)). Quaternion q_ned_body out.",
     inputs: &[IMU.spec()],
-    outputs: &[ATTITUDE.spec()],
+    outputs: &[ATTITUDE.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new(
             "form",
@@ -150,10 +157,18 @@ pub struct Madgwick {
     /// q̂ = q_ned_body, kept of unit norm.
     q: Quaternion<f64>,
     initialised: bool,
-    /// Samples whose accelerometer reading was unusable (correction skipped).
-    pub bad_accel: u64,
-    /// Samples whose gyro reading was non-finite (estimate held).
-    pub bad_gyro: u64,
+}
+
+/// What one filter step could not use (the block counts it on its `health` output).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Rejected {
+    /// Nothing: the sample was used.
+    Nothing,
+    /// Non-finite gyro reading: the estimate is held.
+    Gyro,
+    /// Unusable accelerometer reading (non-finite or zero): gyro integration only (or,
+    /// before initialisation, no initialisation).
+    Accel,
 }
 
 fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
@@ -224,8 +239,6 @@ impl Madgwick {
             form,
             q: Quaternion::identity(),
             initialised: false,
-            bad_accel: 0,
-            bad_gyro: 0,
         }
     }
 
@@ -237,27 +250,27 @@ impl Madgwick {
 
     /// One filter step of length `dt` s with body rate `gyro` (rad/s, FRD) and specific
     /// force `accel` (m/s², FRD). The first usable sample initialises from the accelerometer.
-    pub fn update(&mut self, gyro: &Vector3<f64>, accel: &Vector3<f64>, dt: f64) {
+    /// Returns what it could not use.
+    pub fn update(&mut self, gyro: &Vector3<f64>, accel: &Vector3<f64>, dt: f64) -> Rejected {
         if !(gyro.x.is_finite() && gyro.y.is_finite() && gyro.z.is_finite()) {
-            self.bad_gyro += 1;
-            return;
+            return Rejected::Gyro;
         }
         if !self.initialised {
-            match attitude_from_accel(accel) {
+            return match attitude_from_accel(accel) {
                 Some(q) => {
                     self.q = q.into_inner();
                     self.initialised = true;
+                    Rejected::Nothing
                 }
-                None => self.bad_accel += 1,
-            }
-            return;
+                None => Rejected::Accel,
+            };
         }
         let q = self.q;
         let q_dot = q_dot_gyro(&q, gyro);
-        let step = correction(&q, accel).unwrap_or_else(|()| {
-            self.bad_accel += 1;
-            None
-        });
+        let (step, rejected) = match correction(&q, accel) {
+            Ok(s) => (s, Rejected::Nothing),
+            Err(()) => (None, Rejected::Accel),
+        };
         let next = match (self.form, step) {
             (Form::Beta { beta }, Some(s)) => q + (q_dot - s * beta) * dt,
             (Form::Fused { gamma, mu }, Some(s)) => {
@@ -271,6 +284,7 @@ impl Madgwick {
         if n.is_finite() && n > 0.0 {
             self.q = next / n;
         }
+        rejected
     }
 }
 
@@ -278,7 +292,11 @@ impl Block for Madgwick {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
         if let Some(imu) = io.fresh(IMU) {
             let (gyro, accel) = (imu.gyro, imu.accel);
-            self.update(&gyro, &accel, ctx.period_s());
+            match self.update(&gyro, &accel, ctx.period_s()) {
+                Rejected::Nothing => {}
+                Rejected::Gyro => io.count(BAD_GYRO),
+                Rejected::Accel => io.count(BAD_ACCEL),
+            }
         }
         if let Some(q) = self.attitude() {
             io.write(ATTITUDE, Attitude { q });
@@ -534,10 +552,10 @@ mod tests {
         }
         // a zero or NaN first reading does not initialise
         let mut m = Madgwick::new(BETA);
-        m.update(&Vector3::zeros(), &Vector3::zeros(), DT);
-        m.update(&Vector3::zeros(), &Vector3::new(f64::NAN, 0.0, -G), DT);
+        let r1 = m.update(&Vector3::zeros(), &Vector3::zeros(), DT);
+        let r2 = m.update(&Vector3::zeros(), &Vector3::new(f64::NAN, 0.0, -G), DT);
         assert!(m.attitude().is_none());
-        assert_eq!(m.bad_accel, 2);
+        assert_eq!((r1, r2), (Rejected::Accel, Rejected::Accel));
     }
 
     #[test]
@@ -672,20 +690,39 @@ mod tests {
         let w = Vector3::new(0.0, 0.0, 1.0);
         m.update(&w, &acc, DT);
         let q1 = m.attitude().unwrap();
-        m.update(&Vector3::new(f64::NAN, 0.0, 0.0), &acc, DT);
-        m.update(&Vector3::new(0.0, f64::INFINITY, 0.0), &acc, DT);
+        assert_eq!(
+            m.update(&Vector3::new(f64::NAN, 0.0, 0.0), &acc, DT),
+            Rejected::Gyro
+        );
+        assert_eq!(
+            m.update(&Vector3::new(0.0, f64::INFINITY, 0.0), &acc, DT),
+            Rejected::Gyro
+        );
         assert_eq!(m.attitude().unwrap(), q1);
-        assert_eq!(m.bad_gyro, 2);
         // bad accel: gyro only, exactly ½q⊗ω integration
         let q_expect = {
             let q = q1.into_inner();
             let n = q + q_dot_gyro(&q, &w) * DT;
             n / n.norm()
         };
-        m.update(&w, &Vector3::new(f64::NAN, 0.0, 0.0), DT);
+        assert_eq!(
+            m.update(&w, &Vector3::new(f64::NAN, 0.0, 0.0), DT),
+            Rejected::Accel
+        );
         assert_eq!(m.attitude().unwrap().into_inner(), q_expect);
-        m.update(&w, &Vector3::zeros(), DT);
-        assert_eq!(m.bad_accel, 2);
+        assert_eq!(m.update(&w, &Vector3::zeros(), DT), Rejected::Accel);
+        // the block counts them on its health output (bad_gyro, bad_accel)
+        let mut h = dart_framework::testing::BlockHarness::new(&SPEC, &[], 200).unwrap();
+        for (g, a) in [
+            (Vector3::zeros(), acc),
+            (Vector3::new(f64::NAN, 0.0, 0.0), acc),
+            (w, Vector3::zeros()),
+            (w, Vector3::new(0.0, f64::NAN, 0.0)),
+        ] {
+            h.set_input(0, ImuSample { gyro: g, accel: a });
+            h.step();
+        }
+        assert_eq!(h.health().counts[..2], [1, 2]);
         assert!((m.attitude().unwrap().norm() - 1.0).abs() < 1e-15);
     }
 
@@ -701,7 +738,7 @@ mod tests {
         fn new() -> Self {
             Self {
                 input: Slot::<ImuSample>::boxed(),
-                output: vec![Slot::<Attitude>::boxed()],
+                output: SPEC.outputs.iter().map(|p| p.msg.new_slot()).collect(),
                 rng: ChaCha8Rng::seed_from_u64(0),
                 stop: None,
                 k: 0,

@@ -48,8 +48,8 @@
 //!   published only in a release where such a frame was received, so that downstream
 //!   timeouts work) and `status` ([`LinkStats`]).
 
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{FlightMode, LinkStats, MixerTelemetry, RcChannels, SerialFrame};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{FlightMode, Health, LinkStats, MixerTelemetry, RcChannels, SerialFrame};
 use dart_framework::param::ParamError;
 use dart_framework::{Block, BlockSpec, Context, In, Io, Out, Params, RateSpec};
 
@@ -387,6 +387,17 @@ const SETPOINTS_IN: In<RcChannels> = In::new(
 const RC_INPUT_IN: In<RcChannels> = In::new(1, "rc_input", "Pilot's RC channels (up)");
 const TELEMETRY_IN: In<MixerTelemetry> = In::new(2, "telemetry", "Mixer telemetry (up)");
 const FRAME_OUT: Out<SerialFrame> = Out::new(0, "frame", "Link bytes");
+const OVERFLOW: Counter = Counter::new(
+    0,
+    "overflow",
+    "messages dropped because the release's 64 bytes were full",
+);
+const REJECTED: Counter = Counter::new(
+    1,
+    "rejected",
+    "telemetry samples not sent because a value was not finite",
+);
+const ENCODE_HEALTH: Out<Health> = Out::health(1, &[OVERFLOW.spec(), REJECTED.spec()]);
 
 pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     kind: "link_encode",
@@ -394,7 +405,7 @@ pub const ENCODE_SPEC: BlockSpec = BlockSpec {
           0xA5 0x5A | type | len | !len | payload | CRC-16/CCITT-FALSE, packed into one \
           SerialFrame per release.",
     inputs: &[SETPOINTS_IN.spec(), RC_INPUT_IN.spec(), TELEMETRY_IN.spec()],
-    outputs: &[FRAME_OUT.spec()],
+    outputs: &[FRAME_OUT.spec(), ENCODE_HEALTH.spec()],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
@@ -464,6 +475,8 @@ impl Block for LinkEncode {
         if f.len > 0 {
             io.write(FRAME_OUT, f);
         }
+        io.count_to(OVERFLOW, self.overflow);
+        io.count_to(REJECTED, self.rejected);
     }
 }
 
@@ -472,6 +485,7 @@ const SETPOINTS_OUT: Out<RcChannels> = Out::new(0, "setpoints", "Cyber-pilot set
 const RC_INPUT_OUT: Out<RcChannels> = Out::new(1, "rc_input", "Pilot's RC channels, µs");
 const TELEMETRY_OUT: Out<MixerTelemetry> = Out::new(2, "telemetry", "Mixer telemetry");
 const STATUS_OUT: Out<LinkStats> = Out::new(3, "status", "Decoder counters");
+const DECODE_HEALTH: Out<Health> = Out::health(4, crate::link_health::COUNTERS);
 
 pub const DECODE_SPEC: BlockSpec = BlockSpec {
     kind: "link_decode",
@@ -484,6 +498,7 @@ pub const DECODE_SPEC: BlockSpec = BlockSpec {
         RC_INPUT_OUT.spec(),
         TELEMETRY_OUT.spec(),
         STATUS_OUT.spec(),
+        DECODE_HEALTH.spec(),
     ],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
@@ -537,6 +552,7 @@ impl Block for LinkDecode {
             io.write(TELEMETRY_OUT, v);
         }
         io.write(STATUS_OUT, self.decoder.stats);
+        crate::link_health::count(io, &self.decoder.stats);
     }
 }
 
@@ -646,6 +662,27 @@ mod tests {
         assert_eq!((st.crc_errors, st.length_errors, st.type_errors), (1, 1, 1));
         assert_eq!((st.bad_frames, st.resyncs, st.frames), (3, 3, 1));
         assert_eq!(st.bytes_skipped as usize, 3 + n + 5 + 3);
+        // the block mirrors the error counts on its health output, in release order
+        let mut h = dart_framework::testing::BlockHarness::new(&DECODE_SPEC, &[], 44).unwrap();
+        h.set_input(0, SerialFrame::from_bytes(&s[..3 + n]).unwrap());
+        h.step();
+        let health = h.written::<Health>(4).copied().unwrap();
+        // garbage then the corrupted frame (all skipped): one CRC error, one resync
+        assert_eq!(health.counts[..6], [1, 3 + n as u64, 1, 1, 0, 0]);
+        h.set_input(0, SerialFrame::from_bytes(&s[3 + n..]).unwrap());
+        h.step();
+        let health = h.written::<Health>(4).copied().unwrap();
+        assert_eq!(health.counts[..6], [3, st.bytes_skipped, 3, 1, 1, 1]);
+        // a clean next frame changes no counter: health is not published
+        let next = LinkMessage::RcInput {
+            seq: 1,
+            rc: rc8([1500; 8]),
+        };
+        let n = encode(&next, &mut out).unwrap();
+        h.set_input(0, SerialFrame::from_bytes(&out[..n]).unwrap());
+        h.step();
+        assert!(h.written::<Health>(4).is_none());
+        assert!(h.written::<RcChannels>(1).is_some());
     }
 
     #[test]

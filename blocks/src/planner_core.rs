@@ -89,11 +89,11 @@
 use crate::gate_endpoints::{BodyPose, CameraMount, gate_endpoints};
 use crate::go_to_point::{GoToPoint, Trapezoid};
 use crate::update_map::{MAP_CAPACITY, MissionMap, Norm};
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::wrap_pi;
 use dart_framework::msg::mission::phase;
 use dart_framework::msg::{
-    FlightMode, GateTarget, MarkerDetections, MissionStatus, Pose, Setpoint,
+    FlightMode, GateTarget, Health, MarkerDetections, MissionStatus, Pose, Setpoint,
 };
 use dart_framework::param::ParamError;
 use dart_framework::{
@@ -120,6 +120,39 @@ const TARGET: Out<GateTarget> = Out::new(
     "target",
     "current gate id and endpoints E1, E2 (fixed frame), for the display",
 );
+const REJECTED_POSES: Counter = Counter::new(
+    0,
+    "rejected_poses",
+    "pose samples with non-finite values or a non-normalisable attitude",
+);
+const REJECTED_MARKERS: Counter = Counter::new(
+    1,
+    "rejected_markers",
+    "gate tags with non-finite values, a bad quaternion or a non-vertical gate",
+);
+const UNMATCHED: Counter = Counter::new(
+    2,
+    "unmatched_detections",
+    "detections with no pose sample within pose_match of their capture tick",
+);
+const IGNORED: Counter = Counter::new(
+    3,
+    "ignored_markers",
+    "gate tags whose id is not in the sequence (not an error)",
+);
+const MAP_FULL: Counter = Counter::new(4, "map_full", "new gate ids refused: the map was full");
+const MAP_REJECTED: Counter = Counter::new(5, "map_rejected", "non-finite map entries refused");
+const HEALTH: Out<Health> = Out::health(
+    3,
+    &[
+        REJECTED_POSES.spec(),
+        REJECTED_MARKERS.spec(),
+        UNMATCHED.spec(),
+        IGNORED.spec(),
+        MAP_FULL.spec(),
+        MAP_REJECTED.spec(),
+    ],
+);
 
 /// Pose samples kept for pairing detections with their capture instant.
 pub const POSE_HISTORY: usize = 64;
@@ -136,7 +169,7 @@ pub const SPEC: BlockSpec = BlockSpec {
           sequence and flies straight lines E1 -> E2 through each gate; hovers while the \
           next gate is unknown. Fixed frame: y altitude up, z towards the drone.",
     inputs: &[POSE.spec(), GATES.spec(), MODE.spec()],
-    outputs: &[SETPOINT.spec(), STATUS.spec(), TARGET.spec()],
+    outputs: &[SETPOINT.spec(), STATUS.spec(), TARGET.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new(
             "sequence",
@@ -729,6 +762,13 @@ impl Block for PlannerCore {
         );
         io.write(STATUS, self.status());
         io.write(TARGET, self.target());
+        let s = self.stats;
+        io.count_to(REJECTED_POSES, s.rejected_poses);
+        io.count_to(REJECTED_MARKERS, s.rejected_markers);
+        io.count_to(UNMATCHED, s.unmatched_detections);
+        io.count_to(IGNORED, s.ignored_markers);
+        io.count_to(MAP_FULL, self.map.full_count);
+        io.count_to(MAP_REJECTED, self.map.rejected_count);
         if let (Some(done), Some(after)) = (self.complete_tick, self.stop_ticks)
             && !self.stop_sent
             && tick.saturating_sub(done) >= after

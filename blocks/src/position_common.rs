@@ -56,14 +56,14 @@
 //!
 //! # Safe behaviour
 //!
-//! Non-finite gyro, attitude or marker samples are rejected, counted (`rejected()`) and
-//! ignored; the block keeps its last good state. `valid` is false before the first fix,
+//! Non-finite gyro, attitude or marker samples are rejected, counted on the `health`
+//! output (`bad_gyro`, `bad_attitude`, `bad_marker`) and ignored; the block keeps its last good state. `valid` is false before the first fix,
 //! for the MF variants until an attitude arrives, and once the reference marker has not
 //! been seen for longer than `hold_timeout` (the last position is held meanwhile).
 
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::{heading_fixed, q_fixed_body_from_ned, r_cam_body, wrap_pi};
-use dart_framework::msg::{Attitude, ImuSample, MarkerDetections, MarkerPose, Pose};
+use dart_framework::msg::{Attitude, Health, ImuSample, MarkerDetections, MarkerPose, Pose};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, Context, In, Io, Out, ParamKind, ParamSpec, Params, PortSpec, RateSpec, Tick,
@@ -100,7 +100,23 @@ pub(crate) const POSE: Out<Pose> = Out::new(
 /// The ports, identical for the four kinds so a graph swaps them by `kind` alone.
 pub(crate) const INPUTS: &[PortSpec] = &[IMU.spec(), ATTITUDE.spec(), MARKERS.spec()];
 
-pub(crate) const OUTPUTS: &[PortSpec] = &[POSE.spec()];
+const BAD_GYRO: Counter = Counter::new(0, "bad_gyro", "non-finite gyro readings (fcf_cf)");
+const BAD_ATTITUDE: Counter = Counter::new(
+    1,
+    "bad_attitude",
+    "non-finite or non-unit attitudes (MF variants)",
+);
+const BAD_MARKER: Counter = Counter::new(
+    2,
+    "bad_marker",
+    "reference-marker sightings with a non-finite or zero position or a bad quaternion",
+);
+const HEALTH: Out<Health> = Out::health(
+    1,
+    &[BAD_GYRO.spec(), BAD_ATTITUDE.spec(), BAD_MARKER.spec()],
+);
+
+pub(crate) const OUTPUTS: &[PortSpec] = &[POSE.spec(), HEALTH.spec()];
 
 /// The parameters, identical for the four kinds (`lambda` is used by `fcf_cf` only).
 pub(crate) const PARAMS: &[ParamSpec] = &[
@@ -311,7 +327,6 @@ pub struct PositionEstimator {
     q_ned_body: Option<UnitQuaternion<f64>>,
     last_seen: Option<Tick>,
     pose: Pose,
-    rejected: u32,
 }
 
 impl PositionEstimator {
@@ -325,13 +340,7 @@ impl PositionEstimator {
             q_ned_body: None,
             last_seen: None,
             pose: Pose::default(),
-            rejected: 0,
         }
-    }
-
-    /// Non-finite inputs rejected so far.
-    pub fn rejected(&self) -> u32 {
-        self.rejected
     }
 
     /// Builds the block for a kind (used by each kind's `build`).
@@ -348,7 +357,7 @@ impl PositionEstimator {
         )))
     }
 
-    fn sighting(&mut self, io: &Io<'_>) -> Option<MarkerPose> {
+    fn sighting(&mut self, io: &mut Io<'_>) -> Option<MarkerPose> {
         let mut m = *io.fresh(MARKERS)?.find(self.cfg.marker_id)?;
         if m.p_marker_cam.iter().all(|v| v.is_finite())
             && finite_quat(&m.q_cam_marker)
@@ -357,7 +366,7 @@ impl PositionEstimator {
             m.q_cam_marker = UnitQuaternion::new_normalize(m.q_cam_marker.into_inner());
             Some(m)
         } else {
-            self.rejected = self.rejected.saturating_add(1);
+            io.count(BAD_MARKER);
             None
         }
     }
@@ -374,13 +383,13 @@ impl Block for PositionEstimator {
 
         match self.source {
             AttitudeSource::Vision => {
-                if let Some(imu) = io.fresh(IMU) {
-                    if imu.gyro.iter().all(|v| v.is_finite()) {
+                if let Some(gyro) = io.fresh(IMU).map(|imu| imu.gyro) {
+                    if gyro.iter().all(|v| v.is_finite()) {
                         if let Some(ph) = self.phi_hat {
-                            self.phi_hat = Some(cf_predict(&ph, &imu.gyro, self.cfg.period_s));
+                            self.phi_hat = Some(cf_predict(&ph, &gyro, self.cfg.period_s));
                         }
                     } else {
-                        self.rejected = self.rejected.saturating_add(1);
+                        io.count(BAD_GYRO);
                     }
                 }
                 if let Some(m) = &seen {
@@ -392,13 +401,13 @@ impl Block for PositionEstimator {
                 }
             }
             AttitudeSource::Madgwick => {
-                if let Some(att) = io.fresh(ATTITUDE) {
-                    if finite_quat(&att.q) {
-                        let q = UnitQuaternion::new_normalize(att.q.into_inner());
+                if let Some(q) = io.fresh(ATTITUDE).map(|att| att.q) {
+                    if finite_quat(&q) {
+                        let q = UnitQuaternion::new_normalize(q.into_inner());
                         self.q_ned_body = Some(q);
                         self.phi_hat = Some(phi_from_ned(&q));
                     } else {
-                        self.rejected = self.rejected.saturating_add(1);
+                        io.count(BAD_ATTITUDE);
                     }
                 }
             }
@@ -771,6 +780,7 @@ mod tests {
                 ("attitude", "Attitude", false),
                 ("markers", "MarkerDetections", true),
                 ("pose", "Pose", false),
+                ("health", "Health", false),
             ]
         );
     }

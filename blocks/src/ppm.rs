@@ -36,8 +36,8 @@
 //!   last good channels with `failsafe = true` (nothing before the first good frame).
 
 use crate::hybrid_mixer::seconds_to_ticks;
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{LinkStats, RcChannels, SerialFrame};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{Health, LinkStats, RcChannels, SerialFrame};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec, Tick,
@@ -204,13 +204,20 @@ impl PpmDecoder {
 
 const RC_IN: In<RcChannels> = In::new(0, "rc", "Channels to send, µs").required();
 const FRAME_OUT: Out<SerialFrame> = Out::new(0, "frame", "PPM intervals, u16 LE, µs");
+const CLAMPED: Counter = Counter::new(0, "clamped", "channel values clamped to 700..=2300 µs");
+const SUPPRESSED: Counter = Counter::new(
+    1,
+    "suppressed",
+    "releases with no frame sent because of failsafe",
+);
+const ENCODE_HEALTH: Out<Health> = Out::health(1, &[CLAMPED.spec(), SUPPRESSED.spec()]);
 
 pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     kind: "ppm_encode",
     doc: "PPM encoder (Fig. 3.2): RC channels -> intervals (channels + sync gap, 22.5 ms frame) \
           as little-endian u16 in a SerialFrame; sends nothing while rc.failsafe.",
     inputs: &[RC_IN.spec()],
-    outputs: &[FRAME_OUT.spec()],
+    outputs: &[FRAME_OUT.spec(), ENCODE_HEALTH.spec()],
     params: &[
         ParamSpec::new("channels", ParamKind::Int { min: 1, max: 16 }, "1")
             .default("8")
@@ -280,12 +287,15 @@ impl Block for PpmEncode {
         if let Some(f) = self.encode(&rc) {
             io.write(FRAME_OUT, f);
         }
+        io.count_to(CLAMPED, self.clamped);
+        io.count_to(SUPPRESSED, self.suppressed);
     }
 }
 
 const FRAME_IN: In<SerialFrame> = In::new(0, "frame", "PPM intervals, u16 LE, µs").required();
 const RC_OUT: Out<RcChannels> = Out::new(0, "rc", "Decoded channels, µs");
 const STATUS: Out<LinkStats> = Out::new(1, "status", "Decoder counters");
+const DECODE_HEALTH: Out<Health> = Out::health(2, crate::link_health::COUNTERS);
 
 pub const DECODE_SPEC: BlockSpec = BlockSpec {
     kind: "ppm_decode",
@@ -293,7 +303,7 @@ pub const DECODE_SPEC: BlockSpec = BlockSpec {
           channel count or intervals outside 700..2300 µs, holds the last good channels, \
           failsafe after `signal_timeout` without a good frame.",
     inputs: &[FRAME_IN.spec()],
-    outputs: &[RC_OUT.spec(), STATUS.spec()],
+    outputs: &[RC_OUT.spec(), STATUS.spec(), DECODE_HEALTH.spec()],
     params: &[
         ParamSpec::new("channels", ParamKind::Int { min: 1, max: 16 }, "1")
             .default("8")
@@ -413,6 +423,7 @@ impl Block for PpmDecode {
             io.write(RC_OUT, rc);
         }
         io.write(STATUS, stats);
+        crate::link_health::count(io, &stats);
     }
 }
 

@@ -43,8 +43,8 @@
 //! command arrives.
 
 use crate::hybrid_mixer::seconds_to_ticks;
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{AttitudeCommand, FlightMode, RcChannels};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{AttitudeCommand, FlightMode, Health, RcChannels};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec, Tick,
@@ -77,6 +77,18 @@ const COMMAND: In<AttitudeCommand> =
     In::new(0, "command", "Attitude/thrust set-point of the cyber-pilot").required();
 const MODE: In<FlightMode> = In::new(1, "mode", "Flight mode, echoed on channels 4 and 5");
 const RC: Out<RcChannels> = Out::new(0, "rc", "RC channel intervals, µs");
+const STALE: Counter = Counter::new(
+    0,
+    "stale",
+    "releases with a command older than command_timeout (nothing sent)",
+);
+const REJECTED: Counter = Counter::new(
+    1,
+    "rejected",
+    "commands with a non-finite field (neutral channels sent)",
+);
+const CLAMPED: Counter = Counter::new(2, "clamped", "channel values clamped to min_us..=max_us");
+const HEALTH: Out<Health> = Out::health(1, &[STALE.spec(), REJECTED.spec(), CLAMPED.spec()]);
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "rc_encoding",
@@ -84,7 +96,7 @@ pub const SPEC: BlockSpec = BlockSpec {
           intervals in µs (3.2.4), ch0 roll, ch1 pitch, ch2 throttle, ch3 yaw rate, \
           centre 1500 ± 500 full scale; clamped; non-finite command -> neutral channels.",
     inputs: &[COMMAND.spec(), MODE.spec()],
-    outputs: &[RC.spec()],
+    outputs: &[RC.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new(
             "max_angle",
@@ -278,11 +290,14 @@ impl Block for RcEncoding {
         };
         if ctx.tick.saturating_sub(stamp) > self.command_timeout_ticks {
             self.stale += 1;
+            io.count_to(STALE, self.stale);
             return;
         }
         let mode = io.read(MODE).copied();
         let rc = self.encode(&cmd, mode.as_ref());
         io.write(RC, rc);
+        io.count_to(REJECTED, self.rejected);
+        io.count_to(CLAMPED, self.clamped);
     }
 }
 

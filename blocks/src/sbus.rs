@@ -49,8 +49,8 @@
 
 use crate::hybrid_mixer::seconds_to_ticks;
 use crate::ppm::Holder;
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{LinkStats, RcChannels, SerialFrame};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{Health, LinkStats, RcChannels, SerialFrame};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec, Tick,
@@ -240,6 +240,8 @@ impl SbusDecoder {
 
 const RC_IN: In<RcChannels> = In::new(0, "rc", "Channels to send, µs").required();
 const FRAME_OUT: Out<SerialFrame> = Out::new(0, "frame", "One 25-byte SBUS frame");
+const CLAMPED: Counter = Counter::new(0, "clamped", "channel values clamped to 880..=2159 µs");
+const ENCODE_HEALTH: Out<Health> = Out::health(1, &[CLAMPED.spec()]);
 
 pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     kind: "sbus_encode",
@@ -247,7 +249,7 @@ pub const ENCODE_SPEC: BlockSpec = BlockSpec {
           Betaflight's us = 5 raw / 8 + 880), 25-byte frame 0x0F | 22 bytes | flags | 0x00; \
           rc.failsafe -> flag bit 3.",
     inputs: &[RC_IN.spec()],
-    outputs: &[FRAME_OUT.spec()],
+    outputs: &[FRAME_OUT.spec(), ENCODE_HEALTH.spec()],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 100,
@@ -284,6 +286,7 @@ impl Block for SbusEncode {
         if let Some(rc) = io.read(RC_IN).copied() {
             let f = self.encode(&rc);
             io.write(FRAME_OUT, f);
+            io.count_to(CLAMPED, self.clamped);
         }
     }
 }
@@ -291,6 +294,7 @@ impl Block for SbusEncode {
 const FRAME_IN: In<SerialFrame> = In::new(0, "frame", "SBUS bytes, any chunking").required();
 const RC_OUT: Out<RcChannels> = Out::new(0, "rc", "Decoded channels, µs");
 const STATUS: Out<LinkStats> = Out::new(1, "status", "Decoder counters");
+const DECODE_HEALTH: Out<Health> = Out::health(2, crate::link_health::COUNTERS);
 
 pub const DECODE_SPEC: BlockSpec = BlockSpec {
     kind: "sbus_decode",
@@ -298,7 +302,7 @@ pub const DECODE_SPEC: BlockSpec = BlockSpec {
           us = 5 raw / 8 + 880 (Betaflight), failsafe flag -> rc.failsafe, frame-lost only \
           counted; holds the last good channels, failsafe after `signal_timeout`.",
     inputs: &[FRAME_IN.spec()],
-    outputs: &[RC_OUT.spec(), STATUS.spec()],
+    outputs: &[RC_OUT.spec(), STATUS.spec(), DECODE_HEALTH.spec()],
     params: &[ParamSpec::new(
         "signal_timeout",
         ParamKind::Float {
@@ -363,6 +367,7 @@ impl Block for SbusDecode {
             io.write(RC_OUT, rc);
         }
         io.write(STATUS, stats);
+        crate::link_health::count(io, &stats);
     }
 }
 

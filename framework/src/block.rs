@@ -587,54 +587,66 @@ impl<'a> Io<'a> {
 
     /// Adds one to health counter `c` (see [`crate::msg::health`]).
     pub fn count(&mut self, c: Counter) {
-        self.count_by(c, 1);
+        self.bump(c, |v| v.saturating_add(1));
     }
 
     /// Adds `n` to health counter `c`; the `health` output is published at this
     /// release when `n > 0`.
     pub fn count_by(&mut self, c: Counter, n: u64) {
+        self.bump(c, |v| v.saturating_add(n));
+    }
+
+    /// Raises health counter `c` to `total`, a running total the block's algorithm
+    /// keeps itself (a decoder's error count, say); published when it grows.
+    pub fn count_to(&mut self, c: Counter, total: u64) {
+        self.bump(c, |v| v.max(total));
+    }
+
+    fn bump(&mut self, c: Counter, next: impl FnOnce(u64) -> u64) {
         let spec: &'a BlockSpec = self.spec;
+        let fault = |spec| PortFault {
+            what: "counter",
+            index: c.index,
+            handle: (c.name, ""),
+            spec,
+            wire: None,
+        };
         let Some(hp) = spec.health() else {
-            self.record(PortFault {
-                what: "counter",
-                index: c.index,
-                handle: (c.name, ""),
-                spec: None,
-                wire: None,
-            });
+            self.record(fault(None));
             return;
         };
-        let (port, declared) = (hp.index, hp.counters.get(c.index));
-        if declared.is_none_or(|d| d.name != c.name) || c.index >= crate::msg::MAX_COUNTERS {
-            self.record(PortFault {
-                what: "counter",
-                index: c.index,
-                handle: (c.name, ""),
-                spec: declared.map(|d| (d.name, "")),
-                wire: None,
-            });
+        let (port, declared, i) = (hp.index, hp.counters.get(c.index), c.index);
+        if declared.is_none_or(|d| d.name != c.name) || i >= crate::msg::MAX_COUNTERS {
+            self.record(fault(declared.map(|d| (d.name, ""))));
             return;
         }
-        if n == 0 {
+        let cur = match self.health.as_deref() {
+            Some(t) => t.counts[i],
+            None => self
+                .outputs
+                .get(port)
+                .and_then(|s| s.as_any().downcast_ref::<Slot<Health>>())
+                .map_or(0, |s| s.value.counts[i]),
+        };
+        let new = next(cur);
+        if new == cur {
             return;
         }
         let totals = self.health.take();
-        if let Some(slot) = self.output_slot::<Health>(port, HEALTH_PORT) {
-            let h = match totals {
+        let totals = match self.output_slot::<Health>(port, HEALTH_PORT) {
+            Some(slot) => match totals {
                 Some(t) => {
-                    t.counts[c.index] = t.counts[c.index].saturating_add(n);
+                    t.counts[i] = new;
                     slot.value = *t;
                     Some(t)
                 }
                 None => {
-                    let v = &mut slot.value.counts[c.index];
-                    *v = v.saturating_add(n);
+                    slot.value.counts[i] = new;
                     None
                 }
-            };
-            self.health = h;
-        } else {
-            self.health = totals;
-        }
+            },
+            None => totals,
+        };
+        self.health = totals;
     }
 }

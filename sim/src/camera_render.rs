@@ -54,8 +54,8 @@
 
 use crate::world::{World, q_fixed_marker};
 use dart_blocks::camera_model::CameraModel;
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{CameraPose, FRAME_SIZE, GrayFrame};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{CameraPose, FRAME_SIZE, GrayFrame, Health};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -68,6 +68,12 @@ use serde::Deserialize;
 
 const POSE: In<CameraPose> = In::new(0, "pose", "Camera pose in the fixed frame").required();
 const FRAME: Out<GrayFrame> = Out::new(0, "frame", "Rendered grey frame");
+const REJECTED: Counter = Counter::new(
+    0,
+    "rejected",
+    "non-finite camera poses (the last good pose is rendered)",
+);
+const HEALTH: Out<Health> = Out::health(1, &[REJECTED.spec()]);
 
 /// One tag of the rendered world.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
@@ -102,7 +108,7 @@ pub const SPEC: BlockSpec = BlockSpec {
           with barrel distortion (4.2-4.4), 2x2 supersampling, blur and Gaussian noise, into a \
           660x660 grey frame (4.4.2).",
     inputs: &[POSE.spec()],
-    outputs: &[FRAME.spec()],
+    outputs: &[FRAME.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("camera", ParamKind::ron::<CameraModel>("CameraModel"), "px")
             .default(DEFAULT_CAMERA)
@@ -616,6 +622,7 @@ impl Block for CameraRender {
             self.last = Some(p);
         } else {
             self.rejected += 1;
+            io.count_to(REJECTED, self.rejected);
         }
         let Some(pose) = self.last else {
             return;

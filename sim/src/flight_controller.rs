@@ -47,9 +47,9 @@
 
 use super::airframe::{Airframe, PRESETS, SPIN};
 use super::{finite_state, gauss, gauss3};
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::r_fixed_ned;
-use dart_framework::msg::{BodyState, MotorCommands, RcChannels};
+use dart_framework::msg::{BodyState, Health, MotorCommands, RcChannels};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -60,6 +60,8 @@ const RC: In<RcChannels> = In::new(0, "rc", "Decoded RC channels (held between f
 const STATE: In<BodyState> =
     In::new(1, "state", "Plant truth: the FC's own gyro and attitude").required();
 const MOTORS: Out<MotorCommands> = Out::new(0, "motors", "Normalised throttle per rotor");
+const REJECTED: Counter = Counter::new(0, "rejected", "non-finite states rejected (motors held)");
+const HEALTH: Out<Health> = Out::health(1, &[REJECTED.spec()]);
 
 const fn gain(
     name: &'static str,
@@ -84,7 +86,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Simulated commercial flight controller in angle mode: RC channels -> angle P -> rate PID \
           -> torques -> X mixer -> motor throttles (thesis 3.2.3 low level).",
     inputs: &[RC.spec(), STATE.spec()],
-    outputs: &[MOTORS.spec()],
+    outputs: &[MOTORS.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("preset", ParamKind::Str { choices: PRESETS }, "1")
             .default("\"dart2\"")
@@ -403,6 +405,7 @@ impl Block for FlightController {
         let rc = io.read(RC).copied();
         let m = self.update(rc.as_ref(), &s, ctx.rng);
         io.write(MOTORS, m);
+        io.count_to(REJECTED, self.rejected);
     }
 }
 

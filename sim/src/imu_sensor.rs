@@ -31,8 +31,8 @@
 //! last good sample is published again.
 
 use super::{finite_state, gauss3};
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{BodyState, ImuSample};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{BodyState, Health, ImuSample};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -41,6 +41,8 @@ use nalgebra::Vector3;
 use std::f64::consts::TAU;
 
 const STATE: In<BodyState> = In::new(0, "state", "Plant truth").required();
+const REJECTED: Counter = Counter::new(0, "rejected", "non-finite states rejected");
+const HEALTH: Out<Health> = Out::health(1, &[REJECTED.spec()]);
 const IMU: Out<ImuSample> = Out::new(0, "imu", "Gyro (rad/s) and accelerometer (m/s^2), body FRD");
 
 const fn nonneg(
@@ -60,7 +62,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Simulated MEMS IMU: body rates and specific force (FRD) with white noise, Gauss-Markov \
           bias walk (RotorS model, ADIS16448 defaults) and motor vibration.",
     inputs: &[STATE.spec()],
-    outputs: &[IMU.spec()],
+    outputs: &[IMU.spec(), HEALTH.spec()],
     params: &[
         nonneg(
             "gyro_noise_density",
@@ -296,6 +298,7 @@ impl Block for ImuSensor {
         if let Some(out) = self.sample(&s, ctx.rng) {
             io.write(IMU, out);
         }
+        io.count_to(REJECTED, self.rejected);
     }
 }
 

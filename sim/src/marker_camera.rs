@@ -66,9 +66,9 @@ use super::noise_table::{
 };
 use super::world::{DEFAULT_WORLD, Tag, World};
 use super::{delay::DelayLine, delay::latency_periods, finite_state, gauss, gauss3};
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::{heading_fixed, q_fixed_body_level, r_cam_body};
-use dart_framework::msg::{BodyState, CameraPose, MarkerDetections, MarkerPose};
+use dart_framework::msg::{BodyState, CameraPose, Health, MarkerDetections, MarkerPose};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -77,6 +77,13 @@ use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 
 const STATE: In<BodyState> = In::new(0, "state", "Plant truth").required();
+const REJECTED: Counter = Counter::new(0, "rejected", "captures skipped: the state was not finite");
+const OVERFLOW: Counter = Counter::new(
+    1,
+    "overflow",
+    "visible tags dropped: a frame holds at most MAX_MARKERS",
+);
+const HEALTH: Out<Health> = Out::health(2, &[REJECTED.spec(), OVERFLOW.spec()]);
 const MARKERS: Out<MarkerDetections> = Out::new(
     0,
     "markers",
@@ -107,10 +114,7 @@ pub const SPEC: BlockSpec = BlockSpec {
           (FOV, range, facing), pose noise by apparent tag size (fitted to rendered frames), \
           dropouts, LET latency (4.2, 4.5, 5.3); camera pose for rendered vision.",
     inputs: &[STATE.spec()],
-    outputs: &[
-        MARKERS.spec(),
-        POSE.spec(),
-    ],
+    outputs: &[MARKERS.spec(), POSE.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("world", ParamKind::ron::<World>("World"), "m")
             .default(DEFAULT_WORLD)
@@ -561,6 +565,8 @@ impl Block for MarkerCamera {
         if let Some(p) = pose {
             io.write(POSE, p);
         }
+        io.count_to(REJECTED, self.rejected);
+        io.count_to(OVERFLOW, self.overflow);
     }
 }
 

@@ -42,8 +42,8 @@
 //! clamped (counted in `clamped`).
 
 use super::airframe::{Airframe, G, PRESETS, SPIN};
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{BodyState, MotorCommands};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{BodyState, Health, MotorCommands};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -56,6 +56,9 @@ const MOTORS: In<MotorCommands> = In::new(
     "Normalised throttle per rotor (unwired: hover command)",
 );
 const STATE: Out<BodyState> = Out::new(0, "state", "Ground truth at the publication tick");
+const REJECTED: Counter = Counter::new(0, "rejected", "motor commands rejected as non-finite");
+const CLAMPED: Counter = Counter::new(1, "clamped", "throttles clamped into [0, 1]");
+const HEALTH: Out<Health> = Out::health(1, &[REJECTED.spec(), CLAMPED.spec()]);
 
 const fn pos(name: &'static str, max: f64, unit: &'static str, doc: &'static str) -> ParamSpec {
     ParamSpec::new(name, ParamKind::Float { min: 0.0, max }, unit)
@@ -68,7 +71,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Simulated X quadrotor: 6-DOF rigid body, quaternion attitude, rotor lag, T = k_f w^2, \
           yaw moment, linear drag, angular damping, RK4 at physics_hz; fixed frame (y up), body FRD.",
     inputs: &[MOTORS.spec()],
-    outputs: &[STATE.spec()],
+    outputs: &[STATE.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("preset", ParamKind::Str { choices: PRESETS }, "1")
             .default("\"dart2\"")
@@ -383,6 +386,8 @@ impl Block for Quadrotor {
         }
         self.advance();
         io.write(STATE, self.body_state());
+        io.count_to(REJECTED, self.rejected);
+        io.count_to(CLAMPED, self.clamped);
     }
 }
 

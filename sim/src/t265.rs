@@ -26,9 +26,9 @@
 
 use super::delay::{DelayLine, latency_periods};
 use super::{finite_state, gauss, gauss3};
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::{heading_fixed, rot_heading};
-use dart_framework::msg::{BodyState, Pose};
+use dart_framework::msg::{BodyState, Health, Pose};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -37,6 +37,8 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 const STATE: In<BodyState> = In::new(0, "state", "Plant truth").required();
 const POSE: Out<Pose> = Out::new(0, "pose", "Pose, fixed frame, valid = true");
+const REJECTED: Counter = Counter::new(0, "rejected", "samples skipped: the state was not finite");
+const HEALTH: Out<Health> = Out::health(1, &[REJECTED.spec()]);
 
 const fn float(
     name: &'static str,
@@ -55,7 +57,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Simulated RealSense T265: pose of the centre of thrust in the fixed frame at 200 Hz, \
           5 ms latency, white noise plus random-walk drift (3.4.1).",
     inputs: &[STATE.spec()],
-    outputs: &[POSE.spec()],
+    outputs: &[POSE.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new(
             "fps",
@@ -238,6 +240,7 @@ impl Block for T265 {
         if let Some(p) = self.release(s.as_ref(), ctx.tick, ctx.k, ctx.rng) {
             io.write(POSE, p);
         }
+        io.count_to(REJECTED, self.rejected);
     }
 }
 

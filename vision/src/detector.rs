@@ -39,8 +39,10 @@ use crate::detect::{
     BACKENDS, DICTS, DetectorConfig, PoseSolver, REFINES, TagDetector, refine_corners,
 };
 use dart_blocks::camera_model::CameraModel;
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{GrayFrame, MarkerDetections, MarkerPose, TagCorners, TagDetections};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{
+    GrayFrame, Health, MarkerDetections, MarkerPose, TagCorners, TagDetections,
+};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
@@ -51,6 +53,12 @@ const FRAME: In<GrayFrame> = In::new(0, "frame", "Grey camera frame").required()
 const DETECTIONS: Out<MarkerDetections> =
     Out::new(0, "detections", "Tag poses in the camera frame");
 const TAGS: Out<TagDetections> = Out::new(1, "tags", "Tag image corners, px");
+const BAD_FRAMES: Counter = Counter::new(
+    0,
+    "bad_frames",
+    "frames of the wrong size or that the backend could not process (nothing published)",
+);
+const HEALTH: Out<Health> = Out::health(2, &[BAD_FRAMES.spec()]);
 
 const DEFAULT_CAMERA: &str =
     "(u0: 330.0, v0: 330.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.0, width: 660, height: 660)";
@@ -60,7 +68,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "Fiducial detector (4.4.2, ch. 5): AprilTag 3 or OpenCV aruco on a grey frame; pose \
           by solvePnP IPPE_SQUARE on corners undistorted with the thesis model (4.2-4.4).",
     inputs: &[FRAME.spec()],
-    outputs: &[DETECTIONS.spec(), TAGS.spec()],
+    outputs: &[DETECTIONS.spec(), TAGS.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("backend", ParamKind::Str { choices: BACKENDS }, "1")
             .default("\"apriltag\"")
@@ -307,6 +315,7 @@ impl Block for MarkerDetector {
             io.write(DETECTIONS, det);
             io.write(TAGS, tags);
         }
+        io.count_to(BAD_FRAMES, self.bad_frames);
     }
 }
 
