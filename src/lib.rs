@@ -2,6 +2,8 @@
 //! block registry of the binary (flight blocks, vision, simulator) and the built-in
 //! graph files.
 
+pub mod docs;
+
 use dart_framework::Registry;
 use dart_framework::graph::MemSource;
 use dart_framework::registry::RegistryError;

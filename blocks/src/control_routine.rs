@@ -61,9 +61,12 @@
 //! integrating into saturation (anti-windup, see `pid.rs`).
 //!
 //! The D terms act on the filtered derivative of the (mixed) error, as in the thesis;
-//! neither the pose's velocity `v_fixed` nor the set-point's feed-forward velocity is
-//! used separately. With a moving set-point the error derivative is v_d − v, so the
-//! D term already carries the feed-forward velocity of the trajectory.
+//! the pose's velocity `v_fixed` is not used. With a moving set-point the error
+//! derivative is v_d − v, so the D term already reacts to the trajectory's velocity.
+//! Not in the thesis, three feed-forward terms (default 0: the thesis's pure PID) are
+//! added after the PIDs: `kff_v` tilts with the set-point velocity, `kff_a` tilts (and
+//! scales the hover thrust) with the set-point acceleration, `kff_psi` feeds the
+//! set-point's heading rate to the yaw rate (docs/control.md).
 //!
 //! # Flight modes (4.4.2)
 //!

@@ -13,6 +13,9 @@ pub struct BlocksArgs {
     /// Machine-readable JSON instead of text.
     #[arg(long)]
     pub json: bool,
+    /// The Markdown tables of docs/*.md (ports, health counters, parameters).
+    #[arg(long, conflicts_with = "json")]
+    pub markdown: bool,
 }
 
 fn rates_json(s: &BlockSpec) -> Value {
@@ -34,7 +37,10 @@ fn spec_json(s: &BlockSpec) -> Value {
         "rates": rates_json(s),
         "inputs": s.inputs.iter().map(port).collect::<Vec<_>>(),
         "outputs": s.outputs.iter().map(|p| {
-            json!({ "name": p.name, "type": p.msg.name, "doc": p.doc, "columns": p.msg.columns() })
+            json!({ "name": p.name, "type": p.msg.name, "doc": p.doc, "columns": p.msg.columns(),
+                    "counters": p.counters.iter().map(|c| json!({
+                        "index": c.index, "name": c.name, "doc": c.doc,
+                    })).collect::<Vec<_>>() })
         }).collect::<Vec<_>>(),
         "params": s.params.iter().map(|p| json!({
             "name": p.name, "type": p.kind.to_string(), "unit": p.unit,
@@ -60,6 +66,12 @@ fn spec_text(s: &BlockSpec) -> String {
             "  out {:<12} {:<18} {}\n",
             p.name, p.msg.name, p.doc
         ));
+        for c in p.counters {
+            t.push_str(&format!(
+                "        counts.{} {:<18} {}\n",
+                c.index, c.name, c.doc
+            ));
+        }
     }
     for p in s.params {
         let def = p
@@ -85,7 +97,11 @@ pub fn blocks(a: BlocksArgs) -> Result<ExitCode, String> {
         })?],
         None => reg.iter().collect(),
     };
-    if a.json {
+    if a.markdown {
+        for s in specs {
+            println!("{}", dart::docs::markdown(s));
+        }
+    } else if a.json {
         let v: Vec<Value> = specs.iter().map(|s| spec_json(s)).collect();
         println!(
             "{}",

@@ -24,10 +24,10 @@
 //!
 //! # Safe behaviour
 //! Only fresh frames are processed. A frame whose size differs from the camera model,
-//! or on which the library fails, is counted (`bad_frames()`) and nothing is published
-//! (readers keep the previous detections, whose `capture_tick` tells their age). Tags
-//! whose pose cannot be solved are counted (`pose_failures()`) and left out of
-//! `detections` (their corners are still reported). At most 8 tags per frame.
+//! or on which the library fails, is counted (`bad_frames` on the `health` output) and
+//! nothing is published (readers keep the previous detections, whose `capture_tick`
+//! tells their age). Tags whose pose cannot be solved are counted (`pose_failures`) and
+//! left out of `detections` (their corners are still reported). At most 8 tags per frame.
 //!
 //! Purity: the library calls are deterministic computations on the frame; OpenCV runs
 //! single-threaded (`set_num_threads(1)` in build), the AprilTag detector with
@@ -58,7 +58,12 @@ const BAD_FRAMES: Counter = Counter::new(
     "bad_frames",
     "frames of the wrong size or that the backend could not process (nothing published)",
 );
-const HEALTH: Out<Health> = Out::health(2, &[BAD_FRAMES.spec()]);
+const POSE_FAILURES: Counter = Counter::new(
+    1,
+    "pose_failures",
+    "tags whose pose could not be solved (left out of `detections`, kept in `tags`)",
+);
+const HEALTH: Out<Health> = Out::health(2, &[BAD_FRAMES.spec(), POSE_FAILURES.spec()]);
 
 const DEFAULT_CAMERA: &str =
     "(u0: 330.0, v0: 330.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.0, width: 660, height: 660)";
@@ -316,6 +321,7 @@ impl Block for MarkerDetector {
             io.write(TAGS, tags);
         }
         io.count_to(BAD_FRAMES, self.bad_frames);
+        io.count_to(POSE_FAILURES, self.pose_failures);
     }
 }
 

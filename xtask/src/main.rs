@@ -4,6 +4,9 @@
 //!   skipping those already installed.
 //! * `cargo xtask sim [ARGS...]`: setup, then the main job: `dart sim ARGS` in release mode.
 //! * `cargo xtask test [ARGS...]`: setup, then the whole test suite.
+//! * `cargo xtask docs`: rewrites the generated port and parameter tables of docs/*.md
+//!   from the registry (`tests/docs.rs` with `DART_BLESS_DOCS=1`; without it the test
+//!   fails when a table differs).
 
 use std::process::{Command, ExitCode};
 
@@ -60,9 +63,14 @@ fn is_root() -> bool {
 }
 
 fn cargo(args: &[&str]) -> Result<ExitCode, String> {
+    cargo_env(args, &[])
+}
+
+fn cargo_env(args: &[&str], env: &[(&str, &str)]) -> Result<ExitCode, String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let st = Command::new(&cargo)
         .args(args)
+        .envs(env.iter().copied())
         .status()
         .map_err(|e| format!("{cargo}: {e}"))?;
     Ok(if st.success() {
@@ -87,7 +95,11 @@ fn main() -> ExitCode {
             a.extend(&rest);
             cargo(&a)
         }),
-        _ => Err("usage: cargo xtask setup | sim [ARGS...] | test [ARGS...]".into()),
+        Some("docs") => cargo_env(
+            &["test", "-p", "dart", "--test", "docs"],
+            &[("DART_BLESS_DOCS", "1")],
+        ),
+        _ => Err("usage: cargo xtask setup | sim [ARGS...] | test [ARGS...] | docs".into()),
     };
     result.unwrap_or_else(|e| {
         eprintln!("xtask: {e}");
