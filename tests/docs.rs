@@ -108,3 +108,18 @@ fn sync_rewrites_a_section_and_reports_mistakes() {
     .unwrap_err();
     assert!(e.starts_with("line 1: `fcf_cf` and `hover` differ"), "{e}");
 }
+
+#[test]
+fn the_readme_shows_the_compiled_block_file_verbatim() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let file = std::fs::read_to_string(root.join("blocks/tests/readme_block.rs")).unwrap();
+    assert!(
+        readme.contains(&format!("```rust\n{file}```\n")),
+        "README.md's block example differs from blocks/tests/readme_block.rs"
+    );
+    // and it names the files a new block touches
+    for f in ["blocks/src/lib.rs", "docs/FAMILY.md", "graphs/files/", "cargo xtask docs"] {
+        assert!(readme.contains(f), "README does not mention {f}");
+    }
+}
