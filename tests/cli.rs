@@ -97,16 +97,19 @@ fn block_runs_madgwick_over_a_csv() {
     assert_eq!(code, 0, "{err}");
     let text = std::fs::read_to_string(&output).unwrap();
     let mut lines = text.lines();
+    // the attitude, then the health counters (bad_gyro, bad_accel, ...): never written
+    // on clean data, so their cells stay empty
+    let health: Vec<String> = (0..8).map(|i| format!("health.counts.{i}")).collect();
     assert_eq!(
         lines.next().unwrap(),
-        "attitude.q.w,attitude.q.x,attitude.q.y,attitude.q.z"
+        format!(
+            "attitude.q.w,attitude.q.x,attitude.q.y,attitude.q.z,{}",
+            health.join(",")
+        )
     );
-    let last: Vec<f64> = lines
-        .last()
-        .unwrap()
-        .split(',')
-        .map(|c| c.parse().unwrap())
-        .collect();
+    let cells: Vec<&str> = lines.last().unwrap().split(',').collect();
+    assert_eq!(cells[4..], [""; 8]);
+    let last: Vec<f64> = cells[..4].iter().map(|c| c.parse().unwrap()).collect();
     // q = (cos 15°, sin 15°, 0, 0)
     assert!(
         (last[0] - 15f64.to_radians().cos()).abs() < 1e-3,

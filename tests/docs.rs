@@ -119,7 +119,12 @@ fn the_readme_shows_the_compiled_block_file_verbatim() {
         "README.md's block example differs from blocks/tests/readme_block.rs"
     );
     // and it names the files a new block touches
-    for f in ["blocks/src/lib.rs", "docs/FAMILY.md", "graphs/files/", "cargo xtask docs"] {
+    for f in [
+        "blocks/src/lib.rs",
+        "docs/FAMILY.md",
+        "graphs/files/",
+        "cargo xtask docs",
+    ] {
         assert!(readme.contains(f), "README does not mention {f}");
     }
 }

@@ -20,11 +20,16 @@ pub const SPEC: BlockSpec = BlockSpec {
     doc: "First-order low-pass filter on a scalar: y += T/(tau + T) (x - y).",
     inputs: &[X.spec()],
     outputs: &[Y.spec(), HEALTH.spec()],
-    params: &[
-        ParamSpec::new("tau", ParamKind::Float { min: 0.0, max: 100.0 }, "s")
-            .default("0.1")
-            .doc("time constant τ"),
-    ],
+    params: &[ParamSpec::new(
+        "tau",
+        ParamKind::Float {
+            min: 0.0,
+            max: 100.0,
+        },
+        "s",
+    )
+    .default("0.1")
+    .doc("time constant τ")],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 200,
     build,

@@ -25,7 +25,11 @@ mod tests {
     #[test]
     fn the_list_is_the_directory() {
         let mut disk = Vec::new();
-        on_disk(&Path::new(env!("CARGO_MANIFEST_DIR")).join("files"), "", &mut disk);
+        on_disk(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("files"),
+            "",
+            &mut disk,
+        );
         disk.sort();
         let compiled: Vec<(String, String)> = FILES
             .iter()
