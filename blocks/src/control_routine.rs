@@ -61,9 +61,12 @@
 //! integrating into saturation (anti-windup, see `pid.rs`).
 //!
 //! The D terms act on the filtered derivative of the (mixed) error, as in the thesis;
-//! neither the pose's velocity `v_fixed` nor the set-point's feed-forward velocity is
-//! used separately. With a moving set-point the error derivative is v_d − v, so the
-//! D term already carries the feed-forward velocity of the trajectory.
+//! the pose's velocity `v_fixed` is not used. With a moving set-point the error
+//! derivative is v_d − v, so the D term already reacts to the trajectory's velocity.
+//! Not in the thesis, three feed-forward terms (default 0: the thesis's pure PID) are
+//! added after the PIDs: `kff_v` tilts with the set-point velocity, `kff_a` tilts (and
+//! scales the hover thrust) with the set-point acceleration, `kff_psi` feeds the
+//! set-point's heading rate to the yaw rate (docs/control.md).
 //!
 //! # Flight modes (4.4.2)
 //!
@@ -86,9 +89,9 @@
 //! controller has learned, clamped to the thrust limits; zero right after a
 //! switch-on), so the drone neither tilts nor sinks. The PIDs do not integrate during
 //! the hold and their derivative memories are cleared, so the return of the pose does
-//! not produce a derivative kick. Each held step is counted in
-//! [`ControlRoutine::held_steps`], non-finite inputs also in
-//! [`ControlRoutine::nonfinite_inputs`].
+//! not produce a derivative kick. Each held step is counted (`held_steps` on the
+//! `health` output, [`ControlRoutine::held_steps`]), non-finite inputs also
+//! (`nonfinite_inputs`, [`ControlRoutine::nonfinite_inputs`]).
 //!
 //! # Ports
 //!
@@ -110,19 +113,31 @@
 
 use crate::pid::{Pid, PidError, PidGains};
 use crate::pid3d::{Pid3d, Pid3dOutput};
-use dart_framework::block::BuildContext;
+use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::{rot_heading, wrap_pi};
-use dart_framework::msg::{AttitudeCommand, FlightMode, Pose, Setpoint};
+use dart_framework::msg::{AttitudeCommand, FlightMode, Health, Pose, Setpoint};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
 };
 use nalgebra::Vector3;
 
-const POSE: In<Pose> = In::new(0);
-const SETPOINT: In<Setpoint> = In::new(1);
-const MODE: In<FlightMode> = In::new(2);
-const COMMAND: Out<AttitudeCommand> = Out::new(0);
+const POSE: In<Pose> = In::new(0, "pose", "estimated pose, fixed frame").required();
+const SETPOINT: In<Setpoint> = In::new(1, "setpoint", "set-point Q̄, ψ_d, fixed frame").required();
+const MODE: In<FlightMode> = In::new(2, "mode", "flight modes; unwired: always autonomous");
+const COMMAND: Out<AttitudeCommand> =
+    Out::new(0, "command", "attitude/thrust command to the mixer");
+const HELD_STEPS: Counter = Counter::new(
+    0,
+    "held_steps",
+    "autonomous steps that held: pose or set-point missing, invalid or non-finite",
+);
+const NONFINITE_INPUTS: Counter = Counter::new(
+    1,
+    "nonfinite_inputs",
+    "autonomous steps whose pose or set-point held a NaN or infinity",
+);
+const HEALTH: Out<Health> = Out::health(1, &[HELD_STEPS.spec(), NONFINITE_INPUTS.spec()]);
 
 const GAIN: ParamKind = ParamKind::Float {
     min: 0.0,
@@ -136,12 +151,8 @@ pub const SPEC: BlockSpec = BlockSpec {
           heading-mixed error e^b = R_y(psi)^-1 e^f (5.1; (5.3) as printed has the sign of psi \
           reversed) give roll, pitch, thrust and yaw rate for an angle-mode FC; integrals only \
           in autonomous mode, reset at switch-on; holds level at hover thrust on an invalid pose.",
-    inputs: &[
-        POSE.spec("pose", true, "estimated pose, fixed frame"),
-        SETPOINT.spec("setpoint", true, "set-point Q̄, ψ_d, fixed frame"),
-        MODE.spec("mode", false, "flight modes; unwired: always autonomous"),
-    ],
-    outputs: &[COMMAND.spec("command", "attitude/thrust command to the mixer")],
+    inputs: &[POSE.spec(), SETPOINT.spec(), MODE.spec()],
+    outputs: &[COMMAND.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("kp_x", GAIN, "rad/m")
             .default("0.3")
@@ -490,6 +501,8 @@ impl Block for ControlRoutine {
         };
         let cmd = self.update(autonomous, io.read(POSE), io.read(SETPOINT), ctx.period_s());
         io.write(COMMAND, cmd);
+        io.count_to(HELD_STEPS, self.held_steps);
+        io.count_to(NONFINITE_INPUTS, self.nonfinite_inputs);
     }
 }
 
@@ -945,8 +958,9 @@ mod tests {
             let mut stop = None;
             let tick = self.k * 300;
             let mut ctx = Context::new(tick, self.k, 6600, 22, &mut self.rng, &mut stop);
-            let mut io = Io::new(&ins, &mut self.outputs, None);
+            let mut io = Io::new(&SPEC, &ins, &mut self.outputs, None);
             self.block.step(&mut io, &mut ctx);
+            assert_eq!(io.fault(), None);
             self.k += 1;
             let out = self.outputs[0]
                 .as_any()

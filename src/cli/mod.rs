@@ -77,7 +77,13 @@ pub fn load_graph(path: &str, overrides: &[Override]) -> Result<dart_framework::
     let src = FsSource {
         builtin: Some(&builtin),
     };
-    dart_framework::graph::load_checked(&src, path, &registry(), overrides).map_err(join_errors)
+    dart_framework::graph::load_checked(
+        &src,
+        path,
+        &registry().map_err(|e| e.to_string())?,
+        overrides,
+    )
+    .map_err(join_errors)
 }
 
 /// [`load_graph`] for a graph that is to run: a partial base (`partial: true`) is
@@ -87,7 +93,13 @@ pub fn load_runnable(path: &str, overrides: &[Override]) -> Result<dart_framewor
     let src = FsSource {
         builtin: Some(&builtin),
     };
-    dart_framework::graph::load_runnable(&src, path, &registry(), overrides).map_err(join_errors)
+    dart_framework::graph::load_runnable(
+        &src,
+        path,
+        &registry().map_err(|e| e.to_string())?,
+        overrides,
+    )
+    .map_err(join_errors)
 }
 
 /// Ticks of a duration given on the command line as `--FLAG SECONDS`.

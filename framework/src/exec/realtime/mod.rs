@@ -126,6 +126,8 @@ impl RtExecutor {
                 pending: b.spec.outputs.iter().map(|p| p.msg.new_slot()).collect(),
                 spare: b.spec.outputs.iter().map(|p| p.msg.new_slot()).collect(),
                 stats: Default::default(),
+                spec: b.spec,
+                health: Default::default(),
             });
         }
         let max_period_s = graph
@@ -208,6 +210,7 @@ impl RtExecutor {
             end: AtomicU64::new(u64::MAX),
             stop: AtomicU64::new(u64::MAX),
             stop_reason: Mutex::new(None),
+            fault: Mutex::new(None),
             interrupted: AtomicBool::new(false),
             finished: AtomicBool::new(false),
             live: (0..classes.len()).map(|_| Live::default()).collect(),

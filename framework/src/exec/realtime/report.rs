@@ -2,6 +2,7 @@
 //! summary table.
 
 use super::RtExecutor;
+use crate::block::BlockFault;
 use crate::exec::lockstep::RunEnd;
 use crate::exec::stats::Histogram;
 use crate::exec::sys;
@@ -173,7 +174,16 @@ impl RtExecutor {
         let stop = s.stop.load(Ordering::Acquire);
         let reason = s.stop_reason.lock().ok().and_then(|g| g.clone());
         let interrupted = s.interrupted.load(Ordering::Acquire);
-        let end = if stop != u64::MAX {
+        let fault = s.fault.lock().ok().and_then(|g| *g);
+        let end = if let Some((bi, tick, fault)) = fault {
+            let b = &self.graph.blocks[bi];
+            RunEnd::Fault(BlockFault {
+                tick,
+                block: b.name.clone(),
+                kind: b.spec.kind,
+                fault,
+            })
+        } else if stop != u64::MAX {
             RunEnd::Stopped {
                 tick: stop,
                 reason: reason.map_or_else(|| "stop".into(), |r| r.1),

@@ -1,6 +1,7 @@
 //! The state shared by the class threads, the observer loop and the handles other
 //! threads hold (a stop request, a driver feeding a source block).
 
+use crate::block::PortFault;
 use crate::exec::let_ring::LetRing;
 use crate::exec::spsc::SampleQueue;
 use crate::exec::sys;
@@ -44,6 +45,8 @@ pub(super) struct Shared {
     /// The smallest tick at which a block requested a stop (u64::MAX: none).
     pub(super) stop: AtomicU64,
     pub(super) stop_reason: Mutex<Option<(Tick, String)>>,
+    /// The earliest port fault: (block index, tick, fault); it also stops the run.
+    pub(super) fault: Mutex<Option<(usize, Tick, PortFault)>>,
     pub(super) interrupted: AtomicBool,
     /// The run is over: drivers' samples are refused.
     pub(super) finished: AtomicBool,
