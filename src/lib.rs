@@ -1,6 +1,9 @@
 //! The parts of the `dart` command line that tests, benches and tools share: the full
 //! block registry of the binary (flight blocks, vision, simulator) and the built-in
-//! graph files.
+//! graph files, and the CSV engine of `dart block` (in the library so that the fuzz
+//! targets of `fuzz/` reach it).
+
+pub mod block_csv;
 
 use dart_framework::Registry;
 use dart_framework::graph::MemSource;

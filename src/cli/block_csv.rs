@@ -1,16 +1,9 @@
-//! `dart block KIND --input IN.csv --output OUT.csv`: one block over logged data.
-//!
-//! Input columns are `port.field` leaf names (`imu.gyro.x`); every row is one release
-//! of the block at its rate, with every wired input fresh. Output columns likewise,
-//! one row per release; an output not written at a release repeats its last value
-//! (empty cells before the first write).
+//! `dart block KIND --input IN.csv --output OUT.csv`: one block over logged data (the
+//! CSV engine is `dart::block_csv`, in the library so that it can be fuzzed).
 
 use super::registry;
 use clap::Args;
-use dart_framework::block::BuildContext;
-use dart_framework::msg::AnySlot;
-use dart_framework::{Io, Params};
-use rand::SeedableRng;
+use dart_framework::Params;
 use std::process::ExitCode;
 
 #[derive(Args)]
@@ -32,12 +25,6 @@ pub struct BlockArgs {
     /// Seed of the block's random generator.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-}
-
-struct InputPort {
-    slot: Box<dyn AnySlot>,
-    /// (column index, leaf name)
-    columns: Vec<(usize, String)>,
 }
 
 pub fn block(a: BlockArgs) -> Result<ExitCode, String> {
@@ -66,123 +53,9 @@ pub fn block(a: BlockArgs) -> Result<ExitCode, String> {
             spec.kind, spec.rates
         ));
     }
-    let ctx = BuildContext {
-        name: spec.kind.to_string(),
-        rate_hz,
-        base_hz: u64::from(rate_hz),
-    };
-    let mut blk = (spec.build)(&params, &ctx).map_err(|e| e.to_string())?;
-
-    let mut rdr = csv::Reader::from_path(&a.input).map_err(|e| format!("{}: {e}", a.input))?;
-    let header: Vec<String> = rdr
-        .headers()
-        .map_err(|e| format!("{}: {e}", a.input))?
-        .iter()
-        .map(|h| h.trim().to_string())
-        .collect();
-    let mut inputs = Vec::new();
-    for p in spec.inputs {
-        let prefix = format!("{}.", p.name);
-        let columns: Vec<(usize, String)> = header
-            .iter()
-            .enumerate()
-            .filter_map(|(i, h)| h.strip_prefix(&prefix).map(|leaf| (i, leaf.to_string())))
-            .collect();
-        let wanted = p.msg.columns();
-        for (_, c) in &columns {
-            if !wanted.contains(c) {
-                return Err(format!(
-                    "{}: column `{prefix}{c}` is not a field of {} (fields: {})",
-                    a.input,
-                    p.msg.name,
-                    wanted.join(", ")
-                ));
-            }
-        }
-        if columns.is_empty() && p.required {
-            return Err(format!(
-                "{}: required input `{}` ({}) needs columns {}",
-                a.input,
-                p.name,
-                p.msg.name,
-                wanted
-                    .iter()
-                    .map(|w| format!("{prefix}{w}"))
-                    .collect::<Vec<_>>()
-                    .join(",")
-            ));
-        }
-        inputs.push((!columns.is_empty()).then(|| InputPort {
-            slot: p.msg.new_slot(),
-            columns,
-        }));
-    }
-    let mut outputs: Vec<Box<dyn AnySlot>> =
-        spec.outputs.iter().map(|p| p.msg.new_slot()).collect();
-    let mut ever = vec![false; outputs.len()];
-    let mut wtr = csv::Writer::from_path(&a.output).map_err(|e| format!("{}: {e}", a.output))?;
-    let out_header: Vec<String> = spec
-        .outputs
-        .iter()
-        .flat_map(|p| {
-            p.msg
-                .columns()
-                .into_iter()
-                .map(move |c| format!("{}.{c}", p.name))
-        })
-        .collect();
-    wtr.write_record(&out_header).map_err(|e| e.to_string())?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
-    let mut stop = None;
-    for (k, rec) in rdr.records().enumerate() {
-        let line = k + 2;
-        let rec = rec.map_err(|e| format!("{}:{line}: {e}", a.input))?;
-        for port in inputs.iter_mut().flatten() {
-            let mut bad = None;
-            let missing = port.slot.set_leaves(&mut |leaf| {
-                let (i, _) = port.columns.iter().find(|(_, c)| c == leaf)?;
-                let cell = rec.get(*i).unwrap_or("").trim();
-                match cell.parse::<f64>() {
-                    Ok(v) => Some(v),
-                    Err(_) => {
-                        bad.get_or_insert((header[*i].clone(), cell.to_string()));
-                        Some(f64::NAN)
-                    }
-                }
-            });
-            if let Some((col, cell)) = bad {
-                return Err(format!(
-                    "{}:{line}: column `{col}`: `{cell}` is not a number",
-                    a.input
-                ));
-            }
-            drop(missing); // absent fields keep their default value
-            port.slot.set_tick(Some(k as u64));
-        }
-        let refs: Vec<Option<&dyn AnySlot>> = inputs
-            .iter()
-            .map(|p| p.as_ref().map(|p| &*p.slot))
-            .collect();
-        let prev = k.checked_sub(1).map(|p| p as u64);
-        let mut io = Io::new(&refs, &mut outputs, prev);
-        let mut cx = dart_framework::block::Context::for_tool(
-            k as u64, k as u64, rate_hz, &mut rng, &mut stop,
-        );
-        blk.step(&mut io, &mut cx);
-        let mask = io.written_mask();
-        let mut row = Vec::with_capacity(out_header.len());
-        for (i, s) in outputs.iter().enumerate() {
-            ever[i] |= mask & (1 << i) != 0;
-            for (_, v) in s.leaves() {
-                row.push(if ever[i] {
-                    format!("{}", v.as_f64())
-                } else {
-                    String::new()
-                });
-            }
-        }
-        wtr.write_record(&row).map_err(|e| e.to_string())?;
-    }
-    wtr.flush().map_err(|e| e.to_string())?;
+    let input = std::fs::File::open(&a.input).map_err(|e| format!("{}: {e}", a.input))?;
+    dart::block_csv::run_block_csv(&spec, &params, rate_hz, a.seed, input, &a.input, || {
+        std::fs::File::create(&a.output).map_err(|e| format!("{}: {e}", a.output))
+    })?;
     Ok(ExitCode::SUCCESS)
 }

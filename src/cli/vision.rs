@@ -106,16 +106,12 @@ pub struct CalibrateArgs {
     pub out: String,
 }
 
-/// A camera file (RON `CameraModel`, as `dart calibrate` writes), validated.
-fn read_camera(f: &str) -> Result<CameraModel, String> {
-    let t = std::fs::read_to_string(f).map_err(|e| format!("{f}: {e}"))?;
-    let c: CameraModel = ron::from_str(&t).map_err(|e| format!("{f}:{e}"))?;
-    c.validate().map_err(|e| format!("{f}: {e}"))?;
-    Ok(c)
-}
-
 pub fn detect(a: DetectArgs) -> Result<ExitCode, String> {
-    let camera = a.camera.as_deref().map(read_camera).transpose()?;
+    let camera = a
+        .camera
+        .as_deref()
+        .map(dart_vision::tools::read_camera_file)
+        .transpose()?;
     if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
         return Err("--tag-size must be positive".into());
     }
@@ -219,7 +215,7 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
 
 pub fn vision_fit(a: VisionFitArgs) -> Result<ExitCode, String> {
     let camera = match &a.camera {
-        Some(f) => read_camera(f)?,
+        Some(f) => dart_vision::tools::read_camera_file(f)?,
         None => CameraModel {
             k_ud: 0.1,
             ..CameraModel::default()

@@ -130,3 +130,32 @@ pub fn camera_file(c: &Calibration) -> String {
         m.height
     )
 }
+
+/// Most bytes a camera file may have: [`camera_file`] writes a few hundred.
+pub const MAX_CAMERA_FILE: u64 = 64 * 1024;
+
+/// Parses the text of a camera file (RON `CameraModel`, as [`camera_file`] writes it)
+/// and validates the model; errors start with `name`.
+pub fn parse_camera_file(name: &str, text: &str) -> Result<CameraModel, String> {
+    let c: CameraModel = ron::from_str(text).map_err(|e| format!("{name}:{e}"))?;
+    c.validate().map_err(|e| format!("{name}: {e}"))?;
+    Ok(c)
+}
+
+/// Reads a camera file (`--camera FILE`): at most [`MAX_CAMERA_FILE`] bytes, then
+/// [`parse_camera_file`].
+pub fn read_camera_file(path: &str) -> Result<CameraModel, String> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| format!("{path}: {e}"))?;
+    let mut bytes = Vec::new();
+    f.take(MAX_CAMERA_FILE + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("{path}: {e}"))?;
+    if bytes.len() as u64 > MAX_CAMERA_FILE {
+        return Err(format!(
+            "{path}: larger than {MAX_CAMERA_FILE} bytes: not a camera file"
+        ));
+    }
+    let text = String::from_utf8(bytes).map_err(|e| format!("{path}: {e}"))?;
+    parse_camera_file(path, &text)
+}
