@@ -1,9 +1,10 @@
 //! The CSV reader of `dart block` (src/block_csv.rs): one block of the real registry
 //! over arbitrary CSV rows, outputs written to a sink.
 //!
-//! Input: a control byte choosing the block kind (index into the registry's kinds,
-//! sorted by name) and the CSV text. Seeds: a header of every input column of each
-//! kind with a few rows of numbers, NaN and junk.
+//! Input: a control byte choosing the block kind (`dart_fuzz::csv_kinds`, sorted by
+//! name), then lines `@NAME=VALUE` (the `--param` options, resolved as `dart block`
+//! does), then the CSV text. Seeds: a header of every input column of each kind with
+//! a few rows of numbers, NaN and huge values.
 //! Properties: no panic in the reader or in any block fed whatever the CSV holds
 //! (NaN, infinities, huge values); an accepted file processes every row.
 #![no_main]
@@ -13,23 +14,34 @@ use dart_fuzz::control;
 use libfuzzer_sys::fuzz_target;
 use std::sync::OnceLock;
 
-fn kinds() -> &'static [(BlockSpec, Params)] {
-    static K: OnceLock<Vec<(BlockSpec, Params)>> = OnceLock::new();
-    K.get_or_init(|| {
-        dart_fuzz::csv_kinds(&dart::registry())
-            .into_iter()
-            .map(|s| (s, Params::resolve(s.params, &[]).expect("defaults resolve")))
-            .collect()
-    })
+fn kinds() -> &'static [BlockSpec] {
+    static K: OnceLock<Vec<BlockSpec>> = OnceLock::new();
+    K.get_or_init(|| dart_fuzz::csv_kinds(&dart::registry()))
 }
 
 fuzz_target!(|data: &[u8]| {
-    let (ctl, csv) = control(data);
+    let (ctl, mut csv) = control(data);
     let kinds = kinds();
-    let (spec, params) = &kinds[usize::from(ctl) % kinds.len()];
+    let spec = &kinds[usize::from(ctl) % kinds.len()];
+    let mut given = Vec::new();
+    while let Some(rest) = csv.strip_prefix(b"@") {
+        let end = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
+        let Ok(line) = std::str::from_utf8(&rest[..end]) else {
+            return;
+        };
+        // as `dart block --param NAME=VALUE` splits it
+        let Some((n, v)) = line.split_once('=') else {
+            return;
+        };
+        given.push((n.trim(), v.trim()));
+        csv = rest.get(end + 1..).unwrap_or(&[]);
+    }
+    let Ok(params) = Params::resolve(spec.params, &given) else {
+        return;
+    };
     let rows = csv.iter().filter(|&&b| b == b'\n').count() as u64;
     if let Ok(n) =
-        dart::block_csv::run_block_csv(spec, params, spec.default_rate, 0, csv, "fuzz.csv", || {
+        dart::block_csv::run_block_csv(spec, &params, spec.default_rate, 0, csv, "fuzz.csv", || {
             Ok(std::io::sink())
         })
     {

@@ -40,7 +40,8 @@ fuzz_target!(|data: &[u8]| {
         for part in chunks(&stream, 64, &mut c) {
             dec.push(part, 0, |m| got.push(m));
         }
-        assert_eq!(all, got);
+        // (compared as text: NaN fields are equal there)
+        assert_eq!(format!("{all:?}"), format!("{got:?}"));
         assert_eq!(whole.stats, dec.stats);
         // arrival stamps for the trackers below
         for m in &mut got {

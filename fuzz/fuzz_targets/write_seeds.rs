@@ -246,7 +246,16 @@ fn csv_seeds(root: &Path) {
         words.extend(header.iter().cloned());
         let n = header.len();
         let row = |f: &dyn Fn(usize) -> String| (0..n).map(f).collect::<Vec<_>>().join(",");
-        let mut text = header.join(",") + "\n";
+        let mut text = String::new();
+        for p in spec.params {
+            match (p.default, p.name) {
+                (_, "sequence") => text += "@sequence=[3, 1, 2]\n",
+                (Some(d), name) if text.is_empty() => text += &format!("@{name}={d}\n"),
+                _ => {}
+            }
+            words.insert(p.name.to_string());
+        }
+        text += &(header.join(",") + "\n");
         text += &(row(&|_| "0".into()) + "\n");
         text += &(row(&|j| format!("{}", 0.25 * j as f64 - 1.0)) + "\n");
         text += &(row(&|j| format!("{}", 1.0 + j as f64)) + "\n");

@@ -159,3 +159,58 @@ pub fn read_camera_file(path: &str) -> Result<CameraModel, String> {
     let text = String::from_utf8(bytes).map_err(|e| format!("{path}: {e}"))?;
     parse_camera_file(path, &text)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn calibration(camera: CameraModel) -> Calibration {
+        Calibration {
+            camera,
+            opencv_k: [camera.rho_x, camera.rho_y, camera.u0, camera.v0],
+            opencv_dist: vec![0.1, -0.02, 0.0, 0.0, 0.001],
+            rms_opencv: 0.2,
+            rms_thesis: 0.3,
+            found: vec![true],
+        }
+    }
+
+    #[test]
+    fn camera_file_reads_back_bit_for_bit() {
+        let c = CameraModel {
+            u0: 321.123456789,
+            v0: 239.9,
+            rho_x: 612.25,
+            rho_y: 1.0 / 3.0 * 1800.0,
+            k_ud: -0.1234567890123,
+            width: 640,
+            height: 480,
+        };
+        let text = camera_file(&calibration(c));
+        assert_eq!(parse_camera_file("cam.ron", &text), Ok(c));
+    }
+
+    #[test]
+    fn a_bad_camera_file_names_itself() {
+        let c = CameraModel {
+            rho_x: -1.0,
+            ..CameraModel::default()
+        };
+        let e = parse_camera_file("cam.ron", &camera_file(&calibration(c))).unwrap_err();
+        assert_eq!(e, "cam.ron: rho_x and rho_y must be positive");
+        let e = parse_camera_file("cam.ron", "(u0: 1.0)").unwrap_err();
+        assert!(e.starts_with("cam.ron:1:"), "{e}");
+    }
+
+    #[test]
+    fn camera_file_reads_are_bounded() {
+        // an endless file is cut after the limit, not read into memory
+        let e = read_camera_file("/dev/zero").unwrap_err();
+        assert_eq!(
+            e,
+            format!("/dev/zero: larger than {MAX_CAMERA_FILE} bytes: not a camera file")
+        );
+        let e = read_camera_file("/nonexistent/cam.ron").unwrap_err();
+        assert!(e.starts_with("/nonexistent/cam.ron: "), "{e}");
+    }
+}
