@@ -41,6 +41,15 @@ build() {
         --release --target "$triple" --bins "$@"
 }
 
+# Longest input per target: frames are at most 64 (mixer link, SBUS: 25) or 280
+# (MAVLink) bytes, so a few kB of stream say all there is to say, faster.
+len_args() {
+    case "$1" in
+        sbus | ppm | mixer_link) echo "-max_len=1024" ;;
+        mavlink) echo "-max_len=2048" ;;
+    esac
+}
+
 dict_args() {
     local d="$here/dict/$1.dict"
     if [ -f "$d" ]; then echo "-dict=$d"; fi
@@ -56,7 +65,7 @@ case "$cmd" in
         t="$1"; shift
         mkdir -p "$here/corpus/$t" "$here/artifacts/$t"
         # shellcheck disable=SC2046
-        exec "$bin/$t" "${limits[@]}" $(dict_args "$t") \
+        exec "$bin/$t" "${limits[@]}" $(dict_args "$t") $(len_args "$t") \
             -artifact_prefix="$here/artifacts/$t/" "$@" "$here/corpus/$t"
         ;;
     cmin)
