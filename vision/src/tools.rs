@@ -130,3 +130,87 @@ pub fn camera_file(c: &Calibration) -> String {
         m.height
     )
 }
+
+/// Most bytes a camera file may have: [`camera_file`] writes a few hundred.
+pub const MAX_CAMERA_FILE: u64 = 64 * 1024;
+
+/// Parses the text of a camera file (RON `CameraModel`, as [`camera_file`] writes it)
+/// and validates the model; errors start with `name`.
+pub fn parse_camera_file(name: &str, text: &str) -> Result<CameraModel, String> {
+    let c: CameraModel = ron::from_str(text).map_err(|e| format!("{name}:{e}"))?;
+    c.validate().map_err(|e| format!("{name}: {e}"))?;
+    Ok(c)
+}
+
+/// Reads a camera file (`--camera FILE`): at most [`MAX_CAMERA_FILE`] bytes, then
+/// [`parse_camera_file`].
+pub fn read_camera_file(path: &str) -> Result<CameraModel, String> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| format!("{path}: {e}"))?;
+    let mut bytes = Vec::new();
+    f.take(MAX_CAMERA_FILE + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("{path}: {e}"))?;
+    if bytes.len() as u64 > MAX_CAMERA_FILE {
+        return Err(format!(
+            "{path}: larger than {MAX_CAMERA_FILE} bytes: not a camera file"
+        ));
+    }
+    let text = String::from_utf8(bytes).map_err(|e| format!("{path}: {e}"))?;
+    parse_camera_file(path, &text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn calibration(camera: CameraModel) -> Calibration {
+        Calibration {
+            camera,
+            opencv_k: [camera.rho_x, camera.rho_y, camera.u0, camera.v0],
+            opencv_dist: vec![0.1, -0.02, 0.0, 0.0, 0.001],
+            rms_opencv: 0.2,
+            rms_thesis: 0.3,
+            found: vec![true],
+        }
+    }
+
+    #[test]
+    fn camera_file_reads_back_bit_for_bit() {
+        let c = CameraModel {
+            u0: 321.123456789,
+            v0: 239.9,
+            rho_x: 612.25,
+            rho_y: 1.0 / 3.0 * 1800.0,
+            k_ud: -0.1234567890123,
+            width: 640,
+            height: 480,
+        };
+        let text = camera_file(&calibration(c));
+        assert_eq!(parse_camera_file("cam.ron", &text), Ok(c));
+    }
+
+    #[test]
+    fn a_bad_camera_file_names_itself() {
+        let c = CameraModel {
+            rho_x: -1.0,
+            ..CameraModel::default()
+        };
+        let e = parse_camera_file("cam.ron", &camera_file(&calibration(c))).unwrap_err();
+        assert_eq!(e, "cam.ron: rho_x and rho_y must be positive");
+        let e = parse_camera_file("cam.ron", "(u0: 1.0)").unwrap_err();
+        assert!(e.starts_with("cam.ron:1:"), "{e}");
+    }
+
+    #[test]
+    fn camera_file_reads_are_bounded() {
+        // an endless file is cut after the limit, not read into memory
+        let e = read_camera_file("/dev/zero").unwrap_err();
+        assert_eq!(
+            e,
+            format!("/dev/zero: larger than {MAX_CAMERA_FILE} bytes: not a camera file")
+        );
+        let e = read_camera_file("/nonexistent/cam.ron").unwrap_err();
+        assert!(e.starts_with("/nonexistent/cam.ron: "), "{e}");
+    }
+}
