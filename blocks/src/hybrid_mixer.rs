@@ -722,6 +722,7 @@ mod tests {
                         process: None,
                         wcet_s: None,
                         loc: Loc::command_line(),
+                        driver: None,
                     }
                 })
                 .collect();

@@ -3,6 +3,7 @@
 //! * [`block`]: the [`Block`] trait, typed ports, the step [`Context`].
 //! * [`msg`]: plain `#[repr(C)]` messages, their field walker and CDR codec.
 //! * [`param`]: parameter schemas and validated parameter values.
+//! * [`driver`]: driver kinds ([`DriverSpec`]), driver nodes in graphs, starting them.
 //! * [`graph`]: RON graph files with includes, checked against the [`Registry`].
 //! * [`time`]: integer tick time base (LCM of the graph's rates).
 //! * [`exec`]: the lockstep executor with logical-execution-time semantics.
@@ -12,6 +13,7 @@
 extern crate self as dart_framework;
 
 pub mod block;
+pub mod driver;
 pub mod exec;
 pub mod graph;
 pub mod msg;
@@ -22,6 +24,7 @@ pub mod testing;
 pub mod time;
 
 pub use block::{Block, BlockSpec, Context, In, Io, Out, PortSpec, RateSpec};
+pub use driver::DriverSpec;
 pub use graph::{Graph, GraphError, GraphSource};
 pub use msg::{Message, MsgType};
 pub use param::{ParamKind, ParamSpec, Params};

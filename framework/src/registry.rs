@@ -1,5 +1,6 @@
 //! The block registry compiled into the binary: every kind with its ports,
-//! parameters and allowed rates. `dart blocks` prints it.
+//! parameters and allowed rates, and the driver kinds beside them
+//! ([`Registry::with_drivers`]). `dart blocks` and `dart drivers` print it.
 //!
 //! Built only by [`Registry::build`], which checks every spec before anything runs:
 //! port list entry i declares index i (a reordered list is refused), unique names,
@@ -7,6 +8,7 @@
 //! type on a port walks all of its bytes ([`crate::msg::check_coverage`]).
 
 use crate::block::{BlockSpec, HEALTH_PORT, PortSpec};
+use crate::driver::DriverSpec;
 use crate::msg::{Health, MAX_COUNTERS, MsgType};
 use std::any::TypeId;
 use std::collections::HashSet;
@@ -15,6 +17,8 @@ use std::collections::HashSet;
 #[derive(Clone, Default)]
 pub struct Registry {
     specs: Vec<BlockSpec>,
+    /// Driver kinds with the block spec of their nodes, sorted by kind.
+    drivers: Vec<(DriverSpec, BlockSpec)>,
 }
 
 /// Most inputs a block may declare (the executor builds its input table on the stack).
@@ -58,7 +62,77 @@ impl Registry {
             specs.push(*s);
         }
         specs.sort_by(|a, b| a.kind.cmp(b.kind));
-        Ok(Self { specs })
+        Ok(Self {
+            specs,
+            drivers: Vec::new(),
+        })
+    }
+
+    /// Adds driver kinds (`&[&dart_drivers::all()]`), checked like block kinds (port
+    /// lists, names, parameters, rates, message coverage), and: every driver declares
+    /// the standard `health` output, its `streams` name outputs, and a kind name is
+    /// used once among blocks and drivers.
+    pub fn with_drivers(mut self, groups: &[&[DriverSpec]]) -> Result<Self, RegistryError> {
+        let mut checked: HashSet<TypeId> = HashSet::new();
+        for d in groups.iter().flat_map(|g| g.iter()) {
+            let err = |problem: String| RegistryError {
+                kind: d.kind,
+                problem,
+            };
+            if self.get(d.kind).is_some() {
+                return Err(err("is both a block kind and a driver kind".into()));
+            }
+            if self.driver(d.kind).is_some() {
+                return Err(err("declared twice".into()));
+            }
+            let b = d.block_spec();
+            check_spec(&b).map_err(err)?;
+            if d.health().is_none() {
+                return Err(err(format!(
+                    "a driver declares the standard `{HEALTH_PORT}` output (`Out::health`)"
+                )));
+            }
+            if let Some(s) = d
+                .streams
+                .iter()
+                .find(|s| !d.outputs.iter().any(|p| p.name == **s))
+            {
+                return Err(err(format!("stream `{s}` is not an output")));
+            }
+            for p in d.inputs.iter().chain(d.outputs) {
+                if checked.insert(p.msg.type_id()) {
+                    p.msg.check_coverage().map_err(|e| {
+                        err(format!(
+                            "message type `{}` of port `{}`: {e}",
+                            p.msg.name, p.name
+                        ))
+                    })?;
+                }
+            }
+            self.drivers.push((*d, b));
+        }
+        self.drivers.sort_by(|a, b| a.0.kind.cmp(b.0.kind));
+        Ok(self)
+    }
+
+    /// The driver kind `kind`.
+    pub fn driver(&self, kind: &str) -> Option<&DriverSpec> {
+        self.drivers.iter().find(|d| d.0.kind == kind).map(|d| &d.0)
+    }
+
+    /// The block spec of a node of driver kind `kind` ([`DriverSpec::block_spec`]).
+    pub fn driver_block(&self, kind: &str) -> Option<&BlockSpec> {
+        self.drivers.iter().find(|d| d.0.kind == kind).map(|d| &d.1)
+    }
+
+    /// The driver kinds, sorted.
+    pub fn drivers(&self) -> impl Iterator<Item = &DriverSpec> {
+        self.drivers.iter().map(|d| &d.0)
+    }
+
+    /// Driver kinds whose name is close to `kind`.
+    pub fn suggest_driver(&self, kind: &str) -> Option<&'static str> {
+        closest(kind, self.drivers.iter().map(|d| d.0.kind))
     }
 
     pub fn get(&self, kind: &str) -> Option<&BlockSpec> {

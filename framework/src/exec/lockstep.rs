@@ -128,7 +128,8 @@ impl Runtime {
                 pending_mask: 0,
                 pending_at: None,
                 rng,
-                replaced: false,
+                // a driver node's outputs come from a log here (its device in real time)
+                replaced: b.driver.is_some(),
                 steps: 0,
                 rate_hz: b.rate_hz,
                 max_step_ns: 0,

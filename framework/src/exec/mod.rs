@@ -34,6 +34,6 @@ mod wiring;
 pub use lockstep::{BuildError, Injection, RunEnd, Runtime};
 pub use observer::{Fanout, Observer};
 pub use realtime::{
-    BlockReport, RtConfig, RtExecutor, RtReport, SourceHandle, StopHandle, ThreadReport,
+    BlockReport, RtConfig, RtExecutor, RtReport, SinkHandle, SourceHandle, StopHandle, ThreadReport,
 };
 pub use wiring::{Channel, Reader, Wiring};

@@ -14,6 +14,7 @@ use super::limits::{MAX_FILE_BYTES, mib};
 use super::merge::{Decl, Merged, WireDecl};
 use super::{Graph, GraphBlock, GraphError, GraphWire, Loc, placement};
 use crate::block::{BlockSpec, BuildContext, PortSpec};
+use crate::driver::{DriverContext, DriverSpec};
 use crate::param::{self, ParamError, Params};
 use crate::registry::{Registry, closest};
 use crate::time::{TimeBase, TimeError, checked_lcm, rate_list};
@@ -22,6 +23,8 @@ use std::collections::{HashMap, HashSet};
 /// What the checks of one block entry found.
 struct Checked<'r> {
     spec: &'r BlockSpec,
+    /// A driver node: its kind.
+    driver: Option<DriverSpec>,
     rate_hz: u32,
     /// The rate is admissible and part of the time base.
     rate_ok: bool,
@@ -47,8 +50,14 @@ impl Merged {
         let mut decl_of = Vec::new();
         let mut buildable = Vec::new();
         let mut index = vec![None; self.decls.len()];
-        for (i, (d, c)) in self.decls.iter().zip(checked).enumerate() {
-            let Some(c) = c else { continue };
+        // blocks first, then driver nodes, each in declaration order: the order in which
+        // `graph expand` writes them, so that the expanded file is the same graph
+        let order = (0..self.decls.len())
+            .filter(|&i| !self.decls[i].driver)
+            .chain((0..self.decls.len()).filter(|&i| self.decls[i].driver));
+        for i in order {
+            let d = &self.decls[i];
+            let Some(c) = checked[i].take() else { continue };
             let period = time.period_ticks(c.rate_hz);
             let deadline_ticks = match (&c.deadline, c.rate_ok) {
                 (Some((secs, loc)), true) => deadline(*secs, loc, &time, &c, &mut errors),
@@ -67,6 +76,7 @@ impl Merged {
                 process: self.process_of(d).map(|p| p.text.clone()),
                 wcet_s: c.wcet_s,
                 loc: d.name.loc.clone(),
+                driver: c.driver,
             });
         }
         if self.decls.is_empty() && errors.is_empty() {
@@ -80,6 +90,7 @@ impl Merged {
             self.check_connected(&blocks, &index, &mut errors);
         }
         placement::check_wires(&blocks, &wires, &wire_decls, &mut errors);
+        check_streams(&blocks, &wires, &wire_decls, &mut errors);
         for ((b, d), ok) in blocks.iter().zip(decl_of).zip(buildable) {
             if ok {
                 build(b, d, &time, &mut errors);
@@ -119,17 +130,49 @@ fn check_decl<'r>(
     registry: &'r Registry,
     errors: &mut Vec<GraphError>,
 ) -> Option<Checked<'r>> {
-    let Some(spec) = registry.get(&d.kind.text) else {
-        errors.push(GraphError::at(
-            &d.kind.loc,
-            format!(
-                "unknown block kind `{}`{}; `dart blocks` lists them",
-                d.kind.text,
-                hint(registry.suggest(&d.kind.text))
+    let kind = d.kind.text.as_str();
+    let found = if d.driver {
+        registry.driver_block(kind)
+    } else {
+        registry.get(kind)
+    };
+    let Some(spec) = found else {
+        let message = match (d.driver, registry.get(kind), registry.driver(kind)) {
+            (true, Some(_), _) => {
+                format!("`{kind}` is a block kind, not a driver: declare it under `blocks:`")
+            }
+            (false, _, Some(_)) => {
+                format!("`{kind}` is a driver kind, not a block: declare it under `drivers:`")
+            }
+            (true, ..) => format!(
+                "unknown driver kind `{kind}`{}; `dart drivers` lists them",
+                hint(registry.suggest_driver(kind))
             ),
-        ));
+            (false, ..) => format!(
+                "unknown block kind `{kind}`{}; `dart blocks` lists them",
+                hint(registry.suggest(kind))
+            ),
+        };
+        errors.push(GraphError::at(&d.kind.loc, message));
         return None;
     };
+    let driver = if d.driver {
+        registry.driver(kind).copied()
+    } else {
+        None
+    };
+    if driver.is_some() {
+        for (field, item) in [("deadline", &d.deadline), ("wcet", &d.wcet)] {
+            if let Some(item) = item {
+                errors.push(GraphError::at(
+                    &item.loc,
+                    format!(
+                        "a driver has no `{field}` (it publishes at the arrival of its samples; its `rate` bounds how often)"
+                    ),
+                ));
+            }
+        }
+    }
     if spec.default_rate == 0 {
         // a registry mistake, not the graph's: without a rate there is no period
         errors.push(GraphError::at(
@@ -164,6 +207,7 @@ fn check_decl<'r>(
     let deadline = d
         .deadline
         .as_ref()
+        .filter(|_| driver.is_none())
         .and_then(|item| match ron::from_str::<f64>(&item.text) {
             Ok(v) if v.is_finite() && v > 0.0 => Some((v, item.loc.clone())),
             _ => {
@@ -174,23 +218,25 @@ fn check_decl<'r>(
                 None
             }
         });
-    let wcet_s = d
-        .wcet
-        .as_ref()
-        .and_then(|item| match ron::from_str::<f64>(&item.text) {
-            Ok(v) if v.is_finite() && v > 0.0 && v <= 3600.0 => Some(v),
-            _ => {
-                errors.push(GraphError::at(
-                    &item.loc,
-                    "`wcet` must be a positive number of seconds (worst-case step time)",
-                ));
-                None
-            }
-        });
+    let wcet_s =
+        d.wcet
+            .as_ref()
+            .filter(|_| driver.is_none())
+            .and_then(|item| match ron::from_str::<f64>(&item.text) {
+                Ok(v) if v.is_finite() && v > 0.0 && v <= 3600.0 => Some(v),
+                _ => {
+                    errors.push(GraphError::at(
+                        &item.loc,
+                        "`wcet` must be a positive number of seconds (worst-case step time)",
+                    ));
+                    None
+                }
+            });
     let after_fields = errors.len();
     let params = check_params(d, spec, errors);
     Some(Checked {
         spec,
+        driver,
         rate_hz,
         rate_ok,
         deadline,
@@ -467,19 +513,64 @@ fn port_error(b: &GraphBlock, it: &Item, dir: &str, ports: &[PortSpec]) -> Graph
 /// Builds the block as the executors will, and reports a refusal at the parameter it
 /// names (its value in the file, or the block when the value is the default).
 fn build(b: &GraphBlock, d: &Decl, time: &TimeBase, errors: &mut Vec<GraphError>) {
-    let ctx = BuildContext {
-        name: b.name.clone(),
-        rate_hz: b.rate_hz,
-        base_hz: time.base_hz,
+    let result = match b.driver {
+        // a driver reads its parameters into its configuration, without the device
+        Some(driver) => (driver.check)(
+            &b.params,
+            &DriverContext {
+                name: b.name.clone(),
+                rate_hz: b.rate_hz,
+                base_hz: time.base_hz,
+            },
+        ),
+        None => {
+            let ctx = BuildContext {
+                name: b.name.clone(),
+                rate_hz: b.rate_hz,
+                base_hz: time.base_hz,
+            };
+            (b.spec.build)(&b.params, &ctx).map(drop)
+        }
     };
-    let Err(e) = (b.spec.build)(&b.params, &ctx).map(drop) else {
-        return;
-    };
-    errors.push(build_error(b, d, &e));
+    if let Err(e) = result {
+        errors.push(build_error(b, d, &e));
+    }
+}
+
+/// A driver's stream output (every sample matters: byte chunks) read by a block slower
+/// than the driver loses samples, since a release reads only the latest one: refused.
+fn check_streams(
+    blocks: &[GraphBlock],
+    wires: &[GraphWire],
+    decls: &[&WireDecl],
+    errors: &mut Vec<GraphError>,
+) {
+    for (w, d) in wires.iter().zip(decls) {
+        let (from, to) = (&blocks[w.from], &blocks[w.to]);
+        let Some(driver) = from.driver else { continue };
+        let port = from.spec.outputs[w.from_port].name;
+        if !driver.streams.contains(&port) || to.driver.is_some() || to.rate_hz >= from.rate_hz {
+            continue;
+        }
+        errors.push(GraphError::at(
+            &d.loc,
+            format!(
+                "`{}.{port}` delivers every chunk of a byte stream, at most one per period of \
+                 `{}` ({} Hz), and a release reads only the latest: `{}` at {} Hz would miss \
+                 chunks; run it at {} Hz or more, or lower the driver's rate",
+                from.name, from.name, from.rate_hz, to.name, to.rate_hz, from.rate_hz
+            ),
+        ));
+    }
 }
 
 fn build_error(b: &GraphBlock, d: &Decl, e: &ParamError) -> GraphError {
-    let what = format!("block `{}` ({}): {e}", b.name, b.kind);
+    let node = if b.driver.is_some() {
+        "driver"
+    } else {
+        "block"
+    };
+    let what = format!("{node} `{}` ({}): {e}", b.name, b.kind);
     if let Some((_, v)) = d.params.iter().find(|(k, _)| k.text == e.param) {
         return GraphError::at(&v.loc, what);
     }

@@ -1,4 +1,5 @@
-//! Graphviz view of a checked graph: blocks with kind and rate, wires with types; with
+//! Graphviz view of a checked graph: blocks with kind and rate, driver nodes filled,
+//! wires with types; with
 //! more than one process, one cluster per process and the wires between processes
 //! dashed, bold and red.
 
@@ -11,10 +12,18 @@ pub fn to_dot(g: &Graph) -> String {
     s.push_str(&format!("  label=\"base tick {} Hz\";\n", g.time.base_hz));
     let node = |bi: usize| {
         let b = &g.blocks[bi];
-        format!(
-            "\"{}\" [label=\"{}|{}\\n{} Hz\"];",
-            b.name, b.name, b.kind, b.rate_hz
-        )
+        if b.driver.is_some() {
+            // the edges of the graph: devices
+            format!(
+                "\"{}\" [label=\"{}|driver {}\\n{} Hz\", style=filled, fillcolor=\"#fff2cc\"];",
+                b.name, b.name, b.kind, b.rate_hz
+            )
+        } else {
+            format!(
+                "\"{}\" [label=\"{}|{}\\n{} Hz\"];",
+                b.name, b.name, b.kind, b.rate_hz
+            )
+        }
     };
     let processes = g.processes();
     if processes.len() > 1 {

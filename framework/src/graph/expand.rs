@@ -1,5 +1,6 @@
 //! The merged graph written back as one self-contained RON file: no includes, no
-//! removals, every override applied, each block's process written on the block.
+//! removals, every override applied, each block's process written on the block, the
+//! driver nodes in a `drivers:` section.
 //! `dart graph expand` prints it and logs store it; loading it gives the same graph
 //! (same blocks in the same order, parameters, rates, deadlines, placement), so it
 //! checks and runs identically.
@@ -14,7 +15,25 @@ impl Merged {
             s.push_str("    partial: true,\n");
         }
         s.push_str("    blocks: {\n");
-        for d in &self.decls {
+        self.entries_ron(&mut s, false);
+        if self.decls.iter().any(|d| d.driver) {
+            s.push_str("    },\n    drivers: {\n");
+            self.entries_ron(&mut s, true);
+        }
+        s.push_str("    },\n    wires: [\n");
+        for w in &self.wires {
+            s.push_str(&format!(
+                "        \"{}.{} -> {}.{}\",\n",
+                w.from.0.text, w.from.1.text, w.to.0.text, w.to.1.text
+            ));
+        }
+        s.push_str("    ],\n)\n");
+        s
+    }
+
+    /// The `blocks:` (or `drivers:`) entries, in graph order.
+    fn entries_ron(&self, s: &mut String, drivers: bool) {
+        for d in self.decls.iter().filter(|d| d.driver == drivers) {
             s.push_str(&format!(
                 "        {:?}: (kind: {:?}",
                 d.name.text, d.kind.text
@@ -43,15 +62,6 @@ impl Merged {
             }
             s.push_str("),\n");
         }
-        s.push_str("    },\n    wires: [\n");
-        for w in &self.wires {
-            s.push_str(&format!(
-                "        \"{}.{} -> {}.{}\",\n",
-                w.from.0.text, w.from.1.text, w.to.0.text, w.to.1.text
-            ));
-        }
-        s.push_str("    ],\n)\n");
-        s
     }
 }
 

@@ -10,6 +10,9 @@
 //!         "imu":    (kind: "sim_imu", rate: 200),
 //!         "fusion": (kind: "madgwick", rate: 200, params: (beta: 0.05)),
 //!     },
+//!     drivers: {
+//!         "link": (kind: "serial_link", rate: 200, params: (path: "/dev/ttyACM0")),
+//!     },
 //!     wires: ["imu.sample -> fusion.imu"],
 //!     remove: ["logger"],
 //! )
@@ -29,6 +32,10 @@ pub struct RawFile<'a> {
     pub include: Vec<&'a RawValue>,
     #[serde(default, borrow)]
     pub blocks: Entries<'a, &'a RawValue, RawBlock<'a>, true>,
+    /// Driver nodes (`crate::driver`): the same entries as blocks, without `deadline`
+    /// and `wcet`.
+    #[serde(default, borrow)]
+    pub drivers: Entries<'a, &'a RawValue, RawBlock<'a>, true>,
     #[serde(default, borrow)]
     pub wires: Vec<&'a RawValue>,
     #[serde(default, borrow)]

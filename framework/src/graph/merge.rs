@@ -13,7 +13,7 @@
 //! what was left out is remembered so that the checker does not report its
 //! consequences again.
 
-use super::file::{FileCtx, Item, RawFile};
+use super::file::{FileCtx, Item, RawBlock, RawFile};
 use super::limits::{MAX_BLOCKS, MAX_WIRES};
 use super::{GraphError, Loc, Override, placement};
 use ron::value::RawValue;
@@ -39,6 +39,8 @@ pub(super) struct Decl {
     pub origin: usize,
     /// Where the block's `kind` was given last.
     pub declared_at: Loc,
+    /// Declared under `drivers:` (a driver node), not `blocks:`.
+    pub driver: bool,
 }
 
 /// One wire after merging.
@@ -124,9 +126,25 @@ impl Merged {
 /// Merges one parsed file (index `file`) into `m`.
 pub(super) fn merge_file(ctx: &FileCtx<'_>, raw: &RawFile<'_>, file: usize, m: &mut Merged) {
     remove_blocks(ctx, raw, m);
-    let mut here: HashMap<String, Loc> = HashMap::new();
-    for (key, b) in &raw.blocks.0 {
-        let name = match ctx.string(key, "a block name") {
+    // blocks and drivers share one namespace (wires name either)
+    let mut here: HashMap<String, (Loc, bool)> = HashMap::new();
+    merge_entries(ctx, &raw.blocks.0, false, file, &mut here, m);
+    merge_entries(ctx, &raw.drivers.0, true, file, &mut here, m);
+    merge_wires(ctx, raw, file, m);
+}
+
+/// Merges the `blocks:` (or, with `driver`, the `drivers:`) entries of one file.
+fn merge_entries(
+    ctx: &FileCtx<'_>,
+    entries: &[(&RawValue, RawBlock<'_>)],
+    driver: bool,
+    file: usize,
+    here: &mut HashMap<String, (Loc, bool)>,
+    m: &mut Merged,
+) {
+    let what = if driver { "driver" } else { "block" };
+    for (key, b) in entries {
+        let name = match ctx.string(key, &format!("a {what} name")) {
             Ok(n) => n,
             Err(e) => {
                 m.errors.push(e);
@@ -136,22 +154,30 @@ pub(super) fn merge_file(ctx: &FileCtx<'_>, raw: &RawFile<'_>, file: usize, m: &
         if !is_ident(&name.text) {
             m.errors.push(GraphError::at(
                 &name.loc,
-                format!("block name `{}` must be letters, digits and `_`", name.text),
+                format!(
+                    "{what} name `{}` must be letters, digits and `_`",
+                    name.text
+                ),
             ));
             m.refused.insert(name.text);
             continue;
         }
-        if let Some(first) = here.get(&name.text) {
-            m.errors.push(GraphError::at(
-                &name.loc,
+        if let Some((first, was_driver)) = here.get(&name.text) {
+            let message = if *was_driver == driver {
                 format!(
-                    "duplicate block name `{}` (first declared at {first})",
+                    "duplicate {what} name `{}` (first declared at {first})",
                     name.text
-                ),
-            ));
+                )
+            } else {
+                format!(
+                    "duplicate name `{}` (first declared at {first}): a block and a driver cannot share a name",
+                    name.text
+                )
+            };
+            m.errors.push(GraphError::at(&name.loc, message));
             continue;
         }
-        here.insert(name.text.clone(), name.loc.clone());
+        here.insert(name.text.clone(), (name.loc.clone(), driver));
         let kind = match b.kind.map(|k| ctx.string(k, "`kind`")).transpose() {
             Ok(k) => k,
             Err(e) => {
@@ -182,14 +208,29 @@ pub(super) fn merge_file(ctx: &FileCtx<'_>, raw: &RawFile<'_>, file: usize, m: &
             file,
             origin: file,
             declared_at: name.loc.clone(),
+            driver,
         };
         let full = m.decls.len() == MAX_BLOCKS;
         match m.decls.iter_mut().find(|d| d.name.text == name.text) {
+            Some(old) if old.driver != driver => {
+                let (was, is) = if driver {
+                    ("a block", "`drivers:`")
+                } else {
+                    ("a driver", "`blocks:`")
+                };
+                m.errors.push(GraphError::at(
+                    &name.loc,
+                    format!(
+                        "`{}` is {was} (declared at {}), it cannot be overridden under {is}",
+                        name.text, old.declared_at
+                    ),
+                ));
+            }
             Some(old) => override_decl(old, new, kind.is_some()),
             None if kind.is_none() => {
                 m.errors.push(GraphError::at(
                     &name.loc,
-                    format!("block `{}` has no `kind`", name.text),
+                    format!("{what} `{}` has no `kind`", name.text),
                 ));
                 m.refused.insert(name.text);
             }
@@ -206,7 +247,6 @@ pub(super) fn merge_file(ctx: &FileCtx<'_>, raw: &RawFile<'_>, file: usize, m: &
             None => m.decls.push(new),
         }
     }
-    merge_wires(ctx, raw, file, m);
 }
 
 fn remove_blocks(ctx: &FileCtx<'_>, raw: &RawFile<'_>, m: &mut Merged) {

@@ -2,6 +2,7 @@
 
 use super::{Loc, placement};
 use crate::block::BlockSpec;
+use crate::driver::DriverSpec;
 use crate::param::Params;
 use crate::time::{Tick, TimeBase};
 
@@ -21,6 +22,9 @@ pub struct GraphBlock {
     /// Declared worst-case step time, seconds (`wcet:`), for response-time analysis.
     pub wcet_s: Option<f64>,
     pub loc: Loc,
+    /// A driver node (declared under `drivers:`): its kind's spec. Its `spec` is
+    /// [`DriverSpec::block_spec`]; no executor steps it (see [`crate::driver`]).
+    pub driver: Option<DriverSpec>,
 }
 
 impl GraphBlock {
@@ -60,10 +64,21 @@ impl Graph {
         format!("{}.{}", b.name, b.spec.outputs[port].name)
     }
 
-    /// Blocks with no inputs at all (the sources replaced by recorded data on replay).
+    /// Blocks with no inputs at all and driver nodes: the sources, replaced by recorded
+    /// data on replay (and always recorded).
     pub fn sources(&self) -> Vec<usize> {
         (0..self.blocks.len())
-            .filter(|i| self.blocks[*i].spec.inputs.is_empty())
+            .filter(|i| {
+                let b = &self.blocks[*i];
+                b.spec.inputs.is_empty() || b.driver.is_some()
+            })
+            .collect()
+    }
+
+    /// The driver nodes, in graph order.
+    pub fn drivers(&self) -> Vec<usize> {
+        (0..self.blocks.len())
+            .filter(|i| self.blocks[*i].driver.is_some())
             .collect()
     }
 

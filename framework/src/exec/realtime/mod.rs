@@ -24,9 +24,11 @@ mod class;
 mod rates;
 mod report;
 mod shared;
+mod sink;
 
 pub use report::{BlockReport, RtReport, ThreadReport};
 pub use shared::{SourceHandle, StopHandle};
+pub use sink::SinkHandle;
 
 use super::Observer;
 use super::let_ring::{LetRing, ring_len};
@@ -75,7 +77,11 @@ impl Default for RtConfig {
 pub struct RtExecutor {
     pub graph: Graph,
     classes: Vec<Class>,
+    /// Nodes not stepped by a class thread: driver nodes (from the start) and sources
+    /// taken over by [`RtExecutor::source`].
     fed: Vec<RtNode>,
+    /// Per block: a [`SourceHandle`] / [`SinkHandle`] was handed out.
+    taken: Vec<(bool, bool)>,
     shared: Arc<Shared>,
     cfg: RtConfig,
     warnings: Vec<String>,
@@ -148,7 +154,8 @@ impl RtExecutor {
                 .unwrap_or(0);
             // a source may be fed by a driver publishing faster than the block's
             // declared rate: 4x margin for those
-            let is_source = graph.blocks[c.block].spec.inputs.is_empty();
+            let pb = &graph.blocks[c.block];
+            let is_source = pb.spec.inputs.is_empty() || pb.driver.is_some();
             let period = if is_source {
                 (n.period / 4).max(1)
             } else {
@@ -160,7 +167,7 @@ impl RtExecutor {
             let qlen = (f64::from(n.rate_hz) * 4.0 * (2.0 * max_period_s + 0.5)).ceil() as usize;
             queues.push(SampleQueue::new(qlen.clamp(64, 1 << 16), || msg.new_slot()));
         }
-        let producers = nodes
+        let producers: Vec<Producer> = nodes
             .iter()
             .map(|n| Producer {
                 period: n.period,
@@ -180,8 +187,13 @@ impl RtExecutor {
                 nodes: Vec::new(),
             })
             .collect();
+        // driver nodes are fed by their drivers (`driver::start`), never stepped
+        let mut fed = Vec::new();
         for n in nodes {
-            if let Some(c) = classes.iter_mut().find(|c| c.rate_hz == n.rate_hz) {
+            if graph.blocks[n.index].driver.is_some() {
+                producers[n.index].fed.store(true, Ordering::Release);
+                fed.push(n);
+            } else if let Some(c) = classes.iter_mut().find(|c| c.rate_hz == n.rate_hz) {
                 c.nodes.push(n);
             }
         }
@@ -218,10 +230,12 @@ impl RtExecutor {
             late_injections: AtomicU64::new(0),
             first_violation: AtomicU64::new(u64::MAX),
         });
+        let taken = vec![(false, false); graph.blocks.len()];
         Ok(Self {
             graph,
             classes,
-            fed: Vec::new(),
+            fed,
+            taken,
             shared,
             cfg,
             warnings,
@@ -249,26 +263,40 @@ impl RtExecutor {
     }
 
     /// Stops running block `name` and returns the handle through which a driver
-    /// publishes its outputs instead. Only blocks without inputs (sources) qualify.
+    /// publishes its outputs instead. Only blocks without inputs (sources) and driver
+    /// nodes (which no class thread runs) qualify; one handle per block.
     pub fn source(&mut self, name: &str) -> Result<SourceHandle, String> {
         let bi = self
             .graph
             .block(name)
             .ok_or_else(|| format!("no block `{name}`"))?;
-        if !self.graph.blocks[bi].spec.inputs.is_empty() {
+        let is_driver = self.graph.blocks[bi].driver.is_some();
+        if !is_driver && !self.graph.blocks[bi].spec.inputs.is_empty() {
             return Err(format!(
                 "`{name}` has inputs: only source blocks can be fed by a driver"
             ));
         }
-        let mut found = None;
-        for c in &mut self.classes {
-            if let Some(i) = c.nodes.iter().position(|n| n.index == bi) {
-                found = Some(c.nodes.remove(i));
-            }
+        if self.taken[bi].0 {
+            return Err(format!("`{name}` is already fed by a driver"));
         }
-        let node = found.ok_or_else(|| format!("`{name}` is already fed by a driver"))?;
-        self.shared.producers[bi].fed.store(true, Ordering::Release);
-        let h = SourceHandle {
+        if !is_driver {
+            let mut found = None;
+            for c in &mut self.classes {
+                if let Some(i) = c.nodes.iter().position(|n| n.index == bi) {
+                    found = Some(c.nodes.remove(i));
+                }
+            }
+            let node = found.ok_or_else(|| format!("`{name}` is already fed by a driver"))?;
+            self.shared.producers[bi].fed.store(true, Ordering::Release);
+            self.fed.push(node);
+        }
+        let node = self
+            .fed
+            .iter()
+            .find(|n| n.index == bi)
+            .ok_or_else(|| format!("`{name}` is not fed by a driver"))?;
+        self.taken[bi].0 = true;
+        Ok(SourceHandle {
             shared: self.shared.clone(),
             outputs: node.outputs.clone(),
             scratch: self.graph.blocks[bi]
@@ -278,9 +306,32 @@ impl RtExecutor {
                 .map(|p| p.msg.new_slot())
                 .collect(),
             last: vec![None; node.outputs.len()],
-        };
-        self.fed.push(node);
-        Ok(h)
+        })
+    }
+
+    /// The handle through which the driver of driver node `name` reads the wires it
+    /// drains to its device (its inputs); one per node.
+    pub fn sink(&mut self, name: &str) -> Result<SinkHandle, String> {
+        let bi = self
+            .graph
+            .block(name)
+            .ok_or_else(|| format!("no block `{name}`"))?;
+        if self.graph.blocks[bi].driver.is_none() {
+            return Err(format!(
+                "`{name}` is a block: only a driver node drains its inputs to a device"
+            ));
+        }
+        if self.taken[bi].1 {
+            return Err(format!("`{name}` already has a sink handle"));
+        }
+        self.taken[bi].1 = true;
+        let inputs = self.shared.wiring.inputs(bi).to_vec();
+        let n = inputs.len();
+        Ok(SinkHandle {
+            shared: self.shared.clone(),
+            inputs,
+            last: vec![None; n],
+        })
     }
 
     /// Runs in real time until tick `end` (exclusive), a block's stop request or

@@ -104,6 +104,46 @@ pub struct SourceHandle {
 }
 
 impl SourceHandle {
+    /// The run has started (tick 0 is in the past) and is not over: a publication now
+    /// would be accepted.
+    pub fn accepting(&self) -> bool {
+        let s = &*self.shared;
+        let start = s.start_ns.load(Ordering::Acquire);
+        start != 0 && sys::now_ns() >= start && !s.finished.load(Ordering::Acquire)
+    }
+
+    /// The run is over: publications are refused from now on.
+    pub fn finished(&self) -> bool {
+        self.shared.finished.load(Ordering::Acquire)
+    }
+
+    /// The current tick (0 before the run starts).
+    pub fn now_tick(&self) -> Tick {
+        self.shared.now_tick()
+    }
+
+    /// The tick of `CLOCK_MONOTONIC` time `ns` (rounded down; 0 for a time before tick 0
+    /// or before the run starts): a device's capture time as a tick.
+    pub fn tick_of_ns(&self, ns: u64) -> Tick {
+        let s = &*self.shared;
+        let start = s.start_ns.load(Ordering::Acquire);
+        if start == 0 {
+            return 0;
+        }
+        (u128::from(ns.saturating_sub(start)) * u128::from(s.base_hz) / 1_000_000_000) as Tick
+    }
+
+    /// The stamp of the last sample published on output `port`.
+    pub fn last_stamp(&self, port: usize) -> Option<Tick> {
+        *self.last.get(port)?
+    }
+
+    /// The stamp a publication on `port` would get now (see [`SourceHandle::publish`]).
+    pub fn stamp_now(&self, port: usize) -> Tick {
+        let floor = self.last_stamp(port).map_or(0, |l| l + 1);
+        (self.shared.now_tick() + 1).max(floor)
+    }
+
     /// Publishes `value` on output `port`; returns its stamp, or `None` when the run has
     /// not started or is over, or the port or type is wrong. Two samples of one port
     /// never share a tick: a second one within a tick is stamped one tick later.
