@@ -15,7 +15,7 @@
 //! difference is an error. `tests/docs.rs` fails when a section differs; `cargo xtask
 //! docs` rewrites them.
 
-use dart_framework::{BlockSpec, PortSpec, Registry};
+use dart_framework::{BlockSpec, DriverSpec, PortSpec, Registry};
 
 /// The opening marker of a generated section, before the kind.
 pub const BEGIN: &str = "<!-- generated: ";
@@ -31,6 +31,28 @@ pub fn markdown(s: &BlockSpec) -> String {
         s.rates,
         cell(s.doc),
         tables(s)
+    )
+}
+
+/// The tables of one driver kind (`dart drivers KIND --markdown`): ports (outputs fed
+/// from the device, inputs drained to it), health counters, parameters.
+pub fn driver_markdown(d: &DriverSpec) -> String {
+    let streams = if d.streams.is_empty() {
+        String::new()
+    } else {
+        let s: Vec<String> = d.streams.iter().map(|s| format!("`{s}`")).collect();
+        format!(
+            " Byte streams (every sample matters; readers run at the driver's rate or faster): {}.",
+            s.join(", ")
+        )
+    };
+    format!(
+        "Driver `{}`: at most {} publications per second per output by default (allowed {}).{streams} {}\n\n{}",
+        d.kind,
+        d.default_rate,
+        d.rates,
+        cell(d.doc),
+        tables(&d.block_spec())
     )
 }
 
@@ -177,6 +199,28 @@ pub fn sync(text: &str, reg: &Registry) -> Result<String, String> {
             continue;
         };
         let kind = rest.strip_suffix("-->").map(str::trim).unwrap_or("");
+        if let Some(d) = reg.driver(kind) {
+            let body = driver_markdown(d);
+            loop {
+                match lines.next() {
+                    Some((_, l)) if l.trim_end() == END => {
+                        out.push('\n');
+                        out.push_str(&body);
+                        out.push('\n');
+                        out.push_str(l);
+                        break;
+                    }
+                    Some(_) => {}
+                    None => {
+                        return Err(format!(
+                            "line {}: `{BEGIN}{kind} -->` without `{END}`",
+                            n + 1
+                        ));
+                    }
+                }
+            }
+            continue;
+        }
         let specs = kind
             .split_whitespace()
             .map(|k| {

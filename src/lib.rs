@@ -12,11 +12,13 @@ use dart_framework::graph::MemSource;
 use dart_framework::registry::RegistryError;
 
 /// Every block kind of the binary: the flight code (`dart-blocks`, `dart-vision`) and
-/// the simulator (`dart-sim`), which is kept apart from what flies. Checked
-/// ([`Registry::build`]) on every start: a spec whose port list is out of order stops
-/// the binary before anything runs.
+/// the simulator (`dart-sim`), which is kept apart from what flies; and every driver
+/// kind (`dart-drivers`). Checked ([`Registry::build`], [`Registry::with_drivers`]) on
+/// every start: a spec whose port list is out of order stops the binary before
+/// anything runs.
 pub fn registry() -> Result<Registry, RegistryError> {
-    Registry::build(&[&dart_blocks::all(), &dart_vision::all(), &dart_sim::all()])
+    Registry::build(&[&dart_blocks::all(), &dart_vision::all(), &dart_sim::all()])?
+        .with_drivers(&[&dart_drivers::all()])
 }
 
 /// The graph files compiled into the binary (`graphs/files/`).

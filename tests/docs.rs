@@ -43,7 +43,7 @@ fn generated_doc_sections_match_the_registry() {
 }
 
 #[test]
-fn every_block_kind_has_a_generated_section() {
+fn every_block_and_driver_kind_has_a_generated_section() {
     let reg = dart::registry().unwrap();
     let documented: Vec<String> = pages()
         .iter()
@@ -52,6 +52,7 @@ fn every_block_kind_has_a_generated_section() {
     let missing: Vec<&str> = reg
         .iter()
         .map(|s| s.kind)
+        .chain(reg.drivers().map(|d| d.kind))
         .filter(|k| !documented.iter().any(|d| d == k))
         .collect();
     assert!(

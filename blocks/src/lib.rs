@@ -4,6 +4,7 @@
 
 use dart_framework::BlockSpec;
 
+pub mod autopilot_mode;
 pub mod camera_model;
 pub mod complementary_attitude;
 pub mod control_routine;
@@ -16,8 +17,10 @@ pub mod hybrid_mixer;
 pub mod latency_filter;
 pub mod line_trajectory;
 mod link_health;
+pub mod link_mode;
 pub mod madgwick;
 pub mod mixer_link;
+pub mod mixer_telemetry;
 pub mod pid;
 pub mod pid3d;
 pub mod planner_core;
@@ -32,6 +35,7 @@ pub mod update_map;
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {
     let v = vec![
+        autopilot_mode::SPEC,
         complementary_attitude::SPEC,
         control_routine::SPEC,
         fcf_cf::SPEC,
@@ -40,9 +44,11 @@ pub fn all() -> Vec<BlockSpec> {
         hybrid_mixer::SPEC,
         latency_filter::SPEC,
         line_trajectory::SPEC,
+        link_mode::SPEC,
         madgwick::SPEC,
         mixer_link::ENCODE_SPEC,
         mixer_link::DECODE_SPEC,
+        mixer_telemetry::SPEC,
         planner_core::SPEC,
         ppm::ENCODE_SPEC,
         ppm::DECODE_SPEC,

@@ -51,6 +51,7 @@
 use crate::clock::monotonic_ns;
 use crate::error::Result;
 use crate::mav_link::{MavConfig, MavIn, MavLink, MavPoll, MavStats};
+pub use dart_framework::msg::AutopilotStatus;
 use dart_framework::msg::AttitudeCommand;
 use dart_framework::msg::frames::wrap_pi;
 use mavlink::dialects::common::{
@@ -164,41 +165,6 @@ pub fn attitude_target(
         type_mask: AttitudeTargetTypemask::empty(),
         thrust_body: [0.0; 3],
     }
-}
-
-/// What the flight controller reports (see the module doc).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[repr(C)]
-pub struct AutopilotStatus {
-    /// A heartbeat arrived within `heartbeat_timeout`.
-    pub connected: bool,
-    /// Armed (`MAV_MODE_FLAG_SAFETY_ARMED`).
-    pub armed: bool,
-    /// In the mode that follows our commands (PX4 OFFBOARD, ArduCopter GUIDED(_NOGPS)).
-    pub offboard: bool,
-    /// `MAV_AUTOPILOT` of the heartbeat (12 PX4, 3 ArduPilot; 0 before the first).
-    pub autopilot: u8,
-    /// `MAV_TYPE` (2 quadrotor).
-    pub vehicle_type: u8,
-    pub system_id: u8,
-    pub component_id: u8,
-    pub base_mode: u8,
-    pub custom_mode: u32,
-    /// `MAV_STATE` (3 standby, 4 active, 5 critical, 6 emergency).
-    pub system_status: u8,
-    pub heartbeats: u64,
-    /// Heartbeats whose mode or armed state differed from the previous one.
-    pub mode_changes: u64,
-    /// Times `connected` went from true to false.
-    pub connection_losses: u64,
-    pub last_heartbeat_ns: u64,
-    /// An `ATTITUDE` has been received.
-    pub attitude_valid: bool,
-    /// The autopilot's attitude, rad (Z-Y-X Euler angles of body FRD in its NED).
-    pub roll: f64,
-    pub pitch: f64,
-    pub yaw: f64,
-    pub last_attitude_ns: u64,
 }
 
 /// Why a command was not sent.

@@ -8,7 +8,7 @@
 //! A capture thread owns the `VideoCapture` and grabs frames as fast as the source delivers
 //! them. It keeps only the **newest** good frame in a one-frame slot: a frame the consumer
 //! has not taken when the next one arrives is overwritten and counted in
-//! [`DriverCounters::dropped`]; nothing is queued, so a busy detector always gets the
+//! [`DriverStats::dropped`]; nothing is queued, so a busy detector always gets the
 //! freshest frame and memory stays bounded (three frame buffers in all, swapped, never
 //! allocated per frame). [`Camera::take`] and [`Camera::wait_take`] swap the consumer's
 //! buffer with the slot's.
@@ -27,7 +27,7 @@
 //!   `V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC` (UVC and most capture drivers) that is
 //!   CLOCK_MONOTONIC of the capture, the honest capture time: [`StampSource::DeviceBuffer`].
 //!   The value is used only if it is plausible (in the past, at most 1 s old); otherwise
-//!   the frame is stamped on grab and [`DriverCounters::stamp_fallbacks`] counts it.
+//!   the frame is stamped on grab and [`DriverStats::stamp_fallbacks`] counts it.
 //! * **GStreamer** (`CAP_GSTREAMER`): `CAP_PROP_POS_MSEC` is a *position query* on the
 //!   appsink (stream time since the pipeline started; OpenCV warns "may be unrealiable",
 //!   opencv issue 19025), not a capture time on any clock we share. Frames are stamped
@@ -42,13 +42,13 @@
 //!
 //! An 8-bit single-channel frame is copied; an 8-bit 3-channel frame is taken as BGR and
 //! converted to grey (OpenCV's FFMPEG backend re-reads a grey recording as BGR; a V4L2
-//! camera is converted to BGR by OpenCV) and counted in [`DriverCounters::converted`];
+//! camera is converted to BGR by OpenCV) and counted in [`DriverStats::converted`];
 //! anything else is dropped and counted in `bad_format`. A frame whose size is not the
 //! configured one is dropped and counted in `bad_size`, unless [`FrameFit::CenterCrop`] is
 //! set and the frame is larger, in which case its centre is cut out.
 
 use crate::clock::monotonic_ns;
-use crate::counters::DriverCounters;
+use crate::stats::DriverStats;
 use dart_framework::msg::{FRAME_SIZE, GrayFrame};
 use opencv::core::{self as cvcore, Mat, Rect};
 use opencv::prelude::*;
@@ -229,7 +229,7 @@ struct Slot {
     frame: Box<GrayFrame>,
     /// Some while `frame` holds a frame the consumer has not taken.
     info: Option<FrameInfo>,
-    counters: DriverCounters,
+    counters: DriverStats,
     end: Option<StreamEnd>,
 }
 
@@ -290,7 +290,7 @@ impl Camera {
             slot: Mutex::new(Slot {
                 frame: Box::default(),
                 info: None,
-                counters: DriverCounters::default(),
+                counters: DriverStats::default(),
                 end: None,
             }),
             changed: Condvar::new(),
@@ -363,7 +363,7 @@ impl Camera {
     }
 
     /// A copy of the counters.
-    pub fn counters(&self) -> DriverCounters {
+    pub fn counters(&self) -> DriverStats {
         self.shared.lock().counters
     }
 
@@ -619,7 +619,7 @@ impl CaptureCtx {
         self.shared.stop.load(Ordering::SeqCst)
     }
 
-    fn count(&self, f: impl FnOnce(&mut DriverCounters)) {
+    fn count(&self, f: impl FnOnce(&mut DriverStats)) {
         f(&mut self.shared.lock().counters);
     }
 
@@ -739,11 +739,11 @@ impl CaptureCtx {
         }
         std::mem::swap(&mut slot.frame, back);
         slot.info = Some(info);
-        slot.counters.ok += 1;
+        slot.counters.frames_ok += 1;
         if info.converted {
             slot.counters.converted += 1;
         }
-        slot.counters.last_capture_ns = Some(info.capture_ns);
+        slot.counters.last_arrival_ns = info.capture_ns;
         self.shared.changed.notify_all();
         true
     }

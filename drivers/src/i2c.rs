@@ -7,7 +7,7 @@
 //! repeated start, then the bytes), so a recording replays one-to-one as
 //! `embedded_hal_mock::eh1::i2c::Transaction::{write, write_read}`.
 
-use crate::counters::DriverCounters;
+use crate::stats::DriverStats;
 use embedded_hal::i2c::{Error as _, ErrorKind, ErrorType, I2c, NoAcknowledgeSource, Operation};
 use std::path::{Path, PathBuf};
 
@@ -115,7 +115,7 @@ pub(crate) struct Regs<I> {
     pub(crate) i2c: I,
     pub(crate) device: &'static str,
     pub(crate) address: u8,
-    pub(crate) counters: DriverCounters,
+    pub(crate) counters: DriverStats,
 }
 
 impl<I: I2c> Regs<I> {

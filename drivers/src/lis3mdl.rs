@@ -14,7 +14,7 @@
 //! magnetometer yet (the thesis uses gyro + accelerometer only).
 
 use crate::clock::monotonic_ns;
-use crate::counters::DriverCounters;
+use crate::stats::DriverStats;
 use crate::i2c::{I2cDeviceError, Regs, words};
 use crate::mounting::Mounting;
 use embedded_hal::i2c::I2c;
@@ -133,7 +133,7 @@ impl<I: I2c> Lis3mdl<I> {
             i2c,
             device: "LIS3MDL",
             address: config.address,
-            counters: DriverCounters::default(),
+            counters: DriverStats::default(),
         };
         regs.identify(WHO_AM_I, &[WHO_AM_I_VALUE], "0x3d (LIS3MDL)")?;
         let ctrl = config.ctrl_bytes();
@@ -155,7 +155,7 @@ impl<I: I2c> Lis3mdl<I> {
         })
     }
 
-    pub fn counters(&self) -> DriverCounters {
+    pub fn counters(&self) -> DriverStats {
         self.regs.counters
     }
 
@@ -181,8 +181,8 @@ impl<I: I2c> Lis3mdl<I> {
         let raw = words::<3>(&b);
         let capture_ns = monotonic_ns();
         let c = &mut self.regs.counters;
-        c.ok += 1;
-        c.last_capture_ns = Some(capture_ns);
+        c.frames_ok += 1;
+        c.last_arrival_ns = capture_ns;
         Ok(Some(MagReading {
             field_t: self.convert(&raw),
             capture_ns,

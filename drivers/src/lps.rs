@@ -16,7 +16,7 @@
 //! use the barometer yet.
 
 use crate::clock::monotonic_ns;
-use crate::counters::DriverCounters;
+use crate::stats::DriverStats;
 use crate::i2c::{I2cDeviceError, Regs};
 use embedded_hal::i2c::I2c;
 
@@ -110,7 +110,7 @@ impl<I: I2c> Lps<I> {
             i2c,
             device: "LPS",
             address: config.address,
-            counters: DriverCounters::default(),
+            counters: DriverStats::default(),
         };
         let id = regs.identify(WHO_AM_I, &[0xBD, 0xB4], "0xbd (LPS25H) or 0xb4 (LPS22DF)")?;
         let chip = if id == 0xBD {
@@ -150,7 +150,7 @@ impl<I: I2c> Lps<I> {
         self.chip
     }
 
-    pub fn counters(&self) -> DriverCounters {
+    pub fn counters(&self) -> DriverStats {
         self.regs.counters
     }
 
@@ -186,8 +186,8 @@ impl<I: I2c> Lps<I> {
         let (pressure_pa, temperature_c) = self.convert(raw_pressure, raw_temperature);
         let capture_ns = monotonic_ns();
         let c = &mut self.regs.counters;
-        c.ok += 1;
-        c.last_capture_ns = Some(capture_ns);
+        c.frames_ok += 1;
+        c.last_arrival_ns = capture_ns;
         Ok(Some(BaroReading {
             pressure_pa,
             temperature_c,

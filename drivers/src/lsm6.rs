@@ -30,7 +30,7 @@
 //! when the burst read returned (the sample was taken at most one ODR period earlier).
 
 use crate::clock::monotonic_ns;
-use crate::counters::DriverCounters;
+use crate::stats::DriverStats;
 use crate::i2c::{I2cDeviceError, Regs, words};
 use crate::mounting::Mounting;
 use dart_framework::msg::ImuSample;
@@ -222,7 +222,7 @@ impl<I: I2c> Lsm6<I> {
             i2c,
             device: "LSM6",
             address: config.address,
-            counters: DriverCounters::default(),
+            counters: DriverStats::default(),
         };
         let id = regs.identify(WHO_AM_I, &[0x69, 0x6C], "0x69 (LSM6DS33) or 0x6c (LSM6DSO)")?;
         let chip = if id == 0x69 {
@@ -253,7 +253,7 @@ impl<I: I2c> Lsm6<I> {
         &self.config
     }
 
-    pub fn counters(&self) -> DriverCounters {
+    pub fn counters(&self) -> DriverStats {
         self.regs.counters
     }
 
@@ -301,8 +301,8 @@ impl<I: I2c> Lsm6<I> {
         let raw = self.read_raw()?;
         let capture_ns = monotonic_ns();
         let c = &mut self.regs.counters;
-        c.ok += 1;
-        c.last_capture_ns = Some(capture_ns);
+        c.frames_ok += 1;
+        c.last_arrival_ns = capture_ns;
         Ok(Some(ImuReading {
             sample: self.convert(&raw),
             capture_ns,

@@ -469,7 +469,8 @@ fn poll_one(fd: i32, events: i16, timeout: Duration) -> std::io::Result<i16> {
         events,
         revents: 0,
     };
-    let ms = timeout.as_millis().clamp(0, i32::MAX as u128) as i32;
+    // rounded up: a wait shorter than 1 ms must not become a non-blocking poll in a loop
+    let ms = timeout.as_nanos().div_ceil(1_000_000).min(i32::MAX as u128) as i32;
     // SAFETY: one valid pollfd, count 1.
     let r = unsafe { libc::poll(&mut p, 1, ms) };
     if r < 0 {
@@ -521,7 +522,14 @@ impl SerialReader {
     /// Waits at most the read timeout for bytes (or, while down, until the next
     /// reopen attempt) and reports what happened. Never panics; never busy-waits.
     pub fn read(&mut self) -> ReadEvent {
-        let cfg_timeout = self.shared.cfg.read_timeout;
+        self.read_within(self.shared.cfg.read_timeout)
+    }
+
+    /// Like [`SerialReader::read`], waiting at most `max_wait` (and never longer than
+    /// the read timeout): a source that holds bytes back until its next publication
+    /// wakes in time for it.
+    pub fn read_within(&mut self, max_wait: Duration) -> ReadEvent {
+        let cfg_timeout = self.shared.cfg.read_timeout.min(max_wait);
         let Some(port) = self.port.clone() else {
             return self.while_down();
         };

@@ -1,14 +1,39 @@
-//! Health counters every driver keeps (a later task publishes them as a health output
-//! of the driver's source). Plain `#[repr(C)]`, `Copy`, heap-free, like a message, so
-//! that turning them into one is a derive away. Counters only grow; `last_arrival_ns`
-//! and `link_up` describe the present.
+//! The counters every driver keeps, one struct for all of them (serial, MAVLink, camera,
+//! I2C): what it delivered, dropped and rejected since it was opened. Plain
+//! `#[repr(C)]`, `Copy`, heap-free. Counters only grow; `last_arrival_ns` and `link_up`
+//! describe the present. The driver nodes (`crate::node`) publish the ones that count
+//! trouble on their standard `health` output, so they are recorded and replayed;
+//! `dart devices` prints them.
 
 /// Counters shared by every driver. A field a driver has no use for stays zero.
+///
+/// A sample is "ok" (`frames_ok`) when it passed every check and was handed on (for the
+/// camera: put in the newest-frame slot). `dropped` counts good samples overwritten
+/// before the consumer took them (the consumer was busy): they are not queued. The
+/// other counters count samples that were rejected and never handed on.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[repr(C)]
 pub struct DriverStats {
-    /// Units delivered: byte chunks (serial), decoded messages (MAVLink).
+    /// Units delivered: byte chunks (serial), decoded messages (MAVLink), frames
+    /// (camera), samples (I2C sensors).
     pub frames_ok: u64,
+    /// Good samples overwritten by a newer one before the consumer took them.
+    pub dropped: u64,
+    /// Samples of the wrong size (a camera frame that is not the configured width x
+    /// height).
+    pub bad_size: u64,
+    /// Samples of the wrong format (a camera frame that is neither 8-bit grey nor 8-bit
+    /// BGR).
+    pub bad_format: u64,
+    /// Good samples that needed a conversion first (a camera frame re-read as BGR and
+    /// converted to grey); also counted in `frames_ok`.
+    pub converted: u64,
+    /// Failed reads: an I2C transfer that was not acknowledged or failed on the bus, a
+    /// camera frame that was grabbed but could not be retrieved.
+    pub bus_errors: u64,
+    /// Samples whose device timestamp was missing or implausible and which were stamped
+    /// when the driver read them instead (see the camera module).
+    pub stamp_fallbacks: u64,
     /// Bytes received.
     pub bytes: u64,
     /// Frames whose checksum did not match.
@@ -27,7 +52,8 @@ pub struct DriverStats {
     pub reopens: u64,
     /// Reopen attempts that failed.
     pub reopen_failures: u64,
-    /// CLOCK_MONOTONIC ns of the last received byte or frame (0: never).
+    /// CLOCK_MONOTONIC ns of the last received byte, frame or sample (for the camera:
+    /// its capture time; 0: never).
     pub last_arrival_ns: u64,
     /// Longest silence seen so far (ns between two arrivals, or since open).
     pub longest_silence_ns: u64,

@@ -87,8 +87,8 @@ fn live_videotestsrc_delivers_gray8_660_at_30_fps_stamped_on_grab() {
     assert_ne!(first_pixels, out.pixels.0.to_vec(), "the ball did not move");
     let c = cam.counters();
     assert_eq!((c.bad_size, c.bad_format, c.bus_errors), (0, 0, 0));
-    assert!(c.ok >= 20);
-    assert_eq!(c.last_capture_ns.map(|t| t >= frames[19].1), Some(true));
+    assert!(c.frames_ok >= 20);
+    assert_eq!(c.last_arrival_ns >= frames[19].1, true);
 }
 
 #[test]
@@ -110,7 +110,7 @@ fn a_slow_consumer_gets_the_newest_frame_and_the_rest_are_dropped_and_counted() 
     assert_eq!(end, StreamEnd::Stopped { frames: n });
     let c = cam.counters();
     // Every grabbed frame was good; each was either taken or dropped, none queued.
-    assert_eq!(c.ok, n);
+    assert_eq!(c.frames_ok, n);
     assert_eq!(seqs.len() as u64 + c.dropped, n);
     assert!(c.dropped > 0, "the consumer was never too slow?");
     // The gaps in the delivered sequence numbers are exactly the dropped frames.
@@ -142,7 +142,7 @@ fn wrong_size_frames_are_counted_and_dropped() {
     assert!(seqs.is_empty());
     assert_eq!(end, StreamEnd::Stopped { frames: 5 });
     let c = cam.counters();
-    assert_eq!((c.ok, c.bad_size, c.last_capture_ns), (0, 5, None));
+    assert_eq!((c.frames_ok, c.bad_size, c.last_arrival_ns), (0, 5, 0));
 }
 
 #[test]
@@ -168,7 +168,7 @@ fn bgr_frames_are_converted_to_gray_and_counted() {
     }
     let c = cam.counters();
     assert!(taken >= 1);
-    assert_eq!((c.ok, c.converted, c.bad_format), (3, 3, 0));
+    assert_eq!((c.frames_ok, c.converted, c.bad_format), (3, 3, 0));
 }
 
 #[test]
@@ -181,7 +181,7 @@ fn sixteen_bit_frames_are_a_bad_format() {
     let (seqs, _) = drain(&cam, &mut out, Duration::ZERO);
     assert!(seqs.is_empty());
     let c = cam.counters();
-    assert_eq!((c.ok, c.bad_format), (0, 4));
+    assert_eq!((c.frames_ok, c.bad_format), (0, 4));
 }
 
 #[test]
@@ -355,7 +355,7 @@ fn a_recorded_video_reads_back_every_frame_with_its_content_then_ends() {
     assert_eq!(k, 30);
     assert_eq!(end, StreamEnd::EndOfFile { frames: 30 });
     let c = cam.counters();
-    assert_eq!((c.ok, c.dropped, c.converted, c.bad_size), (30, 0, 30, 0));
+    assert_eq!((c.frames_ok, c.dropped, c.converted, c.bad_size), (30, 0, 30, 0));
     // Ended stays ended.
     assert_eq!(cam.take(&mut out), Next::Ended(end));
 }

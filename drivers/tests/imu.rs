@@ -134,8 +134,8 @@ fn a_burst_converts_to_si_by_the_datasheet_sensitivities() {
     assert!(close(r.sample.accel, accel, 1e-12), "{:?}", r.sample.accel);
     assert!((r.sample.accel.z - 9.80586).abs() < 1e-4);
     let c = imu.counters();
-    assert_eq!((c.ok, c.bus_errors), (1, 0));
-    assert_eq!(c.last_capture_ns, Some(r.capture_ns));
+    assert_eq!((c.frames_ok, c.bus_errors), (1, 0));
+    assert_eq!(c.last_arrival_ns, r.capture_ns);
     bus.done();
 }
 
@@ -185,7 +185,7 @@ fn polling_waits_for_both_data_ready_flags() {
         assert_eq!(imu.poll().unwrap(), None);
     }
     assert_eq!(imu.poll().unwrap().map(|r| r.raw), Some(raw));
-    assert_eq!(imu.counters().ok, 1);
+    assert_eq!(imu.counters().frames_ok, 1);
     bus.done();
 }
 
@@ -216,7 +216,7 @@ fn bus_errors_are_counted_the_sample_dropped_and_polling_goes_on() {
     ));
     assert_eq!(imu.poll().unwrap().map(|r| r.raw), Some(raw));
     let c = imu.counters();
-    assert_eq!((c.ok, c.bus_errors), (1, 2));
+    assert_eq!((c.frames_ok, c.bus_errors), (1, 2));
     bus.done();
 }
 
@@ -337,7 +337,7 @@ fn a_recorded_session_replays_with_the_same_samples_counts_and_bytes() {
     }
     let c = imu.counters();
     assert_eq!((samples.len(), failed), (bursts_ok, errors));
-    assert_eq!((c.ok, c.bus_errors), (38, 2));
+    assert_eq!((c.frames_ok, c.bus_errors), (38, 2));
     // The wrapper saw exactly the recorded transfers.
     assert_eq!(log.records(), &records[..]);
     assert_eq!(log.lost(), 0);

@@ -233,6 +233,11 @@ impl DriverOut {
         self.period
     }
 
+    /// The graph's base tick rate, Hz.
+    pub fn base_hz(&self) -> u64 {
+        self.base_hz
+    }
+
     /// The tick of a `CLOCK_MONOTONIC` time (a capture time), 0 before the run starts.
     pub fn tick_of_ns(&self, ns: u64) -> Tick {
         self.handle.tick_of_ns(ns)
@@ -245,6 +250,34 @@ impl DriverOut {
             return None;
         }
         self.handle.publish(port.index(), value)
+    }
+
+    /// Like [`DriverOut::publish`], the value written in place into the handle's slot
+    /// (which holds the port's previous value): for large messages (camera frames).
+    pub fn publish_with<T: Message>(
+        &mut self,
+        port: Out<T>,
+        fill: impl FnOnce(&mut T),
+    ) -> Option<Tick> {
+        if !self.check(port) {
+            return None;
+        }
+        self.handle.publish_with(port.index(), fill)
+    }
+
+    /// How long until [`DriverOut::window_open`] (zero when open).
+    pub fn window_wait<T: Message>(&self, port: Out<T>) -> Duration {
+        let i = port.index();
+        let Some(last) = self.handle.last_stamp(i) else {
+            return Duration::ZERO;
+        };
+        let (want, now) = (last + self.period, self.handle.stamp_now(i));
+        if now >= want {
+            return Duration::ZERO;
+        }
+        Duration::from_nanos(
+            (u128::from(want - now) * 1_000_000_000 / u128::from(self.base_hz)) as u64,
+        )
     }
 
     /// Whether a publication on `port` now would be at least one period after the
@@ -261,17 +294,11 @@ impl DriverOut {
     /// 50 ms); false when the driver should stop instead.
     pub fn sleep_for_window<T: Message>(&self, port: Out<T>) -> bool {
         while self.running() {
-            let Some(last) = self.handle.last_stamp(port.index()) else {
-                return true;
-            };
-            let want = last + self.period;
-            let now = self.handle.stamp_now(port.index());
-            if now >= want {
+            let wait = self.window_wait(port);
+            if wait.is_zero() {
                 return true;
             }
-            let wait_ns = (u128::from(want - now) * 1_000_000_000 / u128::from(self.base_hz))
-                .min(50_000_000) as u64;
-            std::thread::sleep(Duration::from_nanos(wait_ns.max(20_000)));
+            std::thread::sleep(wait.clamp(Duration::from_micros(20), Duration::from_millis(50)));
         }
         false
     }
@@ -348,6 +375,21 @@ impl DriverIn {
         }
         self.at = Some(t);
         true
+    }
+
+    /// The latest sample on `port` published up to now, if it was not taken before (for
+    /// a driver that polls its device and its inputs in one loop).
+    pub fn take_now<T: Message>(&mut self, port: In<T>) -> Option<(T, Tick)> {
+        if !self.check(port) {
+            return None;
+        }
+        let now = self.handle.now_tick();
+        self.handle.take(port.index(), now)
+    }
+
+    /// The current tick (0 before the run starts).
+    pub fn now_tick(&self) -> Tick {
+        self.handle.now_tick()
     }
 
     /// The latest sample on `port` at the tick of the last [`DriverIn::wait`], with its
@@ -443,7 +485,7 @@ pub fn start(
             base_hz,
         };
         match (spec.open)(&b.params, &ctx) {
-            Ok(d) => opened.push((i, spec, d)),
+            Ok(d) => opened.push((i, d)),
             Err(e) => errors.push(GraphError::at(
                 &b.loc,
                 format!("driver `{}` ({}): {e}", b.name, b.kind),
@@ -453,48 +495,88 @@ pub fn start(
     if !errors.is_empty() {
         return Err(errors);
     }
-    let stop = Arc::new(AtomicBool::new(false));
     let mut running = RunningDrivers {
-        stop: stop.clone(),
+        stop: Arc::new(AtomicBool::new(false)),
         threads: Vec::new(),
     };
-    for (i, spec, driver) in opened {
-        let b = &ex.graph.blocks[i];
-        let (name, loc) = (b.name.clone(), b.loc.clone());
-        let period = b.period_ticks(&ex.graph.time);
-        let fail = |m: String| vec![GraphError::at(&loc, format!("driver `{name}`: {m}"))];
-        let source = ex.source(&name).map_err(fail)?;
-        let sink = ex.sink(&name).map_err(fail)?;
-        let health_port = spec.outputs.iter().position(|p| p.name == HEALTH_PORT);
-        let io = DriverIo {
-            out: DriverOut {
-                handle: source,
-                outputs: spec.outputs,
-                health_port,
-                published: Health::default(),
-                totals: Health::default(),
-                period: period.max(1),
-                base_hz,
-                stop: stop.clone(),
-            },
-            input: DriverIn {
-                handle: sink,
-                inputs: spec.inputs,
-                at: None,
-                stop: stop.clone(),
-            },
-        };
-        let thread_name: String = format!("drv-{name}").chars().take(15).collect();
-        match std::thread::Builder::new()
-            .name(thread_name)
-            .spawn(move || driver.run(io))
-        {
-            Ok(h) => running.threads.push((name, h)),
-            Err(e) => {
-                let _ = running.stop();
-                return Err(fail(format!("cannot start its thread: {e}")));
-            }
+    for (i, driver) in opened {
+        if let Err(e) = spawn(ex, i, driver, &mut running) {
+            let _ = running.stop();
+            return Err(vec![e]);
         }
     }
     Ok(running)
+}
+
+/// Runs `driver`, opened by the caller, as the driver of node `node`: a stand-in for
+/// the node's kind (a bus replaying a recorded I2C session in a test, a simulator link
+/// for hardware in the loop). The node's ports are the contract: the stand-in publishes
+/// and drains them as the kind's spec says.
+pub fn start_one(
+    ex: &mut RtExecutor,
+    node: &str,
+    driver: Box<dyn Driver>,
+) -> Result<RunningDrivers, GraphError> {
+    let i = ex
+        .graph
+        .block(node)
+        .filter(|&i| ex.graph.blocks[i].driver.is_some())
+        .ok_or_else(|| GraphError {
+            loc: None,
+            message: format!("no driver node `{node}` in the graph"),
+        })?;
+    let mut running = RunningDrivers {
+        stop: Arc::new(AtomicBool::new(false)),
+        threads: Vec::new(),
+    };
+    spawn(ex, i, driver, &mut running)?;
+    Ok(running)
+}
+
+/// Takes the handles of driver node `i` and runs `driver` on its own thread.
+fn spawn(
+    ex: &mut RtExecutor,
+    i: usize,
+    driver: Box<dyn Driver>,
+    running: &mut RunningDrivers,
+) -> Result<(), GraphError> {
+    let b = &ex.graph.blocks[i];
+    let Some(spec) = b.driver else {
+        return Err(GraphError::at(
+            &b.loc,
+            format!("`{}` is not a driver node", b.name),
+        ));
+    };
+    let (name, loc) = (b.name.clone(), b.loc.clone());
+    let period = b.period_ticks(&ex.graph.time).max(1);
+    let base_hz = ex.graph.time.base_hz;
+    let fail = |m: String| GraphError::at(&loc, format!("driver `{name}`: {m}"));
+    let source = ex.source(&name).map_err(fail)?;
+    let sink = ex.sink(&name).map_err(fail)?;
+    let stop = running.stop.clone();
+    let io = DriverIo {
+        out: DriverOut {
+            handle: source,
+            outputs: spec.outputs,
+            health_port: spec.outputs.iter().position(|p| p.name == HEALTH_PORT),
+            published: Health::default(),
+            totals: Health::default(),
+            period,
+            base_hz,
+            stop: stop.clone(),
+        },
+        input: DriverIn {
+            handle: sink,
+            inputs: spec.inputs,
+            at: None,
+            stop,
+        },
+    };
+    let thread_name: String = format!("drv-{name}").chars().take(15).collect();
+    let h = std::thread::Builder::new()
+        .name(thread_name)
+        .spawn(move || driver.run(io))
+        .map_err(|e| fail(format!("cannot start its thread: {e}")))?;
+    running.threads.push((name, h));
+    Ok(())
 }

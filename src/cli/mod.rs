@@ -2,7 +2,9 @@
 
 mod block_csv;
 mod blocks;
+mod devices;
 pub mod display;
+mod drivers;
 mod graph;
 mod replay;
 mod run;
@@ -44,6 +46,12 @@ enum Cmd {
     Blocks(blocks::BlocksArgs),
     /// Run one block over a CSV file, one row per release (columns `port.field`).
     Block(block_csv::BlockArgs),
+    /// List the driver kinds compiled into this binary (devices a graph's `drivers:`
+    /// section can bind), with ports, health counters and parameters.
+    Drivers(drivers::DriversArgs),
+    /// Probe every device of a graph for bring-up (present, permissions, identity or
+    /// first frame): a table, exit 0 when all are ok.
+    Devices(devices::DevicesArgs),
     /// Fly a simulated mission (default: the DART-2 three-gate mission at 0.8 m/s) and
     /// print the thesis-style table of tracking errors.
     Sim(crate::sim::SimArgs),
@@ -62,6 +70,8 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
         Cmd::Graph(g) => graph::graph(g),
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),
+        Cmd::Drivers(a) => drivers::drivers(a),
+        Cmd::Devices(a) => devices::devices(a),
         Cmd::Sim(a) => crate::sim::sim(a),
         Cmd::Detect(a) => vision::detect(a),
         Cmd::Calibrate(a) => vision::calibrate(a),

@@ -77,6 +77,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
         display::close(video, a.rec.as_deref())?;
         return r;
     }
+    super::drivers::refuse_lockstep(&a.graph, &graph)?;
     let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
     let started = std::time::Instant::now();
     let end = match &a.record {
@@ -126,16 +127,19 @@ fn run_realtime(
         display: a.display_sample_time,
         ..RtConfig::default()
     };
-    let mut rec = match &a.record {
-        Some(path) => {
-            Some(McapRecorder::create(path, &graph, a.seed, &a.wires).map_err(|e| e.to_string())?)
-        }
-        None => None,
-    };
     let mut ex = RtExecutor::new(graph, a.seed, cfg).map_err(|e| e.to_string())?;
     for w in ex.warnings() {
         eprintln!("warning: {w}");
     }
+    // the devices of every driver node, before the log is created: an error names the
+    // device and the graph line
+    let drivers = dart_framework::driver::start(&mut ex, None).map_err(super::join_errors)?;
+    let mut rec = match &a.record {
+        Some(path) => Some(
+            McapRecorder::create(path, &ex.graph, a.seed, &a.wires).map_err(|e| e.to_string())?,
+        ),
+        None => None,
+    };
     on_interrupt(ex.stop_handle());
     eprintln!(
         "running {} in real time for {} s (Ctrl-C to stop)",
@@ -148,6 +152,9 @@ fn run_realtime(
     } else {
         ex.run(end_tick, Some(&mut obs))
     };
+    for w in drivers.stop() {
+        eprintln!("warning: {w}");
+    }
     if let (Some(r), Some(path)) = (rec.as_mut(), &a.record) {
         r.finish(&report.end).map_err(|e| e.to_string())?;
         eprintln!("recorded {} messages to {path}", r.messages);

@@ -8,6 +8,7 @@
 //! columns (`port.field.sub`) and dumps, and iceoryx2's [`ZeroCopySend`] so that it can
 //! cross processes.
 
+pub mod autopilot;
 pub mod cdr;
 pub mod core;
 pub mod estimators;
@@ -21,6 +22,7 @@ pub mod slot;
 pub mod vision;
 
 pub use self::core::*;
+pub use autopilot::AutopilotStatus;
 pub use self::sim::*;
 pub use cdr::DecodeError;
 pub use dart_derive::{Fields, Message};

@@ -148,6 +148,17 @@ impl SourceHandle {
     /// not started or is over, or the port or type is wrong. Two samples of one port
     /// never share a tick: a second one within a tick is stamped one tick later.
     pub fn publish<T: Message>(&mut self, port: usize, value: T) -> Option<Tick> {
+        self.publish_with(port, |v: &mut T| *v = value)
+    }
+
+    /// Like [`SourceHandle::publish`], the value written in place by `fill` into the
+    /// handle's own slot (which holds the port's previous value): large messages (a
+    /// camera frame) are not moved through the stack.
+    pub fn publish_with<T: Message>(
+        &mut self,
+        port: usize,
+        fill: impl FnOnce(&mut T),
+    ) -> Option<Tick> {
         let s = &*self.shared;
         let start = s.start_ns.load(Ordering::Acquire);
         if start == 0 || sys::now_ns() < start || s.finished.load(Ordering::Acquire) {
@@ -155,7 +166,7 @@ impl SourceHandle {
         }
         let ch = *self.outputs.get(port)?;
         let scratch = self.scratch.get_mut(port)?;
-        scratch.as_any_mut().downcast_mut::<Slot<T>>()?.value = value;
+        fill(&mut scratch.as_any_mut().downcast_mut::<Slot<T>>()?.value);
         let last = self.last.get_mut(port)?;
         let floor = last.map_or(0, |l| l + 1);
         let stamp = s.rings[ch].publish_with(&**scratch, || (s.now_tick() + 1).max(floor))?;
