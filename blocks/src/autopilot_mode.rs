@@ -184,7 +184,10 @@ mod tests {
         let m = b.mode(10, Some((&on, 10)));
         assert!(m.autonomous && !m.mission);
         assert!(!b.mode(59, Some((&on, 10))).mission);
-        assert!(b.mode(60, Some((&on, 10))).mission, "50 ticks after engaging");
+        assert!(
+            b.mode(60, Some((&on, 10))).mission,
+            "50 ticks after engaging"
+        );
         // the pilot flips the switch: offboard off -> manual, a hand-back, delay reset
         let off = status(true, true, false);
         assert_eq!(b.mode(70, Some((&off, 70))), FlightMode::default());

@@ -148,18 +148,27 @@ mod tests {
 
     #[test]
     fn the_block_counts_timeouts_on_its_health_output() {
-        let mut h = dart_framework::testing::BlockHarness::new(&SPEC, &[("timeout", "0.05")], 44)
-            .unwrap();
+        let mut h =
+            dart_framework::testing::BlockHarness::new(&SPEC, &[("timeout", "0.05")], 44).unwrap();
         h.set_input(0, telemetry(true, false, false));
         h.step();
-        assert_eq!(h.written::<FlightMode>(0).copied().map(|m| m.autonomous), Some(true));
+        assert_eq!(
+            h.written::<FlightMode>(0).copied().map(|m| m.autonomous),
+            Some(true)
+        );
         // 0.05 s at 44 Hz rounds up to 3 ticks: tick 3 is fresh, tick 4 stale
         for _ in 0..3 {
             h.step();
         }
-        assert_eq!(h.written::<FlightMode>(0).copied().map(|m| m.autonomous), Some(true));
+        assert_eq!(
+            h.written::<FlightMode>(0).copied().map(|m| m.autonomous),
+            Some(true)
+        );
         h.step();
-        assert_eq!(h.written::<FlightMode>(0).copied(), Some(FlightMode::default()));
+        assert_eq!(
+            h.written::<FlightMode>(0).copied(),
+            Some(FlightMode::default())
+        );
         assert_eq!(h.written::<Health>(1).map(|x| x.counts[0]), Some(1));
     }
 }

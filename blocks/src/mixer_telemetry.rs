@@ -14,15 +14,22 @@ use dart_framework::msg::{FlightMode, MixerStatus, MixerTelemetry};
 use dart_framework::param::ParamError;
 use dart_framework::{Block, BlockSpec, Context, In, Io, Out, Params, RateSpec};
 
-const MODE: In<FlightMode> =
-    In::new(0, "mode", "flight mode from the pilot's switches (hybrid_mixer.mode)").required();
+const MODE: In<FlightMode> = In::new(
+    0,
+    "mode",
+    "flight mode from the pilot's switches (hybrid_mixer.mode)",
+)
+.required();
 const STATUS: In<MixerStatus> = In::new(
     1,
     "status",
     "failsafe and buzzer (hybrid_mixer.status); unwired: both off",
 );
-const TELEMETRY: Out<MixerTelemetry> =
-    Out::new(0, "telemetry", "telemetry up the mixer link (link_encode.telemetry)");
+const TELEMETRY: Out<MixerTelemetry> = Out::new(
+    0,
+    "telemetry",
+    "telemetry up the mixer link (link_encode.telemetry)",
+);
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "mixer_telemetry",

@@ -51,8 +51,8 @@
 use crate::clock::monotonic_ns;
 use crate::error::Result;
 use crate::mav_link::{MavConfig, MavIn, MavLink, MavPoll, MavStats};
-pub use dart_framework::msg::AutopilotStatus;
 use dart_framework::msg::AttitudeCommand;
+pub use dart_framework::msg::AutopilotStatus;
 use dart_framework::msg::frames::wrap_pi;
 use mavlink::dialects::common::{
     AttitudeTargetTypemask, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage,

@@ -14,9 +14,9 @@
 //! magnetometer yet (the thesis uses gyro + accelerometer only).
 
 use crate::clock::monotonic_ns;
-use crate::stats::DriverStats;
 use crate::i2c::{I2cDeviceError, Regs, words};
 use crate::mounting::Mounting;
+use crate::stats::DriverStats;
 use embedded_hal::i2c::I2c;
 use nalgebra::Vector3;
 

@@ -16,8 +16,8 @@
 //! use the barometer yet.
 
 use crate::clock::monotonic_ns;
-use crate::stats::DriverStats;
 use crate::i2c::{I2cDeviceError, Regs};
+use crate::stats::DriverStats;
 use embedded_hal::i2c::I2c;
 
 /// I2C address with SA0 high (the AltIMU-10).

@@ -30,9 +30,9 @@
 //! when the burst read returned (the sample was taken at most one ODR period earlier).
 
 use crate::clock::monotonic_ns;
-use crate::stats::DriverStats;
 use crate::i2c::{I2cDeviceError, Regs, words};
 use crate::mounting::Mounting;
+use crate::stats::DriverStats;
 use dart_framework::msg::ImuSample;
 use embedded_hal::i2c::I2c;
 use nalgebra::Vector3;

@@ -355,7 +355,10 @@ fn a_recorded_video_reads_back_every_frame_with_its_content_then_ends() {
     assert_eq!(k, 30);
     assert_eq!(end, StreamEnd::EndOfFile { frames: 30 });
     let c = cam.counters();
-    assert_eq!((c.frames_ok, c.dropped, c.converted, c.bad_size), (30, 0, 30, 0));
+    assert_eq!(
+        (c.frames_ok, c.dropped, c.converted, c.bad_size),
+        (30, 0, 30, 0)
+    );
     // Ended stays ended.
     assert_eq!(cam.take(&mut out), Next::Ended(end));
 }

@@ -245,7 +245,8 @@ impl Log {
             match mcap::parse_record(opcode, data).map_err(|e| format!("{e} (damaged record)"))? {
                 Record::Metadata(m) if m.name == "dart" => meta = Some(m.metadata),
                 Record::Metadata(m) if m.name == "dart.end" => end = Some(m.metadata),
-                Record::Channel(c) => {
+                // a channel is written twice (data section and summary): once is a topic
+                Record::Channel(c) if !ids.contains_key(&c.id) => {
                     ids.insert(c.id, topics.len());
                     topics.push(c.topic.clone());
                 }

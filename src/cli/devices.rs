@@ -81,7 +81,10 @@ pub fn devices(a: DevicesArgs) -> Result<ExitCode, String> {
             }
         );
     }
-    let bad = rows.iter().filter(|r| r.3.status != ProbeStatus::Ok).count();
+    let bad = rows
+        .iter()
+        .filter(|r| r.3.status != ProbeStatus::Ok)
+        .count();
     if ok {
         println!("all {} devices ok", rows.len());
         Ok(ExitCode::SUCCESS)

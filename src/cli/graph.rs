@@ -109,9 +109,15 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
 /// `13 blocks, 19 wires, base tick 33000 Hz`, then the processes when there are
 /// several and `partial` for a base.
 fn summary(g: &dart_framework::Graph, partial: bool) -> String {
+    let drivers = g.drivers().len();
     let mut s = format!(
-        "{} blocks, {} wires, base tick {} Hz",
-        g.blocks.len(),
+        "{} blocks, {}{} wires, base tick {} Hz",
+        g.blocks.len() - drivers,
+        if drivers > 0 {
+            format!("{drivers} drivers, ")
+        } else {
+            String::new()
+        },
         g.wires.len(),
         g.time.base_hz
     );

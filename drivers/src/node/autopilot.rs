@@ -56,10 +56,23 @@ const WITHHELD: Counter = Counter::new(
     "withheld",
     "commands not sent: no autopilot or attitude yet, non-finite, or tilt above 90 degrees",
 );
-const CLAMPED: Counter = Counter::new(4, "thrust_clamped", "commands sent with thrust clamped to 0..1");
-const SEND_FAILURES: Counter = Counter::new(5, "send_failures", "commands or heartbeats that could not be sent");
-const SEQ_LOST: Counter = Counter::new(6, "seq_lost", "frames missing from the autopilot's sequence numbers");
-const LINK_LOST: Counter = Counter::new(7, "link_lost", "no valid frame at all for silence_timeout");
+const CLAMPED: Counter = Counter::new(
+    4,
+    "thrust_clamped",
+    "commands sent with thrust clamped to 0..1",
+);
+const SEND_FAILURES: Counter = Counter::new(
+    5,
+    "send_failures",
+    "commands or heartbeats that could not be sent",
+);
+const SEQ_LOST: Counter = Counter::new(
+    6,
+    "seq_lost",
+    "frames missing from the autopilot's sequence numbers",
+);
+const LINK_LOST: Counter =
+    Counter::new(7, "link_lost", "no valid frame at all for silence_timeout");
 const HEALTH: Out<Health> = Out::health(
     1,
     &[
@@ -194,9 +207,7 @@ impl Driver for AutopilotNode {
                 let _ = self.link.send_command(&cmd, dt);
             }
             let st = self.link.status();
-            if published != Some(st)
-                && out.window_open(STATUS)
-                && out.publish(STATUS, st).is_some()
+            if published != Some(st) && out.window_open(STATUS) && out.publish(STATUS, st).is_some()
             {
                 published = Some(st);
             }
@@ -209,10 +220,16 @@ impl Driver for AutopilotNode {
 fn count(out: &mut DriverOut, m: &MavStats, a: &AutopilotStats, st: &AutopilotStatus) {
     out.count_to(CONNECTION_LOSSES.index(), st.connection_losses);
     out.count_to(BAD_CRC.index(), m.link.bad_crc);
-    out.count_to(FRAMING.index(), m.link.framing_errors + m.truncated + m.bad_flags);
+    out.count_to(
+        FRAMING.index(),
+        m.link.framing_errors + m.truncated + m.bad_flags,
+    );
     out.count_to(WITHHELD.index(), a.commands_withheld);
     out.count_to(CLAMPED.index(), a.thrust_clamped);
-    out.count_to(SEND_FAILURES.index(), m.send_failures + a.heartbeat_send_failures);
+    out.count_to(
+        SEND_FAILURES.index(),
+        m.send_failures + a.heartbeat_send_failures,
+    );
     out.count_to(SEQ_LOST.index(), m.seq_lost);
     out.count_to(LINK_LOST.index(), m.link.link_lost);
     out.flush_health();
@@ -236,8 +253,14 @@ fn probe(p: &Params, _: &DriverContext, wait: Duration) -> Vec<Probe> {
                 h.autopilot,
                 h.mavtype,
                 h.custom_mode,
-                if follows_offboard(h) { " (following offboard)" } else { "" },
-                if h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED) {
+                if follows_offboard(h) {
+                    " (following offboard)"
+                } else {
+                    ""
+                },
+                if h.base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+                {
                     "ARMED"
                 } else {
                     "disarmed"
@@ -256,7 +279,10 @@ fn probe(p: &Params, _: &DriverContext, wait: Duration) -> Vec<Probe> {
         (None, false) => Probe::new(
             address,
             ProbeStatus::Wrong,
-            format!("MAVLink heard ({}), but no autopilot heartbeat", heard.join(", ")),
+            format!(
+                "MAVLink heard ({}), but no autopilot heartbeat",
+                heard.join(", ")
+            ),
         ),
     }]
 }

@@ -150,7 +150,10 @@ pub fn camera_config(p: &Params) -> Result<CameraConfig, ParamError> {
         if v.trim().is_empty() {
             return Err(ParamError::new(
                 name,
-                format!("required with source: \"{}\"", p.string("source").unwrap_or_default()),
+                format!(
+                    "required with source: \"{}\"",
+                    p.string("source").unwrap_or_default()
+                ),
             ));
         }
         Ok(v)
@@ -193,12 +196,14 @@ pub fn camera_config(p: &Params) -> Result<CameraConfig, ParamError> {
 }
 
 fn camera_error(cfg: &CameraConfig, e: CameraError) -> DeviceError {
-    let device = match &cfg.source {
-        CameraSource::V4l2 { device, .. } => device.display().to_string(),
-        CameraSource::Gstreamer { .. } => "camera pipeline".to_string(),
-        CameraSource::File { path, .. } => path.display().to_string(),
-    };
-    DeviceError::new(device, e.to_string())
+    // the error names the source itself (`camera DEVICE: ...`): split it there
+    let what = crate::camera::describe(&cfg.source);
+    let text = e.to_string();
+    let message = text
+        .strip_prefix(&format!("camera {what}: "))
+        .or_else(|| text.split_once(": ").map(|(_, m)| m))
+        .unwrap_or(&text);
+    DeviceError::new(what, message)
 }
 
 fn open(p: &Params, _: &DriverContext) -> Result<Box<dyn Driver>, DeviceError> {
@@ -286,7 +291,9 @@ fn probe(p: &Params, _: &DriverContext, wait: Duration) -> Vec<Probe> {
         }
     };
     let mut buf: Box<GrayFrame> = Box::default();
-    let left = wait.saturating_sub(t0.elapsed()).max(Duration::from_millis(100));
+    let left = wait
+        .saturating_sub(t0.elapsed())
+        .max(Duration::from_millis(100));
     let r = match camera.wait_take(&mut buf, left) {
         Next::Frame(info) => Probe::new(
             name,
@@ -315,11 +322,19 @@ fn probe(p: &Params, _: &DriverContext, wait: Duration) -> Vec<Probe> {
                 Probe::new(
                     name,
                     ProbeStatus::Silent,
-                    format!("opened via {}, no frame within {:.1} s", camera.backend(), wait.as_secs_f64()),
+                    format!(
+                        "opened via {}, no frame within {:.1} s",
+                        camera.backend(),
+                        wait.as_secs_f64()
+                    ),
                 )
             }
         }
-        Next::Ended(e) => Probe::new(name, ProbeStatus::Failed, format!("the source ended: {e:?}")),
+        Next::Ended(e) => Probe::new(
+            name,
+            ProbeStatus::Failed,
+            format!("the source ended: {e:?}"),
+        ),
     };
     vec![r]
 }

@@ -252,9 +252,11 @@ fn probe(p: &Params, _: &DriverContext, _: Duration) -> Vec<Probe> {
             let device = format!("{} @ {addr:#04x}", cfg.bus);
             match who_am_i(&mut bus, *addr) {
                 Ok(v) => match known.iter().find(|(id, _)| *id == v) {
-                    Some((_, name)) => {
-                        Probe::new(device, ProbeStatus::Ok, format!("WHO_AM_I {v:#04x}: {name}"))
-                    }
+                    Some((_, name)) => Probe::new(
+                        device,
+                        ProbeStatus::Ok,
+                        format!("WHO_AM_I {v:#04x}: {name}"),
+                    ),
                     None => Probe::new(
                         device,
                         ProbeStatus::Wrong,
@@ -287,5 +289,8 @@ pub fn on_bus<I: I2c + Send + 'static>(
         path: "bus".into(),
         reason: e.to_string(),
     })?;
-    Ok(Box::new(ImuNode::new(Lsm6::new(bus, cfg.config)?, cfg.poll)))
+    Ok(Box::new(ImuNode::new(
+        Lsm6::new(bus, cfg.config)?,
+        cfg.poll,
+    )))
 }

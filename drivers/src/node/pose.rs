@@ -35,7 +35,11 @@ const FRAMING: Counter = Counter::new(
     "framing_errors",
     "frames cut short, with unsupported flags, or whose payload did not parse",
 );
-const SEQ_LOST: Counter = Counter::new(3, "seq_lost", "frames missing from the sender's sequence numbers");
+const SEQ_LOST: Counter = Counter::new(
+    3,
+    "seq_lost",
+    "frames missing from the sender's sequence numbers",
+);
 const DROPPED: Counter = Counter::new(
     4,
     "dropped",
@@ -47,7 +51,11 @@ const INVALID: Counter = Counter::new(
     "poses published invalid: low quality (tracking lost), non-finite, unsupported frame",
 );
 const RESETS: Counter = Counter::new(6, "resets", "origin resets (reset_counter changed)");
-const CLOCK_JUMPS: Counter = Counter::new(7, "clock_jumps", "sender clock steps (reboot, time base change)");
+const CLOCK_JUMPS: Counter = Counter::new(
+    7,
+    "clock_jumps",
+    "sender clock steps (reboot, time base change)",
+);
 const HEALTH: Out<Health> = Out::health(
     1,
     &[
@@ -128,7 +136,10 @@ pub const SPEC: DriverSpec = DriverSpec {
 /// host name (that happens when the link opens).
 pub fn check_address(s: &str) -> Result<(), ParamError> {
     let bad = |d: &str| Err(ParamError::new("address", format!("`{s}`: {d}")));
-    if let Some(hp) = s.strip_prefix("udpin:").or_else(|| s.strip_prefix("udpout:")) {
+    if let Some(hp) = s
+        .strip_prefix("udpin:")
+        .or_else(|| s.strip_prefix("udpout:"))
+    {
         let Some((host, port)) = hp.rsplit_once(':') else {
             return bad("expected HOST:PORT after udpin: / udpout:");
         };
@@ -207,7 +218,10 @@ impl Driver for PoseNode {
 fn count(out: &mut DriverOut, m: &MavStats, p: &PoseStats) {
     out.count_to(LINK_LOST.index(), m.link.link_lost);
     out.count_to(BAD_CRC.index(), m.link.bad_crc);
-    out.count_to(FRAMING.index(), m.link.framing_errors + m.truncated + m.bad_flags);
+    out.count_to(
+        FRAMING.index(),
+        m.link.framing_errors + m.truncated + m.bad_flags,
+    );
     out.count_to(SEQ_LOST.index(), m.seq_lost);
     out.count_to(DROPPED.index(), m.duplicates + m.out_of_order);
     out.count_to(INVALID.index(), p.poses - p.valid);
@@ -276,7 +290,10 @@ fn probe(p: &Params, _: &DriverContext, wait: Duration) -> Vec<Probe> {
         (None, false) => Probe::new(
             address,
             ProbeStatus::Wrong,
-            format!("MAVLink heard ({}), but no ODOMETRY or VISION_POSITION_ESTIMATE", heard.join(", ")),
+            format!(
+                "MAVLink heard ({}), but no ODOMETRY or VISION_POSITION_ESTIMATE",
+                heard.join(", ")
+            ),
         ),
     }]
 }
@@ -290,7 +307,12 @@ mod tests {
         assert!(check_address("udpin:0.0.0.0:14550").is_ok());
         assert!(check_address("udpout:vio.local:14580").is_ok());
         assert!(check_address("serial:/dev/ttyTHS1:921600").is_ok());
-        for bad in ["udpin:14550", "udp:1.2.3.4:5", "udpout:host:99999", "serial:/dev/x"] {
+        for bad in [
+            "udpin:14550",
+            "udp:1.2.3.4:5",
+            "udpout:host:99999",
+            "serial:/dev/x",
+        ] {
             let e = check_address(bad).unwrap_err();
             assert_eq!(e.param, "address", "{bad}");
         }

@@ -25,8 +25,8 @@
 
 use super::{device_error, hex, param_error, probe_error, seconds};
 use crate::serial::{
-    DataBits, Parity, ReadEvent, ReopenPolicy, SerialConfig, SerialLink, SerialReader,
-    SerialStats, SerialWriter, StopBits,
+    DataBits, Parity, ReadEvent, ReopenPolicy, SerialConfig, SerialLink, SerialReader, SerialStats,
+    SerialWriter, StopBits,
 };
 use dart_framework::block::Counter;
 use dart_framework::driver::{
@@ -78,8 +78,7 @@ const TX_TIMEOUTS: Counter = Counter::new(
     "tx_timeouts",
     "writes abandoned at write_timeout (output buffer full)",
 );
-const REOPEN_FAILURES: Counter =
-    Counter::new(7, "reopen_failures", "reopen attempts that failed");
+const REOPEN_FAILURES: Counter = Counter::new(7, "reopen_failures", "reopen attempts that failed");
 const HEALTH: Out<Health> = Out::health(
     1,
     &[
@@ -421,14 +420,22 @@ mod tests {
             ],
         );
         let c = serial_config(&p, false).unwrap();
-        assert_eq!((c.baud, c.parity, c.stop_bits), (115_200, Parity::Even, StopBits::Two));
+        assert_eq!(
+            (c.baud, c.parity, c.stop_bits),
+            (115_200, Parity::Even, StopBits::Two)
+        );
         assert_eq!(c.reopen, ReopenPolicy::Never);
         assert_eq!(c.silence_timeout, Duration::from_millis(100));
         let p = params(&SBUS_SPEC, &[("path", "\"/dev/ttyAMA1\"")]);
         let c = serial_config(&p, true).unwrap();
         assert_eq!(
             (c.baud, c.parity, c.stop_bits, c.silence_timeout),
-            (100_000, Parity::Even, StopBits::Two, Duration::from_millis(50))
+            (
+                100_000,
+                Parity::Even,
+                StopBits::Two,
+                Duration::from_millis(50)
+            )
         );
         assert_eq!(c.reopen, ReopenPolicy::Every(Duration::from_millis(500)));
         // the device layer's own rule, reported at the parameter

@@ -41,4 +41,3 @@ pub struct AutopilotStatus {
     pub yaw: f64,
     pub last_attitude_ns: u64,
 }
-

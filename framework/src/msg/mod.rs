@@ -22,8 +22,8 @@ pub mod slot;
 pub mod vision;
 
 pub use self::core::*;
-pub use autopilot::AutopilotStatus;
 pub use self::sim::*;
+pub use autopilot::AutopilotStatus;
 pub use cdr::DecodeError;
 pub use dart_derive::{Fields, Message};
 pub use estimators::*;

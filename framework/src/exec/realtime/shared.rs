@@ -60,11 +60,19 @@ impl Shared {
     pub(super) fn nanos(&self, tick: Tick) -> u64 {
         (u128::from(tick) * 1_000_000_000 / u128::from(self.base_hz)) as u64
     }
-    /// The tick of the current wall time, rounded down (0 before the start).
+    /// The tick of the current wall time, rounded down (0 before tick 0; meaningless
+    /// before `run` has set the start time: see [`Shared::now_tick_or_zero`]).
     pub(super) fn now_tick(&self) -> Tick {
         let start = self.start_ns.load(Ordering::Acquire);
         let el = sys::now_ns().saturating_sub(start);
         (u128::from(el) * u128::from(self.base_hz) / 1_000_000_000) as Tick
+    }
+    /// [`Shared::now_tick`], but 0 before the run has a start time (drivers ask early).
+    pub(super) fn now_tick_or_zero(&self) -> Tick {
+        if self.start_ns.load(Ordering::Acquire) == 0 {
+            return 0;
+        }
+        self.now_tick()
     }
     pub(super) fn violation(&self, tick: Tick) {
         if tick <= self.stop.load(Ordering::Acquire) {
@@ -119,7 +127,7 @@ impl SourceHandle {
 
     /// The current tick (0 before the run starts).
     pub fn now_tick(&self) -> Tick {
-        self.shared.now_tick()
+        self.shared.now_tick_or_zero()
     }
 
     /// The tick of `CLOCK_MONOTONIC` time `ns` (rounded down; 0 for a time before tick 0
@@ -141,7 +149,7 @@ impl SourceHandle {
     /// The stamp a publication on `port` would get now (see [`SourceHandle::publish`]).
     pub fn stamp_now(&self, port: usize) -> Tick {
         let floor = self.last_stamp(port).map_or(0, |l| l + 1);
-        (self.shared.now_tick() + 1).max(floor)
+        (self.shared.now_tick_or_zero() + 1).max(floor)
     }
 
     /// Publishes `value` on output `port`; returns its stamp, or `None` when the run has

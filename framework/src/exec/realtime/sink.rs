@@ -41,7 +41,7 @@ impl SinkHandle {
 
     /// The current tick (0 before the run starts).
     pub fn now_tick(&self) -> Tick {
-        self.shared.now_tick()
+        self.shared.now_tick_or_zero()
     }
 
     /// The run has started (tick 0 is in the past).
