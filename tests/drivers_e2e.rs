@@ -14,8 +14,10 @@
 mod common;
 use common::dart;
 use dart_blocks::mixer_link::{self, LinkDecoder, LinkMessage};
+use dart_blocks::sbus::{SbusDecoder, SbusFrame};
 use dart_framework::msg::{
-    FlightMode, GrayFrame, Health, Message, MixerTelemetry, MsgType, Pose, SerialFrame, Slot,
+    AutopilotStatus, FlightMode, GrayFrame, Health, Message, MixerStatus, MixerTelemetry, MsgType,
+    Pose, RcChannels, SerialFrame, Slot,
 };
 use dart_framework::record::Log;
 use mavlink::MavHeader;
@@ -330,59 +332,25 @@ fn outputs_exact(stderr: &str) -> bool {
 
 #[test]
 fn a_flight_recorded_through_the_drivers_replays_bit_for_bit() {
-    let mut attempt = 0;
-    let (flight, out) = loop {
-        let flight = fly(attempt);
-        assert_eq!(flight.code, 0, "{}", flight.stderr);
-        // every block re-executes from the recorded driver outputs, bit for bit
-        let (code, out, err) = dart(&["replay", flight.log.to_str().unwrap()]);
-        if code == 0 {
-            break (flight, out);
-        }
-        assert!(
-            !outputs_exact(&flight.stderr),
-            "a run whose reads were all lockstep's diverged on replay:\n{out}{err}\n{}",
-            flight.stderr
-        );
-        // the loaded machine delayed a driver or a block past a tick a reader saw
-        attempt += 1;
-        if attempt == 3 {
-            eprintln!("machine too loaded for an exact run three times: replay not asserted");
-            return;
-        }
-        eprintln!(
-            "attempt {attempt}: reads affected, flying again\n{}",
-            flight.stderr
-        );
+    let flown = until_replayed(|attempt| {
+        let f = fly(attempt);
+        (f.code, f.stderr, f.log, (f.down, f.corrupted))
+    });
+    let Some(((down, corrupted), log)) = flown else {
+        return;
     };
-    assert!(out.contains("replay ok"), "{out}");
-    let log_path = flight.log.to_str().unwrap();
-    let log = Log::read_file(log_path).unwrap();
     let per_s = log.base_hz;
 
     // serial up: the chunks were recorded; the decoder saw the corruption and garbage
     let rx = samples::<SerialFrame>(&log, "link.rx");
-    assert!(
-        rx.len() > 20,
-        "{} chunks; topics {:?}\n{}",
-        rx.len(),
-        log.topics,
-        flight.stderr
-    );
+    assert!(rx.len() > 20, "{} chunks", rx.len());
     let period = per_s / 200;
     assert!(
         rx.windows(2).all(|w| w[1].0 - w[0].0 >= period),
         "one chunk per period at most"
     );
     let h = last_health(&log, "link_rx.health");
-    assert_eq!(
-        flight.corrupted,
-        2,
-        "down: {} messages, link_tx {} health {:?}",
-        flight.down.len(),
-        samples::<SerialFrame>(&log, "link_tx.frame").len(),
-        last_health(&log, "link.health")
-    );
+    assert_eq!(corrupted, 2);
     // the flipped byte fails its CRC; the cut frame is rejected when the next one
     // follows (the CRC then spans its first bytes)
     assert!(h[3] >= 2, "crc_errors {h:?}");
@@ -404,8 +372,7 @@ fn a_flight_recorded_through_the_drivers_replays_bit_for_bit() {
     assert!(last_health(&log, "mode.health")[0] >= 1, "link_timeouts");
 
     // serial down: the mixer decoded the set-points the graph sent
-    let setpoints = flight
-        .down
+    let setpoints = down
         .iter()
         .filter(|m| matches!(m, LinkMessage::Setpoints { .. }))
         .count();
@@ -431,7 +398,6 @@ fn a_flight_recorded_through_the_drivers_replays_bit_for_bit() {
         assert_eq!((w, h), (320, 240));
         assert!(capture <= t && t - capture < per_s / 5, "{t} {capture}");
     }
-    let _ = std::fs::remove_file(&flight.log);
 }
 
 #[test]
@@ -470,4 +436,378 @@ fn the_drone_graphs_check_and_fail_to_start_without_their_devices() {
     assert_eq!(code, 2);
     assert!(err.contains("dart replay flight.mcap"), "{err}");
     assert!(err.contains("`imu` at dart12_drone.ron:"), "{err}");
+}
+
+/// Flies until a run's replay matches (a run whose reads were all lockstep's must match;
+/// one the loaded machine disturbed is flown again, three times at most). `fly` starts
+/// the stand-ins, runs `dart run`, and returns (exit code, stderr, log, what it saw).
+fn until_replayed<R>(
+    mut fly: impl FnMut(u32) -> (i32, String, std::path::PathBuf, R),
+) -> Option<(R, Log)> {
+    for attempt in 0..3 {
+        let (code, stderr, log, seen) = fly(attempt);
+        assert_eq!(code, 0, "{stderr}");
+        let (code, out, err) = dart(&["replay", log.to_str().unwrap()]);
+        if code == 0 {
+            assert!(out.contains("replay ok"), "{out}");
+            let l = Log::read_file(log.to_str().unwrap()).unwrap();
+            let _ = std::fs::remove_file(&log);
+            return Some((seen, l));
+        }
+        assert!(
+            !outputs_exact(&stderr),
+            "a run whose reads were all lockstep's diverged on replay:\n{out}{err}\n{stderr}"
+        );
+        eprintln!("attempt {attempt}: reads affected, flying again\n{stderr}");
+    }
+    eprintln!("machine too loaded for an exact run three times: replay not asserted");
+    None
+}
+
+fn sbus_frame(ch0: u16, auto_switch: u16) -> [u8; 25] {
+    let mut rc = RcChannels {
+        count: 16,
+        ..RcChannels::default()
+    };
+    rc.us[0] = ch0;
+    rc.us[2] = 1400;
+    rc.us[4] = auto_switch;
+    SbusFrame::from_rc(&rc).0.pack()
+}
+
+fn setpoints(seq: u8, roll_us: u16) -> Vec<u8> {
+    let mut rc = RcChannels::default();
+    rc.us[0] = roll_us;
+    let mut out = [0u8; 64];
+    let n = mixer_link::encode(&LinkMessage::Setpoints { seq, rc }, &mut out).unwrap();
+    out[..n].to_vec()
+}
+
+/// The built-in `mixer_linux.ron` on three pseudo-terminals: the test is the receiver
+/// (SBUS, the pilot's sticks centred, autonomy switch on, one frame with a bad footer),
+/// the flight controller (decodes the SBUS the mixer sends) and the high-level board
+/// (set-points with roll +100 µs at 44 Hz, silent for 0.6 s in the middle; decodes the
+/// telemetry coming up). The mixer adds the contribution, passes the pilot through and
+/// raises the buzzer in the silence (3.2.6), and recovers; the log replays bit for bit.
+#[test]
+fn the_linux_mixer_mixes_hands_back_and_replays() {
+    let flown = until_replayed(|attempt| {
+        let (receiver, rx_slave) = TTYPort::pair().unwrap();
+        let (fc, fc_slave) = TTYPort::pair().unwrap();
+        let (companion, co_slave) = TTYPort::pair().unwrap();
+        let log = tmp(&format!("mixer{attempt}.mcap"));
+        let stop = Arc::new(AtomicBool::new(false));
+        let started = Arc::new(Started::default());
+        // the receiver: SBUS every 10 ms, frame 30 of the run with a bad footer
+        let t_rx = std::thread::spawn({
+            let (stop, started) = (stop.clone(), started.clone());
+            let mut m = receiver;
+            move || {
+                let mut n = 0u32;
+                while !stop.load(Ordering::Acquire) {
+                    let mut f = sbus_frame(1500, 2000);
+                    if started.since().is_some() {
+                        n += 1;
+                        if n == 30 {
+                            f[24] = 0x55;
+                        }
+                    }
+                    if m.write_all(&f).is_err() {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+            }
+        });
+        // the flight controller: (seconds since the run started, channel 0) per frame
+        let t_fc = std::thread::spawn({
+            let (stop, started) = (stop.clone(), started.clone());
+            let mut m = fc;
+            move || {
+                let _ = m.set_timeout(Duration::from_millis(50));
+                let mut dec = SbusDecoder::new();
+                let mut got = Vec::new();
+                let mut buf = [0u8; 256];
+                while !stop.load(Ordering::Acquire) {
+                    if let Ok(n) = m.read(&mut buf) {
+                        for &b in &buf[..n] {
+                            if let Some(f) = dec.push(b) {
+                                got.push((started.since().unwrap_or(-1.0), f.to_rc().us[0]));
+                            }
+                        }
+                    }
+                }
+                got
+            }
+        });
+        // the high-level board: set-points down (after the first telemetry), telemetry up
+        let co_rx = companion.try_clone_native().unwrap();
+        let t_co = std::thread::spawn({
+            let (stop, started) = (stop.clone(), started.clone());
+            let mut m = companion;
+            move || {
+                let mut seq = 0u8;
+                while !stop.load(Ordering::Acquire) {
+                    let silent = started.since().is_some_and(|t| (1.0..1.6).contains(&t));
+                    if !silent {
+                        if m.write_all(&setpoints(seq, 1600)).is_err() {
+                            break;
+                        }
+                        seq = seq.wrapping_add(1);
+                    }
+                    std::thread::sleep(Duration::from_micros(22_727));
+                }
+            }
+        });
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let t_up = std::thread::spawn({
+            let (stop, got, started) = (stop.clone(), got.clone(), started.clone());
+            move || mixer_rx(co_rx, stop, got, started)
+        });
+        let params = [
+            format!("receiver.path=\"{}\"", rx_slave.name().unwrap()),
+            format!("fc.path=\"{}\"", fc_slave.name().unwrap()),
+            format!("companion.path=\"{}\"", co_slave.name().unwrap()),
+            "receiver.require_exact=false".into(),
+            "fc.require_exact=false".into(),
+            "companion.require_exact=false".into(),
+        ];
+        let mut args = vec![
+            "run",
+            "mixer_linux",
+            "--duration",
+            "3",
+            "--rt-priority",
+            "10",
+        ];
+        for p in &params {
+            args.extend(["--param", p.as_str()]);
+        }
+        args.extend(["--record", log.to_str().unwrap()]);
+        let (code, _, stderr) = dart(&args);
+        stop.store(true, Ordering::Release);
+        let _ = t_rx.join();
+        let _ = t_co.join();
+        let _ = t_up.join();
+        let fc_frames = t_fc.join().unwrap();
+        let up = got.lock().unwrap().clone();
+        drop((rx_slave, fc_slave, co_slave));
+        (code, stderr, log, (fc_frames, up))
+    });
+    let Some(((fc_frames, up), log)) = flown else {
+        return;
+    };
+    // the flight controller got the pilot plus the cyber-pilot's +100 µs, the pilot
+    // alone once the set-points had been silent for the timeout, and the mix again
+    let at = |from: f64, to: f64| -> Vec<u16> {
+        fc_frames
+            .iter()
+            .filter(|(t, _)| (from..to).contains(t))
+            .map(|(_, c)| *c)
+            .collect()
+    };
+    assert!(fc_frames.len() > 100, "{} SBUS frames", fc_frames.len());
+    assert!(
+        at(0.3, 0.9).iter().all(|&c| c == 1600),
+        "{:?}",
+        at(0.3, 0.9)
+    );
+    assert!(
+        at(1.3, 1.55).iter().all(|&c| c == 1500),
+        "{:?}",
+        at(1.3, 1.55)
+    );
+    assert!(
+        at(2.0, 2.8).contains(&1600),
+        "recovered: {:?}",
+        at(2.0, 2.8)
+    );
+    // up the link: the pilot's channels and the telemetry with the failsafe and buzzer
+    let telemetry: Vec<MixerTelemetry> = up
+        .iter()
+        .filter_map(|m| match m {
+            LinkMessage::Telemetry { t, .. } => Some(*t),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        telemetry
+            .iter()
+            .any(|t| t.mode.autonomous && !t.mixer_failsafe)
+    );
+    assert!(telemetry.iter().any(|t| t.mixer_failsafe && t.buzzer));
+    assert!(
+        up.iter()
+            .any(|m| matches!(m, LinkMessage::RcInput { rc, .. } if rc.us[4] == 2000))
+    );
+    // the bad footer was counted on the decoder's health output
+    assert!(last_health(&log, "sbus_rx.health")[0] >= 1, "bad_frames");
+    let st = samples::<MixerStatus>(&log, "mixer.status");
+    assert!(
+        st.last().is_some_and(|(_, s)| s.failsafe_events >= 1),
+        "{:?}",
+        st.last()
+    );
+}
+
+/// A PX4 stand-in on UDP loopback: heartbeats (quadrotor, armed, OFFBOARD for 1.2 s
+/// of the run, then POSCTL: the pilot's switch) and ATTITUDE at 50 Hz; it collects the
+/// SET_ATTITUDE_TARGETs the graph sends.
+fn px4(
+    port: u16,
+    stop: Arc<AtomicBool>,
+    started: Arc<Started>,
+) -> Vec<(f64, SET_ATTITUDE_TARGET_DATA)> {
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(2)))
+        .unwrap();
+    let send = |seq: u8, m: &MavMessage| {
+        let mut b = Vec::new();
+        let h = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: seq,
+        };
+        mavlink::write_v2_msg(&mut b, h, m).unwrap();
+        let _ = sock.send_to(&b, ("127.0.0.1", port));
+    };
+    let t0 = Instant::now();
+    let (mut seq, mut k) = (0u8, 0u32);
+    let mut got = Vec::new();
+    let mut buf = [0u8; 1024];
+    let mut next = Instant::now();
+    while !stop.load(Ordering::Acquire) {
+        if Instant::now() >= next {
+            next += Duration::from_millis(20);
+            let offboard = started.since().is_none_or(|t| t < 1.2);
+            if k % 10 == 0 {
+                let custom = if offboard { 6 << 16 } else { 3 << 16 };
+                send(
+                    seq,
+                    &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                        custom_mode: custom,
+                        mavtype: MavType::MAV_TYPE_QUADROTOR,
+                        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+                        system_status: MavState::MAV_STATE_ACTIVE,
+                        mavlink_version: 3,
+                    }),
+                );
+                seq = seq.wrapping_add(1);
+            }
+            send(
+                seq,
+                &MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: t0.elapsed().as_millis() as u32,
+                    yaw: 0.25,
+                    ..ATTITUDE_DATA::DEFAULT
+                }),
+            );
+            seq = seq.wrapping_add(1);
+            k += 1;
+        }
+        if let Ok((n, _)) = sock.recv_from(&mut buf) {
+            let mut r = mavlink::MavlinkReader::new(&buf[..n]);
+            if let Ok((_, MavMessage::SET_ATTITUDE_TARGET(s))) =
+                r.read_message::<MavMessage>(mavlink::MavlinkVersion::V2)
+            {
+                started.0.lock().unwrap().get_or_insert_with(Instant::now);
+                got.push((started.since().unwrap_or(0.0), s));
+            }
+        }
+    }
+    got
+}
+
+/// The cyber-pilot on a MAVLink autopilot (dart2_drone_autopilot.ron's wiring): commands
+/// go out as SET_ATTITUDE_TARGET while the autopilot is in OFFBOARD; the pilot's mode
+/// switch hands back (the status reaches `autopilot_mode`, the controller goes neutral);
+/// the log replays bit for bit.
+#[test]
+fn the_autopilot_follows_until_the_pilot_switches_and_the_flight_replays() {
+    let flown = until_replayed(|attempt| {
+        let (vio_port, fc_port) = (free_udp_port(), free_udp_port());
+        let text = format!(
+            r#"(
+    blocks: {{
+        "target": (kind: "hover", rate: 22, params: (p_fixed: (0.5, 1.0, 0.0))),
+        "control": (kind: "control_routine", rate: 22),
+        "fc_mode": (kind: "autopilot_mode", rate: 44, params: (mission_delay: 0.5)),
+    }},
+    drivers: {{
+        "vio": (kind: "mavlink_pose", rate: 200, params: (address: "udpin:127.0.0.1:{vio_port}")),
+        "fc": (kind: "mavlink_autopilot", rate: 50, params: (address: "udpin:127.0.0.1:{fc_port}")),
+    }},
+    wires: [
+        "vio.pose -> control.pose",
+        "target.setpoint -> control.setpoint",
+        "fc_mode.mode -> control.mode",
+        "control.command -> fc.command",
+        "fc.status -> fc_mode.status",
+    ],
+)"#
+        );
+        let file = tmp(&format!("autopilot{attempt}.ron"));
+        std::fs::write(&file, text).unwrap();
+        let log = tmp(&format!("autopilot{attempt}.mcap"));
+        let stop = Arc::new(AtomicBool::new(false));
+        let started = Arc::new(Started::default());
+        let t_fc = std::thread::spawn({
+            let (stop, started) = (stop.clone(), started.clone());
+            move || px4(fc_port, stop, started)
+        });
+        let t_vio = std::thread::spawn({
+            let (stop, started) = (stop.clone(), started.clone());
+            move || vio(vio_port, stop, started)
+        });
+        let (code, _, stderr) = dart(&[
+            "run",
+            file.to_str().unwrap(),
+            "--duration",
+            "2.5",
+            "--rt-priority",
+            "10",
+            "--record",
+            log.to_str().unwrap(),
+        ]);
+        stop.store(true, Ordering::Release);
+        let _ = t_vio.join();
+        (code, stderr, log, t_fc.join().unwrap())
+    });
+    let Some((commands, log)) = flown else {
+        return;
+    };
+    assert!(commands.len() > 20, "{} commands", commands.len());
+    let tilted = |s: &SET_ATTITUDE_TARGET_DATA| s.q[1].abs() > 1e-4 || s.q[2].abs() > 1e-4;
+    // following us: the controller tilts towards the set-point 0.5 m to the side
+    assert!(
+        commands.iter().any(|(t, s)| *t < 1.1 && tilted(s)),
+        "no tilted command while in OFFBOARD"
+    );
+    // after the switch (one heartbeat and a control period later): level commands only
+    let after: Vec<_> = commands.iter().filter(|(t, _)| *t > 1.6).collect();
+    assert!(!after.is_empty());
+    assert!(after.iter().all(|(_, s)| !tilted(s)), "{:?}", after.first());
+    // the status reached the graph: autonomous, then handed back
+    let modes = samples::<FlightMode>(&log, "fc_mode.mode");
+    let first = modes
+        .iter()
+        .position(|(_, m)| m.autonomous)
+        .expect("autonomous");
+    assert!(
+        modes[first..].iter().any(|(_, m)| m.mission),
+        "mission after the delay"
+    );
+    assert!(
+        modes[first..].iter().any(|(_, m)| !m.autonomous),
+        "handed back"
+    );
+    assert!(last_health(&log, "fc_mode.health")[1] >= 1, "hand_backs");
+    let st = samples::<AutopilotStatus>(&log, "fc.status");
+    assert!(st.iter().any(|(_, s)| s.offboard && s.armed && s.connected));
+    assert!(
+        st.last()
+            .is_some_and(|(_, s)| !s.offboard && s.mode_changes >= 1)
+    );
 }
