@@ -223,6 +223,14 @@ impl DriverOut {
         !self.stop.load(Ordering::Acquire) && !self.handle.finished()
     }
 
+    /// The tick a sample arriving now is stamped with when nothing holds it back (the
+    /// next tick). The window compares this, not the stamp a publication would get: a
+    /// stamp already pushed past the clock (two samples in one tick) must not open
+    /// the window early, or stamps would run ahead of the clock.
+    fn arrival(&self) -> Tick {
+        self.handle.now_tick() + 1
+    }
+
     /// The run has started and is not over: a publication now is accepted.
     pub fn accepting(&self) -> bool {
         self.handle.accepting()
@@ -271,7 +279,7 @@ impl DriverOut {
         let Some(last) = self.handle.last_stamp(i) else {
             return Duration::ZERO;
         };
-        let (want, now) = (last + self.period, self.handle.stamp_now(i));
+        let (want, now) = (last + self.period, self.arrival());
         if now >= want {
             return Duration::ZERO;
         }
@@ -286,7 +294,7 @@ impl DriverOut {
         let i = port.index();
         match self.handle.last_stamp(i) {
             None => true,
-            Some(l) => self.handle.stamp_now(i) >= l + self.period,
+            Some(l) => self.arrival() >= l + self.period,
         }
     }
 
@@ -320,7 +328,7 @@ impl DriverOut {
         }
         let open = match self.handle.last_stamp(h) {
             None => true,
-            Some(l) => self.handle.stamp_now(h) >= l + self.period,
+            Some(l) => self.arrival() >= l + self.period,
         };
         if open && self.handle.publish(h, self.totals).is_some() {
             self.published = self.totals;

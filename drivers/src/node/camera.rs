@@ -228,6 +228,11 @@ impl Driver for CameraNode {
         let DriverIo { mut out, .. } = io;
         let mut buf: Box<GrayFrame> = Box::default();
         let mut ended = false;
+        // frames before tick 0 would be refused: take none until then (a file played
+        // every frame waits; a live camera keeps overwriting its newest frame)
+        while out.running() && !out.accepting() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
         while out.running() {
             if ended {
                 std::thread::sleep(Duration::from_millis(50));

@@ -5,7 +5,9 @@
 //! User-space I2C has no data-ready interrupt: the node polls STATUS_REG every
 //! `poll_interval` and publishes a sample as soon as both sensors flag new data,
 //! stamped with the tick of the read (the sample was taken at most one output-data
-//! period earlier). A failed transfer drops that sample and is counted (`bus_errors`);
+//! period earlier), at most one per period of the node: with the output data rate above
+//! the node's rate (208 Hz into 200 Hz) a sample arriving early waits for the next
+//! window and is replaced by a newer one, counted in `dropped`. A failed transfer drops that sample and is counted (`bus_errors`);
 //! no new sample for ten output-data periods is a stall (counted once per episode):
 //! downstream blocks see a stale input. The magnetometer (LIS3MDL) and barometer
 //! (LPS25H / LPS22DF) of the board are probed by `dart devices` but not published
@@ -36,7 +38,12 @@ const STALLS: Counter = Counter::new(
     "stalls",
     "episodes of no new sample for ten output-data periods",
 );
-const HEALTH: Out<Health> = Out::health(1, &[BUS_ERRORS.spec(), STALLS.spec()]);
+const DROPPED: Counter = Counter::new(
+    2,
+    "dropped",
+    "samples replaced by a newer one before publication (the chip's rate above the node's)",
+);
+const HEALTH: Out<Health> = Out::health(1, &[BUS_ERRORS.spec(), STALLS.spec(), DROPPED.spec()]);
 
 const ODRS: &[&str] = &["12.5", "26", "52", "104", "208", "416", "833", "1666"];
 
@@ -177,28 +184,43 @@ impl<I: I2c + Send> Driver for ImuNode<I> {
     fn run(mut self: Box<Self>, io: DriverIo) {
         let DriverIo { mut out, .. } = io;
         let stall_ns = (10.0 / self.imu.config().odr.hz() * 1e9) as u64;
-        let mut last = monotonic_ns();
+        let last = monotonic_ns();
         let (mut stalls, mut stalled) = (0u64, false);
+        // samples read before tick 0 would be refused: leave the chip alone until then
+        while out.running() && !out.accepting() {
+            std::thread::sleep(self.poll);
+        }
+        let mut last = monotonic_ns().max(last);
+        let (mut pending, mut dropped) = (None, 0u64);
         while out.running() {
             if let Ok(Some(r)) = self.imu.poll() {
                 last = r.capture_ns;
                 stalled = false;
-                // refused before tick 0: not the run's sample
-                out.publish(IMU, r.sample);
+                if pending.replace(r.sample).is_some() {
+                    dropped += 1;
+                }
+            }
+            // at most one sample per period of the node: a faster chip's extra samples
+            // are replaced by the newest, not queued
+            if pending.is_some() && out.window_open(IMU) {
+                if let Some(s) = pending.take() {
+                    out.publish(IMU, s);
+                }
             }
             if !stalled && monotonic_ns().saturating_sub(last) > stall_ns {
                 stalled = true;
                 stalls += 1;
             }
-            count(&mut out, self.imu.counters().bus_errors, stalls);
+            count(&mut out, self.imu.counters().bus_errors, stalls, dropped);
             std::thread::sleep(self.poll);
         }
     }
 }
 
-fn count(out: &mut DriverOut, bus_errors: u64, stalls: u64) {
+fn count(out: &mut DriverOut, bus_errors: u64, stalls: u64, dropped: u64) {
     out.count_to(BUS_ERRORS.index(), bus_errors);
     out.count_to(STALLS.index(), stalls);
+    out.count_to(DROPPED.index(), dropped);
     out.flush_health();
 }
 

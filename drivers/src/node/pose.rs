@@ -1,6 +1,8 @@
 //! `mavlink_pose`: a [`PoseInput`] (MAVLink `ODOMETRY` / `VISION_POSITION_ESTIMATE`
 //! from any visual-inertial odometry, the T265's replacement) as a driver node
-//! publishing [`Pose`]s in the fixed frame, each stamped with the tick of its arrival.
+//! publishing [`Pose`]s in the fixed frame, each stamped with the tick of its arrival,
+//! at most one per period of the node (a faster sender's extra poses are replaced by
+//! the newest).
 //! Tracking loss, origin resets, non-finite values and frames the conversion does not
 //! handle are published as an invalid pose (`valid = false`) and counted; a silent link
 //! publishes nothing (a stale pose downstream).
@@ -203,12 +205,16 @@ impl PoseNode {
 impl Driver for PoseNode {
     fn run(mut self: Box<Self>, io: DriverIo) {
         let DriverIo { mut out, .. } = io;
+        let mut pending = None;
         while out.running() {
-            let publish = &mut out;
-            self.input.poll(|s| {
-                // before tick 0 the publication is refused: the sample is not the run's
-                publish.publish(POSE, s.pose);
-            });
+            self.input.poll(|s| pending = Some(s.pose));
+            // at most one pose per period of the node: a faster sender's extra poses are
+            // replaced by the newest, not queued (before tick 0 they are refused)
+            if pending.is_some() && out.window_open(POSE) {
+                if let Some(p) = pending.take() {
+                    out.publish(POSE, p);
+                }
+            }
             let (m, p) = self.input.stats();
             count(&mut out, &m, &p);
         }
