@@ -80,8 +80,8 @@ fn block_runs_madgwick_over_a_csv() {
         s.push_str(&format!(
             "{},0,0,0,0,{},{}\n",
             k as f64 / 200.0,
-            -g * roll.sin(),
-            -g * roll.cos()
+            -g * libm::sin(roll),
+            -g * libm::cos(roll)
         ));
     }
     std::fs::write(&input, s).unwrap();
@@ -109,11 +109,11 @@ fn block_runs_madgwick_over_a_csv() {
         .collect();
     // q = (cos 15°, sin 15°, 0, 0)
     assert!(
-        (last[0] - 15f64.to_radians().cos()).abs() < 1e-3,
+        (last[0] - libm::cos(15f64.to_radians())).abs() < 1e-3,
         "{last:?}"
     );
     assert!(
-        (last[1] - 15f64.to_radians().sin()).abs() < 1e-3,
+        (last[1] - libm::sin(15f64.to_radians())).abs() < 1e-3,
         "{last:?}"
     );
     assert!(last[2].abs() < 1e-3 && last[3].abs() < 1e-3, "{last:?}");

@@ -52,7 +52,10 @@ fn detect_prints_corners_and_poses_as_json() {
     for (i, c) in truth.iter().enumerate() {
         let x = d["corners"][i][0].as_f64().unwrap();
         let y = d["corners"][i][1].as_f64().unwrap();
-        assert!((x - c.x).hypot(y - c.y) < 0.3, "corner {i}: {x} {y} vs {c}");
+        assert!(
+            libm::hypot(x - c.x, y - c.y) < 0.3,
+            "corner {i}: {x} {y} vs {c}"
+        );
     }
     let p = &d["p_marker_cam"];
     let p = Vector3::new(

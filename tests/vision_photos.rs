@@ -97,7 +97,7 @@ fn centre(q: &Quad) -> [f64; 2] {
 /// Largest corner distance between two quads (same order), px.
 fn corner_error(a: &Quad, b: &Quad) -> f64 {
     (0..4)
-        .map(|i| (a[i][0] - b[i][0]).hypot(a[i][1] - b[i][1]))
+        .map(|i| libm::hypot(a[i][0] - b[i][0], a[i][1] - b[i][1]))
         .fold(0.0, f64::max)
 }
 
@@ -114,7 +114,7 @@ fn score(found: &[Vec<(u32, Quad)>]) -> (Vec<usize>, usize, Vec<f64>) {
             let c = centre(q);
             let hit = truth.iter().enumerate().position(|(k, (tid, tq))| {
                 let t = centre(tq);
-                !used[k] && tid == id && (t[0] - c[0]).hypot(t[1] - c[1]) < 6.0
+                !used[k] && tid == id && libm::hypot(t[0] - c[0], t[1] - c[1]) < 6.0
             });
             match hit {
                 Some(k) => {

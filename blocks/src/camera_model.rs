@@ -244,9 +244,9 @@ impl Euler {
 /// R_xyz(Φ) of (4.9), element by element as printed (c = cos, s = sin).
 #[rustfmt::skip]
 pub fn r_xyz(e: &Euler) -> Matrix3<f64> {
-    let (sf, cf) = e.phi.sin_cos();
-    let (st, ct) = e.theta.sin_cos();
-    let (sp, cp) = e.psi.sin_cos();
+    let (sf, cf) = libm::sincos(e.phi);
+    let (st, ct) = libm::sincos(e.theta);
+    let (sp, cp) = libm::sincos(e.psi);
     Matrix3::new(
         cf * cp,   cf * sp * st + sf * ct,   -cf * sp * ct + sf * st,
         -sf * cp,  -sf * sp * st + cf * ct,  sf * sp * ct + cf * st,
@@ -257,9 +257,9 @@ pub fn r_xyz(e: &Euler) -> Matrix3<f64> {
 /// Φ of a rotation matrix of the form (4.9): ψ = asin R31, θ = atan2(−R32, R33),
 /// φ = atan2(−R21, R11). Exact inverse of [`r_xyz`] for |ψ| < π/2, θ, φ in (−π, π].
 pub fn euler_from_r_xyz(r: &Matrix3<f64>) -> Euler {
-    let psi = r[(2, 0)].clamp(-1.0, 1.0).asin();
-    let theta = (-r[(2, 1)]).atan2(r[(2, 2)]);
-    let phi = (-r[(1, 0)]).atan2(r[(0, 0)]);
+    let psi = libm::asin(r[(2, 0)].clamp(-1.0, 1.0));
+    let theta = libm::atan2(-r[(2, 1)], r[(2, 2)]);
+    let phi = libm::atan2(-r[(1, 0)], r[(0, 0)]);
     Euler::new(phi, theta, psi)
 }
 

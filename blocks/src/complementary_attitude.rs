@@ -213,10 +213,10 @@ impl Block for ComplementaryAttitude {
 mod tests {
     use super::*;
     use crate::camera_model::q_cam_marker_from_euler;
+    use dart_framework::math::gauss;
     use dart_framework::msg::{AnySlot, MarkerPose, Slot};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-    use rand_distr::{Distribution, Normal};
     use std::f64::consts::{PI, TAU};
 
     const DT: f64 = 1.0 / 200.0;
@@ -454,12 +454,12 @@ mod tests {
         // noise, gyro with a 0.01 rad/s bias. The fused error is below both the vision
         // noise and the gyro-only drift.
         let mut rng = ChaCha8Rng::seed_from_u64(42);
-        let noise = Normal::new(0.0, 2f64.to_radians()).unwrap();
+        let noise = 2f64.to_radians();
         let truth = |t: f64| {
             Euler::new(
-                0.1 * (TAU * 0.3 * t).sin(),
+                0.1 * libm::sin(TAU * 0.3 * t),
                 0.05,
-                0.4 * (TAU * 0.2 * t).sin(),
+                0.4 * libm::sin(TAU * 0.2 * t),
             )
         };
         let mut fused = ComplementaryAttitude::new(0.9, 0);
@@ -476,9 +476,9 @@ mod tests {
             let vision = (k % 7 == 0).then(|| {
                 let e = truth(t);
                 Euler::new(
-                    e.phi + noise.sample(&mut rng),
-                    e.theta + noise.sample(&mut rng),
-                    e.psi + noise.sample(&mut rng),
+                    e.phi + noise * gauss(&mut rng),
+                    e.theta + noise * gauss(&mut rng),
+                    e.psi + noise * gauss(&mut rng),
                 )
             });
             fused.update(Some(&gyro), vision.as_ref(), DT);

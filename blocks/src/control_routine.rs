@@ -553,9 +553,9 @@ mod tests {
     /// (5.3) exactly as printed in the thesis.
     fn eq_5_3_as_printed(e: &Vector3<f64>, psi: f64) -> Vector3<f64> {
         Vector3::new(
-            e.x * psi.cos() + e.z * psi.sin(),
+            e.x * libm::cos(psi) + e.z * libm::sin(psi),
             e.y,
-            e.z * psi.cos() - e.x * psi.sin(),
+            e.z * libm::cos(psi) - e.x * libm::sin(psi),
         )
     }
 

@@ -123,7 +123,7 @@ pub struct GateEndpoints {
 pub fn psi_gate_cam_level(q_cam_gate: &UnitQuaternion<f64>) -> f64 {
     let n = q_cam_gate * Vector3::z();
     // forward = +z_cam, left = −x_cam (level camera): nose = −n
-    n.x.atan2(-n.z)
+    libm::atan2(n.x, -n.z)
 }
 
 fn finite(v: &Vector3<f64>) -> bool {
@@ -163,10 +163,10 @@ pub fn gate_endpoints(
 
     // (5.4): ψ_d^f from the gate normal in the fixed frame; ψ_g^c = ψ_d − ψ_b^f.
     let n_fixed = q_fixed_cam * (q_cam_gate * Vector3::z());
-    if n_fixed.x.hypot(n_fixed.z) < MIN_HORIZONTAL_NORMAL {
+    if libm::hypot(n_fixed.x, n_fixed.z) < MIN_HORIZONTAL_NORMAL {
         return None;
     }
-    let psi_d = wrap_pi(n_fixed.x.atan2(n_fixed.z));
+    let psi_d = wrap_pi(libm::atan2(n_fixed.x, n_fixed.z));
     let psi_b = heading_fixed(&body.q_fixed_body);
     let psi_gate_cam = wrap_pi(psi_d - psi_b);
 
@@ -247,7 +247,7 @@ mod tests {
             let p_gate = Vector3::new(1.5, 1.2, -3.0);
             let gate = gate_world(p_gate, gate_yaw);
             // expected, by hand: the normal is (sin yaw, 0, cos yaw); E = P ± normal
-            let n = Vector3::new(gate_yaw.sin(), 0.0, gate_yaw.cos());
+            let n = Vector3::new(libm::sin(gate_yaw), 0.0, libm::cos(gate_yaw));
             let e1 = p_gate + n;
             let e2 = p_gate - n;
             for (psi_b, roll, pitch) in [
@@ -313,7 +313,7 @@ mod tests {
     fn level_thesis_heading_matches_and_tilt_breaks_it() {
         let m = CameraMount::forward(Vector3::zeros());
         let gate = gate_world(Vector3::new(0.0, 1.0, 0.0), 0.7);
-        let n = Vector3::new(0.7f64.sin(), 0.0, 0.7f64.cos());
+        let n = Vector3::new(libm::sin(0.7f64), 0.0, libm::cos(0.7f64));
         // level: the image-only ψ_g^c of (5.4) is right
         let b = body(Vector3::new(0.0, 1.0, 0.0) + 3.0 * n, 0.2, 0.0, 0.0);
         let (_, qc) = observe(&gate, &b, &m);
@@ -332,7 +332,7 @@ mod tests {
         let gate = gate_world(Vector3::new(-2.0, 1.5, 1.0), -1.2);
         let o1 = Vector3::new(0.1, 0.0, 1.5);
         let o2 = Vector3::new(0.0, -0.2, -0.8);
-        let n = Vector3::new((-1.2f64).sin(), 0.0, (-1.2f64).cos());
+        let n = Vector3::new(libm::sin(-1.2f64), 0.0, libm::cos(-1.2f64));
         let b1 = body(Vector3::new(-2.0, 1.5, 1.0) + 4.0 * n, -1.0, 0.1, 0.05);
         let b2 = body(
             Vector3::new(-2.0, 1.5, 1.0) + 2.0 * n + Vector3::new(0.3, 0.4, 0.1),

@@ -490,8 +490,8 @@ mod tests {
         for k in 0..200 * 60 {
             let (p, _) = r.step(p1, Vector3::zeros());
             let t = f64::from(k) / 200.0;
-            let want =
-                0.5 * (1.0 - (-sig * t).exp() * ((wd * t).cos() - sig / wd * (wd * t).sin()));
+            let want = 0.5
+                * (1.0 - libm::exp(-sig * t) * (libm::cos(wd * t) - sig / wd * libm::sin(wd * t)));
             assert!(
                 (p.p_fixed.x - p0.x - want).abs() < 2e-3,
                 "t {t}: {} vs {want}",
@@ -511,8 +511,8 @@ mod tests {
         let n = samples.len() as f64;
         let (mut s, mut c) = (0.0, 0.0);
         for (t, y) in samples {
-            s += y * (w * t).sin();
-            c += y * (w * t).cos();
+            s += y * libm::sin(w * t);
+            c += y * libm::cos(w * t);
         }
         // y = Im(G e^{jωt}) = |G| sin(ωt + arg G)  ⇒  s = Re(G) n/2, c = Im(G) n/2
         Complex::new(2.0 * s / n, 2.0 * c / n)
@@ -534,7 +534,7 @@ mod tests {
             if k < 0 {
                 0.0
             } else {
-                (w * k as f64 / 200.0).sin()
+                libm::sin(w * k as f64 / 200.0)
             }
         };
         let mut out = Vec::new();
@@ -542,7 +542,11 @@ mod tests {
         for k in 0..200 * 70_i64 {
             let t = k as f64 / 200.0;
             let pv = base + Vector3::new(0.0, truth(k - delay), 0.0);
-            let acc = if k < 0 { 0.0 } else { -w * w * (w * t).sin() };
+            let acc = if k < 0 {
+                0.0
+            } else {
+                -w * w * libm::sin(w * t)
+            };
             let (p, _) = r.step(pv, Vector3::new(0.0, acc, 0.0));
             if k >= 200 * 60 {
                 out.push((t, p.p_fixed.y - base.y));

@@ -196,10 +196,8 @@ pub fn attitude_from_accel(accel: &Vector3<f64>) -> Option<UnitQuaternion<f64>> 
     if !(n.is_finite() && n > 0.0) {
         return None;
     }
-    let roll = (-accel.y).atan2(-accel.z);
-    let pitch = accel
-        .x
-        .atan2((accel.y * accel.y + accel.z * accel.z).sqrt());
+    let roll = libm::atan2(-accel.y, -accel.z);
+    let pitch = libm::atan2(accel.x, (accel.y * accel.y + accel.z * accel.z).sqrt());
     Some(UnitQuaternion::from_euler_angles(roll, pitch, 0.0))
 }
 
@@ -293,10 +291,10 @@ pub fn wxyz(q: &Quaternion<f64>) -> Vector4<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dart_framework::math::gauss;
     use dart_framework::msg::{AnySlot, Slot};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-    use rand_distr::{Distribution, Normal};
     use std::f64::consts::TAU;
 
     const RATE: f64 = 200.0;
@@ -392,9 +390,9 @@ mod tests {
     }
 
     fn euler_truth(t: f64) -> (f64, f64, f64) {
-        let roll = 0.38 * (TAU * 0.25 * t).sin() + 0.12 * (TAU * 0.9 * t + 1.0).sin();
-        let pitch = 0.35 * (TAU * 0.17 * t + 0.5).sin() + 0.1 * (TAU * 1.3 * t).sin();
-        let yaw = 1.2 * (TAU * 0.05 * t).sin() + 0.3 * (TAU * 0.4 * t + 2.0).sin();
+        let roll = 0.38 * libm::sin(TAU * 0.25 * t) + 0.12 * libm::sin(TAU * 0.9 * t + 1.0);
+        let pitch = 0.35 * libm::sin(TAU * 0.17 * t + 0.5) + 0.1 * libm::sin(TAU * 1.3 * t);
+        let yaw = 1.2 * libm::sin(TAU * 0.05 * t) + 0.3 * libm::sin(TAU * 0.4 * t + 2.0);
         (roll, pitch, yaw)
     }
 
@@ -403,8 +401,8 @@ mod tests {
     fn generate(seconds: f64, disturbance: f64, seed: u64) -> Data {
         let n = (seconds * RATE) as usize;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let gyro_noise = Normal::new(0.0, 3.39e-4 * RATE.sqrt()).unwrap();
-        let accel_noise = Normal::new(0.0, 4e-3 * RATE.sqrt()).unwrap();
+        let gyro_noise = 3.39e-4 * RATE.sqrt();
+        let accel_noise = 4e-3 * RATE.sqrt();
         let bias = Vector3::new(0.01, -0.01, 0.01);
         let q_at = |k: usize| {
             let (r, p, y) = euler_truth(k as f64 * DT);
@@ -425,16 +423,16 @@ mod tests {
             } else {
                 (q_prev.inverse() * q).scaled_axis() / DT
             };
-            let noise = Vector3::from_fn(|_, _| gyro_noise.sample(&mut rng));
+            let noise = Vector3::from_fn(|_, _| gyro_noise * gauss(&mut rng));
             let a_lin = disturbance
                 * Vector3::new(
-                    (TAU * 0.3 * t).sin(),
-                    (TAU * 0.7 * t + 1.0).sin(),
-                    0.5 * (TAU * 0.5 * t + 2.0).sin(),
+                    libm::sin(TAU * 0.3 * t),
+                    libm::sin(TAU * 0.7 * t + 1.0),
+                    0.5 * libm::sin(TAU * 0.5 * t + 2.0),
                 );
             let f_ned = a_lin - Vector3::new(0.0, 0.0, G);
             let f_body = q.inverse() * f_ned;
-            let an = Vector3::from_fn(|_, _| accel_noise.sample(&mut rng));
+            let an = Vector3::from_fn(|_, _| accel_noise * gauss(&mut rng));
             d.truth.push(q);
             d.gyro.push(w + bias + noise);
             d.accel.push(f_body + an);
@@ -447,7 +445,7 @@ mod tests {
         let down = Vector3::z();
         let a = est.inverse() * down;
         let b = truth.inverse() * down;
-        a.cross(&b).norm().atan2(a.dot(&b))
+        libm::atan2(a.cross(&b).norm(), a.dot(&b))
     }
 
     fn rms(v: &[f64]) -> f64 {

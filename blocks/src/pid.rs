@@ -273,7 +273,7 @@ mod tests {
         assert_eq!(c.step(0.0, T), 0.0);
         for k in 1..=60 {
             let u = c.step(r * T * f64::from(k), T);
-            let expect = kd * r * (1.0 - alpha.powi(k));
+            let expect = kd * r * (1.0 - libm::pow(alpha, f64::from(k)));
             assert_relative_eq!(u, expect, epsilon = 1e-12);
         }
         // after 60 steps (2.7 s = 27 τ) the filter has settled at K_d r

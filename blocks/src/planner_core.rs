@@ -842,7 +842,7 @@ mod tests {
 
     impl Gate {
         fn normal(&self) -> Vector3<f64> {
-            Vector3::new(self.yaw.sin(), 0.0, self.yaw.cos())
+            Vector3::new(libm::sin(self.yaw), 0.0, libm::cos(self.yaw))
         }
         fn e1(&self) -> Vector3<f64> {
             self.p + self.normal()

@@ -149,9 +149,9 @@ pub fn p_fixed_from_q_hat(q_hat_f: &Vector3<f64>) -> Vector3<f64> {
 
 /// R_xyz(Φ) exactly as printed in (4.9), Φ = (φ, θ, ψ).
 pub fn r_xyz(phi: &Vector3<f64>) -> Matrix3<f64> {
-    let (sf, cf) = phi.x.sin_cos();
-    let (st, ct) = phi.y.sin_cos();
-    let (sp, cp) = phi.z.sin_cos();
+    let (sf, cf) = libm::sincos(phi.x);
+    let (st, ct) = libm::sincos(phi.y);
+    let (sp, cp) = libm::sincos(phi.z);
     Matrix3::new(
         cf * cp,
         cf * sp * st + sf * ct,
@@ -168,16 +168,16 @@ pub fn r_xyz(phi: &Vector3<f64>) -> Matrix3<f64> {
 /// Φ = (φ, θ, ψ) with `r_xyz(Φ) = r` for a rotation matrix `r` (ψ in [−π/2, π/2]).
 /// At the singularity ψ = ±π/2 (camera axis 90° off the marker) φ is set to 0.
 pub fn euler_xyz(r: &Matrix3<f64>) -> Vector3<f64> {
-    let psi = r[(2, 0)].clamp(-1.0, 1.0).asin();
+    let psi = libm::asin(r[(2, 0)].clamp(-1.0, 1.0));
     let cpsi2 = r[(0, 0)] * r[(0, 0)] + r[(1, 0)] * r[(1, 0)];
     if cpsi2 < 1e-20 {
         // cψ = 0, sψ = ±1: R12 = sin(sψ θ + φ), R22 = cos(sψ θ + φ); take φ = 0.
         let s_psi = r[(2, 0)].signum();
-        let theta = (s_psi * r[(0, 1)]).atan2(r[(1, 1)]);
+        let theta = libm::atan2(s_psi * r[(0, 1)], r[(1, 1)]);
         return Vector3::new(0.0, theta, psi);
     }
-    let phi = (-r[(1, 0)]).atan2(r[(0, 0)]);
-    let theta = (-r[(2, 1)]).atan2(r[(2, 2)]);
+    let phi = libm::atan2(-r[(1, 0)], r[(0, 0)]);
+    let theta = libm::atan2(-r[(2, 1)], r[(2, 2)]);
     Vector3::new(phi, theta, psi)
 }
 
@@ -221,8 +221,8 @@ pub fn q_fixed_body_from_phi(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
 /// kinematics give γ̇ = ω_x + (ω_y sγ + ω_z cγ) tan β, β̇ = ω_y cγ − ω_z sγ,
 /// α̇ = (ω_y sγ + ω_z cγ) / cos β. Near cos β = 0 the level mapping is used.
 pub fn euler_rates(phi: &Vector3<f64>, omega_cam: &Vector3<f64>) -> Vector3<f64> {
-    let (sg, cg) = (-phi.y).sin_cos();
-    let (sb, cb) = (-phi.z).sin_cos();
+    let (sg, cg) = libm::sincos(-phi.y);
+    let (sb, cb) = libm::sincos(-phi.z);
     let (wx, wy, wz) = (omega_cam.x, omega_cam.y, omega_cam.z);
     if cb.abs() < 1e-6 {
         return Vector3::new(-wz, -wx, -wy);

@@ -76,7 +76,7 @@ mod tests {
         // (4.20) literally (about z_cam) vs the vertical-axis rotation, level drone turned
         // by ψ = 0.5 rad 4 m in front of the marker
         let psi: f64 = 0.5;
-        let (s, c) = psi.sin_cos();
+        let (s, c) = libm::sincos(psi);
         let r_z_printed = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
         let q = q_ned(0.0, 0.0, -psi);
         let p = Vector3::new(0.0, 0.0, 4.0);

@@ -259,7 +259,7 @@ mod tests {
     use super::*;
 
     fn gate_at(p: Vector3<f64>, psi_d: f64) -> GateEndpoints {
-        let n = Vector3::new(psi_d.sin(), 0.0, psi_d.cos());
+        let n = Vector3::new(libm::sin(psi_d), 0.0, libm::cos(psi_d));
         GateEndpoints {
             e1_fixed: p + n,
             e2_fixed: p - n,
@@ -347,7 +347,7 @@ mod tests {
         assert_eq!(m.update(7, &gate_at(p, 0.05)), Update::Kept);
         // 0.2 rad: 2 sin(0.1) = 0.1997 m ≥ 0.1: replaced, centre unchanged
         let d = m.distance(&m.get(7).unwrap().gate, &gate_at(p, 0.2));
-        assert!((d - 2.0 * 0.1f64.sin()).abs() < 1e-12);
+        assert!((d - 2.0 * libm::sin(0.1f64)).abs() < 1e-12);
         assert_eq!(m.update(7, &gate_at(p, 0.2)), Update::Replaced);
     }
 

@@ -511,14 +511,14 @@ mod tests {
         };
         // roll 0.2 alone: q = (cos 0.1, sin 0.1, 0, 0)
         let m = attitude_target(&c(0.2, 0.0), 0.0, (1, 1), 5);
-        let want = [0.1f64.cos(), 0.1f64.sin(), 0.0, 0.0];
+        let want = [libm::cos(0.1f64), libm::sin(0.1f64), 0.0, 0.0];
         for (a, b) in m.q.iter().zip(want) {
             assert!((f64::from(*a) - b).abs() < 1e-7, "{:?}", m.q);
         }
         // yaw 90° then pitch 0.4: q = q_z(π/2) ⊗ q_y(0.4)
         // = (c45 c, −s45 s, c45 s, s45 c) with c = cos 0.2, s = sin 0.2
         let m = attitude_target(&c(0.0, 0.4), FRAC_PI_2, (1, 1), 5);
-        let (h, cc, s) = ((PI / 4.0).cos(), 0.2f64.cos(), 0.2f64.sin());
+        let (h, cc, s) = (libm::cos(PI / 4.0), libm::cos(0.2f64), libm::sin(0.2f64));
         let want = [h * cc, -h * s, h * s, h * cc];
         for (a, b) in m.q.iter().zip(want) {
             assert!((f64::from(*a) - b).abs() < 1e-7, "{:?} vs {want:?}", m.q);
@@ -526,7 +526,7 @@ mod tests {
         // positive roll puts the right side down: body y → (0, cos, sin) in NED
         let q = UnitQuaternion::from_euler_angles(0.2, 0.0, 0.0);
         let y = q * nalgebra::Vector3::y();
-        assert!(y.z > 0.0 && (y.y - 0.2f64.cos()).abs() < 1e-12);
+        assert!(y.z > 0.0 && (y.y - libm::cos(0.2f64)).abs() < 1e-12);
         assert_eq!(
             m.type_mask,
             AttitudeTargetTypemask::empty(),

@@ -546,10 +546,10 @@ mod tests {
         // a body-frame velocity forward then moves along +x_f
         let o = ODOMETRY_DATA {
             q: [
-                (FRAC_PI_2 / 2.0).cos() as f32,
+                libm::cos(FRAC_PI_2 / 2.0) as f32,
                 0.0,
                 0.0,
-                (FRAC_PI_2 / 2.0).sin() as f32,
+                libm::sin(FRAC_PI_2 / 2.0) as f32,
             ],
             vx: 1.0,
             frame_id: MavFrame::MAV_FRAME_LOCAL_FRD,
@@ -585,7 +585,7 @@ mod tests {
         ));
         let nose = p.q_fixed_body * Vector3::x();
         assert!(
-            close(nose, Vector3::new(0.0, th.sin(), -th.cos())),
+            close(nose, Vector3::new(0.0, libm::sin(th), -libm::cos(th))),
             "{nose:?}"
         );
         assert!(p.psi.abs() < 1e-12);
@@ -599,7 +599,7 @@ mod tests {
         ));
         assert!(close(
             p.q_fixed_body * Vector3::y(),
-            Vector3::new(ph.cos(), -ph.sin(), 0.0)
+            Vector3::new(libm::cos(ph), -libm::sin(ph), 0.0)
         ));
     }
 
@@ -612,11 +612,11 @@ mod tests {
         for k in 0..50 {
             let t = f64::from(k);
             let pose = Pose {
-                p_fixed: Vector3::new(t.sin(), 0.5 * t.cos(), 3.0 + 0.1 * t),
-                v_fixed: Vector3::new(0.2 * t.cos(), -0.1, t.sin()),
+                p_fixed: Vector3::new(libm::sin(t), 0.5 * libm::cos(t), 3.0 + 0.1 * t),
+                v_fixed: Vector3::new(0.2 * libm::cos(t), -0.1, libm::sin(t)),
                 q_fixed_body: UnitQuaternion::from_euler_angles(
-                    0.1 * t.sin(),
-                    0.2 * t.cos(),
+                    0.1 * libm::sin(t),
+                    0.2 * libm::cos(t),
                     0.37 * t,
                 ),
                 psi: 0.0,
@@ -638,7 +638,12 @@ mod tests {
             x: 1.0,
             y: 2.0,
             z: -3.0,
-            q: [(yaw / 2.0).cos() as f32, 0.0, 0.0, (yaw / 2.0).sin() as f32],
+            q: [
+                libm::cos(yaw / 2.0) as f32,
+                0.0,
+                0.0,
+                libm::sin(yaw / 2.0) as f32,
+            ],
             frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
             child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
             ..ODOMETRY_DATA::DEFAULT

@@ -414,9 +414,9 @@ fn poll_frames(ap: &mut AutopilotLink, n: u64) {
 
 /// Z-Y-X Euler angles → quaternion, written out (independent of nalgebra).
 fn q_zyx(roll: f64, pitch: f64, yaw: f64) -> [f64; 4] {
-    let (cr, sr) = ((roll / 2.0).cos(), (roll / 2.0).sin());
-    let (cp, sp) = ((pitch / 2.0).cos(), (pitch / 2.0).sin());
-    let (cy, sy) = ((yaw / 2.0).cos(), (yaw / 2.0).sin());
+    let (cr, sr) = (libm::cos(roll / 2.0), libm::sin(roll / 2.0));
+    let (cp, sp) = (libm::cos(pitch / 2.0), libm::sin(pitch / 2.0));
+    let (cy, sy) = (libm::cos(yaw / 2.0), libm::sin(yaw / 2.0));
     [
         cr * cp * cy + sr * sp * sy,
         sr * cp * cy - cr * sp * sy,

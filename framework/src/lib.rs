@@ -11,6 +11,7 @@
 pub mod block;
 pub mod exec;
 pub mod graph;
+pub mod math;
 pub mod msg;
 pub mod param;
 pub mod record;

@@ -64,7 +64,7 @@ fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let pos = p.vec3("p_cam_fixed")?;
     let target = p.vec3("target")?;
     let d = target - pos;
-    if d.norm() < 1e-6 || d.x.hypot(d.z) < 1e-6 * d.norm() {
+    if d.norm() < 1e-6 || libm::hypot(d.x, d.z) < 1e-6 * d.norm() {
         return Err(ParamError::new(
             "target",
             "must differ from p_cam_fixed and not be straight above or below it",

@@ -55,6 +55,7 @@
 use crate::world::{World, q_fixed_marker};
 use dart_blocks::camera_model::CameraModel;
 use dart_framework::block::BuildContext;
+use dart_framework::math::StandardNormal;
 use dart_framework::msg::{CameraPose, FRAME_SIZE, GrayFrame};
 use dart_framework::param::ParamError;
 use dart_framework::{
@@ -63,7 +64,6 @@ use dart_framework::{
 use dart_vision::april::Family;
 use nalgebra::{Rotation3, UnitQuaternion, Vector2, Vector3};
 use rand::Rng;
-use rand_distr::StandardNormal;
 use serde::Deserialize;
 
 const POSE: In<CameraPose> = In::new(0);
@@ -734,7 +734,7 @@ mod tests {
             assert!(a.q_fixed_tag().angle_to(&b.q_fixed_marker) < 1e-12);
         }
         // the gate tag: offset turned by psi about +y
-        let (s, c) = 0.7f64.sin_cos();
+        let (s, c) = libm::sincos(0.7f64);
         let want = Vector3::new(1.0 + 0.1 * c, 1.45, -5.0 - 0.1 * s);
         assert!((ours[1].p_fixed() - want).norm() < 1e-12, "{:?}", ours[1]);
     }
@@ -773,7 +773,7 @@ mod tests {
             .pixels
             .0
             .iter()
-            .map(|p| (f64::from(*p) - mean).powi(2))
+            .map(|p| (f64::from(*p) - mean) * (f64::from(*p) - mean))
             .sum::<f64>()
             / n;
         assert!((mean - 120.0).abs() < 0.05, "{mean}");

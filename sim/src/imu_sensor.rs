@@ -175,8 +175,8 @@ impl AxisNoise {
     pub fn new(density: f64, walk: f64, tau: f64, dt: f64, vibration: Vector3<f64>) -> Self {
         Self {
             sigma: density / dt.sqrt(),
-            phi: (-dt / tau).exp(),
-            sigma_bias: (walk * walk * tau / 2.0 * (1.0 - (-2.0 * dt / tau).exp())).sqrt(),
+            phi: libm::exp(-dt / tau),
+            sigma_bias: (walk * walk * tau / 2.0 * (1.0 - libm::exp(-2.0 * dt / tau))).sqrt(),
             vibration,
         }
     }
@@ -251,9 +251,9 @@ impl ImuSensor {
     fn vib(&self, amp: &Vector3<f64>) -> Vector3<f64> {
         let [a, b, c] = AXIS_PHASE;
         Vector3::new(
-            amp.x * (self.phase + a).sin(),
-            amp.y * (self.phase + b).sin(),
-            amp.z * (self.phase + c).sin(),
+            amp.x * libm::sin(self.phase + a),
+            amp.y * libm::sin(self.phase + b),
+            amp.z * libm::sin(self.phase + c),
         )
     }
 
@@ -326,7 +326,7 @@ mod tests {
         assert!((a.sigma - 3.39e-4 * 200f64.sqrt()).abs() < 1e-15);
         // for dt << tau the walk is sigma_walk * sqrt(dt)
         assert!((a.sigma_bias / (3.88e-5 * 0.005f64.sqrt()) - 1.0).abs() < 1e-5);
-        assert!((a.phi - (-0.005f64 / 1000.0).exp()).abs() < 1e-15);
+        assert!((a.phi - libm::exp(-0.005f64 / 1000.0)).abs() < 1e-15);
     }
 
     #[test]
@@ -390,7 +390,8 @@ mod tests {
         s.rotor_speed = [w; 4];
         for k in 0..100 {
             let y = imu.sample(&s, &mut rng).unwrap();
-            let expect = -9.81 + 0.5 * ((w * dt * k as f64).rem_euclid(TAU) + AXIS_PHASE[2]).sin();
+            let expect =
+                -9.81 + 0.5 * libm::sin((w * dt * k as f64).rem_euclid(TAU) + AXIS_PHASE[2]);
             assert!(
                 (y.accel.z - expect).abs() < 1e-9,
                 "{k}: {} {expect}",

@@ -51,7 +51,7 @@ pub fn all() -> Vec<BlockSpec> {
 
 /// A standard normal sample from the block's generator.
 pub(crate) fn gauss(rng: &mut impl rand::Rng) -> f64 {
-    rng.sample::<f64, _>(rand_distr::StandardNormal)
+    dart_framework::math::gauss(rng)
 }
 
 /// A 3-vector of independent standard normal samples.

@@ -422,7 +422,7 @@ impl MarkerCamera {
         }
         let normal = tag.q_fixed_marker * Vector3::z();
         let to_cam = p_cam - tag.p_fixed;
-        if to_cam.dot(&normal) <= to_cam.norm() * c.max_view_angle.cos() {
+        if to_cam.dot(&normal) <= to_cam.norm() * libm::cos(c.max_view_angle) {
             return false;
         }
         let h = tag.size / 2.0;
@@ -646,7 +646,7 @@ mod tests {
         let yawed = hover_at(Vector3::new(0.0, 0.0, 4.0), 0.3);
         let m2 = c.capture(&yawed, 0, &mut rng).markers[0];
         assert!(
-            (m2.p_marker_cam.x - 4.0 * 0.3f64.sin()).abs() < 0.05,
+            (m2.p_marker_cam.x - 4.0 * libm::sin(0.3f64)).abs() < 0.05,
             "{:?}",
             m2.p_marker_cam
         );
@@ -721,10 +721,16 @@ mod tests {
         );
         // grazing view: at 80 deg from the normal (> 1.2 rad) the tag is rejected
         let a = 80f64.to_radians();
-        let s = hover_at(Vector3::new(-3.0 * a.sin(), 0.0, 3.0 * a.cos()), -a);
+        let s = hover_at(
+            Vector3::new(-3.0 * libm::sin(a), 0.0, 3.0 * libm::cos(a)),
+            -a,
+        );
         assert_eq!(seen(&mut c, s, &mut rng), 0);
         let a = 60f64.to_radians();
-        let s = hover_at(Vector3::new(-3.0 * a.sin(), 0.0, 3.0 * a.cos()), -a);
+        let s = hover_at(
+            Vector3::new(-3.0 * libm::sin(a), 0.0, 3.0 * libm::cos(a)),
+            -a,
+        );
         assert_eq!(seen(&mut c, s, &mut rng), 1);
         // too small: min_pixels 12 px at fx 500 for 0.16 m means z <= 6.67 m
         let mut cfg = quiet();
@@ -754,14 +760,14 @@ mod tests {
             let (mut sx, mut mz, mut sz, mut sa) = (0.0, 0.0, 0.0, 0.0);
             for _ in 0..n {
                 let m = c.capture(&s, 0, &mut rng).markers[0];
-                sx += m.p_marker_cam.x.powi(2);
+                sx += m.p_marker_cam.x * m.p_marker_cam.x;
                 mz += m.p_marker_cam.z - d;
-                sz += (m.p_marker_cam.z - d).powi(2);
+                sz += (m.p_marker_cam.z - d) * (m.p_marker_cam.z - d);
                 let e = (UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0)
                     .inverse()
                     * m.q_cam_marker)
                     .scaled_axis();
-                sa += e.x.powi(2);
+                sa += e.x * e.x;
             }
             let sx = (sx / f64::from(n)).sqrt();
             let mz = mz / f64::from(n);

@@ -89,9 +89,9 @@ pub fn measure(
         };
         let (az, el): (f64, f64) = (rng.random_range(-0.3..0.3), rng.random_range(-0.2..0.2));
         let p_cam = Vector3::new(
-            d * az.sin() * el.cos(),
-            d * el.sin(),
-            d * az.cos() * el.cos(),
+            d * libm::sin(az) * libm::cos(el),
+            d * libm::sin(el),
+            d * libm::cos(az) * libm::cos(el),
         );
         let off = Vector3::new(
             rng.random_range(-0.35..0.35),
@@ -320,11 +320,11 @@ mod tests {
     fn robust_sigma_ignores_a_few_outliers() {
         // symmetric data whose quartiles are those of N(0, 2²) (±0.6745 σ): a logistic
         // quantile scaled so (s ln 3 = 0.6745 · 2); the MAD only sees the quartiles
-        let scale = 0.6745 * 2.0 / 3f64.ln();
+        let scale = 0.6745 * 2.0 / libm::log(3f64);
         let mut v: Vec<f64> = (1..200)
             .map(|i| {
                 let p = f64::from(i) / 200.0;
-                scale * (p / (1.0 - p)).ln()
+                scale * libm::log(p / (1.0 - p))
             })
             .collect();
         let clean = robust_sigma(&mut v.clone());

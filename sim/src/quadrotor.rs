@@ -443,7 +443,7 @@ mod tests {
             q.advance();
         }
         let frac = q.x.rotor[0] / DART1.max_rotor_speed;
-        assert!((frac - (1.0 - (-1.0f64).exp())).abs() < 1e-7, "{frac}");
+        assert!((frac - (1.0 - libm::exp(-1.0f64))).abs() < 1e-7, "{frac}");
     }
 
     #[test]
@@ -511,9 +511,9 @@ mod tests {
         let vinf = Vector3::new(0.0, -G * m / c, 0.0);
         let v0 = Vector3::new(2.0, 3.0, 0.0);
         let k = c / m;
-        let v = vinf + (v0 - vinf) * (-k * t).exp();
-        let p = vinf * t + (v0 - vinf) * (1.0 - (-k * t).exp()) / k;
-        let om = 100.0 * (1.0 - (-t / af.motor_tau).exp());
+        let v = vinf + (v0 - vinf) * libm::exp(-k * t);
+        let p = vinf * t + (v0 - vinf) * (1.0 - libm::exp(-k * t)) / k;
+        let om = 100.0 * (1.0 - libm::exp(-t / af.motor_tau));
         let err =
             |x: RigidState| (x.p - p).norm() + (x.v - v).norm() + (x.rotor[0] - om).abs() / 100.0;
         let e1 = err(run(40));

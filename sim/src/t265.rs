@@ -276,7 +276,10 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let n = 40_000;
         let var: f64 = (0..n)
-            .map(|_| (t.measure(&truth(), &mut rng).p_fixed.y - 2.0).powi(2))
+            .map(|_| {
+                let e = t.measure(&truth(), &mut rng).p_fixed.y - 2.0;
+                e * e
+            })
             .sum::<f64>()
             / f64::from(n);
         assert!((var.sqrt() / 1e-3 - 1.0).abs() < 0.02, "{}", var.sqrt());
@@ -292,7 +295,7 @@ mod tests {
             for _ in 0..200 {
                 t.measure(&truth(), &mut rng);
             }
-            acc += t.drift.x.powi(2);
+            acc += t.drift.x * t.drift.x;
         }
         let sd = (acc / f64::from(chains)).sqrt();
         assert!((sd / 5e-4 - 1.0).abs() < 0.05, "{sd}"); // 1 s of walk

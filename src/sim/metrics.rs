@@ -16,7 +16,7 @@ pub fn sample_std(xs: &[f64]) -> f64 {
         return f64::NAN;
     }
     let mean = xs.iter().sum::<f64>() / n as f64;
-    (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+    (xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1) as f64).sqrt()
 }
 
 /// One sample of the run, in the fixed frame.

@@ -20,12 +20,12 @@
 //! order of `findChessboardCorners`.
 
 use dart_blocks::camera_model::CameraModel;
+use dart_framework::math::StandardNormal;
 use nalgebra::{DMatrix, DVector, Rotation3, UnitQuaternion, Vector2, Vector3};
 use opencv::core::{Mat, Point2f, Point3f, Size, TermCriteria, Vector};
 use opencv::prelude::*;
 use opencv::{calib3d, imgproc};
 use rand::Rng;
-use rand_distr::StandardNormal;
 
 /// A chessboard: inner corners and square edge (m).
 #[derive(Clone, Copy, Debug, PartialEq)]

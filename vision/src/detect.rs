@@ -376,8 +376,8 @@ pub fn refine_corners(
             syy += d.y * d.y;
         }
         // principal direction of the scatter matrix
-        let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-        *line = (mean, Vector2::new(theta.cos(), theta.sin()));
+        let theta = 0.5 * libm::atan2(2.0 * sxy, sxx - syy);
+        *line = (mean, Vector2::new(libm::cos(theta), libm::sin(theta)));
     }
     let mut out = [Vector2::zeros(); 4];
     for (i, o) in out.iter_mut().enumerate() {

@@ -87,8 +87,8 @@ pub fn roll_pitch(q_fixed_body: &UnitQuaternion<f64>) -> (f64, f64) {
     let fwd = q_fixed_body * Vector3::x();
     let right = q_fixed_body * Vector3::y();
     let down = q_fixed_body * Vector3::z();
-    let pitch = fwd.dot(&up).clamp(-1.0, 1.0).asin();
-    let roll = (-right.dot(&up)).atan2(-down.dot(&up));
+    let pitch = libm::asin(fwd.dot(&up).clamp(-1.0, 1.0));
+    let roll = libm::atan2(-right.dot(&up), -down.dot(&up));
     (roll, pitch)
 }
 

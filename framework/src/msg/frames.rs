@@ -51,7 +51,7 @@ pub fn q_fixed_body_from_ned(q_ned_body: &UnitQuaternion<f64>) -> UnitQuaternion
 /// turning the nose from −z towards −x (counter-clockwise seen from above).
 pub fn heading_fixed(q_fixed_body: &UnitQuaternion<f64>) -> f64 {
     let fwd = q_fixed_body * Vector3::x();
-    (-fwd.x).atan2(-fwd.z)
+    libm::atan2(-fwd.x, -fwd.z)
 }
 
 /// Rotation by `psi` about +y_fixed (a pure heading, level attitude).
