@@ -37,6 +37,7 @@ const PASS: BlockSpec = BlockSpec {
     },
     default_rate: 200,
     build: |_, _| Ok(Box::new(Pass)),
+    portable: true,
 };
 
 fn chain_graph(n: usize, rates: &[u32]) -> dart_framework::Graph {

@@ -225,6 +225,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 22,
     build,
+    portable: true,
 };
 
 /// Limits and trims of the control routine (SI units, see the module doc).

@@ -39,6 +39,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: pc::RATES,
     default_rate: pc::DEFAULT_RATE,
     build,
+    portable: true,
 };
 
 /// (4.8): `Q̂^f = R_xyz(Φ̂) (Q^c + Q_cb)`; also the equation of FCF-MF (4.5.3).

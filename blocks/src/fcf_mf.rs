@@ -32,6 +32,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: pc::RATES,
     default_rate: pc::DEFAULT_RATE,
     build,
+    portable: true,
 };
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {

@@ -43,6 +43,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 22,
     build,
+    portable: true,
 };
 
 /// The hover block.

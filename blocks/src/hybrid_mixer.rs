@@ -156,6 +156,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
     build,
+    portable: true,
 };
 
 /// How the throttle channel is mixed in autonomous mode.
@@ -644,6 +645,7 @@ mod tests {
             rates: RateSpec::Range { min: 1, max: 1000 },
             default_rate: 22,
             build: build_cmd,
+            portable: true,
         };
 
         struct PilotSrc;
@@ -666,6 +668,7 @@ mod tests {
             rates: RateSpec::Range { min: 1, max: 1000 },
             default_rate: 44,
             build: build_pilot,
+            portable: true,
         };
 
         /// (name, kind, rate, params) of one block of the chain.

@@ -134,6 +134,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 200,
     build,
+    portable: true,
 };
 
 /// Tustin coefficients of the filter at one sampling rate (4.27-4.28), normalised so that

@@ -124,6 +124,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 22,
     build,
+    portable: true,
 };
 
 /// The triangular profile of a line of length `d` at peak speed `v_max`.

@@ -131,6 +131,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 2000 },
     default_rate: 200,
     build,
+    portable: true,
 };
 
 /// Which update the filter applies.

@@ -403,6 +403,7 @@ pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
     build: build_encode,
+    portable: true,
 };
 
 /// The `link_encode` block.
@@ -493,6 +494,7 @@ pub const DECODE_SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
     build: build_decode,
+    portable: true,
 };
 
 /// The `link_decode` block.

@@ -271,6 +271,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 200,
     build,
+    portable: true,
 };
 
 /// The supervisor's phase.

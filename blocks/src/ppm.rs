@@ -232,6 +232,7 @@ pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
     build: build_encode,
+    portable: true,
 };
 
 /// The `ppm_encode` block.
@@ -315,6 +316,7 @@ pub const DECODE_SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
     build: build_decode,
+    portable: true,
 };
 
 /// Holds the last good channels of a decoder and its signal-loss timer (shared by

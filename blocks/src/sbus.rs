@@ -252,6 +252,7 @@ pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 100,
     build: build_encode,
+    portable: true,
 };
 
 /// The `sbus_encode` block.
@@ -315,6 +316,7 @@ pub const DECODE_SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 100,
     build: build_decode,
+    portable: true,
 };
 
 /// The `sbus_decode` block.

@@ -40,6 +40,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: pc::RATES,
     default_rate: pc::DEFAULT_RATE,
     build,
+    portable: true,
 };
 
 /// (4.19): `Q̂^f = R_z(ψ̂) Q^c + R_xyz(Φ̂) Q_cb`, R_z taken about the vertical (see above).

@@ -33,6 +33,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: pc::RATES,
     default_rate: pc::DEFAULT_RATE,
     build,
+    portable: true,
 };
 
 /// (4.21): `Q̂^f = Q^c + R_xyz(Φ̂) Q_cb`.

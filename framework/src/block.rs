@@ -145,6 +145,13 @@ pub struct BlockSpec {
     pub rates: RateSpec,
     pub default_rate: u32,
     pub build: BuildFn,
+    /// Whether the block computes the same bits on every machine (docs/determinism.md):
+    /// true for Rust code whose math goes through `libm`; false for a block whose result
+    /// depends on the architecture or the CPU (third-party C code built per
+    /// architecture, where GCC contracts `a * b + c` into FMA on aarch64). `dart replay`
+    /// on a platform that differs from the log's feeds such a block's recorded outputs
+    /// instead of re-executing it.
+    pub portable: bool,
 }
 
 impl BlockSpec {

@@ -14,6 +14,7 @@ pub mod graph;
 pub mod math;
 pub mod msg;
 pub mod param;
+pub mod platform;
 pub mod record;
 pub mod registry;
 pub mod testing;

@@ -3,16 +3,22 @@
 //! A log is one MCAP file: a channel per recorded wire (`block.port`, CDR encoding,
 //! flat `ros2msg` schema, so Foxglove and PlotJuggler open and plot it), every
 //! publication with its tick (log time = tick in ns, exactly invertible), and a
-//! `dart` metadata record holding the merged graph text, seed and base rate, plus a
-//! `dart.end` record with the tick and reason the run ended.
+//! `dart` metadata record holding the merged graph text, seed and base rate, a
+//! `dart.platform` record with the machine it ran on ([`Platform`]: architecture, CPU
+//! features, the libraries of non-portable blocks), and a `dart.end` record with the
+//! tick and reason the run ended.
 //!
 //! Replay rebuilds the graph from the log, feeds the recorded outputs of the source
 //! blocks back at their ticks, re-executes in lockstep and compares every other
-//! recorded publication bit for bit.
+//! recorded publication bit for bit. On a platform that differs from the log's, it also
+//! feeds the recorded outputs of the blocks whose spec says they are not portable
+//! (docs/determinism.md), and says so, instead of reporting a divergence that is the
+//! machine's and not the code's.
 
 use crate::exec::{Injection, Observer, RunEnd, Runtime};
 use crate::graph::{self, GraphError, MemSource, Override};
 use crate::msg::AnySlot;
+pub use crate::platform::Platform;
 use crate::registry::Registry;
 use crate::time::{Tick, TimeBase};
 use std::collections::{BTreeMap, VecDeque};
@@ -43,6 +49,8 @@ pub struct McapRecorder<W: Write + Seek> {
     buf: Vec<u8>,
     error: Option<mcap::McapError>,
     pub messages: u64,
+    /// Written as the `dart.platform` record when the log is finished.
+    platform: Platform,
 }
 
 impl McapRecorder<BufWriter<std::fs::File>> {
@@ -113,7 +121,14 @@ impl<W: Write + Seek> McapRecorder<W> {
             buf: Vec::with_capacity(1024),
             error: None,
             messages: 0,
+            platform: Platform::current(),
         })
+    }
+
+    /// The platform written to the log (default [`Platform::current`]); the binary adds
+    /// the libraries of its non-portable blocks.
+    pub fn set_platform(&mut self, platform: Platform) {
+        self.platform = platform;
     }
 
     /// Writes the end record and closes the file; returns the underlying writer.
@@ -125,6 +140,10 @@ impl<W: Write + Seek> McapRecorder<W> {
         let Some(mut w) = self.writer.take() else {
             return Ok(None);
         };
+        w.write_metadata(&mcap::records::Metadata {
+            name: "dart.platform".into(),
+            metadata: self.platform.to_metadata(),
+        })?;
         let reason = match end {
             RunEnd::Duration { .. } => "duration".to_string(),
             RunEnd::Stopped { reason, .. } => reason.clone(),
@@ -190,6 +209,9 @@ pub struct Log {
     pub end_tick: Tick,
     pub end_reason: String,
     pub stopped: bool,
+    /// The machine the log was recorded on (None in logs written before the
+    /// `dart.platform` record existed).
+    pub platform: Option<Platform>,
     /// Topic names (`block.port`) by index.
     pub topics: Vec<String>,
     pub messages: Vec<LogMessage>,
@@ -212,6 +234,7 @@ impl Log {
         use mcap::records::Record;
         let mut meta: Option<BTreeMap<String, String>> = None;
         let mut end: Option<BTreeMap<String, String>> = None;
+        let mut platform: Option<BTreeMap<String, String>> = None;
         let mut topics = Vec::new();
         let mut ids: BTreeMap<u16, usize> = BTreeMap::new();
         let mut raw = Vec::new();
@@ -238,6 +261,7 @@ impl Log {
             match mcap::parse_record(opcode, data).map_err(|e| format!("{e} (damaged record)"))? {
                 Record::Metadata(m) if m.name == "dart" => meta = Some(m.metadata),
                 Record::Metadata(m) if m.name == "dart.end" => end = Some(m.metadata),
+                Record::Metadata(m) if m.name == "dart.platform" => platform = Some(m.metadata),
                 Record::Channel(c) => {
                     ids.insert(c.id, topics.len());
                     topics.push(c.topic.clone());
@@ -284,6 +308,7 @@ impl Log {
             end_tick: num(&end, "end_tick")?,
             end_reason: get(&end, "reason")?,
             stopped: get(&end, "stopped")? == "true",
+            platform: platform.as_ref().map(Platform::from_metadata).transpose()?,
             topics,
             messages,
         })
@@ -383,6 +408,21 @@ pub struct ReplayReport {
     pub fed: u64,
     pub end: RunEnd,
     pub divergence: Option<Divergence>,
+    /// How the log's platform differs from this one ([`Platform::differences`]; empty
+    /// when the same, or when the log has no platform record).
+    pub platform_differences: Vec<String>,
+    /// On a different platform: the non-portable blocks (with outputs), in graph order.
+    pub not_portable: Vec<NotPortable>,
+}
+
+/// A block whose spec says it is not portable, on a replay on another platform.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NotPortable {
+    pub block: String,
+    pub kind: String,
+    /// Its recorded outputs were fed instead of re-executing it; false when the log
+    /// lacks some of its outputs (then it ran and was compared like any other block).
+    pub fed: bool,
 }
 
 /// Expected publications of one channel: (tick, CDR bytes).
@@ -464,13 +504,26 @@ fn describe(rt: &Runtime, ch: usize, bytes: &[u8]) -> Vec<(String, String)> {
     }
 }
 
-/// Replays a log: sources (blocks without inputs, or those named in `sources`) are
-/// fed from the log; every other recorded wire is compared bit for bit.
+/// Replays a log on [`Platform::current`]: see [`replay_on`].
 pub fn replay(
     log: &Log,
     registry: &Registry,
     overrides: &[Override],
     sources: &[String],
+) -> Result<ReplayReport, LogError> {
+    replay_on(log, registry, overrides, sources, &Platform::current())
+}
+
+/// Replays a log on platform `here`: sources (blocks without inputs, or those named in
+/// `sources`) are fed from the log; so are, when the log's platform differs from
+/// `here`, the blocks whose spec says they are not portable (if all their outputs were
+/// recorded); every other recorded wire is compared bit for bit.
+pub fn replay_on(
+    log: &Log,
+    registry: &Registry,
+    overrides: &[Override],
+    sources: &[String],
+    here: &Platform,
 ) -> Result<ReplayReport, LogError> {
     let src = MemSource {
         files: vec![("<log>/graph.ron".into(), log.graph_text.clone())],
@@ -491,7 +544,7 @@ pub fn replay(
         )));
     }
     let mut rt = Runtime::new(graph, log.seed).map_err(|e| LogError::Graph(e.to_string()))?;
-    let feed: Vec<usize> = if sources.is_empty() {
+    let mut feed: Vec<usize> = if sources.is_empty() {
         rt.graph.sources()
     } else {
         sources
@@ -503,6 +556,29 @@ pub fn replay(
             })
             .collect::<Result<_, _>>()?
     };
+    let platform_differences = log
+        .platform
+        .as_ref()
+        .map(|p| p.differences(here))
+        .unwrap_or_default();
+    let mut not_portable = Vec::new();
+    if !platform_differences.is_empty() {
+        for (b, block) in rt.graph.blocks.iter().enumerate() {
+            if block.spec.portable || block.spec.outputs.is_empty() || feed.contains(&b) {
+                continue;
+            }
+            let fed = (0..block.spec.outputs.len())
+                .all(|p| log.topics.contains(&rt.graph.output_name(b, p)));
+            not_portable.push(NotPortable {
+                block: block.name.clone(),
+                kind: block.kind.clone(),
+                fed,
+            });
+            if fed {
+                feed.push(b);
+            }
+        }
+    }
     let topic_channel: Vec<usize> = log
         .topics
         .iter()
@@ -577,5 +653,7 @@ pub fn replay(
         fed,
         end,
         divergence,
+        platform_differences,
+        not_portable,
     })
 }

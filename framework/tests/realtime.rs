@@ -27,6 +27,7 @@ const SLEEPER: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 200,
     build: build_sleeper,
+    portable: true,
 };
 fn build_sleeper(_: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     Ok(Box::new(Sleeper))
@@ -51,6 +52,7 @@ const INPLACE: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 200,
     build: |_, _| Ok(Box::new(InPlace)),
+    portable: true,
 };
 struct InPlace;
 impl Block for InPlace {

@@ -56,6 +56,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 30,
     build,
+    portable: true,
 };
 
 struct FixedPose(CameraPose);

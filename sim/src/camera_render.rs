@@ -181,6 +181,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 120 },
     default_rate: 30,
     build,
+    portable: true,
 };
 
 /// A tag bitmap: `w x w` cells, 0 black, 1 white.

@@ -181,6 +181,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     },
     default_rate: 500,
     build,
+    portable: true,
 };
 
 /// Gains and limits.

@@ -155,6 +155,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     },
     default_rate: 200,
     build,
+    portable: true,
 };
 
 /// Noise of one sensor (3 axes).

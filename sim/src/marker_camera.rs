@@ -251,6 +251,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     },
     default_rate: 60,
     build,
+    portable: true,
 };
 
 /// Gimbal type.

@@ -63,6 +63,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
     build,
+    portable: true,
 };
 
 /// The pilot.

@@ -106,6 +106,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 50, max: 10_000 },
     default_rate: 1000,
     build,
+    portable: true,
 };
 
 /// The integrated state.

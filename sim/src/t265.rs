@@ -116,6 +116,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     },
     default_rate: 200,
     build,
+    portable: true,
 };
 
 /// Noise parameters.

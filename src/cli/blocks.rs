@@ -32,6 +32,7 @@ fn spec_json(s: &BlockSpec) -> Value {
         "doc": s.doc,
         "default_rate": s.default_rate,
         "rates": rates_json(s),
+        "portable": s.portable,
         "inputs": s.inputs.iter().map(port).collect::<Vec<_>>(),
         "outputs": s.outputs.iter().map(|p| {
             json!({ "name": p.name, "type": p.msg.name, "doc": p.doc, "columns": p.msg.columns() })
@@ -48,6 +49,12 @@ fn spec_text(s: &BlockSpec) -> String {
         "{}  ({}, default {} Hz)\n  {}\n",
         s.kind, s.rates, s.default_rate, s.doc
     );
+    if !s.portable {
+        t.push_str(
+            "  not portable: its bits depend on the architecture and CPU; replay on another \
+             platform feeds its recorded outputs (docs/determinism.md)\n",
+        );
+    }
     for p in s.inputs {
         let req = if p.required { "required" } else { "optional" };
         t.push_str(&format!(

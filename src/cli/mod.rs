@@ -69,7 +69,7 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
     }
 }
 
-pub use dart::{builtin_graphs, registry};
+pub use dart::{builtin_graphs, platform, registry};
 
 /// Loads and checks a graph file (falling back to a built-in graph of that name).
 pub fn load_graph(path: &str, overrides: &[Override]) -> Result<dart_framework::Graph, String> {

@@ -1,9 +1,9 @@
 //! `dart replay`.
 
-use super::registry;
+use super::{platform, registry};
 use clap::Args;
 use dart_framework::graph::Override;
-use dart_framework::record::{Log, replay as replay_log};
+use dart_framework::record::{Log, ReplayReport, replay_on};
 use std::process::ExitCode;
 
 #[derive(Args)]
@@ -20,10 +20,15 @@ pub struct ReplayArgs {
 }
 
 /// Exit 0 when every recorded output is reproduced bit for bit, 1 on a divergence
-/// (printed as `tick T block B port P` with expected and actual values).
+/// (printed as `tick T block B port P` with expected and actual values). On a platform
+/// that differs from the log's, the non-portable blocks are fed from the log, and the
+/// replay says which (docs/determinism.md).
 pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
     let log = Log::read_file(&a.log).map_err(|e| e.to_string())?;
-    let report = replay_log(&log, &registry(), &a.params, &a.sources).map_err(|e| e.to_string())?;
+    let here = platform();
+    let report =
+        replay_on(&log, &registry(), &a.params, &a.sources, &here).map_err(|e| e.to_string())?;
+    print_platform(&log, &report);
     match report.divergence {
         None => {
             println!(
@@ -36,5 +41,43 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
             print!("divergence at {d}");
             Ok(ExitCode::from(1))
         }
+    }
+}
+
+/// What a replay on another platform did about the blocks that are not portable.
+fn print_platform(log: &Log, r: &ReplayReport) {
+    if r.platform_differences.is_empty() {
+        return;
+    }
+    println!(
+        "recorded on another platform: {}",
+        r.platform_differences.join("; ")
+    );
+    if let Some(p) = &log.platform {
+        println!("  recorded on {p}");
+    }
+    let show = |fed: bool| -> Vec<String> {
+        r.not_portable
+            .iter()
+            .filter(|n| n.fed == fed)
+            .map(|n| format!("{} ({})", n.block, n.kind))
+            .collect()
+    };
+    let (fed, ran) = (show(true), show(false));
+    if !fed.is_empty() {
+        println!(
+            "not portable, so fed from the log instead of re-executed: {}",
+            fed.join(", ")
+        );
+    }
+    if !ran.is_empty() {
+        println!(
+            "not portable but not all their outputs were recorded, so re-executed and compared \
+             (a divergence in or after them may be the platform's): {}",
+            ran.join(", ")
+        );
+    }
+    if r.not_portable.is_empty() {
+        println!("every block of the graph is portable: all compared");
     }
 }

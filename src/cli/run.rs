@@ -83,6 +83,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
         Some(path) => {
             let mut rec =
                 McapRecorder::create(path, &rt, a.seed, &a.wires).map_err(|e| e.to_string())?;
+            rec.set_platform(super::platform());
             let end = rt.run_until(end_tick, &mut Tee(&mut rec, video.as_mut()));
             rec.finish(&end).map_err(|e| e.to_string())?;
             eprintln!("recorded {} messages to {path}", rec.messages);
@@ -126,7 +127,10 @@ fn run_realtime(
         Some(path) => {
             // the recorder's channel table comes from a lockstep build of the same graph
             let twin = Runtime::new(graph.clone(), a.seed).map_err(|e| e.to_string())?;
-            Some(McapRecorder::create(path, &twin, a.seed, &a.wires).map_err(|e| e.to_string())?)
+            let mut r =
+                McapRecorder::create(path, &twin, a.seed, &a.wires).map_err(|e| e.to_string())?;
+            r.set_platform(super::platform());
+            Some(r)
         }
         None => None,
     };

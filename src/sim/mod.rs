@@ -245,7 +245,11 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     let mut video = crate::cli::display::open(&rt.graph, a.rec.as_deref(), a.windows, &names)?;
     let mut tracker = Tracker::new(ch, base_hz);
     let mut rec = match &a.record {
-        Some(p) => Some(McapRecorder::create(p, &rt, a.seed, &[]).map_err(|e| e.to_string())?),
+        Some(p) => {
+            let mut r = McapRecorder::create(p, &rt, a.seed, &[]).map_err(|e| e.to_string())?;
+            r.set_platform(dart::platform());
+            Some(r)
+        }
         None => None,
     };
     let wall = std::time::Instant::now();

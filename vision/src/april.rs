@@ -23,6 +23,23 @@
 use apriltag_sys as sys;
 use std::ptr::NonNull;
 
+/// The file name of the AprilTag library this process runs (its version:
+/// `libapriltag.so.3.3.0`), from the dynamic linker.
+pub fn library_file() -> String {
+    let mut info: libc::Dl_info = unsafe { std::mem::zeroed() };
+    let f = sys::apriltag_detector_create as *const libc::c_void;
+    // SAFETY: dladdr only reads the loader's tables; info is a valid out-pointer.
+    let ok = unsafe { libc::dladdr(f, &mut info) } != 0 && !info.dli_fname.is_null();
+    if !ok {
+        return "unknown".into();
+    }
+    // SAFETY: dli_fname is a NUL-terminated path owned by the loader.
+    let path = unsafe { std::ffi::CStr::from_ptr(info.dli_fname) }.to_string_lossy();
+    let real = std::fs::canonicalize(path.as_ref()).unwrap_or_else(|_| path.as_ref().into());
+    real.file_name()
+        .map_or_else(|| path.to_string(), |n| n.to_string_lossy().into_owned())
+}
+
 /// Families supported by name.
 pub const FAMILIES: &[&str] = &["apriltag_36h11", "apriltag_25h9", "apriltag_16h5"];
 

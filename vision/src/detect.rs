@@ -112,6 +112,8 @@ impl TagDetector {
         if width == 0 || height == 0 {
             return Err("empty image".into());
         }
+        // the C libraries' math through the libm crate (libm_abi)
+        crate::libm_abi::linked();
         let backend = match cfg.backend.as_str() {
             "apriltag" => Backend::April(AprilDetector::new(&cfg.dict, &cfg.april, width, height)?),
             "opencv" => {
@@ -218,6 +220,7 @@ pub struct PoseSolver {
 
 impl PoseSolver {
     pub fn new() -> Result<Self, String> {
+        crate::libm_abi::linked();
         let mut obj = Vector::with_capacity(4);
         let mut img = Vector::with_capacity(4);
         for _ in 0..4 {

@@ -132,6 +132,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 120 },
     default_rate: 30,
     build,
+    portable: false,
 };
 
 /// The block.

@@ -12,7 +12,22 @@ pub mod calib;
 pub mod detect;
 pub mod detector;
 pub mod display;
+pub mod libm_abi;
 pub mod tools;
+
+/// What `marker_detector` (not portable: C libraries built per architecture) runs on,
+/// for the log's platform record: the OpenCV version, the AprilTag library's file, and
+/// how their math functions are computed ([`libm_abi::c_libm`]).
+pub fn platform_libraries() -> Vec<(&'static str, String)> {
+    vec![
+        (
+            "opencv",
+            opencv::core::get_version_string().unwrap_or_else(|e| format!("unknown ({e})")),
+        ),
+        ("apriltag", april::library_file()),
+        ("c_libm", libm_abi::c_libm()),
+    ]
+}
 
 /// Every block kind of this crate.
 pub fn all() -> Vec<BlockSpec> {

@@ -39,6 +39,7 @@ pub const COUNTER: BlockSpec = BlockSpec {
             noise: p.f64("noise")?,
         }))
     },
+    portable: true,
 };
 struct Counter {
     noise: f64,
@@ -75,6 +76,7 @@ pub const PROBE: BlockSpec = BlockSpec {
     },
     default_rate: 30,
     build: |_, _| Ok(Box::new(Probe)),
+    portable: true,
 };
 struct Probe;
 impl Block for Probe {
@@ -118,6 +120,7 @@ pub const GAIN: BlockSpec = BlockSpec {
     rates: RateSpec::List(&[20, 22, 30, 44, 200]),
     default_rate: 200,
     build: build_gain,
+    portable: true,
 };
 fn build_gain(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let twice = p.string("mode")? == "twice";
@@ -162,6 +165,7 @@ pub const STOP_AFTER: BlockSpec = BlockSpec {
             n: p.i64("n")? as u64,
         }))
     },
+    portable: true,
 };
 struct StopAfter {
     n: u64,
@@ -184,6 +188,7 @@ pub const ATT_SINK: BlockSpec = BlockSpec {
     rates: RateSpec::List(&[200]),
     default_rate: 200,
     build: |_, _| Ok(Box::new(AttSink)),
+    portable: true,
 };
 struct AttSink;
 impl Block for AttSink {
