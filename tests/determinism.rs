@@ -132,9 +132,11 @@ fn replays_bit_for_bit(log: &str, env: &[(&str, Option<&str>)]) -> String {
     out
 }
 
+/// The whole mission (about 47 s): with nalgebra on the platform's libm and no
+/// interposition, the first divergence under the tunable is at 19.6 s (`fc.motors`).
 #[test]
 fn modelled_gate_mission_replays_without_fma() {
-    let log = record("modelled.mcap", &["--duration", "20"]);
+    let log = record("modelled.mcap", &[]);
     replays_bit_for_bit(&log, &[("GLIBC_TUNABLES", Some(NO_FMA))]);
     let _ = std::fs::remove_file(&log);
 }
