@@ -170,6 +170,7 @@ fn rendered_gate_mission_replays_without_fma_and_without_opencv_dispatch() {
     )
     .unwrap();
     let (code, out, err) = dart(&["replay", &fake.to_string_lossy()]);
+    eprintln!("{out}");
     assert_eq!(code, 0, "{out}{err}");
     assert!(
         out.contains("recorded on another platform: architecture aarch64 (here "),
