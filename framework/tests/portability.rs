@@ -130,3 +130,40 @@ fn a_non_portable_block_whose_outputs_were_not_recorded_runs_and_is_compared() {
     let r = replay_on(&log, &reg(), &k("2.5"), &[], &here()).unwrap();
     assert_eq!(r.divergence.expect("re-executed").block, "twice");
 }
+
+/// A copy of a log without its `dart.platform` record, as written before it existed.
+fn without_platform_record(log: &[u8]) -> Vec<u8> {
+    let summary = mcap::read::Summary::read(log).unwrap().unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .profile("dart")
+        .create(Cursor::new(Vec::new()))
+        .unwrap();
+    for m in mcap::MessageStream::new(log).unwrap() {
+        w.write(&m.unwrap()).unwrap();
+    }
+    for index in &summary.metadata_indexes {
+        let md = mcap::read::metadata(log, index).unwrap();
+        if md.name != "dart.platform" {
+            w.write_metadata(&md).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+#[test]
+fn a_log_without_platform_record_is_compared_as_before() {
+    let src = mem(&[("g.ron", GRAPH)]);
+    let g = graph::load_checked(&src, "g.ron", &reg(), &[]).unwrap();
+    let end = g.time.ticks_ceil(2.0);
+    let mut rt = Runtime::new(g, 4).unwrap();
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt, 4, &[]).unwrap();
+    rec.set_platform(drone());
+    let e = rt.run_until(end, &mut rec);
+    let bytes = rec.finish(&e).unwrap().unwrap().into_inner();
+    let log = Log::parse(&without_platform_record(&bytes)).unwrap();
+    assert_eq!(log.platform, None);
+    let r = replay_on(&log, &reg(), &k("2.5"), &[], &here()).unwrap();
+    assert!(r.platform_differences.is_empty() && r.not_portable.is_empty());
+    assert_eq!(r.divergence.expect("amp compared").block, "amp");
+}
