@@ -17,9 +17,9 @@
 //! the same bits on every CPU, whatever glibc would have chosen.
 //!
 //! A binary gets this only if it links the module's object: [`linked`] references every
-//! function, and the detector's constructors call it, so every binary that can run the
-//! detector (the `dart` executable, the test binaries of this crate and of the
-//! simulator) has it. [`not_interposed`] checks at run time that the dynamic linker's
+//! function, and the detector's constructors (`TagDetector::new`, `PoseSolver::new`) and
+//! [`c_libm`] call it, so every binary that can run the detector (the `dart` executable,
+//! this crate's test binaries, the simulator's rendered-detector tests) has it. [`not_interposed`] checks at run time that the dynamic linker's
 //! global lookup finds these definitions, for the log's platform record.
 //!
 //! `sqrt` and `sqrtf` are left to glibc: IEEE 754 requires them correctly rounded, and
