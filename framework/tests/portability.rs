@@ -51,9 +51,9 @@ fn here() -> Platform {
 fn record(platform: Platform, wires: &[String]) -> Log {
     let src = mem(&[("g.ron", GRAPH)]);
     let g = graph::load_checked(&src, "g.ron", &reg(), &[]).unwrap();
-    let end = g.time.ticks_ceil(2.0);
+    let end = g.time.ticks(2.0).unwrap();
     let mut rt = Runtime::new(g, 4).unwrap();
-    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt, 4, wires).unwrap();
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt.graph, 4, wires).unwrap();
     rec.set_platform(platform);
     let e = rt.run_until(end, &mut rec);
     let bytes = rec.finish(&e).unwrap().unwrap().into_inner();
@@ -155,9 +155,9 @@ fn without_platform_record(log: &[u8]) -> Vec<u8> {
 fn a_log_without_platform_record_is_compared_as_before() {
     let src = mem(&[("g.ron", GRAPH)]);
     let g = graph::load_checked(&src, "g.ron", &reg(), &[]).unwrap();
-    let end = g.time.ticks_ceil(2.0);
+    let end = g.time.ticks(2.0).unwrap();
     let mut rt = Runtime::new(g, 4).unwrap();
-    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt, 4, &[]).unwrap();
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt.graph, 4, &[]).unwrap();
     rec.set_platform(drone());
     let e = rt.run_until(end, &mut rec);
     let bytes = rec.finish(&e).unwrap().unwrap().into_inner();
