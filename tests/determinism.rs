@@ -195,8 +195,30 @@ fn with_platform_arch(log: &[u8], arch: &str) -> Vec<u8> {
         .profile("dart")
         .create(std::io::Cursor::new(Vec::new()))
         .unwrap();
+    // every schema and channel with its id (also those without messages), then the
+    // messages as they were
+    let mut schemas: Vec<_> = summary.schemas.values().collect();
+    schemas.sort_by_key(|s| s.id);
+    for sc in schemas {
+        w.add_schema_with_id(sc.id, &sc.name, &sc.encoding, &sc.data)
+            .unwrap();
+    }
+    let mut channels: Vec<_> = summary.channels.values().collect();
+    channels.sort_by_key(|c| c.id);
+    for c in channels {
+        let schema = c.schema.as_ref().map_or(0, |s| s.id);
+        w.add_channel_with_id(c.id, schema, &c.topic, &c.message_encoding, &c.metadata)
+            .unwrap();
+    }
     for m in mcap::MessageStream::new(log).unwrap() {
-        w.write(&m.unwrap()).unwrap();
+        let m = m.unwrap();
+        let header = mcap::records::MessageHeader {
+            channel_id: m.channel.id,
+            sequence: m.sequence,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+        };
+        w.write_to_known_channel(&header, &m.data).unwrap();
     }
     let mut found = false;
     for index in &summary.metadata_indexes {

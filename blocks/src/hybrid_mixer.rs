@@ -59,8 +59,8 @@
 use crate::rc_encoding::{
     CENTRE_US, CH_AUTO, CH_MISSION, CH_PITCH, CH_ROLL, CH_THROTTLE, CH_YAW, SWITCH_ON_US,
 };
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{FlightMode, MixerStatus, RcChannels};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{FlightMode, Health, MixerStatus, RcChannels};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec, Tick,
@@ -71,11 +71,26 @@ pub const PLAUSIBLE_MIN_US: u16 = 700;
 /// Plausible range of an input channel, µs.
 pub const PLAUSIBLE_MAX_US: u16 = 2300;
 
-const PILOT: In<RcChannels> = In::new(0);
-const AUTO: In<RcChannels> = In::new(1);
-const RC: Out<RcChannels> = Out::new(0);
-const MODE: Out<FlightMode> = Out::new(1);
-const STATUS: Out<MixerStatus> = Out::new(2);
+const PILOT: In<RcChannels> =
+    In::new(0, "pilot", "Pilot's RC channels from the receiver").required();
+const AUTO: In<RcChannels> = In::new(
+    1,
+    "auto",
+    "Cyber-pilot's channels (rc_encoding / link_decode)",
+);
+const RC: Out<RcChannels> = Out::new(0, "rc", "Mixed channels to the flight controller, µs");
+const MODE: Out<FlightMode> = Out::new(
+    1,
+    "mode",
+    "Flight mode from the pilot's switches (ch4, ch5)",
+);
+const STATUS: Out<MixerStatus> = Out::new(2, "status", "Failsafe, buzzer and frame counters");
+const BAD_FRAMES: Counter = Counter::new(
+    0,
+    "bad_frames",
+    "frames rejected: wrong channel count or a channel outside the plausible range (also `status.bad_frames`)",
+);
+const HEALTH: Out<Health> = Out::health(3, &[BAD_FRAMES.spec()]);
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "hybrid_mixer",
@@ -83,19 +98,8 @@ pub const SPEC: BlockSpec = BlockSpec {
           signed time intervals to the pilot's (roll/pitch/yaw: pilot + auto - 1500; throttle \
           per `throttle_mix`), clamps to 1000..2000 µs; manual: pilot passed through; \
           cyber-pilot timeout -> pilot passed through + buzzer (3.2.6).",
-    inputs: &[
-        PILOT.spec("pilot", true, "Pilot's RC channels from the receiver"),
-        AUTO.spec(
-            "auto",
-            false,
-            "Cyber-pilot's channels (rc_encoding / link_decode)",
-        ),
-    ],
-    outputs: &[
-        RC.spec("rc", "Mixed channels to the flight controller, µs"),
-        MODE.spec("mode", "Flight mode from the pilot's switches (ch4, ch5)"),
-        STATUS.spec("status", "Failsafe, buzzer and frame counters"),
-    ],
+    inputs: &[PILOT.spec(), AUTO.spec()],
+    outputs: &[RC.spec(), MODE.spec(), STATUS.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new(
             "timeout",
@@ -399,6 +403,7 @@ impl Block for HybridMixer {
             io.write(MODE, mode);
         }
         io.write(STATUS, out.status);
+        io.count_to(BAD_FRAMES, out.status.bad_frames);
     }
 }
 
@@ -607,8 +612,8 @@ mod tests {
         };
         use dart_framework::{Graph, TimeBase};
 
-        const CMD: Out<AttitudeCommand> = Out::new(0);
-        const PILOT_RC: Out<RcChannels> = Out::new(0);
+        const CMD: Out<AttitudeCommand> = Out::new(0, "command", "");
+        const PILOT_RC: Out<RcChannels> = Out::new(0, "rc", "");
 
         struct CmdSrc(u64);
         impl Block for CmdSrc {
@@ -633,7 +638,7 @@ mod tests {
             kind: "test_cmd_src",
             doc: "test",
             inputs: &[],
-            outputs: &[CMD.spec("command", "")],
+            outputs: &[CMD.spec()],
             params: &[ParamSpec::new(
                 "stop_after",
                 ParamKind::Int {
@@ -663,7 +668,7 @@ mod tests {
             kind: "test_pilot_src",
             doc: "test",
             inputs: &[],
-            outputs: &[PILOT_RC.spec("rc", "")],
+            outputs: &[PILOT_RC.spec()],
             params: &[],
             rates: RateSpec::Range { min: 1, max: 1000 },
             default_rate: 44,
@@ -704,9 +709,7 @@ mod tests {
 
         /// Builds the checked graph directly (the RON loader is not needed for this).
         fn graph() -> Graph {
-            let reg = Registry::new()
-                .with(&crate::all())
-                .with(&[CMD_SRC, PILOT_SRC]);
+            let reg = Registry::build(&[&crate::all(), &[CMD_SRC, PILOT_SRC]]).unwrap();
             let time = TimeBase::from_rates(BLOCKS.iter().map(|b| b.2)).unwrap();
             let blocks: Vec<GraphBlock> = BLOCKS
                 .iter()

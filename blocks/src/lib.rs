@@ -15,6 +15,7 @@ pub mod hover;
 pub mod hybrid_mixer;
 pub mod latency_filter;
 pub mod line_trajectory;
+mod link_health;
 pub mod madgwick;
 pub mod mixer_link;
 pub mod pid;
@@ -58,8 +59,7 @@ pub fn all() -> Vec<BlockSpec> {
 mod tests {
     #[test]
     fn registry_is_consistent() {
-        let r = dart_framework::Registry::new().with(&super::all());
-        r.self_check().unwrap();
+        let r = dart_framework::Registry::build(&[&super::all()]).unwrap();
         assert_eq!(r.iter().count(), super::all().len(), "duplicate kind names");
     }
 }

@@ -48,8 +48,8 @@
 //!   published only in a release where such a frame was received, so that downstream
 //!   timeouts work) and `status` ([`LinkStats`]).
 
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{FlightMode, LinkStats, MixerTelemetry, RcChannels, SerialFrame};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{FlightMode, Health, LinkStats, MixerTelemetry, RcChannels, SerialFrame};
 use dart_framework::param::ParamError;
 use dart_framework::{Block, BlockSpec, Context, In, Io, Out, Params, RateSpec};
 
@@ -379,26 +379,33 @@ impl LinkDecoder {
     }
 }
 
-const SETPOINTS_IN: In<RcChannels> = In::new(0);
-const RC_INPUT_IN: In<RcChannels> = In::new(1);
-const TELEMETRY_IN: In<MixerTelemetry> = In::new(2);
-const FRAME_OUT: Out<SerialFrame> = Out::new(0);
+const SETPOINTS_IN: In<RcChannels> = In::new(
+    0,
+    "setpoints",
+    "Cyber-pilot set-points as RC intervals (down)",
+);
+const RC_INPUT_IN: In<RcChannels> = In::new(1, "rc_input", "Pilot's RC channels (up)");
+const TELEMETRY_IN: In<MixerTelemetry> = In::new(2, "telemetry", "Mixer telemetry (up)");
+const FRAME_OUT: Out<SerialFrame> = Out::new(0, "frame", "Link bytes");
+const OVERFLOW: Counter = Counter::new(
+    0,
+    "overflow",
+    "messages dropped because the release's 64 bytes were full",
+);
+const REJECTED: Counter = Counter::new(
+    1,
+    "rejected",
+    "telemetry samples not sent because a value was not finite",
+);
+const ENCODE_HEALTH: Out<Health> = Out::health(1, &[OVERFLOW.spec(), REJECTED.spec()]);
 
 pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     kind: "link_encode",
     doc: "Mixer link encoder (3.2.4/3.4.3): fresh set-points, RC input and telemetry framed as \
           0xA5 0x5A | type | len | !len | payload | CRC-16/CCITT-FALSE, packed into one \
           SerialFrame per release.",
-    inputs: &[
-        SETPOINTS_IN.spec(
-            "setpoints",
-            false,
-            "Cyber-pilot set-points as RC intervals (down)",
-        ),
-        RC_INPUT_IN.spec("rc_input", false, "Pilot's RC channels (up)"),
-        TELEMETRY_IN.spec("telemetry", false, "Mixer telemetry (up)"),
-    ],
-    outputs: &[FRAME_OUT.spec("frame", "Link bytes")],
+    inputs: &[SETPOINTS_IN.spec(), RC_INPUT_IN.spec(), TELEMETRY_IN.spec()],
+    outputs: &[FRAME_OUT.spec(), ENCODE_HEALTH.spec()],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
@@ -469,26 +476,30 @@ impl Block for LinkEncode {
         if f.len > 0 {
             io.write(FRAME_OUT, f);
         }
+        io.count_to(OVERFLOW, self.overflow);
+        io.count_to(REJECTED, self.rejected);
     }
 }
 
-const FRAME_IN: In<SerialFrame> = In::new(0);
-const SETPOINTS_OUT: Out<RcChannels> = Out::new(0);
-const RC_INPUT_OUT: Out<RcChannels> = Out::new(1);
-const TELEMETRY_OUT: Out<MixerTelemetry> = Out::new(2);
-const STATUS_OUT: Out<LinkStats> = Out::new(3);
+const FRAME_IN: In<SerialFrame> = In::new(0, "frame", "Link bytes, any chunking").required();
+const SETPOINTS_OUT: Out<RcChannels> = Out::new(0, "setpoints", "Cyber-pilot set-points, µs");
+const RC_INPUT_OUT: Out<RcChannels> = Out::new(1, "rc_input", "Pilot's RC channels, µs");
+const TELEMETRY_OUT: Out<MixerTelemetry> = Out::new(2, "telemetry", "Mixer telemetry");
+const STATUS_OUT: Out<LinkStats> = Out::new(3, "status", "Decoder counters");
+const DECODE_HEALTH: Out<Health> = Out::health(4, crate::link_health::COUNTERS);
 
 pub const DECODE_SPEC: BlockSpec = BlockSpec {
     kind: "link_decode",
     doc: "Mixer link streaming decoder: resynchronises after corruption, counts CRC, length and \
           type errors, skipped bytes and sequence gaps; publishes each message type only when \
           received.",
-    inputs: &[FRAME_IN.spec("frame", true, "Link bytes, any chunking")],
+    inputs: &[FRAME_IN.spec()],
     outputs: &[
-        SETPOINTS_OUT.spec("setpoints", "Cyber-pilot set-points, µs"),
-        RC_INPUT_OUT.spec("rc_input", "Pilot's RC channels, µs"),
-        TELEMETRY_OUT.spec("telemetry", "Mixer telemetry"),
-        STATUS_OUT.spec("status", "Decoder counters"),
+        SETPOINTS_OUT.spec(),
+        RC_INPUT_OUT.spec(),
+        TELEMETRY_OUT.spec(),
+        STATUS_OUT.spec(),
+        DECODE_HEALTH.spec(),
     ],
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
@@ -543,6 +554,7 @@ impl Block for LinkDecode {
             io.write(TELEMETRY_OUT, v);
         }
         io.write(STATUS_OUT, self.decoder.stats);
+        crate::link_health::count(io, &self.decoder.stats);
     }
 }
 
@@ -652,6 +664,27 @@ mod tests {
         assert_eq!((st.crc_errors, st.length_errors, st.type_errors), (1, 1, 1));
         assert_eq!((st.bad_frames, st.resyncs, st.frames), (3, 3, 1));
         assert_eq!(st.bytes_skipped as usize, 3 + n + 5 + 3);
+        // the block mirrors the error counts on its health output, in release order
+        let mut h = dart_framework::testing::BlockHarness::new(&DECODE_SPEC, &[], 44).unwrap();
+        h.set_input(0, SerialFrame::from_bytes(&s[..3 + n]).unwrap());
+        h.step();
+        let health = h.written::<Health>(4).copied().unwrap();
+        // garbage then the corrupted frame (all skipped): one CRC error, one resync
+        assert_eq!(health.counts[..6], [1, 3 + n as u64, 1, 1, 0, 0]);
+        h.set_input(0, SerialFrame::from_bytes(&s[3 + n..]).unwrap());
+        h.step();
+        let health = h.written::<Health>(4).copied().unwrap();
+        assert_eq!(health.counts[..6], [3, st.bytes_skipped, 3, 1, 1, 1]);
+        // a clean next frame changes no counter: health is not published
+        let next = LinkMessage::RcInput {
+            seq: 1,
+            rc: rc8([1500; 8]),
+        };
+        let n = encode(&next, &mut out).unwrap();
+        h.set_input(0, SerialFrame::from_bytes(&out[..n]).unwrap());
+        h.step();
+        assert!(h.written::<Health>(4).is_none());
+        assert!(h.written::<RcChannels>(1).is_some());
     }
 
     #[test]

@@ -23,7 +23,7 @@ const C_GAIN: BlockSpec = BlockSpec {
 };
 
 fn reg() -> Registry {
-    Registry::new().with(&[COUNTER, PROBE, GAIN, STOP_AFTER, C_GAIN])
+    Registry::build(&[&[COUNTER, PROBE, GAIN, STOP_AFTER, C_GAIN]]).unwrap()
 }
 
 const GRAPH: &str = r#"(

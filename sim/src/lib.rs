@@ -111,7 +111,7 @@ mod tests {
     }
 
     fn run(seed: u64, seconds: u64) -> (u64, u64, Runtime) {
-        let reg = Registry::new().with(&crate::all());
+        let reg = Registry::build(&[&crate::all()]).unwrap();
         let src = MemSource {
             files: vec![("hover.ron".into(), HOVER_GRAPH.into())],
         };
@@ -152,7 +152,7 @@ mod tests {
 
     #[test]
     fn latency_that_is_not_whole_periods_is_a_build_error() {
-        let reg = Registry::new().with(&crate::all());
+        let reg = Registry::build(&[&crate::all()]).unwrap();
         let text = HOVER_GRAPH.replace(
             r#"rate: 60, params: (gimbal: "3dof")"#,
             r#"rate: 30, params: (gimbal: "3dof")"#,
@@ -160,70 +160,15 @@ mod tests {
         let src = MemSource {
             files: vec![("hover.ron".into(), text)],
         };
-        let g = load_checked(&src, "hover.ron", &reg, &[]).unwrap_or_else(|_| panic!("graph"));
-        let e = Runtime::new(g, 1)
-            .err()
-            .map(|e| e.to_string())
-            .unwrap_or_default();
+        // the graph check builds every block, so the build error is a graph error
+        let e = match load_checked(&src, "hover.ron", &reg, &[]) {
+            Ok(_) => String::new(),
+            Err(es) => es
+                .iter()
+                .map(|e| e.to_string())
+                .collect::<Vec<_>>()
+                .join("\n"),
+        };
         assert!(e.contains("latency") && e.contains("4.500 periods"), "{e}");
-    }
-
-    /// Prints the parameter tables of docs/simulator.md
-    /// (`cargo test -p dart-sim param_tables -- --ignored --nocapture`).
-    #[test]
-    #[ignore]
-    fn param_tables() {
-        for s in crate::all().iter().filter(|s| {
-            [
-                "quadrotor",
-                "flight_controller",
-                "imu_sensor",
-                "marker_camera",
-                "t265",
-                "pilot",
-            ]
-            .contains(&s.kind)
-        }) {
-            println!(
-                "\n#### `{}` (default rate {} Hz, allowed {})\n",
-                s.kind, s.default_rate, s.rates
-            );
-            for (dir, ports) in [("in", s.inputs), ("out", s.outputs)] {
-                for p in ports {
-                    let cols = p.msg.columns();
-                    let shown: Vec<_> = cols
-                        .iter()
-                        .take(6)
-                        .map(|c| format!("`{}.{c}`", p.name))
-                        .collect();
-                    println!(
-                        "- {dir} `{}`: `{}`{} — {}; columns {}{}",
-                        p.name,
-                        p.msg.name,
-                        if p.required { " (required)" } else { "" },
-                        p.doc,
-                        shown.join(", "),
-                        if cols.len() > 6 {
-                            format!(", … ({} columns)", cols.len())
-                        } else {
-                            String::new()
-                        }
-                    );
-                }
-            }
-            println!("\n| parameter | unit | default | range | meaning |\n|---|---|---|---|---|");
-            for p in s.params {
-                let d = p.default.unwrap_or("required");
-                let d = if d.len() > 40 { "see text" } else { d };
-                println!(
-                    "| `{}` | {} | `{}` | {} | {} |",
-                    p.name,
-                    p.unit,
-                    d,
-                    p.kind.to_string().replace('|', "\\|"),
-                    p.doc
-                );
-            }
-        }
     }
 }

@@ -25,9 +25,12 @@ pub struct ReplayArgs {
 /// replay says which (docs/determinism.md).
 pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
     let log = Log::read_file(&a.log).map_err(|e| e.to_string())?;
+    let reg = registry().map_err(|e| e.to_string())?;
     let here = platform();
-    let report =
-        replay_on(&log, &registry(), &a.params, &a.sources, &here).map_err(|e| e.to_string())?;
+    let report = replay_on(&log, &reg, &a.params, &a.sources, &here).map_err(|e| e.to_string())?;
+    if let dart_framework::exec::RunEnd::Fault(f) = &report.end {
+        return Err(f.to_string());
+    }
     print_platform(&log, &report);
     match report.divergence {
         None => {

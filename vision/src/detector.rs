@@ -24,10 +24,10 @@
 //!
 //! # Safe behaviour
 //! Only fresh frames are processed. A frame whose size differs from the camera model,
-//! or on which the library fails, is counted (`bad_frames()`) and nothing is published
-//! (readers keep the previous detections, whose `capture_tick` tells their age). Tags
-//! whose pose cannot be solved are counted (`pose_failures()`) and left out of
-//! `detections` (their corners are still reported). At most 8 tags per frame.
+//! or on which the library fails, is counted (`bad_frames` on the `health` output) and
+//! nothing is published (readers keep the previous detections, whose `capture_tick`
+//! tells their age). Tags whose pose cannot be solved are counted (`pose_failures`) and
+//! left out of `detections` (their corners are still reported). At most 8 tags per frame.
 //!
 //! Purity: the library calls are deterministic computations on the frame; OpenCV runs
 //! single-threaded (`set_num_threads(1)` in build), the AprilTag detector with
@@ -39,17 +39,31 @@ use crate::detect::{
     BACKENDS, DICTS, DetectorConfig, PoseSolver, REFINES, TagDetector, refine_corners,
 };
 use dart_blocks::camera_model::CameraModel;
-use dart_framework::block::BuildContext;
-use dart_framework::msg::{GrayFrame, MarkerDetections, MarkerPose, TagCorners, TagDetections};
+use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::{
+    GrayFrame, Health, MarkerDetections, MarkerPose, TagCorners, TagDetections,
+};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec,
 };
 use nalgebra::{Vector2, Vector3};
 
-const FRAME: In<GrayFrame> = In::new(0);
-const DETECTIONS: Out<MarkerDetections> = Out::new(0);
-const TAGS: Out<TagDetections> = Out::new(1);
+const FRAME: In<GrayFrame> = In::new(0, "frame", "Grey camera frame").required();
+const DETECTIONS: Out<MarkerDetections> =
+    Out::new(0, "detections", "Tag poses in the camera frame");
+const TAGS: Out<TagDetections> = Out::new(1, "tags", "Tag image corners, px");
+const BAD_FRAMES: Counter = Counter::new(
+    0,
+    "bad_frames",
+    "frames of the wrong size or that the backend could not process (nothing published)",
+);
+const POSE_FAILURES: Counter = Counter::new(
+    1,
+    "pose_failures",
+    "tags whose pose could not be solved (left out of `detections`, kept in `tags`)",
+);
+const HEALTH: Out<Health> = Out::health(2, &[BAD_FRAMES.spec(), POSE_FAILURES.spec()]);
 
 const DEFAULT_CAMERA: &str =
     "(u0: 330.0, v0: 330.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.0, width: 660, height: 660)";
@@ -58,11 +72,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     kind: "marker_detector",
     doc: "Fiducial detector (4.4.2, ch. 5): AprilTag 3 or OpenCV aruco on a grey frame; pose \
           by solvePnP IPPE_SQUARE on corners undistorted with the thesis model (4.2-4.4).",
-    inputs: &[FRAME.spec("frame", true, "Grey camera frame")],
-    outputs: &[
-        DETECTIONS.spec("detections", "Tag poses in the camera frame"),
-        TAGS.spec("tags", "Tag image corners, px"),
-    ],
+    inputs: &[FRAME.spec()],
+    outputs: &[DETECTIONS.spec(), TAGS.spec(), HEALTH.spec()],
     params: &[
         ParamSpec::new("backend", ParamKind::Str { choices: BACKENDS }, "1")
             .default("\"apriltag\"")
@@ -310,6 +321,8 @@ impl Block for MarkerDetector {
             io.write(DETECTIONS, det);
             io.write(TAGS, tags);
         }
+        io.count_to(BAD_FRAMES, self.bad_frames);
+        io.count_to(POSE_FAILURES, self.pose_failures);
     }
 }
 

@@ -10,16 +10,21 @@ use dart_framework::{
 };
 use rand::Rng;
 
-const X: In<Scalar> = In::new(0);
-const Y: Out<Scalar> = Out::new(0);
-const SEEN: Out<Scalar> = Out::new(1);
+const COUNTER_Y: Out<Scalar> = Out::new(0, "y", "k");
+const PROBE_X: In<Scalar> = In::new(0, "x", "any scalar").required();
+const PROBE_Y: Out<Scalar> = Out::new(0, "y", "x as read");
+const GAIN_X: In<Scalar> = In::new(0, "x", "input").required();
+const GAIN_FB: In<Scalar> = In::new(1, "fb", "added");
+const GAIN_Y: Out<Scalar> = Out::new(0, "y", "k x + fb");
+const ATT_Q: In<Attitude> = In::new(0, "q", "attitude").required();
+const SEEN: Out<Scalar> = Out::new(1, "seen", "publication tick of x");
 
 /// `counter`: no inputs; publishes its release index k (plus optional noise).
 pub const COUNTER: BlockSpec = BlockSpec {
     kind: "counter",
     doc: "test source: publishes k (+ noise)",
     inputs: &[],
-    outputs: &[Y.spec("y", "k")],
+    outputs: &[COUNTER_Y.spec()],
     params: &[ParamSpec::new(
         "noise",
         ParamKind::Float {
@@ -52,7 +57,7 @@ impl Block for Counter {
             0.0
         };
         io.write(
-            Y,
+            COUNTER_Y,
             Scalar {
                 value: ctx.k as f64 + n,
             },
@@ -64,11 +69,8 @@ impl Block for Counter {
 pub const PROBE: BlockSpec = BlockSpec {
     kind: "probe",
     doc: "test: echoes its input and the tick it was published at",
-    inputs: &[X.spec("x", true, "any scalar")],
-    outputs: &[
-        Y.spec("y", "x as read"),
-        SEEN.spec("seen", "publication tick of x"),
-    ],
+    inputs: &[PROBE_X.spec()],
+    outputs: &[PROBE_Y.spec(), SEEN.spec()],
     params: &[],
     rates: RateSpec::Range {
         min: 1,
@@ -81,11 +83,11 @@ pub const PROBE: BlockSpec = BlockSpec {
 struct Probe;
 impl Block for Probe {
     fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
-        let (v, t) = match io.read_stamped(X) {
+        let (v, t) = match io.read_stamped(PROBE_X) {
             Some((v, t)) => (v.value, t as f64),
             None => (-1.0, -1.0),
         };
-        io.write(Y, Scalar { value: v });
+        io.write(PROBE_Y, Scalar { value: v });
         io.write(SEEN, Scalar { value: t });
     }
 }
@@ -94,11 +96,8 @@ impl Block for Probe {
 pub const GAIN: BlockSpec = BlockSpec {
     kind: "gain",
     doc: "test: y = k x",
-    inputs: &[
-        X.spec("x", true, "input"),
-        In::<Scalar>::new(1).spec("fb", false, "added"),
-    ],
-    outputs: &[Y.spec("y", "k x + fb")],
+    inputs: &[GAIN_X.spec(), GAIN_FB.spec()],
+    outputs: &[GAIN_Y.spec()],
     params: &[
         ParamSpec::new(
             "k",
@@ -133,10 +132,10 @@ struct Gain {
 }
 impl Block for Gain {
     fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
-        let x = io.read(X).map_or(0.0, |s| s.value);
-        let fb = io.read(In::<Scalar>::new(1)).map_or(0.0, |s| s.value);
+        let x = io.read(GAIN_X).map_or(0.0, |s| s.value);
+        let fb = io.read(GAIN_FB).map_or(0.0, |s| s.value);
         io.write(
-            Y,
+            GAIN_Y,
             Scalar {
                 value: self.k * x + 0.5 * fb,
             },
@@ -182,7 +181,7 @@ impl Block for StopAfter {
 pub const ATT_SINK: BlockSpec = BlockSpec {
     kind: "att_sink",
     doc: "test: consumes an attitude",
-    inputs: &[In::<Attitude>::new(0).spec("q", true, "attitude")],
+    inputs: &[ATT_Q.spec()],
     outputs: &[],
     params: &[],
     rates: RateSpec::List(&[200]),
@@ -201,17 +200,33 @@ impl Block for AttSink {
 pub struct Local {
     pub value: f64,
 }
-dart_framework::impl_fields!(Local { value });
+impl dart_framework::msg::Fields for Local {
+    fn walk(&self, w: &mut dyn dart_framework::msg::Walker) {
+        w.enter("value");
+        self.value.walk(w);
+        w.leave();
+    }
+    fn walk_mut(&mut self, w: &mut dyn dart_framework::msg::WalkerMut) {
+        w.enter("value");
+        self.value.walk_mut(w);
+        w.leave();
+    }
+}
 impl dart_framework::Message for Local {
     const NAME: &'static str = "Local";
 }
+
+const LOCAL_Y: Out<Local> = Out::new(0, "y", "k");
+const LOCAL_X: In<Local> = In::new(0, "x", "k").required();
+const WINDOW_X: In<Scalar> = In::new(0, "x", "input");
+const WINDOW_Y: Out<Scalar> = Out::new(0, "y", "clamped");
 
 /// `local_src`: publishes a [`Local`] (for placement tests).
 pub const LOCAL_SRC: BlockSpec = BlockSpec {
     kind: "local_src",
     doc: "test: publishes a message that cannot cross processes",
     inputs: &[],
-    outputs: &[Out::<Local>::new(0).spec("y", "k")],
+    outputs: &[LOCAL_Y.spec()],
     params: &[],
     rates: RateSpec::List(&[20, 200]),
     default_rate: 200,
@@ -222,7 +237,7 @@ struct LocalSrc;
 impl Block for LocalSrc {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
         io.write(
-            Out::<Local>::new(0),
+            LOCAL_Y,
             Local {
                 value: ctx.k as f64,
             },
@@ -234,7 +249,7 @@ impl Block for LocalSrc {
 pub const LOCAL_SINK: BlockSpec = BlockSpec {
     kind: "local_sink",
     doc: "test: consumes a message that cannot cross processes",
-    inputs: &[In::<Local>::new(0).spec("x", true, "k")],
+    inputs: &[LOCAL_X.spec()],
     outputs: &[],
     params: &[],
     rates: RateSpec::List(&[20, 200]),
@@ -248,8 +263,8 @@ pub const LOCAL_SINK: BlockSpec = BlockSpec {
 pub const WINDOW: BlockSpec = BlockSpec {
     kind: "window",
     doc: "test: y = clamp(x, lo, hi); the build refuses lo >= hi",
-    inputs: &[X.spec("x", false, "input")],
-    outputs: &[Y.spec("y", "clamped")],
+    inputs: &[WINDOW_X.spec()],
+    outputs: &[WINDOW_Y.spec()],
     params: &[
         ParamSpec::new(
             "lo",
@@ -291,9 +306,9 @@ struct Window {
 }
 impl Block for Window {
     fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
-        let x = io.read(X).map_or(0.0, |s| s.value);
+        let x = io.read(WINDOW_X).map_or(0.0, |s| s.value);
         io.write(
-            Y,
+            WINDOW_Y,
             Scalar {
                 value: x.clamp(self.lo, self.hi),
             },
@@ -301,10 +316,13 @@ impl Block for Window {
     }
 }
 
+/// The test kinds.
+pub const SPECS: &[BlockSpec] = &[
+    COUNTER, PROBE, GAIN, STOP_AFTER, ATT_SINK, LOCAL_SRC, LOCAL_SINK, WINDOW,
+];
+
 pub fn registry() -> Registry {
-    Registry::new().with(&[
-        COUNTER, PROBE, GAIN, STOP_AFTER, ATT_SINK, LOCAL_SRC, LOCAL_SINK, WINDOW,
-    ])
+    Registry::build(&[SPECS]).expect("test specs are consistent")
 }
 
 /// Files in memory for a test: the first one is the graph.

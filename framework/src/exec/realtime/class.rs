@@ -2,11 +2,11 @@
 //! from the rings, the step, stamped publication, statistics).
 
 use super::shared::{Live, Shared};
-use crate::block::{Block, Context, Io};
+use crate::block::{Block, BlockSpec, Context, Io};
 use crate::exec::let_ring::{Pick, Pinned};
 use crate::exec::stats::Histogram;
 use crate::exec::sys;
-use crate::msg::AnySlot;
+use crate::msg::{AnySlot, Health};
 use crate::registry::MAX_INPUTS;
 use crate::time::Tick;
 use rand_chacha::ChaCha8Rng;
@@ -31,6 +31,8 @@ pub(super) struct RtNode {
     /// per output reproduces that exactly for blocks that write outputs in place.
     pub(super) spare: Vec<Box<dyn AnySlot>>,
     pub(super) stats: BlockStats,
+    pub(super) spec: BlockSpec,
+    pub(super) health: Health,
 }
 
 #[derive(Default)]
@@ -97,6 +99,8 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
         spare,
         stats,
         deadline,
+        spec,
+        health,
         ..
     } = n;
     let mut stop_req: Option<String> = None;
@@ -140,10 +144,18 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
             };
         }
         let n_in = inputs.len().min(MAX_INPUTS);
-        let mut io = Io::new(&refs[..n_in], pending, *prev_release);
+        let mut io = Io::new(spec, &refs[..n_in], pending, *prev_release).with_health(health);
         let mut ctx = Context::new(t, *k, s.base_hz, *rate_hz, rng, &mut stop_req);
         block.step(&mut io, &mut ctx);
         mask = io.written_mask();
+        if let Some(f) = io.fault() {
+            if let Ok(mut g) = s.fault.lock()
+                && g.is_none_or(|(_, gt, _)| t < gt)
+            {
+                *g = Some((*index, t, f));
+            }
+            stop_req.get_or_insert_with(|| "port fault".into());
+        }
     }
     let stamp = t + *deadline;
     let observed = s.observed.load(Ordering::Relaxed);
