@@ -7,7 +7,8 @@
 #                                      overflow checks)
 #   fuzz/fuzz.sh run TARGET [ARGS...]  fuzz TARGET on fuzz/corpus/TARGET (libFuzzer
 #                                      ARGS, e.g. -runs=10000000 or -max_total_time=60)
-#   fuzz/fuzz.sh cmin TARGET           minimise fuzz/corpus/TARGET in place (-merge=1)
+#   fuzz/fuzz.sh cmin TARGET           minimise fuzz/corpus/TARGET in place (-merge=1,
+#                                      keeping every covered edge)
 #   fuzz/fuzz.sh repro TARGET FILE...  run TARGET once on each FILE (a crash reproducer)
 #   fuzz/fuzz.sh seeds                 write the seed inputs (fuzz/corpus/*/seed-*) and
 #                                      the dictionaries (fuzz/dict/) with the project's
@@ -71,7 +72,8 @@ case "$cmd" in
     cmin)
         t="$1"; shift
         tmp="$(mktemp -d)"
-        "$bin/$t" "${limits[@]}" -merge=1 "$@" "$tmp" "$here/corpus/$t"
+        # edges only (-use_counters=0): a much smaller corpus with the same coverage
+        "$bin/$t" "${limits[@]}" -merge=1 -use_counters=0 "$@" "$tmp" "$here/corpus/$t"
         rm -rf "$here/corpus/$t"
         mv "$tmp" "$here/corpus/$t"
         ;;
@@ -80,7 +82,7 @@ case "$cmd" in
         exec "$bin/$t" "${limits[@]}" -runs=1 "$@"
         ;;
     *)
-        sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'
+        sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'
         exit 2
         ;;
 esac

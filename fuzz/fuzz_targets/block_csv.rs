@@ -6,7 +6,8 @@
 //! does), then the CSV text. Seeds: a header of every input column of each kind with
 //! a few rows of numbers, NaN and huge values.
 //! Properties: no panic in the reader or in any block fed whatever the CSV holds
-//! (NaN, infinities, huge values); an accepted file processes every row.
+//! (NaN, infinities, huge values); an accepted file processes at most one release
+//! per line.
 #![no_main]
 
 use dart_framework::{BlockSpec, Params};
@@ -39,7 +40,8 @@ fuzz_target!(|data: &[u8]| {
     let Ok(params) = Params::resolve(spec.params, &given) else {
         return;
     };
-    let rows = csv.iter().filter(|&&b| b == b'\n').count() as u64;
+    // the csv crate ends a record at \n, \r or \r\n
+    let rows = csv.iter().filter(|&&b| b == b'\n' || b == b'\r').count() as u64;
     if let Ok(n) =
         dart::block_csv::run_block_csv(spec, &params, spec.default_rate, 0, csv, "fuzz.csv", || {
             Ok(std::io::sink())
