@@ -67,10 +67,10 @@ fuzz_target!(|data: &[u8]| {
     // `check` accepts exactly what builds is asserted with DART_FUZZ_CHECK_IS_RUN=1: it
     // does not hold yet (issue 14, handed over: findings/graph-check-accepts-*).
     let built = Runtime::new(g, 0);
-    if let Err(e) = built {
-        if strict() {
-            panic!("graph check accepted a graph that run rejects: {e}");
-        }
+    if let Err(e) = built
+        && strict()
+    {
+        panic!("graph check accepted a graph that run rejects: {e}");
     }
 });
 

@@ -44,10 +44,10 @@ fuzz_target!(|data: &[u8]| {
         })
         .collect();
     for m in &log.messages {
-        if let Some(slot) = slots[m.topic].as_mut() {
-            if slot.decode(&m.bytes).is_ok() {
-                let _ = slot.leaves();
-            }
+        if let Some(slot) = slots[m.topic].as_mut()
+            && slot.decode(&m.bytes).is_ok()
+        {
+            let _ = slot.leaves();
         }
     }
 });

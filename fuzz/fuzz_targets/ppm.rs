@@ -47,7 +47,7 @@ fuzz_target!(|data: &[u8]| {
         let frame = SerialFrame::from_bytes(&rest[..n]).expect("at most 64 bytes");
         rest = &rest[n..];
         now += c.range(0, 20) as u64;
-        let input = (c.next() & 7 != 0).then_some(&frame);
+        let input = (c.next_u64() & 7 != 0).then_some(&frame);
         let (out, _) = block.process(input, now);
         if let Some(rc) = out {
             assert_eq!(usize::from(rc.count), channels);

@@ -39,7 +39,7 @@ fuzz_target!(|data: &[u8]| {
     for part in chunks(stream, 64, &mut c) {
         now += c.range(0, 20) as u64;
         let frame = SerialFrame::from_bytes(part).expect("at most 64 bytes");
-        let fresh = (c.next() & 7 != 0).then_some(&frame);
+        let fresh = (c.next_u64() & 7 != 0).then_some(&frame);
         if fresh.is_none() {
             // a release without input first, then the chunk
             let (out, _) = block.process(None, now);
