@@ -248,9 +248,19 @@ mod tests {
             &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
         )
         .unwrap();
-        let good = v1.clone();
+        // a changed payload byte: rejected, then accepted once its CRC is rewritten
         v1[7] ^= 1;
+        let decoded = |b: &[u8]| {
+            let mut d = dart_drivers::mav_link::MavDecoder::new();
+            let mut got = Vec::new();
+            d.push(b, 0, |m| got.push(m.msg));
+            got
+        };
+        assert!(decoded(&v1).is_empty());
         fix_mavlink_crcs(&mut v1);
-        assert_eq!(v1, good);
+        match decoded(&v1).as_slice() {
+            [MavMessage::HEARTBEAT(hb)] => assert_eq!(hb.custom_mode, 1 << 8),
+            other => panic!("{other:?}"),
+        }
     }
 }
