@@ -1,30 +1,23 @@
-//! The parts of the `dart` command line that tests, benches and tools share: the full
-//! block registry of the binary (flight blocks, vision, simulator) and the built-in
-//! graph files, and the CSV engine of `dart block` (in the library so that the fuzz
-//! targets of `fuzz/` reach it).
+//! The parts of the `dart` command line that its commands, tests, benches and tools
+//! share: the full block registry of the binary (flight blocks, vision, simulator) and
+//! the built-in graph files ([`load`]), the typed error of the commands and the table
+//! of exit statuses ([`error`]), the video sink of `--video`/`--windows` ([`display`]),
+//! and the CSV engine of `dart block` (in the library so that the fuzz targets of
+//! `fuzz/` reach it).
 
 pub mod block_csv;
-
+pub mod display;
 pub mod docs;
+pub mod error;
+pub mod load;
+pub mod output;
 
-use dart_framework::Registry;
-use dart_framework::graph::MemSource;
-use dart_framework::registry::RegistryError;
+pub use error::{Error, Exit};
+pub use load::{builtin_graphs, registry};
 
-/// Every block kind of the binary: the flight code (`dart-blocks`, `dart-vision`) and
-/// the simulator (`dart-sim`), which is kept apart from what flies. Checked
-/// ([`Registry::build`]) on every start: a spec whose port list is out of order stops
-/// the binary before anything runs.
-pub fn registry() -> Result<Registry, RegistryError> {
-    Registry::build(&[&dart_blocks::all(), &dart_vision::all(), &dart_sim::all()])
-}
-
-/// The graph files compiled into the binary (`graphs/files/`).
-pub fn builtin_graphs() -> MemSource {
-    MemSource {
-        files: dart_graphs::FILES
-            .iter()
-            .map(|(n, t)| (n.to_string(), t.to_string()))
-            .collect(),
+/// Ends a real-time run on Ctrl-C / SIGTERM (installed once per process).
+pub fn on_interrupt(h: dart_framework::exec::StopHandle) {
+    if let Err(e) = ctrlc::set_handler(move || h.interrupt()) {
+        eprintln!("warning: cannot install the Ctrl-C handler: {e}");
     }
 }

@@ -14,14 +14,10 @@ fn main() -> ExitCode {
     }
     let args = cli::Cli::parse();
     match cli::dispatch(args) {
-        Ok(code) => code,
+        Ok(exit) => exit.into(),
         Err(e) => {
-            if e.starts_with("error:") || e.contains(": error: ") {
-                eprintln!("{e}");
-            } else {
-                eprintln!("error: {e}");
-            }
-            ExitCode::from(2)
+            eprintln!("{}", e.report());
+            ExitCode::from(e.status())
         }
     }
 }

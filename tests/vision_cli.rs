@@ -1,5 +1,6 @@
 //! End-to-end tests of `dart detect` and `dart calibrate` on rendered images, and of
-//! the display sink (`--rec`, `--windows`) of `dart run` and `dart sim`.
+//! the display sink (`--video`, alias `--rec`, and `--windows`) of `dart run` and
+//! `dart sim`.
 
 use dart_blocks::camera_model::CameraModel;
 use dart_sim::camera_render::WorldTag;
@@ -66,8 +67,11 @@ fn detect_prints_corners_and_poses_as_json() {
     assert_eq!(code, 0);
     assert!(out.contains("1 tags") && out.contains("id   42"), "{out}");
     let (code, _, err) = dart(&["detect", "/nonexistent.png"]);
-    assert_ne!(code, 0);
-    assert!(err.contains("cannot read"), "{err}");
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("/nonexistent.png: No such file or directory"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -166,7 +170,7 @@ fn frames_written(err: &str) -> u64 {
 }
 
 #[test]
-fn run_rec_writes_the_processed_video() {
+fn run_video_writes_the_processed_video() {
     let graph = vision_graph();
     let avi = tmp("run.avi");
     let (code, _, err) = dart(&[
@@ -175,14 +179,15 @@ fn run_rec_writes_the_processed_video() {
         "--lockstep",
         "--duration",
         "0.5",
-        "--rec",
+        "--video",
         avi.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
     // 30 Hz renderer, 0.5 s: 14 publications, the first without a camera pose
     assert_eq!(frames_written(&err), 13, "{err}");
     assert!(std::fs::metadata(&avi).unwrap().len() > 10_000);
-    // real time: same sink, fed on the observer thread
+    // real time: same sink, fed on the observer thread; `--rec` (the thesis's name)
+    // is the same flag
     let avi = tmp("run-rt.avi");
     let (code, _, err) = dart(&[
         "run",
@@ -199,10 +204,32 @@ fn run_rec_writes_the_processed_video() {
 }
 
 #[test]
+fn the_video_flag_is_named_apart_from_the_log_flag() {
+    // `--video FILE.avi` (alias `--rec`, the thesis's name) next to `--record LOG`
+    for cmd in ["run", "sim"] {
+        let (code, out, _) = dart(&[cmd, "--help"]);
+        assert_eq!(code, 0);
+        // the flag's entry: up to the next flag
+        let at = out
+            .find("--video <FILE.avi>")
+            .unwrap_or_else(|| panic!("{cmd}: no --video in {out}"));
+        let rest = &out[at + 2..];
+        let video = &rest[..rest.find("\n      --").unwrap_or(rest.len())];
+        assert!(video.contains("MJPG AVI"), "{video}");
+        assert!(video.contains("[alias: --rec]"), "{cmd}: {video}");
+        assert!(out.contains("--record <LOG>"), "{cmd}: {out}");
+    }
+    // an unwritable video is refused before the run, naming the flag
+    let (code, _, err) = dart(&["sim", "--duration", "1", "--video", "/"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--video /: is a directory"), "{err}");
+}
+
+#[test]
 fn sim_rec_writes_the_telemetry_video() {
     // the gate mission has no rendered images: frames are clocked by the markers
     let avi = tmp("sim.avi");
-    let (code, _, err) = dart(&["sim", "--duration", "2", "--rec", avi.to_str().unwrap()]);
+    let (code, _, err) = dart(&["sim", "--duration", "2", "--video", avi.to_str().unwrap()]);
     assert!(code == 0 || code == 1, "{err}"); // 1: mission not complete in 2 s
     let n = frames_written(&err);
     assert!(
@@ -279,7 +306,7 @@ fn windows_show_every_frame_on_xvfb() {
             "--duration",
             "0.5",
             "--windows",
-            "--rec",
+            "--video",
             avi.to_str().unwrap(),
         ],
         &env,

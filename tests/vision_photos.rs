@@ -12,7 +12,13 @@
 //! - AprilTag backend with the block's defaults (decimate 2, sigma 0.8): 15 of 47.
 //! - OpenCV 4.6 aruco (DICT_APRILTAG_36h11, default parameters): 22 found, 20 at
 //!   published tags and 2 real tags seen edge-on that the published list lacks;
-//!   corners median 2.37 px (subpix refinement), 1.30 px (none), 0.90 px (contour).
+//!   corners median 2.37 px (subpix refinement), 1.30 px (none), 0.90 px (contour,
+//!   the default for AprilTag dictionaries).
+//!
+//! And on four photographs of a printed ChArUco board (opencv_contrib's calibration
+//! tutorial, DICT_6X6_250 markers of 20-30 px), against the marker corners that the
+//! board's chessboard corners give: median 0.39 px with CORNER_REFINE_APRILTAG (the
+//! default for ArUco dictionaries), 0.84 (contour), 0.94 (none), 1.41 (subpix).
 
 use std::path::{Path, PathBuf};
 
@@ -315,4 +321,237 @@ fn the_blocks_decimation_trades_small_tags_for_speed() {
     assert_eq!((per.iter().sum::<usize>(), other), (30, 0), "{per:?}");
     let (per5, _, _) = score(&detect(&["--min-white-black-diff", "5"]));
     assert_eq!(per5.iter().sum::<usize>(), 45, "{per5:?}");
+}
+
+// ---- ChArUco photographs: marker corners against the board's chessboard corners ----
+
+/// The ChArUco photographs of opencv_contrib's calibration tutorial (5x7 squares of
+/// 40 mm, DICT_6X6_250 markers of 20 mm, ids 0-16 in the white squares row by row).
+const CHARUCO: [&str; 4] = ["img_00", "img_01", "img_02", "img_03"];
+
+/// Square of marker `id` on the 5x7 board, (column, row), rows downwards: the white
+/// squares are those with column + row odd (OpenCV's `CharucoBoard::create`).
+fn charuco_square(id: u32) -> Option<(u32, u32)> {
+    (0..7u32)
+        .flat_map(|y| (0..5u32).map(move |x| (x, y)))
+        .filter(|(x, y)| x % 2 != y % 2)
+        .nth(id as usize)
+}
+
+/// The homography (3x3, h33 = 1) taking the four points `from` to `to` (DLT).
+fn homography(from: &[[f64; 2]; 4], to: &[[f64; 2]; 4]) -> nalgebra::Matrix3<f64> {
+    let mut a = nalgebra::SMatrix::<f64, 8, 8>::zeros();
+    let mut b = nalgebra::SVector::<f64, 8>::zeros();
+    for i in 0..4 {
+        let ([x, y], [u, v]) = (from[i], to[i]);
+        let r = 2 * i;
+        a.row_mut(r)
+            .copy_from_slice(&[x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y]);
+        a.row_mut(r + 1)
+            .copy_from_slice(&[0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y]);
+        b[r] = u;
+        b[r + 1] = v;
+    }
+    let h = a.lu().solve(&b).expect("four points in general position");
+    nalgebra::Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], 1.0)
+}
+
+fn apply(h: &nalgebra::Matrix3<f64>, p: [f64; 2]) -> [f64; 2] {
+    let q = h * nalgebra::Vector3::new(p[0], p[1], 1.0);
+    [q.x / q.z, q.y / q.z]
+}
+
+/// The saddle point of a chessboard X-junction near `p` (px, (0, 0) = centre of the
+/// top-left pixel): Förstner's operator, as OpenCV's cornerSubPix, written here so the
+/// reference does not come from the library under test. Minimises
+/// Σ w_i (g_i · (q − p_i))² over the pixels p_i of a (2r+1)² window with gradients g_i
+/// (central differences) and Gaussian weights w_i, re-centred until it moves < 1e-3 px.
+fn saddle(img: &(usize, usize, Vec<u8>), p: [f64; 2], r: i64) -> Option<[f64; 2]> {
+    let (w, h, px) = img;
+    let at = |x: i64, y: i64| -> Option<f64> {
+        (x >= 0 && y >= 0 && (x as usize) < *w && (y as usize) < *h)
+            .then(|| f64::from(px[y as usize * w + x as usize]))
+    };
+    let mut q = p;
+    for _ in 0..50 {
+        let (cx, cy) = (q[0].round() as i64, q[1].round() as i64);
+        let (mut a, mut b) = (
+            nalgebra::Matrix2::<f64>::zeros(),
+            nalgebra::Vector2::zeros(),
+        );
+        for y in cy - r..=cy + r {
+            for x in cx - r..=cx + r {
+                let gx = (at(x + 1, y)? - at(x - 1, y)?) / 2.0;
+                let gy = (at(x, y + 1)? - at(x, y - 1)?) / 2.0;
+                let d2 = ((x - cx).pow(2) + (y - cy).pow(2)) as f64;
+                let wt = (-d2 / (2.0 * (r as f64 / 2.0).powi(2))).exp();
+                let g = nalgebra::Vector2::new(gx, gy);
+                let gg = g * g.transpose() * wt;
+                a += gg;
+                b += gg * nalgebra::Vector2::new(x as f64, y as f64);
+            }
+        }
+        let n = a.try_inverse()? * b;
+        let moved = (n.x - q[0]).hypot(n.y - q[1]);
+        q = [n.x, n.y];
+        if (q[0] - p[0]).hypot(q[1] - p[1]) > r as f64 {
+            return None;
+        }
+        if moved < 1e-3 {
+            return Some(q);
+        }
+    }
+    None
+}
+
+/// `dart detect --backend opencv --dict aruco_6x6_250 --json ARGS` on the ChArUco
+/// photographs: per photograph, (id, corners).
+fn detect_charuco(args: &[&str]) -> Vec<Vec<(u32, Quad)>> {
+    let paths: Vec<String> = CHARUCO
+        .iter()
+        .map(|n| {
+            data(&format!("charuco/{n}.jpg"))
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    let mut a = vec![
+        "detect",
+        "--json",
+        "--backend",
+        "opencv",
+        "--dict",
+        "aruco_6x6_250",
+    ];
+    a.extend_from_slice(args);
+    a.extend(paths.iter().map(String::as_str));
+    let (code, out, err) = dart(&a);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|img| {
+            img.as_array()
+                .unwrap()
+                .iter()
+                .map(|d| {
+                    let c = |i: usize, j: usize| d["corners"][i][j].as_f64().unwrap();
+                    (
+                        d["id"].as_u64().unwrap() as u32,
+                        [0, 1, 2, 3].map(|i| [c(i, 0), c(i, 1)]),
+                    )
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Reference corners of the markers whose square has four inner chessboard corners:
+/// the saddle points of those corners (started from the square's corners predicted by
+/// the marker itself), and the marker corners mapped from the board (marker inset by a
+/// quarter square) through the homography of the four saddles. Per photograph, id ->
+/// reference quad.
+fn charuco_references(seed: &[Vec<(u32, Quad)>]) -> Vec<Vec<(u32, Quad)>> {
+    CHARUCO
+        .iter()
+        .zip(seed)
+        .map(|(name, dets)| {
+            let path = data(&format!("charuco/{name}.jpg"));
+            let img = dart_vision::tools::load_gray(path.to_str().unwrap()).unwrap();
+            dets.iter()
+                .filter_map(|(id, q)| {
+                    let (x, y) = charuco_square(*id)?;
+                    if !((1..=3).contains(&x) && (1..=5).contains(&y)) {
+                        return None; // a corner of its square is on the board's edge
+                    }
+                    let (x, y) = (f64::from(x), f64::from(y));
+                    let marker = [
+                        [x + 0.25, y + 0.25],
+                        [x + 0.75, y + 0.25],
+                        [x + 0.75, y + 0.75],
+                        [x + 0.25, y + 0.75],
+                    ];
+                    let square = [[x, y], [x + 1.0, y], [x + 1.0, y + 1.0], [x, y + 1.0]];
+                    let guess = homography(&marker, q);
+                    let mut saddles = [[0.0; 2]; 4];
+                    for (s, c) in saddles.iter_mut().zip(square) {
+                        *s = saddle(&img, apply(&guess, c), 4)?;
+                    }
+                    let h = homography(&square, &saddles);
+                    Some((*id, marker.map(|m| apply(&h, m))))
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Corner errors (px) of `found` against `refs`, same ids.
+fn charuco_errors(found: &[Vec<(u32, Quad)>], refs: &[Vec<(u32, Quad)>]) -> Vec<f64> {
+    let mut e: Vec<f64> = found
+        .iter()
+        .zip(refs)
+        .flat_map(|(f, r)| {
+            r.iter().filter_map(move |(id, rq)| {
+                let (_, q) = f.iter().find(|(i, _)| i == id)?;
+                Some((0..4).map(move |k| (q[k][0] - rq[k][0]).hypot(q[k][1] - rq[k][1])))
+            })
+        })
+        .flatten()
+        .collect();
+    e.sort_by(f64::total_cmp);
+    e
+}
+
+/// Median corner errors of each OpenCV corner refinement on the ChArUco photographs.
+#[test]
+fn opencv_refinement_defaults_are_the_most_accurate_on_real_photographs() {
+    // ChArUco board (ArUco DICT_6X6_250, 20-30 px markers): references from the
+    // chessboard corners. Measured (OpenCV 4.6): 24 reference markers (of the 28 with
+    // four inner corners in the four photographs; the others were not detected), median
+    // corner error apriltag 0.387 px, contour 0.842, none 0.936, subpix 1.413.
+    let refs = charuco_references(&detect_charuco(&["--refine", "none"]));
+    let n: usize = refs.iter().map(Vec::len).sum();
+    assert!(n >= 20, "{n} reference markers");
+    let err = |args: &[&str]| charuco_errors(&detect_charuco(args), &refs);
+    let m: Vec<(&str, f64)> = ["apriltag", "contour", "none", "subpix"]
+        .iter()
+        .map(|r| (*r, median(&err(&["--refine", r]))))
+        .collect();
+    let (best, rest) = (m[0].1, &m[1..]);
+    assert!(best < 0.5, "{m:?}");
+    assert!(rest.iter().all(|(_, e)| best < 0.6 * e), "{m:?}");
+    assert!(m[1].1 < m[3].1, "contour beats subpix: {m:?}");
+    // (the reference and CORNER_REFINE_APRILTAG, an edge fit of its own, agree to
+    // 0.39 px: the board geometry, markers a quarter square inside, is the printed one)
+    // `auto` (the default) picks apriltag for an ArUco dictionary: the same corners
+    assert_eq!(err(&[]), err(&["--refine", "apriltag"]));
+
+    // AprilTag dictionary (the library's photographs): contour finds more tags than
+    // apriltag refinement (20 against 15 of the 47 published) and is the most accurate
+    // of the refinements that find them all
+    let found = |args: &[&str]| {
+        let mut a = vec!["--backend", "opencv"];
+        a.extend_from_slice(args);
+        score(&detect(&a))
+    };
+    let (per_c, _, errs_c) = found(&["--refine", "contour"]);
+    let (per_a, _, _) = found(&["--refine", "apriltag"]);
+    let (per_s, _, errs_s) = found(&["--refine", "subpix"]);
+    let n_c: usize = per_c.iter().sum();
+    assert!(
+        n_c >= per_a.iter().sum::<usize>() + 3,
+        "{per_c:?} {per_a:?}"
+    );
+    assert_eq!(n_c, per_s.iter().sum::<usize>());
+    assert!(
+        median(&errs_c) < 0.6 * median(&errs_s),
+        "{errs_c:?} {errs_s:?}"
+    );
+    let (per_d, _, errs_d) = found(&[]);
+    assert_eq!(
+        (per_d, errs_d),
+        (per_c, errs_c),
+        "auto is contour for apriltag_*"
+    );
 }

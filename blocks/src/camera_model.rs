@@ -69,6 +69,14 @@ const MAX_ITER: usize = 50;
 /// Convergence threshold on the Newton step of the distorted radius (normalised units).
 const TOL: f64 = 1e-12;
 
+/// Largest image side of a camera model, px (the AprilTag library's limit).
+pub const MAX_SIDE: u32 = 32767;
+/// Narrowest field of view [`CameraModel::validate`] accepts, degrees (a 3000 mm lens
+/// on a full-frame sensor sees 0.7 degrees).
+pub const MIN_FOV_DEG: f64 = 0.1;
+/// Widest field of view of the pinhole model, degrees (at 180 it is infinite).
+pub const MAX_FOV_DEG: f64 = 179.0;
+
 /// Pinhole camera with the one-coefficient radial distortion of (4.2-4.4).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -103,18 +111,45 @@ impl Default for CameraModel {
 
 impl CameraModel {
     /// Semantic checks beyond what serde gives: positive finite focal lengths, finite rest.
-    pub fn validate(&self) -> Result<(), &'static str> {
+    pub fn validate(&self) -> Result<(), String> {
         let finite = [self.u0, self.v0, self.rho_x, self.rho_y, self.k_ud]
             .iter()
             .all(|v| v.is_finite());
         if !finite {
-            return Err("camera parameters must be finite");
+            return Err("camera parameters must be finite".into());
         }
         if self.rho_x <= 0.0 || self.rho_y <= 0.0 {
-            return Err("rho_x and rho_y must be positive");
+            return Err("rho_x and rho_y must be positive".into());
         }
         if self.width == 0 || self.height == 0 {
-            return Err("width and height must be positive");
+            return Err("width and height must be positive".into());
+        }
+        if self.width > MAX_SIDE || self.height > MAX_SIDE {
+            return Err(format!(
+                "an image of {}x{} px: at most {MAX_SIDE} px per side",
+                self.width, self.height
+            ));
+        }
+        for (name, rho, side, axis) in [
+            ("rho_x", self.rho_x, self.width, "horizontal"),
+            ("rho_y", self.rho_y, self.height, "vertical"),
+        ] {
+            // the pinhole field of view of (4.1): 2 atan(side / 2 rho)
+            let fov = 2.0 * (f64::from(side) / (2.0 * rho)).atan().to_degrees();
+            if !(MIN_FOV_DEG..=MAX_FOV_DEG).contains(&fov) {
+                return Err(format!(
+                    "{name} {rho:?} px gives a {axis} field of view of {fov:.3} degrees over \
+                     {side} px; a camera sees {MIN_FOV_DEG} to {MAX_FOV_DEG} degrees"
+                ));
+            }
+        }
+        for (name, c, side) in [("u0", self.u0, self.width), ("v0", self.v0, self.height)] {
+            if !(-0.5..=f64::from(side) - 0.5).contains(&c) {
+                return Err(format!(
+                    "{name} {c:?} px: the principal point lies outside the {}x{} px image",
+                    self.width, self.height
+                ));
+            }
         }
         Ok(())
     }
@@ -398,6 +433,46 @@ mod tests {
             }
             .validate()
             .is_err()
+        );
+        // an absurd focal length: 2 atan(330 / 1e300) is no field of view
+        let e = CameraModel {
+            rho_x: 1e300,
+            ..CameraModel::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            e.starts_with("rho_x 1e300 px gives a horizontal field of view of 0.000 degrees"),
+            "{e}"
+        );
+        // 2 atan(330 / 2.0) = 179.31 degrees: too wide; 2 atan(330 / 2.9) = 178.99: not
+        let wide = |rho| {
+            CameraModel {
+                rho_y: rho,
+                ..CameraModel::default()
+            }
+            .validate()
+        };
+        assert!(wide(2.0).is_err() && wide(2.9).is_ok());
+        let e = CameraModel {
+            width: u32::MAX,
+            ..CameraModel::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(
+            e,
+            "an image of 4294967295x660 px: at most 32767 px per side"
+        );
+        let e = CameraModel {
+            v0: 700.0,
+            ..CameraModel::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(
+            e,
+            "v0 700.0 px: the principal point lies outside the 660x660 px image"
         );
     }
 

@@ -7,12 +7,14 @@
 //! * [`time`]: integer tick time base (LCM of the graph's rates).
 //! * [`exec`]: the lockstep executor with logical-execution-time semantics.
 //! * [`record`]: MCAP record and bit-exact replay.
+//! * [`files`]: opening user-named files without hanging: bounded reads, FIFOs, directories.
 
 // the derive macros name `::dart_framework::...`, also inside this crate
 extern crate self as dart_framework;
 
 pub mod block;
 pub mod exec;
+pub mod files;
 pub mod graph;
 pub mod msg;
 pub mod param;

@@ -1,10 +1,10 @@
 //! `dart blocks`: the registry.
 
-use super::registry;
 use clap::Args;
+use dart::load::registry;
+use dart::{Error, Exit};
 use dart_framework::BlockSpec;
 use serde_json::{Value, json};
-use std::process::ExitCode;
 
 #[derive(Args)]
 pub struct BlocksArgs {
@@ -85,8 +85,8 @@ fn spec_text(s: &BlockSpec) -> String {
     t
 }
 
-pub fn blocks(a: BlocksArgs) -> Result<ExitCode, String> {
-    let reg = registry().map_err(|e| e.to_string())?;
+pub fn blocks(a: BlocksArgs) -> Result<Exit, Error> {
+    let reg = registry()?;
     let specs: Vec<&BlockSpec> = match &a.kind {
         Some(k) => vec![reg.get(k).ok_or_else(|| {
             let hint = reg
@@ -103,14 +103,11 @@ pub fn blocks(a: BlocksArgs) -> Result<ExitCode, String> {
         }
     } else if a.json {
         let v: Vec<Value> = specs.iter().map(|s| spec_json(s)).collect();
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&v).map_err(Error::run)?);
     } else {
         for s in specs {
             println!("{}", spec_text(s));
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }

@@ -1,9 +1,9 @@
 //! `dart graph check|expand|dot`.
 
-use super::{builtin_graphs, duration_ticks, load_graph, registry};
 use clap::Subcommand;
+use dart::load::{builtin_graphs, duration_ticks, load_graph, registry};
+use dart::{Error, Exit};
 use dart_framework::graph::{self, FsSource, Override};
-use std::process::ExitCode;
 
 #[derive(Subcommand)]
 pub enum GraphCmd {
@@ -47,7 +47,7 @@ pub enum GraphCmd {
     },
 }
 
-pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
+pub fn graph(cmd: GraphCmd) -> Result<Exit, Error> {
     match cmd {
         GraphCmd::Check {
             files,
@@ -56,15 +56,19 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
             margin,
             seed,
         } => {
-            if rta && !(calibrate > 0.0 && calibrate <= 3600.0) {
-                return Err(format!(
-                    "--calibrate {calibrate} must be in (0, 3600] seconds"
-                ));
+            if !(calibrate > 0.0 && calibrate <= 3600.0) {
+                return Err(Error::Input(format!(
+                    "--calibrate {}: must be in (0, 3600] seconds",
+                    dart::error::num(calibrate)
+                )));
             }
-            if rta && !((1.0..=1000.0).contains(&margin)) {
-                return Err(format!("--margin {margin} must be in [1, 1000]"));
+            if !((1.0..=1000.0).contains(&margin)) {
+                return Err(Error::Input(format!(
+                    "--margin {}: must be in [1, 1000]",
+                    dart::error::num(margin)
+                )));
             }
-            let reg = registry().map_err(|e| e.to_string())?;
+            let reg = registry()?;
             let builtin = builtin_graphs();
             let src = FsSource {
                 builtin: Some(&builtin),
@@ -87,21 +91,17 @@ pub fn graph(cmd: GraphCmd) -> Result<ExitCode, String> {
                     }
                 }
             }
-            Ok(if ok {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            })
+            Ok(if ok { Exit::Ok } else { Exit::Negative })
         }
         GraphCmd::Expand { file, params } => {
             let g = load_graph(&file, &params)?;
             print!("{}", g.text);
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::Ok)
         }
         GraphCmd::Dot { file } => {
             let g = load_graph(&file, &[])?;
             print!("{}", graph::to_dot(&g));
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::Ok)
         }
     }
 }
@@ -135,12 +135,12 @@ fn check_rta(
     calibrate: f64,
     margin: f64,
     seed: u64,
-) -> Result<bool, String> {
+) -> Result<bool, Error> {
     use dart_framework::exec::{Runtime, rta};
     let need_calibration = g.blocks.iter().any(|b| b.wcet_s.is_none());
     let measured = if need_calibration {
         let end = duration_ticks(&g.time, "calibrate", calibrate)?;
-        let mut rt = Runtime::new(g.clone(), seed).map_err(|e| e.to_string())?;
+        let mut rt = Runtime::new(g.clone(), seed).map_err(Error::input)?;
         rt.enable_profiling();
         rt.run_until(end, &mut ());
         rt.max_step_ns()

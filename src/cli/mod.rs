@@ -2,17 +2,13 @@
 
 mod block_csv;
 mod blocks;
-pub mod display;
 mod graph;
 mod replay;
 mod run;
 mod vision;
 
-pub use run::on_interrupt;
-
 use clap::{Parser, Subcommand};
-use dart_framework::graph::{FsSource, GraphError, Override};
-use std::process::ExitCode;
+use dart::{Error, Exit};
 
 /// DART: a deterministic dataflow navigation stack for small autonomous quadrotors.
 ///
@@ -23,6 +19,11 @@ use std::process::ExitCode;
 /// Start with `dart blocks` (what exists), `dart graph check FILE` (is my graph
 /// right?), `dart run FILE --lockstep --duration 10 --record run.mcap` and
 /// `dart replay run.mcap`.
+///
+/// Exit status: 0 success; 1 a negative verdict (graph check errors or a missed
+/// deadline, a replay divergence, a simulated mission not completed); 2 a usage or
+/// input error (nothing ran); 3 `run --strict` and the run was not reproducible; 4 the
+/// run started and failed (a fault, an output that could not be written).
 #[derive(Parser)]
 #[command(name = "dart", version, about, long_about, max_term_width = 100)]
 pub struct Cli {
@@ -55,7 +56,8 @@ enum Cmd {
     VisionFit(vision::VisionFitArgs),
 }
 
-pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
+/// Runs the command; the exit statuses are the table of [`dart::error`].
+pub fn dispatch(cli: Cli) -> Result<Exit, Error> {
     match cli.cmd {
         Cmd::Run(a) => run::run(a),
         Cmd::Replay(a) => replay::replay(a),
@@ -67,61 +69,4 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
         Cmd::Calibrate(a) => vision::calibrate(a),
         Cmd::VisionFit(a) => vision::vision_fit(a),
     }
-}
-
-pub use dart::{builtin_graphs, registry};
-
-/// Loads and checks a graph file (falling back to a built-in graph of that name).
-pub fn load_graph(path: &str, overrides: &[Override]) -> Result<dart_framework::Graph, String> {
-    let builtin = builtin_graphs();
-    let src = FsSource {
-        builtin: Some(&builtin),
-    };
-    dart_framework::graph::load_checked(
-        &src,
-        path,
-        &registry().map_err(|e| e.to_string())?,
-        overrides,
-    )
-    .map_err(join_errors)
-}
-
-/// [`load_graph`] for a graph that is to run: a partial base (`partial: true`) is
-/// refused too.
-pub fn load_runnable(path: &str, overrides: &[Override]) -> Result<dart_framework::Graph, String> {
-    let builtin = builtin_graphs();
-    let src = FsSource {
-        builtin: Some(&builtin),
-    };
-    dart_framework::graph::load_runnable(
-        &src,
-        path,
-        &registry().map_err(|e| e.to_string())?,
-        overrides,
-    )
-    .map_err(join_errors)
-}
-
-/// Ticks of a duration given on the command line as `--FLAG SECONDS`.
-pub fn duration_ticks(
-    time: &dart_framework::TimeBase,
-    flag: &str,
-    seconds: f64,
-) -> Result<dart_framework::Tick, String> {
-    let shown = dart_framework::time::fmt_seconds(seconds);
-    match time.ticks(seconds) {
-        Ok(t) if t > 0 => Ok(t),
-        Ok(_) => Err(format!(
-            "--{flag} {shown}: shorter than one base tick (1/{} s)",
-            time.base_hz
-        )),
-        Err(e) => Err(format!("--{flag}: {e}")),
-    }
-}
-
-pub fn join_errors(es: Vec<GraphError>) -> String {
-    es.iter()
-        .map(|e| e.to_string())
-        .collect::<Vec<_>>()
-        .join("\n")
 }

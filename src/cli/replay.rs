@@ -1,10 +1,10 @@
 //! `dart replay`.
 
-use super::registry;
 use clap::Args;
+use dart::load::{read_log, registry};
+use dart::{Error, Exit};
 use dart_framework::graph::Override;
-use dart_framework::record::{Log, replay as replay_log};
-use std::process::ExitCode;
+use dart_framework::record::replay as replay_log;
 
 #[derive(Args)]
 pub struct ReplayArgs {
@@ -21,12 +21,15 @@ pub struct ReplayArgs {
 
 /// Exit 0 when every recorded output is reproduced bit for bit, 1 on a divergence
 /// (printed as `tick T block B port P` with expected and actual values).
-pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
-    let log = Log::read_file(&a.log).map_err(|e| e.to_string())?;
-    let reg = registry().map_err(|e| e.to_string())?;
-    let report = replay_log(&log, &reg, &a.params, &a.sources).map_err(|e| e.to_string())?;
+pub fn replay(a: ReplayArgs) -> Result<Exit, Error> {
+    let log = read_log(&a.log)?;
+    let reg = registry()?;
+    let report = replay_log(&log, &reg, &a.params, &a.sources).map_err(|e| match e {
+        dart_framework::record::LogError::Graph(lines) => Error::GraphText(lines),
+        e => Error::input(e),
+    })?;
     if let dart_framework::exec::RunEnd::Fault(f) = &report.end {
-        return Err(f.to_string());
+        return Err(Error::run(f));
     }
     match report.divergence {
         None => {
@@ -34,11 +37,11 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
                 "replay ok: {} publications compared bit for bit, {} source samples fed, up to tick {}",
                 report.compared, report.fed, log.end_tick
             );
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::Ok)
         }
         Some(d) => {
             print!("divergence at {d}");
-            Ok(ExitCode::from(1))
+            Ok(Exit::Negative)
         }
     }
 }

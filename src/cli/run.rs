@@ -1,12 +1,11 @@
 //! `dart run`.
 
-use super::display;
-use super::{duration_ticks, load_runnable};
 use clap::Args;
-use dart_framework::exec::{Fanout, RtConfig, RtExecutor, RunEnd, Runtime, StopHandle};
+use dart::load::{duration_ticks, load_runnable, positive_seconds};
+use dart::output::create_log;
+use dart::{Error, Exit, display};
+use dart_framework::exec::{Fanout, RtConfig, RtExecutor, RunEnd, Runtime};
 use dart_framework::graph::Override;
-use dart_framework::record::McapRecorder;
-use std::process::ExitCode;
 
 #[derive(Args)]
 pub struct RunArgs {
@@ -40,14 +39,15 @@ pub struct RunArgs {
     #[arg(long, value_name = "LOG")]
     pub record: Option<String>,
     /// Comma-separated outputs to record (`block.port`); source outputs are always recorded.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', requires = "record")]
     pub wires: Vec<String>,
-    /// Record the processed video with the telemetry overlay of the thesis (Fig. 5.8:
+    /// Write the processed video with the telemetry overlay of the thesis (Fig. 5.8:
     /// current gate and endpoints, position, error vector, attitude, flight mode,
     /// detected markers) as an MJPG AVI (660x660, at the camera's rate). One frame per
-    /// published camera image (else per MarkerDetections, on black).
-    #[arg(long, value_name = "FILE.avi")]
-    pub rec: Option<String>,
+    /// published camera image (else per MarkerDetections, on black). `--rec` is the
+    /// thesis's name of this flag (not to be confused with `--record`, the log).
+    #[arg(long, visible_alias = "rec", value_name = "FILE.avi")]
+    pub video: Option<String>,
     /// Show the processed video with the overlay live in a window (5.7). Needs a
     /// display (DISPLAY or WAYLAND_DISPLAY); refreshed at every frame, non-blocking.
     #[arg(long)]
@@ -62,38 +62,33 @@ pub struct RunArgs {
     pub strict: bool,
 }
 
-pub fn run(a: RunArgs) -> Result<ExitCode, String> {
-    if !(a.duration.is_finite() && a.duration > 0.0) {
-        return Err(format!(
-            "--duration {} must be a positive number of seconds",
-            a.duration
-        ));
-    }
+pub fn run(a: RunArgs) -> Result<Exit, Error> {
+    positive_seconds("duration", a.duration)?;
     let graph = load_runnable(&a.graph, &a.params)?;
     let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
-    let mut video = display::open(&graph, a.rec.as_deref(), a.windows, &[])?;
+    let mut video = display::open(&graph, a.video.as_deref(), a.windows, &[])?;
     if !a.lockstep {
         let r = run_realtime(&a, graph, end_tick, video.as_mut());
-        display::close(video, a.rec.as_deref())?;
+        display::close(video, a.video.as_deref())?;
         return r;
     }
-    let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
+    let mut rt = Runtime::new(graph, a.seed).map_err(Error::input)?;
     let started = std::time::Instant::now();
     let end = match &a.record {
         Some(path) => {
-            let mut rec = McapRecorder::create(path, &rt.graph, a.seed, &a.wires)
-                .map_err(|e| e.to_string())?;
+            let mut rec = create_log(path, &rt.graph, a.seed, &a.wires)?;
             let end = rt.run_until(
                 end_tick,
                 &mut Fanout::new().with(&mut rec).with(video.as_mut()),
             );
-            rec.finish(&end).map_err(|e| e.to_string())?;
+            rec.finish(&end)
+                .map_err(|e| Error::Run(format!("--record {e}")))?;
             eprintln!("recorded {} messages to {path}", rec.messages);
             end
         }
         None => rt.run_until(end_tick, &mut Fanout::new().with(video.as_mut())),
     };
-    display::close(video, a.rec.as_deref())?;
+    display::close(video, a.video.as_deref())?;
     let wall = started.elapsed().as_secs_f64();
     let sim = rt.graph.time.seconds(end.tick());
     match &end {
@@ -101,16 +96,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
         RunEnd::Stopped { reason, .. } => {
             eprintln!("stopped at {sim:.3} s ({reason}) after {wall:.3} s")
         }
-        RunEnd::Fault(f) => return Err(f.to_string()),
+        RunEnd::Fault(f) => return Err(Error::run(f)),
     }
-    Ok(ExitCode::SUCCESS)
-}
-
-/// Ends a real-time run on Ctrl-C / SIGTERM (installed once per process).
-pub fn on_interrupt(h: StopHandle) {
-    if let Err(e) = ctrlc::set_handler(move || h.interrupt()) {
-        eprintln!("warning: cannot install the Ctrl-C handler: {e}");
-    }
+    Ok(Exit::Ok)
 }
 
 fn run_realtime(
@@ -118,7 +106,7 @@ fn run_realtime(
     graph: dart_framework::Graph,
     end_tick: dart_framework::Tick,
     video: Option<&mut dart_vision::display::Display>,
-) -> Result<ExitCode, String> {
+) -> Result<Exit, Error> {
     let cfg = RtConfig {
         priority: (a.rt_priority > 0).then_some(i32::from(a.rt_priority)),
         mlockall: a.mlockall,
@@ -127,16 +115,14 @@ fn run_realtime(
         ..RtConfig::default()
     };
     let mut rec = match &a.record {
-        Some(path) => {
-            Some(McapRecorder::create(path, &graph, a.seed, &a.wires).map_err(|e| e.to_string())?)
-        }
+        Some(path) => Some(create_log(path, &graph, a.seed, &a.wires)?),
         None => None,
     };
-    let mut ex = RtExecutor::new(graph, a.seed, cfg).map_err(|e| e.to_string())?;
+    let mut ex = RtExecutor::new(graph, a.seed, cfg).map_err(Error::input)?;
     for w in ex.warnings() {
         eprintln!("warning: {w}");
     }
-    on_interrupt(ex.stop_handle());
+    dart::on_interrupt(ex.stop_handle());
     eprintln!(
         "running {} in real time for {} s (Ctrl-C to stop)",
         a.graph, a.duration
@@ -149,7 +135,8 @@ fn run_realtime(
         ex.run(end_tick, Some(&mut obs))
     };
     if let (Some(r), Some(path)) = (rec.as_mut(), &a.record) {
-        r.finish(&report.end).map_err(|e| e.to_string())?;
+        r.finish(&report.end)
+            .map_err(|e| Error::Run(format!("--record {e}")))?;
         eprintln!("recorded {} messages to {path}", r.messages);
     }
     eprint!("{}", report.summary());
@@ -161,11 +148,11 @@ fn run_realtime(
         RunEnd::Stopped { tick, reason } => {
             eprintln!("stopped at {:.3} s ({reason})", *tick as f64 / sim)
         }
-        RunEnd::Fault(f) => return Err(f.to_string()),
+        RunEnd::Fault(f) => return Err(Error::run(f)),
     }
     if a.strict && !report.reproducible() {
         eprintln!("error: --strict: the run was not reproducible (see the summary above)");
-        return Ok(ExitCode::from(3));
+        return Ok(Exit::NotReproducible);
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }

@@ -1,13 +1,13 @@
 //! `dart detect` and `dart calibrate` (the vision tools of dart-vision).
 
 use clap::Args;
+use dart::{Error, Exit};
 use dart_blocks::camera_model::CameraModel;
 use dart_sim::noise_fit;
 use dart_vision::april::AprilParams;
 use dart_vision::calib::Board;
 use dart_vision::detect::{BACKENDS, DICTS, DetectorConfig, REFINES};
 use serde_json::json;
-use std::process::ExitCode;
 
 /// Detect fiducial tags in image files.
 ///
@@ -30,8 +30,10 @@ pub struct DetectArgs {
     /// Detector backend.
     #[arg(long, default_value = "apriltag", value_parser = clap::builder::PossibleValuesParser::new(BACKENDS))]
     pub backend: String,
-    /// Corner refinement of the opencv backend.
-    #[arg(long, default_value = "subpix", value_parser = clap::builder::PossibleValuesParser::new(REFINES))]
+    /// Corner refinement of the opencv backend; auto: apriltag for the aruco_*
+    /// dictionaries, contour for the apriltag_* ones (the most accurate on real
+    /// photographs, docs/vision.md).
+    #[arg(long, default_value = "auto", value_parser = clap::builder::PossibleValuesParser::new(REFINES))]
     pub refine: String,
     /// Edge of the black square of the tags, m (for the pose).
     #[arg(long, default_value_t = 0.16)]
@@ -95,7 +97,7 @@ pub struct CalibrateArgs {
     /// Directory of chessboard images (png, jpg, pgm, bmp, tif).
     #[arg(long)]
     pub images: String,
-    /// Inner corners of the board, COLSxROWS (e.g. 9x6).
+    /// Inner corners of the board, COLSxROWS (e.g. 9x6; 3 to 100 each).
     #[arg(long)]
     pub board: String,
     /// Edge of a square, m.
@@ -106,29 +108,49 @@ pub struct CalibrateArgs {
     pub out: String,
 }
 
-pub fn detect(a: DetectArgs) -> Result<ExitCode, String> {
+/// Largest tag or board square, m.
+const MAX_SIZE_M: f64 = 100.0;
+
+/// `--FLAG VALUE` in metres: positive and at most [`MAX_SIZE_M`].
+fn metres(flag: &str, v: f64) -> Result<f64, Error> {
+    if v.is_finite() && v > 0.0 && v <= MAX_SIZE_M {
+        Ok(v)
+    } else {
+        Err(Error::Input(format!(
+            "--{flag} {}: must be a size in metres within (0, {MAX_SIZE_M}]",
+            dart::error::num(v)
+        )))
+    }
+}
+
+pub fn detect(a: DetectArgs) -> Result<Exit, Error> {
+    metres("tag-size", a.tag_size)?;
+    let april = AprilParams {
+        quad_decimate: a.decimate,
+        quad_sigma: a.sigma,
+        refine_edges: a.refine_edges,
+        min_white_black_diff: a.min_white_black_diff,
+        ..AprilParams::default()
+    };
+    april.validate().map_err(|e| {
+        let flag = match e.field {
+            "quad_decimate" => "decimate",
+            "quad_sigma" => "sigma",
+            f => f,
+        };
+        Error::Input(format!("--{flag} {}", e.message))
+    })?;
     let camera = a
         .camera
         .as_deref()
         .map(dart_vision::tools::read_camera_file)
-        .transpose()?;
-    if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
-        return Err("--tag-size must be positive".into());
-    }
-    if !(0.0..=5.0).contains(&a.sigma) {
-        return Err("--sigma must be in 0..5 px".into());
-    }
+        .transpose()
+        .map_err(|e| format!("--camera {e}"))?;
     let cfg = DetectorConfig {
         backend: a.backend.clone(),
         dict: a.dict.clone(),
         refine: a.refine.clone(),
-        april: AprilParams {
-            quad_decimate: a.decimate.max(1.0),
-            quad_sigma: a.sigma,
-            refine_edges: a.refine_edges,
-            min_white_black_diff: a.min_white_black_diff,
-            ..AprilParams::default()
-        },
+        april,
     };
     let mut all = vec![];
     for img in &a.images {
@@ -163,27 +185,53 @@ pub fn detect(a: DetectArgs) -> Result<ExitCode, String> {
         }
     }
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string(&all).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string(&all).map_err(Error::run)?);
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }
 
-pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
+/// Fails early for an output that cannot be written at the end: a directory, a path
+/// whose directory does not exist, a FIFO that nobody reads (opened now and returned,
+/// to be written at the end). A file is left as it is until then.
+fn check_output_path(flag: &str, path: &str) -> Result<Option<std::fs::File>, Error> {
+    use std::os::unix::fs::FileTypeExt;
+    let p = std::path::Path::new(path);
+    if p.is_dir() {
+        return Err(Error::Input(format!("--{flag} {path}: is a directory")));
+    }
+    let dir = p.parent().filter(|d| !d.as_os_str().is_empty());
+    if dir.is_some_and(|d| !d.is_dir()) {
+        return Err(Error::Input(format!("--{flag} {path}: no such directory")));
+    }
+    if std::fs::metadata(p).is_ok_and(|m| m.file_type().is_fifo()) {
+        return dart_framework::files::create(p)
+            .map(Some)
+            .map_err(|e| Error::Input(format!("--{flag} {path}: {e}")));
+    }
+    Ok(None)
+}
+
+/// Most inner corners per side of a calibration board.
+const MAX_BOARD_SIDE: usize = 100;
+
+pub fn calibrate(a: CalibrateArgs) -> Result<Exit, Error> {
     let (c, r) = a
         .board
         .split_once(['x', 'X'])
         .ok_or("--board must be COLSxROWS, e.g. 9x6")?;
-    let cols: usize = c.trim().parse().map_err(|_| "--board: bad COLS")?;
-    let rows: usize = r.trim().parse().map_err(|_| "--board: bad ROWS")?;
-    if cols < 2 || rows < 2 {
-        return Err("--board needs at least 2x2 inner corners".into());
-    }
-    if !(a.square.is_finite() && a.square > 0.0) {
-        return Err("--square must be positive".into());
-    }
+    let side = |what: &str, t: &str| -> Result<usize, Error> {
+        match t.trim().parse::<usize>() {
+            Ok(n) if (3..=MAX_BOARD_SIDE).contains(&n) => Ok(n),
+            _ => Err(Error::Input(format!(
+                "--board {}: {what} must be a whole number of inner corners from 3 to \
+                 {MAX_BOARD_SIDE}",
+                a.board
+            ))),
+        }
+    };
+    let (cols, rows) = (side("COLS", c)?, side("ROWS", r)?);
+    metres("square", a.square)?;
+    let fifo = check_output_path("out", &a.out)?;
     let board = Board {
         cols,
         rows,
@@ -207,29 +255,50 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode, String> {
         cal.opencv_dist,
         cal.rms_opencv
     );
-    std::fs::write(&a.out, dart_vision::tools::camera_file(&cal))
-        .map_err(|e| format!("{}: {e}", a.out))?;
+    use std::io::Write;
+    fifo.map_or_else(|| std::fs::File::create(&a.out), Ok)
+        .and_then(|mut f| f.write_all(dart_vision::tools::camera_file(&cal).as_bytes()))
+        .map_err(|e| Error::Run(format!("--out {}: {e}", a.out)))?;
     println!("wrote {}", a.out);
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }
 
-pub fn vision_fit(a: VisionFitArgs) -> Result<ExitCode, String> {
+/// Most frames of `dart vision-fit` (8000 take about a minute).
+const MAX_FIT_FRAMES: usize = 1_000_000;
+
+pub fn vision_fit(a: VisionFitArgs) -> Result<Exit, Error> {
     let camera = match &a.camera {
-        Some(f) => dart_vision::tools::read_camera_file(f)?,
+        Some(f) => dart_vision::tools::read_camera_file(f).map_err(|e| format!("--camera {e}"))?,
         None => CameraModel {
             k_ud: 0.1,
             ..CameraModel::default()
         },
     };
-    let (d_min, d_max) = match a.distance[..] {
-        [lo, hi] if lo.is_finite() && hi.is_finite() && 0.05 <= lo && lo < hi => (lo, hi),
-        _ => return Err("--distance MIN MAX: 0.05 <= MIN < MAX".into()),
-    };
-    if !(a.tag_size.is_finite() && a.tag_size > 0.0) {
-        return Err("--tag-size must be positive".into());
+    let n = dart_framework::msg::FRAME_SIZE as u32;
+    if camera.width > n || camera.height > n {
+        return Err(Error::Input(format!(
+            "--camera: a {}x{} px camera; vision-fit renders frames of at most {n}x{n} px",
+            camera.width, camera.height
+        )));
     }
-    if !(a.noise.is_finite() && a.noise >= 0.0) || a.frames == 0 {
-        return Err("--noise must be >= 0 and --frames > 0".into());
+    let (d_min, d_max) = match a.distance[..] {
+        [lo, hi] if lo.is_finite() && hi.is_finite() && 0.05 <= lo && lo < hi && hi <= 1000.0 => {
+            (lo, hi)
+        }
+        _ => return Err("--distance MIN MAX: 0.05 <= MIN < MAX <= 1000 m".into()),
+    };
+    metres("tag-size", a.tag_size)?;
+    if !(a.noise.is_finite() && (0.0..=255.0).contains(&a.noise)) {
+        return Err(Error::Input(format!(
+            "--noise {}: must be within 0..255 grey levels",
+            dart::error::num(f64::from(a.noise))
+        )));
+    }
+    if !(1..=MAX_FIT_FRAMES).contains(&a.frames) {
+        return Err(Error::Input(format!(
+            "--frames {}: must be within 1..={MAX_FIT_FRAMES}",
+            a.frames
+        )));
     }
     let samples = noise_fit::measure(
         a.frames,
@@ -238,8 +307,21 @@ pub fn vision_fit(a: VisionFitArgs) -> Result<ExitCode, String> {
         a.tag_size,
         (d_min, d_max),
         a.noise,
-    )?;
+    )
+    .map_err(|e| match &a.camera {
+        Some(f) => format!("--camera {f}: {e}"),
+        None => e,
+    })?;
     let fit = noise_fit::fit(&samples);
+    if fit.table.is_empty() {
+        return Err(Error::Input(format!(
+            "--frames {}: {} detections fill no cell of the noise table (a cell needs {} \
+             detections); render more frames",
+            a.frames,
+            fit.found,
+            noise_fit::MIN_CELL
+        )));
+    }
     println!(
         "{} frames, {} detections; per cell (side px, view rad): found/frames, sigma of \
          lateral/d, depth/d (about its median), attitude; flips; depth bias",
@@ -264,5 +346,5 @@ pub fn vision_fit(a: VisionFitArgs) -> Result<ExitCode, String> {
     println!("marker_camera parameters:");
     println!("  min_pixels: {:.1},", fit.min_pixels);
     println!("  noise_table: {},", fit.table_ron());
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }

@@ -195,12 +195,12 @@ pub fn figures(samples: &[Sample], from: f64, to: f64) -> Figures {
             wrap_pi(s.estimate_psi - s.setpoint_psi),
         )
     });
-    let n = win.len().max(1) as f64;
+    // no samples: no RMS (NaN, `null` in JSON), as the deviations of (4.22) below 2
     let rms = (win
         .iter()
         .map(|s| (s.estimate - s.truth).norm_squared())
         .sum::<f64>()
-        / n)
+        / win.len() as f64)
         .sqrt();
     Figures {
         truth,
@@ -246,5 +246,9 @@ mod tests {
         assert_eq!(f.truth.y, 0.0);
         assert!((f.estimator_rms_cm - 1.0).abs() < 1e-9);
         assert!((f.truth.yaw_deg - (1e-8f64 * 80.0 / 79.0).sqrt().to_degrees()).abs() < 1e-9);
+        // an empty window has no figures (not -0.000 cm over 0 samples)
+        let f = figures(&s, 200.0, 300.0);
+        assert_eq!(f.samples, 0);
+        assert!(f.estimator_rms_cm.is_nan() && f.truth.x.is_nan());
     }
 }

@@ -4,17 +4,17 @@
 pub mod metrics;
 pub mod report;
 
-use crate::cli::{duration_ticks, load_runnable};
 use clap::{Args, ValueEnum};
+use dart::load::{duration_ticks, load_runnable, positive_seconds};
+use dart::output::create_log;
+use dart::{Error, Exit, display};
 use dart_framework::Tick;
 use dart_framework::exec::{Fanout, Observer, RunEnd, Runtime};
 use dart_framework::graph::Override;
 use dart_framework::msg::{AnySlot, MissionStatus, Slot};
-use dart_framework::record::McapRecorder;
 use metrics::{Channels, Figures, Tracker};
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::process::ExitCode;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Scenario {
@@ -54,11 +54,20 @@ struct ScenarioDefaults {
     estimate: &'static str,
     setpoint: &'static str,
     status: &'static str,
+    /// The block that flies the mission (its name in the graph) and its speed parameter.
+    mission_block: &'static str,
     speed_param: &'static str,
     speed: f64,
 }
 
 impl Scenario {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Line => "line",
+            Self::Gates => "gates",
+        }
+    }
+
     fn defaults(self) -> ScenarioDefaults {
         match self {
             Self::Line => ScenarioDefaults {
@@ -66,6 +75,7 @@ impl Scenario {
                 estimate: "estimator.pose",
                 setpoint: "trajectory.setpoint",
                 status: "trajectory.status",
+                mission_block: "trajectory",
                 speed_param: "trajectory.max_speed",
                 speed: 0.1,
             },
@@ -74,6 +84,7 @@ impl Scenario {
                 estimate: "t265.pose",
                 setpoint: "planner.setpoint",
                 status: "planner.status",
+                mission_block: "planner",
                 speed_param: "planner.speed",
                 speed: 0.8,
             },
@@ -85,9 +96,10 @@ impl Scenario {
 pub struct SimArgs {
     /// Graph file or built-in graph name (default: the scenario's DART variant).
     pub graph: Option<String>,
-    /// Mission to fly.
-    #[arg(long, value_enum, default_value = "gates")]
-    pub scenario: Scenario,
+    /// Mission to fly (default: the graph's: a graph with a `planner` block flies the
+    /// gates, one with a `trajectory` block the line; without GRAPH, the gates).
+    #[arg(long, value_enum)]
+    pub scenario: Option<Scenario>,
     /// Vision in the loop: modelled detections, or rendered frames through the real
     /// detector (the graph's `_rendered.ron` variant; built in for the default graphs of
     /// both scenarios).
@@ -105,12 +117,13 @@ pub struct SimArgs {
     /// Record every wire to this MCAP log (replay it with `dart replay`).
     #[arg(long, value_name = "LOG")]
     pub record: Option<String>,
-    /// Record the processed video with the telemetry overlay of the thesis (Fig. 5.8:
+    /// Write the processed video with the telemetry overlay of the thesis (Fig. 5.8:
     /// gate and endpoints, position, error vector, attitude, flight mode, markers) as an
     /// MJPG AVI; one frame per camera image, or per marker detection (on black) when the
-    /// graph renders no images.
-    #[arg(long, value_name = "FILE.avi")]
-    pub rec: Option<String>,
+    /// graph renders no images. `--rec` is the thesis's name of this flag (not to be
+    /// confused with `--record`, the log).
+    #[arg(long, visible_alias = "rec", value_name = "FILE.avi")]
+    pub video: Option<String>,
     /// Show the same video live in a window (5.7); needs DISPLAY or WAYLAND_DISPLAY.
     #[arg(long)]
     pub windows: bool,
@@ -123,9 +136,10 @@ pub struct SimArgs {
     /// Override a parameter: BLOCK.NAME=VALUE (RON), repeatable.
     #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
     pub params: Vec<Override>,
-    /// Seconds after the start before the tracking statistics begin.
-    #[arg(long, default_value_t = 5.0)]
-    pub settle: f64,
+    /// Seconds after the start before the tracking statistics begin [default: 5; when
+    /// given, less than --duration].
+    #[arg(long, value_name = "SECONDS")]
+    pub settle: Option<f64>,
     /// Truth channel (the plant's state).
     #[arg(long, default_value = "plant.state")]
     pub truth: String,
@@ -146,6 +160,13 @@ pub struct SimArgs {
     /// With --realtime: SCHED_FIFO priority of the fastest rate class (0 = normal).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
     pub rt_priority: u8,
+}
+
+impl SimArgs {
+    /// `--settle`, 5 s by default.
+    pub fn settle_s(&self) -> f64 {
+        self.settle.unwrap_or(5.0)
+    }
 }
 
 /// The summary of a simulated mission (`--json`).
@@ -172,61 +193,153 @@ pub struct Xyz {
     pub z: f64,
 }
 
-fn channel(rt: &Runtime, name: &str, what: &str) -> Result<usize, String> {
+/// The channel `name` of `--what`; `given`: named on the command line, not the
+/// scenario's default.
+fn channel(
+    rt: &Runtime,
+    name: &str,
+    what: &str,
+    scenario: Scenario,
+    given: bool,
+) -> Result<usize, Error> {
     rt.channel(name).ok_or_else(|| {
-        format!("{what} channel `{name}` is not an output of the graph (see --{what})")
+        let why = if given {
+            String::new()
+        } else {
+            format!(", the default of --scenario {}", scenario.name())
+        };
+        Error::Input(format!(
+            "{what} channel `{name}`{why} is not an output of the graph (see --{what})"
+        ))
+    })
+}
+
+/// The graph to fly (loaded with the user's `--param`s) with its scenario:
+/// `--scenario` when given, else the graph's (a `planner` block flies the gates, a
+/// `trajectory` block the line); without GRAPH, the scenario's default graph.
+fn graph_and_scenario(a: &SimArgs) -> Result<(String, Scenario, dart_framework::Graph), Error> {
+    let name = match (a.graph.as_deref(), a.scenario) {
+        (Some(g), _) => vision_graph(g, a.vision),
+        (None, s) => vision_graph(s.unwrap_or(Scenario::Gates).defaults().graph, a.vision),
+    };
+    let graph = load_for_sim(a, &name, &a.params)?;
+    if let Some(s) = a.scenario {
+        return Ok((name, s, graph));
+    }
+    let has = |b: &str| graph.blocks.iter().any(|x| x.name == b);
+    let s = if has("planner") {
+        Scenario::Gates
+    } else if has("trajectory") {
+        Scenario::Line
+    } else {
+        return Err(Error::Input(format!(
+            "{name} has neither a `planner` block (the gate mission of chapter 5) nor a \
+             `trajectory` block (the line of chapter 4), so `dart sim` does not know which \
+             mission it flies; give --scenario with --estimate, --setpoint and --status \
+             channels of the graph, or fly it with `dart run`"
+        )));
+    };
+    Ok((name, s, graph))
+}
+
+/// Loads a graph to fly; with rendered vision, an error says which graphs have a
+/// `_rendered` variant.
+fn load_for_sim(
+    a: &SimArgs,
+    name: &str,
+    overrides: &[Override],
+) -> Result<dart_framework::Graph, Error> {
+    load_runnable(name, overrides).map_err(|e| match (a.vision, e) {
+        (Vision::Rendered, Error::Graph(mut es)) => {
+            es.push(dart_framework::GraphError {
+                loc: None,
+                message: "--vision rendered flies the `_rendered.ron` variant of a graph; built \
+                          in: dart2_gates_rendered.ron and the chapter 4 variants \
+                          dart10_fcf_cf_rendered.ron, dart10_fcf_mf_rendered.ron, \
+                          dart11_scf_mf_2dof_rendered.ron, dart12_scf_mf_3dof_rendered.ron"
+                    .into(),
+            });
+            Error::Graph(es)
+        }
+        (_, e) => e,
     })
 }
 
 /// Runs a simulated mission and returns its summary and samples.
-pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> {
-    let d = a.scenario.defaults();
-    let graph_name = vision_graph(a.graph.as_deref().unwrap_or(d.graph), a.vision);
-    let mut overrides = a.params.clone();
-    let speed = a.speed.unwrap_or(d.speed);
-    if !(speed.is_finite() && speed > 0.0) {
-        return Err(format!("--speed {speed} must be positive"));
-    }
-    if let Ok(o) = format!("{}={speed:?}", d.speed_param).parse::<Override>()
-        && !overrides
-            .iter()
-            .any(|x| x.block == o.block && x.param == o.param)
+pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
+    positive_seconds("duration", a.duration)?;
+    if let Some(v) = a.settle
+        && !(v.is_finite() && v >= 0.0 && v < a.duration)
     {
-        overrides.insert(0, o);
+        return Err(Error::Input(format!(
+            "--settle {}: the statistics start at --settle seconds, which must be >= 0 and \
+             less than --duration {}",
+            dart::error::num(v),
+            dart::error::num(a.duration)
+        )));
     }
-    if !(a.duration.is_finite() && a.duration > 0.0) {
-        return Err(format!("--duration {} must be positive", a.duration));
+    if let Some(v) = a.speed
+        && !(v.is_finite() && v > 0.0)
+    {
+        return Err(Error::Input(format!(
+            "--speed {}: must be positive",
+            dart::error::num(v)
+        )));
     }
-    let graph = load_runnable(&graph_name, &overrides).map_err(|e| match a.vision {
-        Vision::Rendered => format!(
-            "{e}\n(--vision rendered flies the `_rendered.ron` variant of a graph; built in: \
-             dart2_gates_rendered.ron and the chapter 4 variants dart10_fcf_cf_rendered.ron, \
-             dart10_fcf_mf_rendered.ron, dart11_scf_mf_2dof_rendered.ron, \
-             dart12_scf_mf_3dof_rendered.ron)"
-        ),
-        Vision::Modelled => e,
-    })?;
+    let (graph_name, scenario, graph) = graph_and_scenario(a)?;
+    let d = scenario.defaults();
+    // the scenario's speed (--speed or its default) goes to its mission block, unless
+    // a --param sets it already
+    let user_set = a
+        .params
+        .iter()
+        .any(|x| format!("{}.{}", x.block, x.param) == d.speed_param);
+    let flies = graph.blocks.iter().any(|b| b.name == d.mission_block);
+    let graph = match (user_set, flies, a.speed) {
+        (true, ..) => graph,
+        (false, true, speed) => {
+            let speed = speed.unwrap_or(d.speed);
+            let o = format!("{}={speed:?}", d.speed_param)
+                .parse::<Override>()
+                .map_err(Error::input)?;
+            let mut overrides = a.params.clone();
+            overrides.insert(0, o);
+            load_for_sim(a, &graph_name, &overrides)?
+        }
+        (false, false, Some(_)) => {
+            return Err(Error::Input(format!(
+                "--speed sets `{}`, but {graph_name} has no block `{}` (is --scenario {} \
+                 right for this graph?)",
+                d.speed_param,
+                d.mission_block,
+                scenario.name()
+            )));
+        }
+        (false, false, None) => graph,
+    };
     let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
     let base_hz = graph.time.base_hz;
-    let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
+    let mut rt = Runtime::new(graph, a.seed).map_err(Error::input)?;
     let names = [
         a.estimate.as_deref().unwrap_or(d.estimate),
         a.setpoint.as_deref().unwrap_or(d.setpoint),
         a.status.as_deref().unwrap_or(d.status),
     ];
     let ch = Channels {
-        truth: channel(&rt, &a.truth, "truth")?,
-        estimate: channel(&rt, names[0], "estimate")?,
-        setpoint: channel(&rt, names[1], "setpoint")?,
-        status: rt.channel(names[2]),
+        truth: channel(&rt, &a.truth, "truth", scenario, true)?,
+        estimate: channel(&rt, names[0], "estimate", scenario, a.estimate.is_some())?,
+        setpoint: channel(&rt, names[1], "setpoint", scenario, a.setpoint.is_some())?,
+        // a graph may have no mission status; a --status that names nothing is an error
+        status: match &a.status {
+            Some(_) => Some(channel(&rt, names[2], "status", scenario, true)?),
+            None => rt.channel(names[2]),
+        },
     };
     // the display reads the scenario's estimate, set-point and status channels
-    let mut video = crate::cli::display::open(&rt.graph, a.rec.as_deref(), a.windows, &names)?;
+    let mut video = display::open(&rt.graph, a.video.as_deref(), a.windows, &names)?;
     let mut tracker = Tracker::new(ch, base_hz);
     let mut rec = match &a.record {
-        Some(p) => {
-            Some(McapRecorder::create(p, &rt.graph, a.seed, &[]).map_err(|e| e.to_string())?)
-        }
+        Some(p) => Some(create_log(p, &rt.graph, a.seed, &[])?),
         None => None,
     };
     let wall = std::time::Instant::now();
@@ -250,11 +363,12 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         }
         let end = report.end;
         if let Some(r) = rec.as_mut() {
-            r.finish(&end).map_err(|e| e.to_string())?;
+            r.finish(&end)
+                .map_err(|e| Error::Run(format!("--record {e}")))?;
         }
-        crate::cli::display::close(video, a.rec.as_deref())?;
+        display::close(video, a.video.as_deref())?;
         if let RunEnd::Fault(f) = &end {
-            return Err(f.to_string());
+            return Err(Error::run(f));
         }
         return Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall));
     }
@@ -283,11 +397,12 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         b.finish_and_clear();
     }
     if let Some(r) = rec.as_mut() {
-        r.finish(&end).map_err(|e| e.to_string())?;
+        r.finish(&end)
+            .map_err(|e| Error::Run(format!("--record {e}")))?;
     }
-    crate::cli::display::close(video, a.rec.as_deref())?;
+    display::close(video, a.video.as_deref())?;
     if let RunEnd::Fault(f) = &end {
-        return Err(f.to_string());
+        return Err(Error::run(f));
     }
     Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall))
 }
@@ -303,7 +418,7 @@ fn summarize(
 ) -> (Summary, Vec<metrics::Sample>) {
     let sim_seconds = end.tick() as f64 / base_hz as f64;
     let to = tracker.complete_at.unwrap_or(sim_seconds);
-    let f: Figures = metrics::figures(&tracker.samples, a.settle, to);
+    let f: Figures = metrics::figures(&tracker.samples, a.settle_s(), to);
     let summary = Summary {
         // complete per the mission status, and physically there at the end
         completed: tracker.status.complete && metrics::ended_on_target(&tracker.samples, 0.5),
@@ -362,17 +477,17 @@ impl Observer for EndAfterMission {
 fn realtime_executor(
     a: &SimArgs,
     graph: dart_framework::Graph,
-) -> Result<dart_framework::exec::RtExecutor, String> {
+) -> Result<dart_framework::exec::RtExecutor, Error> {
     use dart_framework::exec::{RtConfig, RtExecutor};
     let cfg = RtConfig {
         priority: (a.rt_priority > 0).then_some(i32::from(a.rt_priority)),
         ..RtConfig::default()
     };
-    let ex = RtExecutor::new(graph, a.seed, cfg).map_err(|e| e.to_string())?;
+    let ex = RtExecutor::new(graph, a.seed, cfg).map_err(Error::input)?;
     for w in ex.warnings() {
         eprintln!("warning: {w}");
     }
-    crate::cli::on_interrupt(ex.stop_handle());
+    dart::on_interrupt(ex.stop_handle());
     Ok(ex)
 }
 
@@ -390,7 +505,7 @@ fn progress_bar(a: &SimArgs, end_tick: Tick, base_hz: u64) -> Option<indicatif::
     Some(b)
 }
 
-fn table(s: &Summary) -> String {
+fn table(s: &Summary, settle: f64) -> String {
     let mut t = String::new();
     t.push_str(&format!(
         "DART simulated mission: {} (seed {}), {:.1} s simulated in {:.2} s\n",
@@ -405,6 +520,16 @@ fn table(s: &Summary) -> String {
         },
         s.gates_crossed
     ));
+    if s.samples < 2 {
+        // (4.22) needs two samples; no NaN table
+        t.push_str(&format!(
+            "no tracking statistics yet: {} samples with a valid estimate from --settle \
+             {settle} s to the end of the flight ({:.1} s); the standard deviation (4.22) \
+             needs at least 2\n",
+            s.samples, s.sim_seconds
+        ));
+        return t;
+    }
     t.push_str("standard deviation of the tracking error (4.22), against the set-point\n");
     t.push_str("                     x horiz. (cm)  y alt. (cm)  z dist. (cm)  yaw (deg)\n");
     t.push_str(&format!(
@@ -425,31 +550,36 @@ fn table(s: &Summary) -> String {
     t
 }
 
-pub fn sim(a: SimArgs) -> Result<ExitCode, String> {
+pub fn sim(a: SimArgs) -> Result<Exit, Error> {
+    // the report directory must exist before the flight, not fail after it
+    if let Some(dir) = &a.report {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::Input(format!("--report {}: {e}", dir.display())))?;
+    }
     let (summary, samples) = simulate(&a)?;
     if let Some(dir) = &a.report {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        report::write_csv(&dir.join("samples.csv"), &samples)?;
+        let failed = |e: String| Error::Run(format!("--report {}: {e}", dir.display()));
+        report::write_csv(&dir.join("samples.csv"), &samples).map_err(failed)?;
         report::plot_3d(&dir.join("trajectory_3d.png"), &samples, &summary.graph)
-            .map_err(|e| e.to_string())?;
-        report::plot_axes(&dir.join("axes.png"), &samples).map_err(|e| e.to_string())?;
-        let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
-        std::fs::write(dir.join("summary.json"), json).map_err(|e| e.to_string())?;
+            .map_err(|e| failed(e.to_string()))?;
+        report::plot_axes(&dir.join("axes.png"), &samples).map_err(|e| failed(e.to_string()))?;
+        let json = serde_json::to_string_pretty(&summary).map_err(Error::run)?;
+        std::fs::write(dir.join("summary.json"), json).map_err(|e| failed(e.to_string()))?;
     }
     if a.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?
+            serde_json::to_string_pretty(&summary).map_err(Error::run)?
         );
     } else {
-        print!("{}", table(&summary));
+        print!("{}", table(&summary, a.settle_s()));
         if let Some(dir) = &a.report {
             println!("report written to {}", dir.display());
         }
     }
     Ok(if summary.completed {
-        ExitCode::SUCCESS
+        Exit::Ok
     } else {
-        ExitCode::from(1)
+        Exit::Negative
     })
 }

@@ -107,6 +107,110 @@ pub struct AprilParams {
     pub min_white_black_diff: u8,
 }
 
+/// Largest side of an image the AprilTag library segments (its `threshold` asserts
+/// `w < 32768` and `h < 32768` on the decimated image, and aborts the process).
+pub const MAX_SIDE: usize = 32767;
+
+/// Smallest side of the decimated image: the library reads out of bounds (a segfault
+/// here) on images of fewer than 3 rows; 8 px hold no tag anyway (a tag36h11 is 10
+/// cells wide).
+pub const MIN_SIDE: usize = 8;
+
+/// Most pixels of an image given to the detector (64 Mpx: the library's buffers take
+/// about 20 bytes per pixel).
+pub const MAX_PIXELS: usize = 1 << 26;
+
+/// Largest `quad_decimate`.
+pub const MAX_DECIMATE: f32 = 16.0;
+
+impl AprilParams {
+    /// Checks the settings before they reach the C library: `quad_decimate` is 1, 1.5
+    /// or a whole number up to [`MAX_DECIMATE`] (the library decimates by the integer
+    /// part, except 1.5, but scales the corners back by the value itself, so 2.5
+    /// would give corners 25 % off; 0 and NaN silently mean 1, 1e308 segfaults);
+    /// `quad_sigma` within [0, 5] px; `decode_sharpening` within [0, 10].
+    pub fn validate(&self) -> Result<(), BadSetting> {
+        let bad = |field, message: String| Err(BadSetting { field, message });
+        let d = self.quad_decimate;
+        let whole = d.fract() == 0.0 && (1.0..=MAX_DECIMATE).contains(&d);
+        if !(whole || d == 1.5) {
+            return bad(
+                "quad_decimate",
+                format!("{d}: must be 1, 1.5 or a whole number from 2 to {MAX_DECIMATE}"),
+            );
+        }
+        if !(0.0..=5.0).contains(&self.quad_sigma) {
+            return bad(
+                "quad_sigma",
+                format!("{}: must be within 0..5 px", self.quad_sigma),
+            );
+        }
+        if !(0.0..=10.0).contains(&self.decode_sharpening) {
+            return bad(
+                "decode_sharpening",
+                format!("{}: must be within 0..10", self.decode_sharpening),
+            );
+        }
+        Ok(())
+    }
+
+    /// Size of the image the library segments after decimation (its
+    /// `image_u8_decimate`: 2/3 of each side for 1.5, else `1 + (n - 1) / factor`).
+    pub fn decimated(&self, width: usize, height: usize) -> (usize, usize) {
+        let d = self.quad_decimate;
+        if d <= 1.0 {
+            (width, height)
+        } else if d == 1.5 {
+            (width / 3 * 2, height / 3 * 2)
+        } else {
+            let f = d as usize;
+            (
+                1 + width.saturating_sub(1) / f,
+                1 + height.saturating_sub(1) / f,
+            )
+        }
+    }
+
+    /// Checks an image size against the library's limits ([`MIN_SIDE`] after
+    /// decimation, [`MAX_SIDE`], [`MAX_PIXELS`]).
+    pub fn check_size(&self, width: usize, height: usize) -> Result<(), String> {
+        if width > MAX_SIDE || height > MAX_SIDE || width.saturating_mul(height) > MAX_PIXELS {
+            return Err(format!(
+                "image of {width}x{height} px: the AprilTag detector takes at most \
+                 {MAX_SIDE} px per side and {} Mpx",
+                MAX_PIXELS >> 20
+            ));
+        }
+        let (w, h) = self.decimated(width, height);
+        if w < MIN_SIDE || h < MIN_SIDE {
+            let after = if (w, h) == (width, height) {
+                String::new()
+            } else {
+                format!(" is {w}x{h} px after decimate {}", self.quad_decimate)
+            };
+            return Err(format!(
+                "image of {width}x{height} px{after}: the AprilTag detector needs at least \
+                 {MIN_SIDE}x{MIN_SIDE} px"
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A setting of [`AprilParams`] the library cannot take: the field (the library's
+/// name) and why, starting with the value.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BadSetting {
+    pub field: &'static str,
+    pub message: String,
+}
+
+impl std::fmt::Display for BadSetting {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} {}", self.field, self.message)
+    }
+}
+
 /// The `marker_detector` block's defaults (docs/vision.md, "AprilTag speed").
 impl Default for AprilParams {
     fn default() -> Self {
@@ -145,7 +249,12 @@ pub struct AprilDetector {
 unsafe impl Send for AprilDetector {}
 
 impl AprilDetector {
+    /// A detector for `width x height` images; the settings and the size are checked
+    /// first ([`AprilParams::validate`], [`AprilParams::check_size`]), so that nothing
+    /// the C library cannot take reaches it.
     pub fn new(family: &str, p: &AprilParams, width: usize, height: usize) -> Result<Self, String> {
+        p.validate().map_err(|e| e.to_string())?;
+        p.check_size(width, height)?;
         let fam = Family::new(family).ok_or_else(|| format!("unknown family {family}"))?;
         // SAFETY: create returns a fresh detector or null; the family outlives it.
         let det = unsafe { NonNull::new(sys::apriltag_detector_create()) }
@@ -224,5 +333,72 @@ impl Drop for AprilDetector {
     fn drop(&mut self) {
         // SAFETY: created by apriltag_detector_create; families are not freed by it.
         unsafe { sys::apriltag_detector_destroy(self.det.as_ptr()) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_decimate(d: f32) -> AprilParams {
+        AprilParams {
+            quad_decimate: d,
+            ..AprilParams::default()
+        }
+    }
+
+    #[test]
+    fn settings_the_library_misreads_are_refused() {
+        for d in [1.0, 1.5, 2.0, 3.0, 16.0] {
+            assert_eq!(with_decimate(d).validate(), Ok(()), "{d}");
+        }
+        for d in [0.0, -1.0, 0.5, 2.5, 17.0, 1e30, f32::NAN, f32::INFINITY] {
+            let e = with_decimate(d).validate().unwrap_err();
+            assert_eq!(e.field, "quad_decimate");
+            assert!(e.message.starts_with(&format!("{d}: ")), "{e}");
+        }
+        let p = AprilParams {
+            quad_sigma: f32::NAN,
+            ..AprilParams::default()
+        };
+        assert_eq!(
+            p.validate().unwrap_err().to_string(),
+            "quad_sigma NaN: must be within 0..5 px"
+        );
+    }
+
+    #[test]
+    fn decimated_sizes_follow_image_u8_decimate() {
+        // image_u8_decimate: 1 + (n - 1) / factor; 1.5: n / 3 * 2
+        assert_eq!(with_decimate(2.0).decimated(660, 659), (330, 330));
+        assert_eq!(with_decimate(3.0).decimated(10, 9), (4, 3));
+        assert_eq!(with_decimate(1.5).decimated(660, 10), (440, 6));
+        assert_eq!(with_decimate(1.0).decimated(7, 7), (7, 7));
+    }
+
+    #[test]
+    fn image_sizes_outside_the_librarys_limits_are_errors() {
+        let p = with_decimate(1.0);
+        assert_eq!(p.check_size(8, 8), Ok(()));
+        assert_eq!(p.check_size(MAX_SIDE, 8), Ok(()));
+        assert_eq!(
+            p.check_size(2, 2).unwrap_err(),
+            "image of 2x2 px: the AprilTag detector needs at least 8x8 px"
+        );
+        assert!(
+            p.check_size(40000, 100)
+                .unwrap_err()
+                .contains("at most 32767 px per side")
+        );
+        assert!(p.check_size(10000, 10000).unwrap_err().contains("64 Mpx"));
+        assert_eq!(
+            with_decimate(16.0).check_size(100, 100).unwrap_err(),
+            "image of 100x100 px is 7x7 px after decimate 16: the AprilTag detector needs at \
+             least 8x8 px"
+        );
+        // the detector refuses them before the C library sees them
+        assert!(AprilDetector::new("apriltag_36h11", &p, 1, 1).is_err());
+        assert!(AprilDetector::new("apriltag_36h11", &with_decimate(f32::NAN), 100, 100).is_err());
+        assert!(AprilDetector::new("apriltag_36h11", &p, 100, 100).is_ok());
     }
 }

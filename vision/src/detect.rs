@@ -30,8 +30,28 @@ use opencv::{aruco, calib3d};
 
 /// Detector backends.
 pub const BACKENDS: &[&str] = &["apriltag", "opencv"];
-/// Corner refinements of the OpenCV backend.
-pub const REFINES: &[&str] = &["none", "subpix", "contour", "apriltag"];
+/// Corner refinements of the OpenCV backend; `auto` is [`default_refine`] of the
+/// dictionary.
+pub const REFINES: &[&str] = &["auto", "none", "subpix", "contour", "apriltag"];
+
+/// The OpenCV backend's corner refinement for a dictionary, from measurements on real
+/// photographs (docs/vision.md, "Real photographs"; `tests/vision_photos.rs`):
+/// * ArUco dictionaries: `apriltag` (CORNER_REFINE_APRILTAG). On four photographs of a
+///   printed ChArUco board (DICT_6X6_250, markers of 20-30 px), against the marker
+///   corners given by the board's chessboard corners, the median corner error is
+///   0.39 px, against 0.84 px with `contour`, 0.94 px with `none` and 1.41 px with
+///   `subpix`, and it finds as many markers (68 against 67).
+/// * AprilTag dictionaries: `contour`. On the AprilTag library's three photographs
+///   (47 small tag36h11 tags), `apriltag` refinement matches the library's published
+///   corners best but finds 15 tags, `contour` finds 20 (as `none` and `subpix`) with
+///   0.90 px median error, against 1.30 px (`none`) and 2.37 px (`subpix`).
+pub fn default_refine(dict: &str) -> &'static str {
+    if dict.starts_with("aruco_") {
+        "apriltag"
+    } else {
+        "contour"
+    }
+}
 /// Dictionaries by name (the OpenCV backend knows all, the AprilTag one the apriltag_*).
 pub const DICTS: &[&str] = &[
     "apriltag_36h11",
@@ -48,7 +68,8 @@ pub const DICTS: &[&str] = &[
 pub struct DetectorConfig {
     pub backend: String,
     pub dict: String,
-    /// OpenCV corner refinement: none, subpix, contour, apriltag.
+    /// OpenCV corner refinement: auto ([`default_refine`]), none, subpix, contour,
+    /// apriltag.
     pub refine: String,
     pub april: AprilParams,
 }
@@ -58,7 +79,7 @@ impl Default for DetectorConfig {
         Self {
             backend: "apriltag".into(),
             dict: "apriltag_36h11".into(),
-            refine: "subpix".into(),
+            refine: "auto".into(),
             april: AprilParams::default(),
         }
     }
@@ -112,6 +133,14 @@ impl TagDetector {
         if width == 0 || height == 0 {
             return Err("empty image".into());
         }
+        use crate::april::{MAX_PIXELS, MAX_SIDE};
+        if width > MAX_SIDE || height > MAX_SIDE || width.saturating_mul(height) > MAX_PIXELS {
+            return Err(format!(
+                "image of {width}x{height} px: the detector takes at most {MAX_SIDE} px per \
+                 side and {} Mpx",
+                MAX_PIXELS >> 20
+            ));
+        }
         let backend = match cfg.backend.as_str() {
             "apriltag" => Backend::April(AprilDetector::new(&cfg.dict, &cfg.april, width, height)?),
             "opencv" => {
@@ -120,7 +149,11 @@ impl TagDetector {
                     .ok_or_else(|| format!("unknown dictionary {}", cfg.dict))?;
                 let dict = cv(aruco::get_predefined_dictionary_i32(d))?;
                 let mut params = cv(aruco::DetectorParameters::create())?;
-                let m = match cfg.refine.as_str() {
+                let refine = match cfg.refine.as_str() {
+                    "auto" => default_refine(&cfg.dict),
+                    r => r,
+                };
+                let m = match refine {
                     "none" => aruco::CORNER_REFINE_NONE,
                     "subpix" => aruco::CORNER_REFINE_SUBPIX,
                     "contour" => aruco::CORNER_REFINE_CONTOUR,

@@ -102,8 +102,8 @@ pub const SPEC: BlockSpec = BlockSpec {
             .default(DEFAULT_CAMERA)
             .doc("camera model (4.2-4.4)"),
         ParamSpec::new("refine", ParamKind::Str { choices: REFINES }, "1")
-            .default("\"subpix\"")
-            .doc("corner refinement of the opencv backend"),
+            .default("\"auto\"")
+            .doc("corner refinement of the opencv backend; auto: apriltag for aruco_* dictionaries, contour for apriltag_* (measured on real photographs, docs/vision.md)"),
         ParamSpec::new("decimate", ParamKind::Float { min: 1.0, max: 8.0 }, "1")
             .default("2.0")
             .doc("apriltag quad_decimate"),
@@ -288,6 +288,14 @@ fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
             "dict",
             "the apriltag backend knows apriltag_* only",
         ));
+    }
+    if let Err(e) = cfg.april.validate() {
+        let param = match e.field {
+            "quad_decimate" => "decimate",
+            "quad_sigma" => "sigma",
+            _ => "sharpening",
+        };
+        return Err(ParamError::new(param, e.message));
     }
     let camera: CameraModel = p.parse("camera")?;
     let n = dart_framework::msg::FRAME_SIZE as u32;

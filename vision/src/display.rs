@@ -1,8 +1,9 @@
 //! The display sink of thesis 5.7 (the `display()` thread) and its telemetry overlay
-//! (Fig. 5.8, Fig. 5.13): `--rec FILE` writes the processed video with the overlay as an
-//! MJPG AVI, `--windows` shows it live in an OpenCV window. Both are one executor
-//! [`Observer`], so the vision block stays pure: the sink only reads what the graph
-//! publishes, on the calling thread of the executor (lockstep or real time).
+//! (Fig. 5.8, Fig. 5.13): `--video FILE` (the thesis's `--rec`) writes the processed
+//! video with the overlay as an MJPG AVI, `--windows` shows it live in an OpenCV window.
+//! Both are one executor [`Observer`], so the vision block stays pure: the sink only
+//! reads what the graph publishes, on the calling thread of the executor (lockstep or
+//! real time).
 //!
 //! # What is drawn (Fig. 5.8)
 //! * top left: the current gate id and the supervisor phase, the position of the drone
@@ -435,7 +436,7 @@ pub fn check_display() -> Result<(), String> {
         return match wayland {
             Some(_) => Ok(()),
             None => Err("--windows needs a display, but neither DISPLAY nor \
-                         WAYLAND_DISPLAY is set (record the video with --rec FILE \
+                         WAYLAND_DISPLAY is set (record the video with --video FILE \
                          instead, or run under xvfb-run)"
                 .to_string()),
         };
@@ -537,7 +538,7 @@ impl Display {
         let sources = Sources::from_graph(g, &wiring, prefer);
         if sources.clock().is_none() {
             return Err(
-                "--rec / --windows: the graph publishes neither a GrayFrame \
+                "--video / --windows: the graph publishes neither a GrayFrame \
                         (camera image) nor MarkerDetections to display"
                     .to_string(),
             );

@@ -29,6 +29,12 @@ pub fn load_gray(path: &str) -> Result<(usize, usize, Vec<u8>), String> {
 }
 
 fn load_gray_mat(path: &str) -> Result<Mat, String> {
+    // imread opens FIFOs and devices too, and blocks on a FIFO without writer
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => {}
+        Ok(_) => return Err(format!("{path}: not a regular file, so not an image")),
+        Err(e) => return Err(format!("{path}: {e}")),
+    }
     let m = cv(imgcodecs::imread(path, imgcodecs::IMREAD_GRAYSCALE))?;
     if m.empty() {
         return Err(format!("{path}: cannot read the image"));
@@ -67,6 +73,14 @@ pub fn detect_image(
     tag_size: f64,
 ) -> Result<Vec<FoundTag>, String> {
     let (w, h, px) = load_gray(path)?;
+    if let Some(c) = camera
+        && (c.width as usize, c.height as usize) != (w, h)
+    {
+        return Err(format!(
+            "{path}: the image is {w}x{h} px, the camera file describes a {}x{} px camera",
+            c.width, c.height
+        ));
+    }
     let mut det = TagDetector::new(cfg, w, h).map_err(|e| format!("{path}: {e}"))?;
     let mut raw = vec![];
     det.detect(&px, |t| raw.push(*t))
@@ -81,6 +95,11 @@ pub fn detect_image(
         })
         .collect())
 }
+
+/// Most images [`calibrate_dir`] uses (a calibration needs 5 to 50).
+pub const MAX_CALIBRATION_IMAGES: usize = 500;
+/// Most pixels of all images of [`calibrate_dir`] together (1 Gpx of grey in memory).
+pub const MAX_CALIBRATION_PIXELS: usize = 1 << 30;
 
 /// Calibrates from the image files of a directory (sorted by name).
 pub fn calibrate_dir(dir: &str, board: &Board) -> Result<(Vec<String>, Calibration), String> {
@@ -97,10 +116,31 @@ pub fn calibrate_dir(dir: &str, board: &Board) -> Result<(Vec<String>, Calibrati
         .map(|p| p.to_string_lossy().into_owned())
         .collect();
     names.sort();
-    let images = names
-        .iter()
-        .map(|n| load_gray_mat(n))
-        .collect::<Result<Vec<_>, _>>()?;
+    if names.is_empty() {
+        return Err(format!(
+            "{dir}: no image files (png, jpg, jpeg, pgm, bmp, tif, tiff)"
+        ));
+    }
+    if names.len() > MAX_CALIBRATION_IMAGES {
+        return Err(format!(
+            "{dir}: {} images, at most {MAX_CALIBRATION_IMAGES} are used for a calibration",
+            names.len()
+        ));
+    }
+    let mut pixels = 0usize;
+    let mut images = Vec::with_capacity(names.len());
+    for n in &names {
+        let m = load_gray_mat(n)?;
+        pixels = pixels.saturating_add(m.total());
+        if pixels > MAX_CALIBRATION_PIXELS {
+            return Err(format!(
+                "{dir}: the images hold more than {} Mpx together (at {n}), the most a \
+                 calibration loads",
+                MAX_CALIBRATION_PIXELS >> 20
+            ));
+        }
+        images.push(m);
+    }
     let c = calibrate(&images, board)?;
     Ok((names, c))
 }
@@ -145,17 +185,12 @@ pub fn parse_camera_file(name: &str, text: &str) -> Result<CameraModel, String> 
 /// Reads a camera file (`--camera FILE`): at most [`MAX_CAMERA_FILE`] bytes, then
 /// [`parse_camera_file`].
 pub fn read_camera_file(path: &str) -> Result<CameraModel, String> {
-    use std::io::Read;
-    let f = std::fs::File::open(path).map_err(|e| format!("{path}: {e}"))?;
-    let mut bytes = Vec::new();
-    f.take(MAX_CAMERA_FILE + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| format!("{path}: {e}"))?;
-    if bytes.len() as u64 > MAX_CAMERA_FILE {
-        return Err(format!(
-            "{path}: larger than {MAX_CAMERA_FILE} bytes: not a camera file"
-        ));
-    }
+    let bytes = dart_framework::files::read_bounded(
+        std::path::Path::new(path),
+        MAX_CAMERA_FILE,
+        "a camera file",
+    )
+    .map_err(|e| format!("{path}: {e}"))?;
     let text = String::from_utf8(bytes).map_err(|e| format!("{path}: {e}"))?;
     parse_camera_file(path, &text)
 }
@@ -208,7 +243,9 @@ mod tests {
         let e = read_camera_file("/dev/zero").unwrap_err();
         assert_eq!(
             e,
-            format!("/dev/zero: larger than {MAX_CAMERA_FILE} bytes: not a camera file")
+            format!(
+                "/dev/zero: larger than {MAX_CAMERA_FILE} bytes, the most a camera file may have"
+            )
         );
         let e = read_camera_file("/nonexistent/cam.ron").unwrap_err();
         assert!(e.starts_with("/nonexistent/cam.ron: "), "{e}");

@@ -1,7 +1,7 @@
 //! Where graph files come from (the file system, or the files compiled into the
 //! binary) and how byte offsets become `file:line:col`.
 
-use super::limits::{MAX_FILE_BYTES, mib};
+use super::limits::MAX_FILE_BYTES;
 use std::path::{Component, Path, PathBuf};
 use std::sync::Arc;
 
@@ -128,22 +128,11 @@ impl GraphSource for FsSource<'_> {
     }
 }
 
-/// Reads at most [`MAX_FILE_BYTES`] (one byte more tells that the file is larger).
+/// Reads at most [`MAX_FILE_BYTES`] (one byte more tells that the file is larger),
+/// through [`crate::files`]: a directory or a FIFO without writer is an error too.
 fn read_bounded(path: &Path) -> std::io::Result<String> {
-    use std::io::{Error, ErrorKind, Read};
-    let mut bytes = Vec::new();
-    std::fs::File::open(path)?
-        .take(MAX_FILE_BYTES + 1)
-        .read_to_end(&mut bytes)?;
-    if bytes.len() as u64 > MAX_FILE_BYTES {
-        return Err(Error::new(
-            ErrorKind::FileTooLarge,
-            format!(
-                "larger than {}, the most a graph file may have",
-                mib(MAX_FILE_BYTES)
-            ),
-        ));
-    }
+    use std::io::{Error, ErrorKind};
+    let bytes = crate::files::read_bounded(path, MAX_FILE_BYTES, "a graph file")?;
     String::from_utf8(bytes).map_err(|e| {
         Error::new(
             ErrorKind::InvalidData,

@@ -1,6 +1,6 @@
 //! A published sample with its publication tick, type-erased for the executor.
 
-use super::{DecodeError, LeafValue, Message, cdr, fields::set_leaves, leaves};
+use super::{DecodeError, Fields, LeafValue, Message, cdr, fields::set_leaves, leaves};
 use crate::time::Tick;
 use std::any::Any;
 
@@ -36,6 +36,9 @@ pub trait AnySlot: Send + Sync {
     fn copy_value_from(&mut self, other: &dyn AnySlot) -> bool;
     /// Sets numeric leaves by dotted name (CSV input); returns the names not found.
     fn set_leaves(&mut self, get: &mut dyn FnMut(&str) -> Option<f64>) -> Vec<String>;
+    /// The value's fields, to be walked with their types (`dart block`'s CSV reader
+    /// sets integer, boolean and byte leaves exactly, which `set_leaves` cannot).
+    fn fields_mut(&mut self) -> &mut dyn Fields;
 }
 
 impl<T: Message> AnySlot for Slot<T> {
@@ -74,5 +77,8 @@ impl<T: Message> AnySlot for Slot<T> {
     }
     fn set_leaves(&mut self, get: &mut dyn FnMut(&str) -> Option<f64>) -> Vec<String> {
         set_leaves(&mut self.value, get)
+    }
+    fn fields_mut(&mut self) -> &mut dyn Fields {
+        &mut self.value
     }
 }
