@@ -393,3 +393,264 @@ fn graph_dot_draws_one_cluster_per_process() {
         "{out}"
     );
 }
+
+/// The SBUS frame of 16 channels (µs) as the thesis packs it (3.4.3), written bit by
+/// bit from the table of blocks/src/sbus.rs: raw = ceil(8 (us - 880) / 5), bit b of
+/// channel i is bit (11 i + b) mod 8 of byte 1 + (11 i + b) / 8; byte 23 the flags
+/// (failsafe: bit 3), byte 24 the footer 0x00.
+fn sbus_frame(us: &[u16; 16], failsafe: bool) -> [u8; 25] {
+    let mut f = [0u8; 25];
+    f[0] = 0x0F;
+    for (i, &u) in us.iter().enumerate() {
+        let raw = (8 * (u32::from(u) - 880)).div_ceil(5);
+        for b in 0..11 {
+            if raw >> b & 1 == 1 {
+                let bit = 11 * i + b;
+                f[1 + bit / 8] |= 1 << (bit % 8);
+            }
+        }
+    }
+    f[23] = if failsafe { 1 << 3 } else { 0 };
+    f
+}
+
+#[test]
+fn block_writes_byte_fields_as_hex_and_reads_them_back() {
+    // `dart block sbus_encode` wrote the frame bytes as NaN
+    let mut text: String = (0..16).map(|i| format!("rc.us.{i},")).collect();
+    text.push_str("rc.count,rc.failsafe\n");
+    let mut rows = vec![];
+    for k in 0..6u16 {
+        let us: [u16; 16] = std::array::from_fn(|i| 900 + 71 * i as u16 + 13 * k);
+        let failsafe = k == 4;
+        for u in us {
+            text.push_str(&format!("{u},"));
+        }
+        text.push_str(&format!("16,{}\n", u8::from(failsafe)));
+        rows.push((us, failsafe));
+    }
+    let rc = tmp("rc.csv");
+    std::fs::write(&rc, text).unwrap();
+    let frames = tmp("frames.csv");
+    let (code, _, err) = dart(&[
+        "block",
+        "sbus_encode",
+        "--input",
+        rc.to_str().unwrap(),
+        "--output",
+        frames.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let out = std::fs::read_to_string(&frames).unwrap();
+    let mut lines = out.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header[..2], ["frame.len", "frame.data"]);
+    for ((us, failsafe), line) in rows.iter().zip(lines) {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells[0], "25");
+        // the 64-byte buffer: the 25 frame bytes, then zeros, two hex digits each
+        let hex: String = sbus_frame(us, *failsafe)
+            .iter()
+            .chain(&[0u8; 39])
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        assert_eq!(cells[1], hex, "{line}");
+    }
+    // read back by the decoder: the channels of the input, exactly
+    let decoded = tmp("decoded.csv");
+    let (code, _, err) = dart(&[
+        "block",
+        "sbus_decode",
+        "--input",
+        frames.to_str().unwrap(),
+        "--output",
+        decoded.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let text = std::fs::read_to_string(&decoded).unwrap();
+    for ((us, failsafe), line) in rows.iter().zip(text.lines().skip(1)) {
+        let cells: Vec<u16> = line
+            .split(',')
+            .take(18)
+            .map(|c| c.parse().unwrap())
+            .collect();
+        assert_eq!(cells[..16], us[..], "{line}");
+        assert_eq!(cells[17], u16::from(*failsafe), "{line}");
+    }
+    // a byte cell with a wrong length or a non-hex digit is an error naming it
+    let bad = tmp("bad-frames.csv");
+    std::fs::write(&bad, "frame.len,frame.data\n25,0fzz\n").unwrap();
+    let (code, _, err) = dart(&[
+        "block",
+        "sbus_decode",
+        "--input",
+        bad.to_str().unwrap(),
+        "--output",
+        decoded.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains(
+            "bad-frames.csv:2: column `frame.data`: 4 hexadecimal digits for 64 bytes, expected 128"
+        ),
+        "{err}"
+    );
+}
+
+#[test]
+fn block_refuses_missing_and_twice_named_columns_and_reports_nan_rows() {
+    let input = tmp("partial.csv");
+    let output = tmp("partial-out.csv");
+    let run = |text: &str| {
+        std::fs::write(&input, text).unwrap();
+        dart(&[
+            "block",
+            "madgwick",
+            "--input",
+            input.to_str().unwrap(),
+            "--output",
+            output.to_str().unwrap(),
+        ])
+    };
+    // a missing column was read as 0
+    let (code, _, err) =
+        run("imu.gyro.x,imu.gyro.y,imu.gyro.z,imu.accel.x,imu.accel.y\n0,0,0,0,0\n");
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("partial.csv:1: input `imu` (ImuSample) lacks columns imu.accel.z (an input is given by all of its columns or none)"),
+        "{err}"
+    );
+    // a column named twice was ignored
+    let (code, _, err) = run(
+        "imu.gyro.x,imu.gyro.y,imu.gyro.z,imu.accel.x,imu.accel.y,imu.accel.z,imu.gyro.x\n0,0,0,0,0,-9.8,1\n",
+    );
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("column `imu.gyro.x` appears twice (columns 1 and 7)"),
+        "{err}"
+    );
+    // NaN rows were skipped without a word: the block gets them (and counts them in its
+    // health output), the run says how many there were
+    let mut text =
+        String::from("t,imu.gyro.x,imu.gyro.y,imu.gyro.z,imu.accel.x,imu.accel.y,imu.accel.z\n");
+    for k in 0..10 {
+        let gx = if k == 3 || k == 7 { "NaN" } else { "0" };
+        text.push_str(&format!("{k},{gx},0,0,0,0,-9.80665\n"));
+    }
+    let (code, _, err) = run(&text);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains(
+            "2 of 10 rows hold NaN or infinite cells (first at line 5, column `imu.gyro.x`)"
+        ),
+        "{err}"
+    );
+    assert!(
+        err.contains("columns t name no input of `madgwick`; ignored"),
+        "{err}"
+    );
+    // madgwick rejects the NaN samples and counts them (health.counts.0, bad_gyro)
+    let out = std::fs::read_to_string(&output).unwrap();
+    let last: Vec<&str> = out.lines().last().unwrap().split(',').collect();
+    assert_eq!(last[4], "2", "{out}");
+    // integers must fit their field: 70000 is no u16 (it was clamped by `as`)
+    let mut rc: String = (0..16).map(|i| format!("rc.us.{i},")).collect();
+    rc.push_str("rc.count,rc.failsafe\n");
+    rc.push_str(&"1500,".repeat(15));
+    rc.push_str("70000,16,0\n");
+    let big = tmp("rc-big.csv");
+    std::fs::write(&big, rc).unwrap();
+    let (code, _, err) = dart(&[
+        "block",
+        "sbus_encode",
+        "--input",
+        big.to_str().unwrap(),
+        "--output",
+        output.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("rc-big.csv:2: column `rc.us.15`: 70000 does not fit u16"),
+        "{err}"
+    );
+}
+
+#[test]
+fn sim_flies_the_mission_of_its_graph() {
+    // `dart sim dart10_fcf_mf` failed with `--param: no block named planner`: a graph
+    // with a `trajectory` block flies the line (chapter 4)
+    let (code, line) = common::sim_json(&["dart10_fcf_mf"]);
+    assert_eq!(code, 0, "{line}");
+    assert_eq!(line["completed"], true);
+    assert!(common::json_f64(&line, &["samples"]) > 1000.0, "{line}");
+    // --speed goes to that block's `max_speed`: twice the peak speed, a shorter flight
+    let (_, fast) = common::sim_json(&["dart10_fcf_mf", "--speed", "0.2"]);
+    let (t0, t1) = (
+        common::json_f64(&line, &["sim_seconds"]),
+        common::json_f64(&fast, &["sim_seconds"]),
+    );
+    assert!(t1 < t0 - 10.0, "0.1 m/s: {t0} s, 0.2 m/s: {t1} s");
+    // the same flight as with --scenario line
+    let (_, explicit) = common::sim_json(&["dart10_fcf_mf", "--scenario", "line"]);
+    for k in [
+        "sigma_truth_cm",
+        "sigma_estimate_cm",
+        "estimator_rms_error_cm",
+        "samples",
+    ] {
+        assert_eq!(explicit[k], line[k], "{k}");
+    }
+    // a graph that flies neither mission, a scenario the graph does not fly: said so
+    let (code, _, err) = dart(&["sim", "example_hover"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("example_hover has neither a `planner` block (the gate mission of chapter 5) nor a `trajectory` block (the line of chapter 4)"),
+        "{err}"
+    );
+    let (code, _, err) = dart(&[
+        "sim",
+        "dart10_fcf_mf",
+        "--scenario",
+        "gates",
+        "--speed",
+        "1",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("--speed sets `planner.speed`, but dart10_fcf_mf has no block `planner` (is --scenario gates right for this graph?)"),
+        "{err}"
+    );
+    let (code, _, err) = dart(&["sim", "dart10_fcf_mf", "--scenario", "gates"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("estimate channel `t265.pose`, the default of --scenario gates, is not an output of the graph"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_run_too_short_for_the_statistics_says_so() {
+    // it printed a table of NaN and `-0.000 cm over 0 samples`
+    let (code, out, _) = dart(&["sim", "--duration", "3"]);
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out.contains("no tracking statistics yet: 0 samples with a valid estimate from --settle 5 s to the end of the flight (3.0 s)"),
+        "{out}"
+    );
+    assert!(!out.contains("NaN") && !out.contains("-0.000"), "{out}");
+    let (code, v) = common::sim_json(&["--duration", "3"]);
+    assert_eq!(code, 1);
+    assert_eq!(v["samples"], 0);
+    assert!(
+        v["sigma_truth_cm"]["x"].is_null() && v["estimator_rms_error_cm"].is_null(),
+        "{v}"
+    );
+    assert_eq!(v["completed"], false);
+    // a --settle that no run reaches is an error; it answered `"completed": true`
+    let (code, _, err) = dart(&["sim", "--settle", "1000"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("--settle 1000: the statistics start at --settle seconds, which must be >= 0 and less than --duration 600"),
+        "{err}"
+    );
+}

@@ -589,6 +589,16 @@ impl CameraRender {
 
 fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let camera: CameraModel = p.parse("camera")?;
+    // the camera's own errors name `camera` (Scene::new checks it too, as `tags`)
+    camera
+        .validate()
+        .map_err(|e| ParamError::new("camera", e))?;
+    if camera.width as usize > FRAME_SIZE || camera.height as usize > FRAME_SIZE {
+        return Err(ParamError::new(
+            "camera",
+            format!("the frame is at most {FRAME_SIZE}x{FRAME_SIZE}"),
+        ));
+    }
     let mut tags: Vec<WorldTag> = p.parse("tags")?;
     let world: World = p.parse("world")?;
     world.validate().map_err(|e| ParamError::new("world", e))?;

@@ -206,7 +206,7 @@ fn channel(
         let why = if given {
             String::new()
         } else {
-            format!(", the default of --scenario {}", scenario.name())
+            format!(", the default of --scenario {},", scenario.name())
         };
         Error::Input(format!(
             "{what} channel `{name}`{why} is not an output of the graph (see --{what})"
@@ -304,7 +304,18 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
                 .map_err(Error::input)?;
             let mut overrides = a.params.clone();
             overrides.insert(0, o);
-            load_for_sim(a, &graph_name, &overrides)?
+            load_for_sim(a, &graph_name, &overrides).map_err(|e| match (a.speed, e) {
+                // the override is the --speed the user gave: name the flag
+                (Some(v), Error::Graph(es)) => Error::Input(format!(
+                    "--speed {}: {}",
+                    dart::error::num(v),
+                    es.iter()
+                        .map(|e| e.message.as_str())
+                        .collect::<Vec<_>>()
+                        .join("; ")
+                )),
+                (_, e) => e,
+            })?
         }
         (false, false, Some(_)) => {
             return Err(Error::Input(format!(

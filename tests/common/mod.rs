@@ -59,3 +59,52 @@ pub fn json_f64(v: &serde_json::Value, path: &[&str]) -> f64 {
     }
     x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
 }
+
+/// Runs `dart ARGS` as a test of hostile input must: under an address-space limit of
+/// `mem_bytes` (RLIMIT_AS: a regression that reads `/dev/zero` into memory fails
+/// with an allocation error instead of eating the machine's RAM) and killed after
+/// `secs` seconds (coreutils `timeout`, status 124). (code, stdout, stderr); a child
+/// killed by a signal gives 128 + the signal, which no test accepts.
+pub fn dart_bounded(args: &[&str], mem_bytes: u64, secs: u32) -> (i32, String, String) {
+    use std::os::unix::process::CommandExt;
+    let mut c = Command::new("timeout");
+    c.args(["-s", "KILL", &secs.to_string(), env!("CARGO_BIN_EXE_dart")])
+        .args(args);
+    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        c.pre_exec(move || {
+            let lim = libc::rlimit {
+                rlim_cur: mem_bytes,
+                rlim_max: mem_bytes,
+            };
+            if libc::setrlimit(libc::RLIMIT_AS, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = c.output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Address space of a hostile-input child: 4 GiB (the binary maps about 1 GiB).
+pub const HOSTILE_MEM: u64 = 4 << 30;
+
+/// Creates a FIFO at `path`.
+pub fn mkfifo(path: &std::path::Path) {
+    let c = std::ffi::CString::new(path.to_str().unwrap()).unwrap();
+    let _ = std::fs::remove_file(path);
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+}
+
+/// Writes a binary PGM of `w x h` pixels of grey `v`.
+pub fn write_pgm(path: &std::path::Path, w: usize, h: usize, v: u8) {
+    let mut b = format!("P5\n{w} {h}\n255\n").into_bytes();
+    b.resize(b.len() + w * h, v);
+    std::fs::write(path, b).unwrap();
+}

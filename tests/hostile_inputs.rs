@@ -1,0 +1,690 @@
+//! Hostile and careless input to every command of the `dart` binary (issue 14, part
+//! 1): each case gets a clear error naming the flag or file, or its defined behaviour;
+//! never a signal, a hang, unbounded memory or "ok" for nonsense. Every child runs
+//! under a 4 GiB address-space limit and a timeout ([`common::dart_bounded`]), so that
+//! a regression fails the test instead of taking the machine down.
+
+mod common;
+use common::{HOSTILE_MEM, dart_bounded, mkfifo, write_pgm};
+use std::path::PathBuf;
+
+fn tmp(name: &str) -> PathBuf {
+    common::tmp("hostile", name)
+}
+
+/// `dart ARGS` bounded in memory and to 30 s.
+fn dart(args: &[&str]) -> (i32, String, String) {
+    dart_bounded(args, HOSTILE_MEM, 30)
+}
+
+/// Asserts exit status 2 (usage or input error) and that stderr has `says`.
+#[track_caller]
+fn refused(args: &[&str], says: &str) {
+    let (code, out, err) = dart(args);
+    assert_eq!(code, 2, "{args:?}: {out}{err}");
+    assert!(err.contains(says), "{args:?}: `{says}` not in {err}");
+    assert!(
+        err.starts_with("error: ") || err.contains(": error: "),
+        "{err}"
+    );
+}
+
+fn s(p: &std::path::Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn detect_checks_images_and_settings_before_the_c_library() {
+    // the AprilTag library segfaults on fewer than 3 rows and on decimate 1e308 (its
+    // integer conversion), aborts on 32768 px and more (an assertion)
+    let (tiny, small, wide, ok) = (
+        tmp("1x1.pgm"),
+        tmp("2x2.pgm"),
+        tmp("wide.pgm"),
+        tmp("ok.pgm"),
+    );
+    write_pgm(&tiny, 1, 1, 128);
+    write_pgm(&small, 2, 2, 128);
+    write_pgm(&wide, 40000, 2, 128);
+    write_pgm(&ok, 100, 100, 128);
+    refused(
+        &["detect", s(&tiny)],
+        "1x1.pgm: image of 1x1 px: the AprilTag detector needs at least 8x8 px",
+    );
+    refused(&["detect", s(&small)], "image of 2x2 px");
+    refused(
+        &["detect", s(&wide)],
+        "image of 40000x2 px: the detector takes at most 32767 px per side",
+    );
+    refused(
+        &["detect", "--backend", "opencv", s(&wide)],
+        "at most 32767 px per side",
+    );
+    for d in ["1e308", "0", "NaN", "2.5", "17"] {
+        refused(
+            &["detect", "--decimate", d, s(&ok)],
+            "must be 1, 1.5 or a whole number from 2 to 16",
+        );
+    }
+    refused(
+        &["detect", "--decimate", "16", s(&ok)],
+        "image of 100x100 px is 7x7 px after decimate 16",
+    );
+    // what the library takes runs: a flat image has no tags
+    for d in ["1", "1.5", "2"] {
+        let (code, out, err) = dart(&["detect", "--decimate", d, s(&ok)]);
+        assert_eq!(code, 0, "{d}: {err}");
+        assert!(out.contains("ok.pgm: 0 tags"), "{out}");
+    }
+    // not images
+    refused(&["detect", "/dev/zero"], "/dev/zero: not a regular file");
+    refused(&["detect", "/"], "/: not a regular file");
+    let empty = tmp("empty.png");
+    std::fs::write(&empty, b"").unwrap();
+    refused(&["detect", s(&empty)], "empty.png: cannot read the image");
+}
+
+#[test]
+fn calibrate_bounds_the_board_and_the_images() {
+    // 99999x99999 inner corners made OpenCV allocate 240 GB
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/vision/tests/data/chessboard");
+    let out = tmp("cam.ron");
+    let o = s(&out);
+    for b in ["99999x99999", "101x6", "2x6", "0x0", "9x", "ax6", "1e3x6"] {
+        let a = [
+            "calibrate",
+            "--images",
+            dir,
+            "--board",
+            b,
+            "--square",
+            "0.025",
+            "--out",
+            o,
+        ];
+        refused(&a, &format!("--board {b}: "));
+    }
+    for q in ["NaN", "inf", "0", "1e308"] {
+        let a = [
+            "calibrate",
+            "--images",
+            dir,
+            "--board",
+            "9x6",
+            "--square",
+            q,
+            "--out",
+            o,
+        ];
+        refused(&a, "--square");
+    }
+    // an empty directory, a file where a directory is expected
+    let empty = tmp("no-images");
+    std::fs::create_dir_all(&empty).unwrap();
+    refused(
+        &[
+            "calibrate",
+            "--images",
+            s(&empty),
+            "--board",
+            "9x6",
+            "--square",
+            "0.02",
+        ],
+        "no image files",
+    );
+    refused(
+        &[
+            "calibrate",
+            "--images",
+            "/dev/null",
+            "--board",
+            "9x6",
+            "--square",
+            "0.02",
+        ],
+        "/dev/null: Not a directory",
+    );
+    assert!(!out.exists(), "nothing written on errors");
+}
+
+#[test]
+fn camera_files_are_validated() {
+    let photo = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/vision/tests/data/aruco/singlemarkersoriginal.jpg"
+    );
+    let cam = |name: &str, text: &str| {
+        let p = tmp(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    // width 4294967295 made vision-fit panic (capacity overflow)
+    let huge = cam(
+        "huge.ron",
+        "(u0: 330.0, v0: 330.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.0, width: 4294967295, height: 660)",
+    );
+    refused(
+        &["vision-fit", "--frames", "10", "--camera", s(&huge)],
+        "an image of 4294967295x660 px: at most 32767 px per side",
+    );
+    // a focal length of 1e300 px dropped every pose without a word
+    let absurd = cam(
+        "absurd.ron",
+        "(u0: 320.0, v0: 240.0, rho_x: 1e300, rho_y: 1e300, k_ud: 0.0, width: 640, height: 480)",
+    );
+    refused(
+        &["detect", "--camera", s(&absurd), photo],
+        "rho_x 1e300 px gives a horizontal field of view of 0.000 degrees",
+    );
+    // a camera of another size than the image gave poses
+    let small = cam(
+        "small.ron",
+        "(u0: 5.0, v0: 5.0, rho_x: 50.0, rho_y: 50.0, k_ud: 0.0, width: 10, height: 10)",
+    );
+    refused(
+        &[
+            "detect",
+            "--backend",
+            "opencv",
+            "--dict",
+            "aruco_6x6_250",
+            "--camera",
+            s(&small),
+            photo,
+        ],
+        "the image is 640x480 px, the camera file describes a 10x10 px camera",
+    );
+    // a 640x480 camera file fits and gives the poses of the 6 markers
+    let fits = cam(
+        "fits.ron",
+        "(u0: 320.0, v0: 240.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.0, width: 640, height: 480)",
+    );
+    let (code, out, err) = dart(&[
+        "detect",
+        "--backend",
+        "opencv",
+        "--dict",
+        "aruco_6x6_250",
+        "--camera",
+        s(&fits),
+        photo,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(out.matches("p_marker_cam").count(), 6, "{out}");
+    refused(
+        &[
+            "vision-fit",
+            "--frames",
+            "10",
+            "--camera",
+            s(&fits),
+            "--tag-size",
+            "1e308",
+        ],
+        "--tag-size 1e308: must be a size in metres",
+    );
+}
+
+#[test]
+fn endless_and_oversized_files_end_at_their_limits() {
+    // each grew to 8-10 GB before; the limits are in the errors
+    refused(
+        &["replay", "/dev/zero"],
+        "/dev/zero: larger than 1 GiB, the most a log may have",
+    );
+    refused(
+        &[
+            "block",
+            "madgwick",
+            "--input",
+            "/dev/zero",
+            "--output",
+            s(&tmp("o.csv")),
+        ],
+        "/dev/zero:1: a line longer than 1 MiB, the most a CSV line may have",
+    );
+    let photo = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/vision/tests/data/aruco/singlemarkersoriginal.jpg"
+    );
+    refused(
+        &["detect", "--camera", "/dev/zero", photo],
+        "--camera /dev/zero: larger than 65536 bytes, the most a camera file may have",
+    );
+    refused(
+        &["vision-fit", "--camera", "/dev/zero"],
+        "larger than 65536 bytes, the most a camera file may have",
+    );
+    // an include of /dev/zero
+    let g = tmp("includes-zero.ron");
+    std::fs::write(&g, "(include: [\"/dev/zero\"])\n").unwrap();
+    let (code, out, _) = dart(&["graph", "check", s(&g)]);
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out.contains("larger than 1 MiB, the most a graph file may have"),
+        "{out}"
+    );
+    // a sparse 2 GiB file (no disk used): refused by its size, before any read
+    let big = tmp("big.mcap");
+    std::fs::File::create(&big)
+        .unwrap()
+        .set_len(2 << 30)
+        .unwrap();
+    refused(
+        &["replay", s(&big)],
+        "big.mcap: larger than 1 GiB, the most a log may have",
+    );
+    std::fs::remove_file(&big).unwrap();
+    // a log whose chunk declares 5 GiB of messages (a compressed bomb)
+    let bomb = tmp("bomb.mcap");
+    let mut f = b"\x89MCAP0\r\n".to_vec();
+    f.push(0x06);
+    f.extend(34u64.to_le_bytes());
+    f.extend([0u8; 16]);
+    f.extend((5u64 << 30).to_le_bytes());
+    f.extend([0u8; 10]);
+    f.extend(b"\x89MCAP0\r\n");
+    std::fs::write(&bomb, f).unwrap();
+    refused(
+        &["replay", s(&bomb)],
+        "its chunks hold 5120 MiB of messages, more than the 2048 MiB",
+    );
+}
+
+#[test]
+fn fifos_directories_and_missing_paths_are_errors() {
+    let fifo = tmp("fifo");
+    mkfifo(&fifo);
+    let f = s(&fifo).to_string();
+    let photo = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/vision/tests/data/aruco/singlemarkersoriginal.jpg"
+    );
+    let out_csv = s(&tmp("out.csv")).to_string();
+    // inputs: a FIFO nobody writes to blocked `open` forever; now a bounded wait of 5 s
+    // (run in parallel: one wait for all)
+    let waits: Vec<Vec<String>> = vec![
+        vec!["run".into(), f.clone(), "--lockstep".into()],
+        vec!["replay".into(), f.clone()],
+        vec!["graph".into(), "check".into(), f.clone()],
+        vec![
+            "block".into(),
+            "madgwick".into(),
+            "--input".into(),
+            f.clone(),
+            "--output".into(),
+            out_csv.clone(),
+        ],
+        vec!["detect".into(), "--camera".into(), f.clone(), photo.into()],
+    ];
+    let handles: Vec<_> = waits
+        .into_iter()
+        .map(|a| {
+            std::thread::spawn(move || {
+                let args: Vec<&str> = a.iter().map(String::as_str).collect();
+                (a.clone(), dart(&args))
+            })
+        })
+        .collect();
+    for h in handles {
+        let (a, (code, out, err)) = h.join().unwrap();
+        let expect = if a[0] == "graph" { 1 } else { 2 };
+        assert_eq!(code, expect, "{a:?}: {out}{err}");
+        assert!(
+            format!("{out}{err}").contains("a FIFO that nobody wrote to within 5 s"),
+            "{a:?}: {out}{err}"
+        );
+    }
+    // outputs: a FIFO nobody reads, or a log/video (which seek) into a FIFO
+    let ok_csv = tmp("ok.csv");
+    std::fs::write(
+        &ok_csv,
+        "imu.gyro.x,imu.gyro.y,imu.gyro.z,imu.accel.x,imu.accel.y,imu.accel.z\n0,0,0,0,0,-9.8\n",
+    )
+    .unwrap();
+    refused(
+        &["block", "madgwick", "--input", s(&ok_csv), "--output", &f],
+        "a FIFO that nobody reads",
+    );
+    refused(
+        &[
+            "run",
+            "example_hover",
+            "--lockstep",
+            "--duration",
+            "1",
+            "--record",
+            &f,
+        ],
+        "a FIFO or socket",
+    );
+    refused(&["detect", &f], "not a regular file");
+    // a FIFO with a writer is read like a file
+    let writer = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || {
+            use std::os::unix::fs::OpenOptionsExt;
+            // open without blocking once the reader is there (ENXIO before), so that a
+            // failing reader cannot hang the test
+            for _ in 0..1000 {
+                let w = std::fs::OpenOptions::new()
+                    .write(true)
+                    .custom_flags(libc::O_NONBLOCK)
+                    .open(&fifo);
+                if let Ok(mut w) = w {
+                    let text = "imu.gyro.x,imu.gyro.y,imu.gyro.z,imu.accel.x,imu.accel.y,imu.accel.z\n0,0,0,0,0,-9.8\n0,0,0,0,0,-9.8\n";
+                    std::io::Write::write_all(&mut w, text.as_bytes()).unwrap();
+                    return;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            panic!("no reader opened the FIFO within 10 s");
+        })
+    };
+    let (code, _, err) = dart(&["block", "madgwick", "--input", &f, "--output", &out_csv]);
+    writer.join().unwrap();
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        std::fs::read_to_string(&out_csv).unwrap().lines().count(),
+        3
+    );
+    // directories
+    refused(
+        &["run", "/", "--lockstep"],
+        "cannot read `/`: is a directory",
+    );
+    refused(&["replay", "/"], "/: is a directory");
+    refused(
+        &["block", "madgwick", "--input", "/", "--output", &out_csv],
+        "--input /: is a directory",
+    );
+    refused(
+        &["block", "madgwick", "--input", s(&ok_csv), "--output", "/"],
+        "--output /: is a directory",
+    );
+    refused(
+        &["run", "example_hover", "--lockstep", "--record", "/"],
+        "--record /: is a directory",
+    );
+    // missing
+    refused(
+        &["replay", "/nonexistent/a.mcap"],
+        "/nonexistent/a.mcap: No such file",
+    );
+    refused(
+        &["run", "/nonexistent/g.ron"],
+        "cannot read `/nonexistent/g.ron`",
+    );
+    // the input file as output would be emptied before it is read
+    refused(
+        &[
+            "block",
+            "madgwick",
+            "--input",
+            s(&ok_csv),
+            "--output",
+            s(&ok_csv),
+        ],
+        "is the input file",
+    );
+}
+
+#[test]
+fn unwritable_outputs_fail_before_the_run() {
+    // each is refused in milliseconds, not after a flight
+    refused(&["sim", "--report", "/proc/x"], "--report /proc/x: ");
+    refused(
+        &["sim", "--record", "/proc/x/y.mcap"],
+        "--record /proc/x/y.mcap",
+    );
+    refused(
+        &[
+            "run",
+            "example_hover",
+            "--lockstep",
+            "--record",
+            "/proc/x.mcap",
+        ],
+        "--record /proc/x.mcap",
+    );
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/vision/tests/data/chessboard");
+    refused(
+        &[
+            "calibrate",
+            "--images",
+            dir,
+            "--board",
+            "9x6",
+            "--square",
+            "0.025",
+            "--out",
+            "/proc/x/cam.ron",
+        ],
+        "--out /proc/x/cam.ron: no such directory",
+    );
+    refused(
+        &[
+            "calibrate",
+            "--images",
+            dir,
+            "--board",
+            "9x6",
+            "--square",
+            "0.025",
+            "--out",
+            "/",
+        ],
+        "--out /: is a directory",
+    );
+    // --wires without --record is a usage error, not ignored
+    let (code, _, err) = dart(&[
+        "run",
+        "example_hover",
+        "--lockstep",
+        "--wires",
+        "target.setpoint",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--record"), "{err}");
+}
+
+/// Every numeric flag with NaN, infinities, negative, zero and 1e308 (where those
+/// are nonsense): exit 2 with a message naming the flag (clap's for a negative
+/// number, which it reads as an unknown option).
+#[test]
+fn absurd_numbers_are_refused_by_every_numeric_flag() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/vision/tests/data/chessboard");
+    let img = tmp("flat.pgm");
+    write_pgm(&img, 64, 64, 100);
+    let csv = tmp("imu.csv");
+    std::fs::write(
+        &csv,
+        "imu.gyro.x,imu.gyro.y,imu.gyro.z,imu.accel.x,imu.accel.y,imu.accel.z\n0,0,0,0,0,-9.8\n",
+    )
+    .unwrap();
+    let out = tmp("o.csv");
+    // (a negative number is read by clap as an unknown option: one case of it below)
+    let all = ["NaN", "inf", "0", "1e308"];
+    let no_zero = ["NaN", "inf", "1e308"];
+    let cases: Vec<(Vec<&str>, &str, &[&str])> = vec![
+        (
+            vec!["run", "example_hover", "--lockstep"],
+            "--duration",
+            &all,
+        ),
+        (vec!["sim"], "--duration", &all),
+        (vec!["sim"], "--speed", &all),
+        (vec!["sim"], "--settle", &no_zero),
+        (vec!["graph", "check", "example_hover"], "--calibrate", &all),
+        (vec!["graph", "check", "example_hover"], "--margin", &all),
+        (vec!["detect", s(&img)], "--tag-size", &all),
+        (vec!["detect", s(&img)], "--decimate", &all),
+        (vec!["detect", s(&img)], "--sigma", &no_zero),
+        (
+            vec!["calibrate", "--images", dir, "--board", "9x6"],
+            "--square",
+            &all,
+        ),
+        (vec!["vision-fit", "--frames", "10"], "--tag-size", &all),
+        (vec!["vision-fit", "--frames", "10"], "--noise", &no_zero),
+        (vec!["vision-fit"], "--frames", &["0", "-1", "1e308", "NaN"]),
+        (vec!["sim"], "--speed", &["-1"]),
+        (
+            vec!["block", "madgwick", "--input", s(&csv), "--output", s(&out)],
+            "--rate",
+            &["0", "4294967295", "NaN"],
+        ),
+    ];
+    let mut n = 0;
+    for (pre, flag, values) in &cases {
+        for v in *values {
+            let mut a = pre.clone();
+            a.extend([*flag, v]);
+            let (code, o, err) = dart(&a);
+            assert_eq!(code, 2, "{a:?}: {o}{err}");
+            if !v.starts_with('-') {
+                assert!(err.contains(flag), "{a:?}: {err}");
+            }
+            n += 1;
+        }
+    }
+    assert!(n > 50, "{n} cases");
+    for d in ["0 1", "NaN 1", "1 inf", "2 1", "1 1e308"] {
+        let mut a = vec!["vision-fit", "--frames", "10", "--distance"];
+        a.extend(d.split(' '));
+        refused(&a, "--distance MIN MAX");
+    }
+    // huge parameter values: refused with the parameter named, in bounded memory
+    refused(
+        &[
+            "run",
+            "example_hover",
+            "--lockstep",
+            "--param",
+            "target.p_fixed=(1e308, 0.0, 0.0)",
+        ],
+        "parameter `p_fixed`",
+    );
+    let long = format!("target.p_fixed=({})", "1.0, ".repeat(20_000));
+    refused(
+        &["run", "example_hover", "--lockstep", "--param", &long],
+        "parameter `p_fixed`",
+    );
+    refused(
+        &[
+            "block",
+            "madgwick",
+            "--param",
+            "beta=NaN",
+            "--input",
+            s(&csv),
+            "--output",
+            s(&out),
+        ],
+        "--param: parameter `beta`",
+    );
+}
+
+#[test]
+fn durations_past_the_longest_logical_time_are_refused_in_every_executor() {
+    // `--duration 1e19` hung (ticks overflow); lockstep and sim are in tests/cli.rs
+    for args in [
+        &["run", "example_hover", "--duration", "1e19"][..],
+        &["sim", "--realtime", "--duration", "1e19"],
+        &["sim", "--vision", "rendered", "--duration", "1e19"],
+    ] {
+        refused(
+            args,
+            "--duration: 1e19 s is longer than the longest logical time",
+        );
+    }
+}
+
+/// A graph file that includes a built-in graph and overrides one block's parameters.
+fn graph_with(name: &str, base: &str, block: &str, params: &str) -> PathBuf {
+    let p = tmp(name);
+    std::fs::write(
+        &p,
+        format!("(\n    include: [\"{base}\"],\n    blocks: {{\n        \"{block}\": (params: ({params})),\n    }},\n)\n"),
+    )
+    .unwrap();
+    p
+}
+
+#[test]
+fn graph_check_rejects_what_run_rejects() {
+    // parameter checks done when a block is built (camera models, tag sizes, gate
+    // positions, detector settings) run in `graph check` too, naming the parameter
+    let cases = [
+        (
+            graph_with(
+                "cam.ron",
+                "dart2_gates_rendered.ron",
+                "detector",
+                "camera: (u0: 330.0, v0: 330.0, rho_x: 1e300, rho_y: 500.0, k_ud: 0.1, width: 660, height: 660)",
+            ),
+            "parameter `camera`: rho_x 1e300 px gives a horizontal field of view",
+        ),
+        (
+            graph_with(
+                "sizes.ron",
+                "dart2_gates_rendered.ron",
+                "detector",
+                "tag_sizes: [(1, -0.2)]",
+            ),
+            "parameter `tag_sizes`: sizes must be positive",
+        ),
+        (
+            graph_with(
+                "decimate.ron",
+                "dart2_gates_rendered.ron",
+                "detector",
+                "decimate: 2.5",
+            ),
+            "parameter `decimate`: 2.5: must be 1, 1.5 or a whole number from 2 to 16",
+        ),
+        (
+            graph_with(
+                "gate.ron",
+                "dart2_gates.ron",
+                "camera",
+                "world: (gates: [(id: 0, p_fixed: (NaN, 1.0, -5.0), psi: 0.0, tag_offset: (0.0, 0.5, 0.0))])",
+            ),
+            "parameter `world`: gate 0: non-finite pose",
+        ),
+        (
+            graph_with(
+                "render.ron",
+                "dart2_gates_rendered.ron",
+                "render",
+                "camera: (u0: 900.0, v0: 330.0, rho_x: 500.0, rho_y: 500.0, k_ud: 0.1, width: 660, height: 660)",
+            ),
+            "parameter `camera`: u0 900.0 px: the principal point lies outside the 660x660 px image",
+        ),
+    ];
+    for (file, says) in &cases {
+        let (code, out, _) = dart(&["graph", "check", s(file)]);
+        assert_eq!(code, 1, "{}: {out}", file.display());
+        assert!(
+            out.contains(says),
+            "check {}: `{says}` not in {out}",
+            file.display()
+        );
+        assert!(out.contains(&format!("{}:", file.display())), "{out}");
+        let (code, _, err) = dart(&["run", s(file), "--lockstep", "--duration", "0.1"]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains(says), "run {}: {err}", file.display());
+    }
+    // and what checks, runs
+    let fine = graph_with(
+        "fine.ron",
+        "dart2_gates_rendered.ron",
+        "detector",
+        "decimate: 1.5",
+    );
+    let (code, out, _) = dart(&["graph", "check", s(&fine)]);
+    assert_eq!(code, 0, "{out}");
+    let (code, _, err) = dart(&["run", s(&fine), "--lockstep", "--duration", "0.2"]);
+    assert_eq!(code, 0, "{err}");
+}
