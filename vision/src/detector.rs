@@ -106,7 +106,7 @@ pub const SPEC: BlockSpec = BlockSpec {
             .doc("corner refinement of the opencv backend; auto: apriltag for aruco_* dictionaries, contour for apriltag_* (measured on real photographs, docs/vision.md)"),
         ParamSpec::new("decimate", ParamKind::Float { min: 1.0, max: 8.0 }, "1")
             .default("2.0")
-            .doc("apriltag quad_decimate"),
+            .doc("apriltag quad_decimate: 1, 1.5 or a whole number (the library decimates by the whole part but scales the corners back by the value)"),
         ParamSpec::new("sigma", ParamKind::Float { min: 0.0, max: 5.0 }, "px")
             .default("0.0")
             .doc("apriltag quad_sigma (Gaussian blur before segmentation)"),
