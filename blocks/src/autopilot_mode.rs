@@ -82,6 +82,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
     build,
+    portable: true,
 };
 
 /// The `autopilot_mode` block.

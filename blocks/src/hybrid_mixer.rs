@@ -160,6 +160,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
     build,
+    portable: true,
 };
 
 /// How the throttle channel is mixed in autonomous mode.
@@ -649,6 +650,7 @@ mod tests {
             rates: RateSpec::Range { min: 1, max: 1000 },
             default_rate: 22,
             build: build_cmd,
+            portable: true,
         };
 
         struct PilotSrc;
@@ -671,6 +673,7 @@ mod tests {
             rates: RateSpec::Range { min: 1, max: 1000 },
             default_rate: 44,
             build: build_pilot,
+            portable: true,
         };
 
         /// (name, kind, rate, params) of one block of the chain.

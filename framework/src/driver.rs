@@ -86,6 +86,8 @@ impl DriverSpec {
             rates: self.rates,
             default_rate: self.default_rate,
             build: driver_node,
+            // never stepped: a replay feeds a driver node's outputs from the log anyway
+            portable: true,
         }
     }
 

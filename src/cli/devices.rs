@@ -1,10 +1,11 @@
 //! `dart devices GRAPH`: probes every device of a graph for bring-up.
 
-use super::load_graph;
+use dart::load::load_graph;
+use dart::{Error, Exit};
 use clap::Args;
 use dart_framework::driver::{DriverContext, Probe, ProbeStatus};
 use dart_framework::graph::Override;
-use std::process::ExitCode;
+
 use std::time::Duration;
 
 #[derive(Args)]
@@ -25,9 +26,9 @@ pub struct DevicesArgs {
 /// Probes each driver node's devices (present, permissions, exclusive open, identity
 /// register or first frame / message) and prints one row per device. Exit 0 when every
 /// device is ok, 1 otherwise (a device missing, denied, busy, silent or wrong).
-pub fn devices(a: DevicesArgs) -> Result<ExitCode, String> {
+pub fn devices(a: DevicesArgs) -> Result<Exit, Error> {
     if !(a.wait.is_finite() && (0.05..=60.0).contains(&a.wait)) {
-        return Err(format!("--wait {} must be in [0.05, 60] seconds", a.wait));
+        return Err(Error::Input(format!("--wait {} must be in [0.05, 60] seconds", a.wait)));
     }
     let g = load_graph(&a.graph, &a.params)?;
     let nodes: Vec<usize> = g
@@ -37,7 +38,7 @@ pub fn devices(a: DevicesArgs) -> Result<ExitCode, String> {
         .collect();
     if nodes.is_empty() {
         println!("{}: no drivers (nothing to probe)", a.graph);
-        return Ok(ExitCode::SUCCESS);
+        return Ok(Exit::Ok);
     }
     let wait = Duration::from_secs_f64(a.wait);
     let mut rows: Vec<(String, String, String, Probe)> = Vec::new();
@@ -87,9 +88,9 @@ pub fn devices(a: DevicesArgs) -> Result<ExitCode, String> {
         .count();
     if ok {
         println!("all {} devices ok", rows.len());
-        Ok(ExitCode::SUCCESS)
+        Ok(Exit::Ok)
     } else {
         println!("{bad} of {} devices not ok", rows.len());
-        Ok(ExitCode::from(1))
+        Ok(Exit::Negative)
     }
 }

@@ -1,10 +1,11 @@
 //! `dart drivers`: the driver kinds compiled into this binary (like `dart blocks`).
 
-use super::registry;
+use dart::registry;
+use dart::{Error, Exit};
 use clap::Args;
 use dart_framework::DriverSpec;
 use serde_json::{Value, json};
-use std::process::ExitCode;
+
 
 #[derive(Args)]
 pub struct DriversArgs {
@@ -88,8 +89,8 @@ fn spec_text(d: &DriverSpec) -> String {
     t
 }
 
-pub fn drivers(a: DriversArgs) -> Result<ExitCode, String> {
-    let reg = registry().map_err(|e| e.to_string())?;
+pub fn drivers(a: DriversArgs) -> Result<Exit, Error> {
+    let reg = registry()?;
     let specs: Vec<&DriverSpec> = match &a.kind {
         Some(k) => vec![reg.driver(k).ok_or_else(|| {
             if reg.get(k).is_some() {
@@ -118,7 +119,7 @@ pub fn drivers(a: DriversArgs) -> Result<ExitCode, String> {
             println!("{}", spec_text(d));
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }
 
 /// A graph with driver nodes does not run in lockstep: there, their outputs come from a
