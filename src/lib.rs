@@ -9,6 +9,7 @@ pub mod block_csv;
 pub mod display;
 pub mod docs;
 pub mod error;
+pub mod hil;
 pub mod load;
 pub mod output;
 

@@ -1,8 +1,8 @@
 //! `dart devices GRAPH`: probes every device of a graph for bring-up.
 
+use clap::Args;
 use dart::load::load_graph;
 use dart::{Error, Exit};
-use clap::Args;
 use dart_framework::driver::{DriverContext, Probe, ProbeStatus};
 use dart_framework::graph::Override;
 
@@ -28,7 +28,10 @@ pub struct DevicesArgs {
 /// device is ok, 1 otherwise (a device missing, denied, busy, silent or wrong).
 pub fn devices(a: DevicesArgs) -> Result<Exit, Error> {
     if !(a.wait.is_finite() && (0.05..=60.0).contains(&a.wait)) {
-        return Err(Error::Input(format!("--wait {} must be in [0.05, 60] seconds", a.wait)));
+        return Err(Error::Input(format!(
+            "--wait {} must be in [0.05, 60] seconds",
+            a.wait
+        )));
     }
     let g = load_graph(&a.graph, &a.params)?;
     let nodes: Vec<usize> = g

@@ -1,11 +1,10 @@
 //! `dart drivers`: the driver kinds compiled into this binary (like `dart blocks`).
 
+use clap::Args;
 use dart::registry;
 use dart::{Error, Exit};
-use clap::Args;
 use dart_framework::DriverSpec;
 use serde_json::{Value, json};
-
 
 #[derive(Args)]
 pub struct DriversArgs {

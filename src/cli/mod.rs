@@ -5,8 +5,10 @@ mod blocks;
 mod devices;
 mod drivers;
 mod graph;
+mod hil_run;
 mod replay;
 mod run;
+mod sim_server;
 mod vision;
 
 use clap::{Parser, Subcommand};
@@ -56,6 +58,10 @@ enum Cmd {
     /// Fly a simulated mission (default: the DART-2 three-gate mission at 0.8 m/s) and
     /// print the thesis-style table of tracking errors.
     Sim(crate::sim::SimArgs),
+    /// Serve a simulated mission over UDP to a drone graph run with `dart run GRAPH
+    /// --lockstep --sim ADDR` (hardware in the loop, docs/hil.md); prints the mission
+    /// table and the link's counters at the end of each session.
+    SimServer(sim_server::SimServerArgs),
     /// Detect fiducial tags in image files (corners, and poses with --camera).
     Detect(vision::DetectArgs),
     /// Calibrate a camera from chessboard images; writes a camera file (RON).
@@ -75,6 +81,7 @@ pub fn dispatch(cli: Cli) -> Result<Exit, Error> {
         Cmd::Drivers(a) => drivers::drivers(a),
         Cmd::Devices(a) => devices::devices(a),
         Cmd::Sim(a) => crate::sim::sim(a),
+        Cmd::SimServer(a) => sim_server::sim_server(a),
         Cmd::Detect(a) => vision::detect(a),
         Cmd::Calibrate(a) => vision::calibrate(a),
         Cmd::VisionFit(a) => vision::vision_fit(a),

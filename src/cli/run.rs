@@ -60,12 +60,43 @@ pub struct RunArgs {
     /// a run on the target can gate a regression test.
     #[arg(long)]
     pub strict: bool,
+    /// Hardware in the loop (docs/hil.md): feed every device node of the graph (and each
+    /// block the simulator models) over UDP from `dart sim-server` at ADDR (host:port),
+    /// instead of from its device. With --lockstep the two sides run window by window
+    /// and the logs equal the in-process run of the server's mission.
+    #[arg(long, value_name = "ADDR")]
+    pub sim: Option<String>,
+    /// With --sim: end the run when the simulator sends nothing for this long, seconds.
+    #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
+    pub sim_timeout: f64,
+    /// With --sim: test shim on what this side sends
+    /// (`loss=0.1,reorder=0.05,dup=0.02,delay=5ms`).
+    #[arg(long, value_name = "FAULTS")]
+    pub net_faults: Option<dart::hil::link::NetFaults>,
 }
 
 pub fn run(a: RunArgs) -> Result<Exit, Error> {
     positive_seconds("duration", a.duration)?;
     let graph = load_runnable(&a.graph, &a.params)?;
     let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
+    if let Some(addr) = &a.sim {
+        if !a.lockstep {
+            return Err(Error::Input(
+                "--sim runs in lockstep only (add --lockstep): real time over UDP is not \
+                 built yet (docs/hil.md)"
+                    .into(),
+            ));
+        }
+        positive_seconds("sim-timeout", a.sim_timeout)?;
+        let link = super::hil_run::SimLink {
+            addr,
+            timeout: std::time::Duration::from_secs_f64(a.sim_timeout),
+            faults: a.net_faults.unwrap_or_default(),
+            record: a.record.as_deref(),
+            wires: &a.wires,
+        };
+        return super::hil_run::run(&a.graph, graph, a.seed, a.duration, &link);
+    }
     let mut video = display::open(&graph, a.video.as_deref(), a.windows, &[])?;
     if !a.lockstep {
         let r = run_realtime(&a, graph, end_tick, video.as_mut());

@@ -427,9 +427,30 @@ fn summarize(
     base_hz: u64,
     wall: std::time::Instant,
 ) -> (Summary, Vec<metrics::Sample>) {
+    summary_of(
+        a.settle_s(),
+        a.seed,
+        graph_name,
+        tracker,
+        end,
+        base_hz,
+        wall,
+    )
+}
+
+/// [`summarize`] without the arguments of `dart sim` (`dart sim-server` too).
+pub(crate) fn summary_of(
+    settle_s: f64,
+    seed: u64,
+    graph_name: String,
+    tracker: &Tracker,
+    end: &RunEnd,
+    base_hz: u64,
+    wall: std::time::Instant,
+) -> (Summary, Vec<metrics::Sample>) {
     let sim_seconds = end.tick() as f64 / base_hz as f64;
     let to = tracker.complete_at.unwrap_or(sim_seconds);
-    let f: Figures = metrics::figures(&tracker.samples, a.settle_s(), to);
+    let f: Figures = metrics::figures(&tracker.samples, settle_s, to);
     let summary = Summary {
         // complete per the mission status, and physically there at the end
         completed: tracker.status.complete && metrics::ended_on_target(&tracker.samples, 0.5),
@@ -451,7 +472,7 @@ fn summarize(
         wall_seconds: wall.elapsed().as_secs_f64(),
         samples: f.samples,
         graph: graph_name,
-        seed: a.seed,
+        seed,
     };
     (summary, tracker.samples.clone())
 }
@@ -516,7 +537,7 @@ fn progress_bar(a: &SimArgs, end_tick: Tick, base_hz: u64) -> Option<indicatif::
     Some(b)
 }
 
-fn table(s: &Summary, settle: f64) -> String {
+pub(crate) fn table(s: &Summary, settle: f64) -> String {
     let mut t = String::new();
     t.push_str(&format!(
         "DART simulated mission: {} (seed {}), {:.1} s simulated in {:.2} s\n",

@@ -191,6 +191,27 @@ impl Runtime {
         self.nodes[block].replaced = true;
     }
 
+    /// The outputs released but not yet published whose publication is due before
+    /// `end`: `(due tick, channel, value)`. Under LET a release at `r` publishes at
+    /// `r + deadline`, so after the ticks before `a` have run, every publication due in
+    /// `[a, a + min deadline)` is known already: a co-simulation over a network (the
+    /// hardware-in-the-loop link of the `dart` binary) ships a window's publications to
+    /// its peer before either side runs the window.
+    pub fn pending_before(&self, end: Tick) -> Vec<(Tick, usize, &dyn AnySlot)> {
+        let mut out = Vec::new();
+        for n in &self.nodes {
+            let Some(at) = n.pending_at.filter(|&at| at < end) else {
+                continue;
+            };
+            for (i, (slot, ch)) in n.pending.iter().zip(n.outputs.clone()).enumerate() {
+                if n.pending_mask & (1 << i) != 0 {
+                    out.push((at, ch, &**slot));
+                }
+            }
+        }
+        out
+    }
+
     /// Queues samples to publish at their ticks (must be sorted by tick).
     pub fn inject(&mut self, injections: impl IntoIterator<Item = Injection>) {
         self.injections.extend(injections);

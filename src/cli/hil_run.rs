@@ -1,0 +1,182 @@
+//! `dart run GRAPH --lockstep --sim ADDR`: the drone graph against `dart sim-server`
+//! (docs/hil.md). The graph is the drone's own, unchanged: each device node is fed
+//! over UDP instead of by its device, and so is every block the server says it models.
+
+use dart::hil::link::{Link, NetFaults, size_buffers};
+use dart::hil::proto::Kind;
+use dart::hil::{self, Side, Welcome};
+use dart::output::create_log;
+use dart::{Error, Exit};
+use dart_framework::exec::{Fanout, RunEnd, Runtime};
+use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::time::{Duration, Instant};
+
+/// What `dart run --sim` needs besides the graph.
+pub struct SimLink<'a> {
+    pub addr: &'a str,
+    pub timeout: Duration,
+    pub faults: NetFaults,
+    pub record: Option<&'a str>,
+    pub wires: &'a [String],
+}
+
+pub fn run(
+    name: &str,
+    graph: dart_framework::Graph,
+    seed: u64,
+    duration_s: f64,
+    s: &SimLink<'_>,
+) -> Result<Exit, Error> {
+    let peer: SocketAddr = s
+        .addr
+        .to_socket_addrs()
+        .map_err(|e| Error::Input(format!("--sim {}: {e}", s.addr)))?
+        .next()
+        .ok_or_else(|| Error::Input(format!("--sim {}: no address", s.addr)))?;
+    let local = if peer.is_ipv4() {
+        "0.0.0.0:0"
+    } else {
+        "[::]:0"
+    };
+    let sock = UdpSocket::bind(local).map_err(|e| Error::Run(format!("udp socket: {e}")))?;
+    size_buffers(&sock, 8 << 20);
+    let rt = Runtime::new(graph, seed).map_err(Error::input)?;
+    let hello = hil::hello(&rt, name, seed, duration_s);
+    let session = std::process::id()
+        ^ (std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_nanos())
+            .unwrap_or(0));
+    let mut link = Link::new(sock, peer, session, s.timeout, s.faults, seed ^ 0x5eed);
+    let welcome = handshake(&mut link, &hello, s.timeout)?;
+    // the drone runs on the mission's time base: ticks inside messages (a detection's
+    // capture tick) mean the same on both sides. Every drone rate divides it (the
+    // server checked); the LET deadlines keep their length in seconds.
+    let mut graph = rt.graph.clone();
+    drop(rt);
+    graph.time = dart_framework::TimeBase::new(welcome.base_hz)
+        .map_err(|e| Error::Run(format!("--sim: the server's time base: {e}")))?;
+    for b in &mut graph.blocks {
+        b.deadline_ticks *= welcome.scale;
+    }
+    let mut rt = Runtime::new(graph, seed).map_err(Error::input)?;
+    for b in &welcome.replace {
+        if let Some(i) = rt.graph.block(b) {
+            rt.replace_with_feed(i);
+        }
+    }
+    let find = |n: &String| {
+        rt.channel(n)
+            .ok_or_else(|| Error::Input(format!("the server names `{n}`, not a channel of {name}")))
+    };
+    let side = Side {
+        send: welcome.send.iter().map(find).collect::<Result<_, _>>()?,
+        recv: welcome.receive.iter().map(find).collect::<Result<_, _>>()?,
+        scale: 1,
+    };
+    eprintln!(
+        "{name} against the simulator at {peer}: lockstep, {} channels out, {} in{}",
+        side.send.len(),
+        side.recv.len(),
+        if welcome.replace.is_empty() {
+            String::new()
+        } else {
+            format!("; modelled by the server: {}", welcome.replace.join(", "))
+        }
+    );
+    let mut rec = match s.record {
+        Some(p) => Some(create_log(p, &rt.graph, seed, s.wires)?),
+        None => None,
+    };
+    let wall = Instant::now();
+    let result = {
+        let mut obs = Fanout::new().with(rec.as_mut());
+        let mut never = |_: u64| false;
+        hil::run_lockstep(&mut rt, &mut link, &side, &welcome, &mut obs, &mut never)
+    };
+    let end = match result {
+        Ok(e) => e,
+        Err(e) => {
+            if let Some(r) = rec.as_mut() {
+                let _ = r.finish(&RunEnd::Stopped {
+                    tick: rt.now(),
+                    reason: format!("HIL link: {e}"),
+                });
+            }
+            return Err(Error::Run(format!("--sim {}: {e}", s.addr)));
+        }
+    };
+    if let Some(r) = rec.as_mut() {
+        r.finish(&end.end)
+            .map_err(|e| Error::Run(format!("--record {e}")))?;
+        eprintln!("recorded {} messages", r.messages);
+    }
+    let sim = rt.graph.time.seconds(end.end.tick());
+    let wall = wall.elapsed().as_secs_f64();
+    let c = &link.counters;
+    eprintln!(
+        "ran {sim:.3} s of logical time in {wall:.3} s ({:.1}x real time), {} windows; \
+         datagrams {} sent, {} received; samples that did not decode {}; dropped bad {}, \
+         duplicates {}, stale {}; nacks {} sent, {} received, {} retransmitted",
+        sim / wall.max(1e-9),
+        end.windows,
+        c.datagrams_sent,
+        c.datagrams_received,
+        rt.injection_errors,
+        c.dropped_bad(),
+        c.duplicates,
+        c.stale,
+        c.nacks_sent,
+        c.nacks_received,
+        c.retransmitted
+    );
+    match end.end {
+        RunEnd::Fault(f) => Err(Error::run(f)),
+        _ => Ok(Exit::Ok),
+    }
+}
+
+/// `Hello` until `Welcome` (every 200 ms, the first datagrams may be lost) or
+/// `Refuse`; an error after `timeout` without an answer.
+fn handshake(link: &mut Link, hello: &hil::Hello, timeout: Duration) -> Result<Welcome, Error> {
+    let json = serde_json::to_vec(hello).map_err(Error::run)?;
+    let dg = link.datagram(Kind::Hello, 0, &json);
+    let start = Instant::now();
+    let mut sent = None::<Instant>;
+    loop {
+        if sent.is_none_or(|t| t.elapsed() > Duration::from_millis(200)) {
+            link.send(&dg).map_err(Error::run)?;
+            sent = Some(Instant::now());
+        }
+        if let Some((h, p)) = link.recv(Duration::from_millis(50)).map_err(Error::run)? {
+            match h.kind {
+                Kind::Welcome => {
+                    return serde_json::from_slice(&p).map_err(|e| {
+                        Error::Run(format!(
+                            "--sim {}: a Welcome that does not parse: {e}",
+                            link.peer()
+                        ))
+                    });
+                }
+                Kind::Refuse => {
+                    return Err(Error::Input(format!(
+                        "--sim {}: the simulator refused {}: {}",
+                        link.peer(),
+                        hello.graph,
+                        String::from_utf8_lossy(&p)
+                    )));
+                }
+                _ => link.counters.stale += 1,
+            }
+        }
+        if start.elapsed() > timeout {
+            return Err(Error::Run(format!(
+                "--sim {}: no simulator answered within {:?} (is `dart sim-server --bind {}` \
+                 running, and the port open?)",
+                link.peer(),
+                timeout,
+                link.peer()
+            )));
+        }
+    }
+}

@@ -1,0 +1,336 @@
+//! `dart sim-server`: the simulator half of a hardware-in-the-loop session over UDP
+//! (docs/hil.md). Serves the mission graph with the drone's blocks fed from the
+//! network; the drone runs `dart run DRONE_GRAPH --lockstep --sim ADDR`.
+
+use crate::sim::metrics::{Channels, Tracker};
+use crate::sim::{Scenario, Vision};
+use clap::Args;
+use dart::hil::link::{Counters, Link, NetFaults, size_buffers};
+use dart::hil::proto::{self, Kind};
+use dart::hil::{self, Hello, Side};
+use dart::load::{load_runnable, positive_seconds};
+use dart::output::create_log;
+use dart::{Error, Exit};
+use dart_framework::exec::{Fanout, Observer, RunEnd, Runtime};
+use dart_framework::graph::Override;
+use dart_framework::msg::{AnySlot, MissionStatus, Slot};
+use std::cell::Cell;
+use std::net::{SocketAddr, UdpSocket};
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+#[derive(Args)]
+pub struct SimServerArgs {
+    /// Mission to serve (the gate mission of chapter 5 is built in: hil_dart2.ron, for
+    /// dart2_drone.ron).
+    #[arg(long, value_enum, default_value = "gates")]
+    pub scenario: Scenario,
+    /// Camera data for the drone: modelled detections (the drone's detector is fed from
+    /// the network).
+    #[arg(long, value_enum, default_value = "modelled")]
+    pub vision: Vision,
+    /// Address to listen on (`0.0.0.0:5760` to serve another machine).
+    #[arg(long, default_value = "127.0.0.1:5760")]
+    pub bind: String,
+    /// Serve one session, then exit (with its verdict); without it, serve until Ctrl-C.
+    #[arg(long)]
+    pub once: bool,
+    /// Record every wire the server sees to this MCAP log.
+    #[arg(long, value_name = "LOG")]
+    pub record: Option<String>,
+    /// End a session whose drone sends nothing for this long, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub timeout: f64,
+    /// Test shim on what the server sends: `loss=0.1,reorder=0.05,dup=0.02,delay=5ms`.
+    #[arg(long, value_name = "FAULTS")]
+    pub net_faults: Option<NetFaults>,
+    /// Print the summary (mission table, link counters, speed) as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Override a parameter of the mission graph: BLOCK.NAME=VALUE (RON), repeatable.
+    #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
+    pub params: Vec<Override>,
+}
+
+/// The mission graph of a scenario served over UDP.
+fn mission_graph(s: Scenario, v: Vision) -> Result<&'static str, Error> {
+    match (s, v) {
+        (Scenario::Gates, Vision::Modelled) => Ok("hil_dart2.ron"),
+        _ => Err(Error::Input(
+            "dart sim-server serves --scenario gates --vision modelled (hil_dart2.ron, for \
+             dart2_drone.ron); the line mission and rendered frames over UDP are not built \
+             in yet (docs/hil.md)"
+                .into(),
+        )),
+    }
+}
+
+/// What one session did (`--json`).
+#[derive(serde::Serialize)]
+struct SessionSummary {
+    mission: crate::sim::Summary,
+    peer: String,
+    windows: u64,
+    speed_factor: f64,
+    link: Counters,
+    /// Bad datagrams dropped before the session started (while waiting for `Hello`).
+    before_session: Counters,
+}
+
+pub fn sim_server(a: SimServerArgs) -> Result<Exit, Error> {
+    positive_seconds("timeout", a.timeout)?;
+    let name = mission_graph(a.scenario, a.vision)?;
+    // the mission must load before anyone is served
+    load_runnable(name, &a.params)?;
+    let sock =
+        UdpSocket::bind(&a.bind).map_err(|e| Error::Input(format!("--bind {}: {e}", a.bind)))?;
+    let (rcv, snd) = size_buffers(&sock, 8 << 20);
+    let addr = sock.local_addr().map_err(Error::run)?;
+    eprintln!(
+        "dart sim-server: {name} on udp {addr} (receive buffer {rcv} B, send {snd} B); \
+         drone: dart run dart2_drone --lockstep --sim {addr}"
+    );
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        if let Err(e) =
+            ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Release))
+        {
+            eprintln!("warning: cannot install the Ctrl-C handler: {e}");
+        }
+    }
+    loop {
+        let mut before = Counters::default();
+        let Some((hello, peer, session)) = wait_hello(&sock, &mut before, &stop)? else {
+            return Ok(Exit::Ok);
+        };
+        match serve(&a, name, &sock, hello, peer, session, before) {
+            Ok(exit) if a.once => return Ok(exit),
+            Err(e) if a.once => return Err(e),
+            Ok(_) => {}
+            Err(e) => eprintln!("{}", e.report()),
+        }
+    }
+}
+
+/// Waits for a drone's `Hello` (counting everything else); None on Ctrl-C.
+fn wait_hello(
+    sock: &UdpSocket,
+    c: &mut Counters,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Option<(Hello, SocketAddr, u32)>, Error> {
+    let mut buf = vec![0u8; 65_536];
+    sock.set_read_timeout(Some(Duration::from_millis(100)))
+        .map_err(Error::run)?;
+    loop {
+        if stop.load(std::sync::atomic::Ordering::Acquire) {
+            return Ok(None);
+        }
+        let (n, from) = match sock.recv_from(&mut buf) {
+            Ok(x) => x,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                continue;
+            }
+            Err(e) => return Err(Error::run(e)),
+        };
+        match proto::decode(&buf[..n]) {
+            Err(b) => c.count_bad(b),
+            Ok((h, p)) if h.kind == Kind::Hello => match serde_json::from_slice::<Hello>(p) {
+                Ok(hello) => return Ok(Some((hello, from, h.session))),
+                Err(_) => c.truncated += 1,
+            },
+            // the tail of a session that ended
+            Ok(_) => c.stale += 1,
+        }
+    }
+}
+
+fn serve(
+    a: &SimServerArgs,
+    name: &str,
+    sock: &UdpSocket,
+    hello: Hello,
+    peer: SocketAddr,
+    session: u32,
+    before: Counters,
+) -> Result<Exit, Error> {
+    let graph = load_runnable(name, &a.params)?;
+    let base_hz = graph.time.base_hz;
+    let mut rt = Runtime::new(graph, hello.seed).map_err(Error::input)?;
+    let sock = sock.try_clone().map_err(Error::run)?;
+    let faults = a.net_faults.unwrap_or_default();
+    let mut link = Link::new(
+        sock,
+        peer,
+        session,
+        Duration::from_secs_f64(a.timeout),
+        faults,
+        hello.seed,
+    );
+    let mirror = ["planner.setpoint", "planner.status"];
+    let plan = match hil::plan(&rt, &hello, &mirror) {
+        Ok(p) => p,
+        Err(why) => {
+            let dg = link.datagram(Kind::Refuse, 0, why.as_bytes());
+            link.send(&dg).map_err(Error::run)?;
+            return Err(Error::Input(format!(
+                "refused {} from {peer}: {why}",
+                hello.graph
+            )));
+        }
+    };
+    let json = serde_json::to_vec(&plan.welcome).map_err(Error::run)?;
+    let welcome = link.datagram(Kind::Welcome, 0, &json);
+    link.send(&welcome).map_err(Error::run)?;
+    link.welcome = Some(welcome);
+    for &b in &plan.drone_blocks {
+        rt.replace_with_feed(b);
+    }
+    eprintln!(
+        "session with {peer}: {} (seed {}), window {} ticks of {base_hz} Hz, {} channels in, {} out",
+        hello.graph,
+        hello.seed,
+        plan.welcome.window,
+        plan.fed.len(),
+        plan.feeds.len()
+    );
+    let ch = |n: &str| {
+        rt.channel(n)
+            .ok_or_else(|| Error::Input(format!("{name} has no channel `{n}`")))
+    };
+    let channels = Channels {
+        truth: ch("plant.state")?,
+        estimate: ch("t265.pose")?,
+        setpoint: ch("planner.setpoint")?,
+        status: rt.channel("planner.status"),
+    };
+    let mut tracker = Tracker::new(channels, base_hz);
+    let mut rec = match &a.record {
+        Some(p) => Some(create_log(p, &rt.graph, hello.seed, &[])?),
+        None => None,
+    };
+    let side = Side {
+        send: plan.feeds.clone(),
+        recv: plan.fed.clone(),
+        scale: 1,
+    };
+    let wall = Instant::now();
+    // `dart sim`'s end: 3 s of logical time after the mission reported complete,
+    // looked at on second boundaries
+    let linger = 3.0;
+    let complete = Rc::new(Cell::new(None::<f64>));
+    let mut watch = Complete {
+        status: channels.status,
+        base_hz,
+        at: complete.clone(),
+    };
+    let result = {
+        let mut obs = Fanout::new()
+            .with(&mut tracker)
+            .with(rec.as_mut())
+            .with(&mut watch);
+        let mut stopper = |t: u64| {
+            t % base_hz == 0
+                && complete
+                    .get()
+                    .is_some_and(|c| t as f64 / base_hz as f64 >= c + linger)
+        };
+        hil::run_lockstep(
+            &mut rt,
+            &mut link,
+            &side,
+            &plan.welcome,
+            &mut obs,
+            &mut stopper,
+        )
+    };
+    let session = match result {
+        Ok(s) => s,
+        Err(e) => {
+            if let Some(r) = rec.as_mut() {
+                let end = RunEnd::Stopped {
+                    tick: rt.now(),
+                    reason: format!("HIL link: {e}"),
+                };
+                let _ = r.finish(&end);
+            }
+            return Err(Error::Run(format!("session with {peer}: {e}")));
+        }
+    };
+    if let Some(r) = rec.as_mut() {
+        r.finish(&session.end)
+            .map_err(|e| Error::Run(format!("--record {e}")))?;
+    }
+    if let RunEnd::Fault(f) = &session.end {
+        return Err(Error::run(f));
+    }
+    let (mission, _) = crate::sim::summary_of(
+        5.0,
+        hello.seed,
+        name.to_string(),
+        &tracker,
+        &session.end,
+        base_hz,
+        wall,
+    );
+    let speed_factor = mission.sim_seconds / mission.wall_seconds.max(1e-9);
+    let completed = mission.completed;
+    let s = SessionSummary {
+        peer: peer.to_string(),
+        windows: session.windows,
+        speed_factor,
+        link: link.counters.clone(),
+        before_session: before,
+        mission,
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s).map_err(Error::run)?);
+    } else {
+        print!("{}", crate::sim::table(&s.mission, 5.0));
+        println!(
+            "HIL lockstep over UDP with {}: {} windows, {:.1}x real time; datagrams {} sent, \
+             {} received; {} samples sent, {} received; dropped bad {} (+{} before the \
+             session), duplicates {}, stale {}; nacks {} sent, {} received, {} retransmitted",
+            s.peer,
+            s.windows,
+            s.speed_factor,
+            s.link.datagrams_sent,
+            s.link.datagrams_received,
+            s.link.samples_sent,
+            s.link.samples_received,
+            s.link.dropped_bad(),
+            s.before_session.dropped_bad(),
+            s.link.duplicates,
+            s.link.stale,
+            s.link.nacks_sent,
+            s.link.nacks_received,
+            s.link.retransmitted
+        );
+    }
+    Ok(if completed { Exit::Ok } else { Exit::Negative })
+}
+
+/// Notes when the mission first reports complete (the server's end rule).
+struct Complete {
+    status: Option<usize>,
+    base_hz: u64,
+    at: Rc<Cell<Option<f64>>>,
+}
+
+impl Observer for Complete {
+    fn published(&mut self, tick: u64, ch: usize, slot: &dyn AnySlot) {
+        if Some(ch) != self.status || self.at.get().is_some() {
+            return;
+        }
+        if let Some(s) = slot.as_any().downcast_ref::<Slot<MissionStatus>>()
+            && s.value.complete
+        {
+            self.at.set(Some(tick as f64 / self.base_hz as f64));
+        }
+    }
+}
