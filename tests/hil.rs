@@ -313,6 +313,15 @@ fn bad_datagrams_are_counted_and_a_mismatched_drone_is_refused() {
     let (code, _, err) = wait(srv, 30);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("refused dart2_drone"), "{err}");
+    // the HTTP request, version 2, the 20-byte cut, the flipped CRC bit, kind 42, and
+    // the Hello whose JSON is no Hello (counted as truncated)
+    assert!(
+        err.contains(
+            "dropped 6 bad datagrams before the session: 1 of another protocol, 1 of \
+             another version, 2 truncated, 1 with a bad CRC, 1 of an unknown kind"
+        ),
+        "{err}"
+    );
 }
 
 #[test]
@@ -358,4 +367,54 @@ fn a_silent_or_vanished_simulator_ends_the_run_with_a_message() {
     let (code, _, err) = wait((drone, drone_err), 30);
     assert_eq!(code, 4, "{err}");
     assert!(err.contains("stopped answering"), "{err}");
+}
+
+/// Real time over UDP: the drone on the real-time executor, the server on the wall
+/// clock. What can be asserted whatever the machine's load: samples cross both ways,
+/// the mission table is printed, and with 20 % of the server's datagrams dropped the
+/// drone counts the lost samples and calls the run not reproducible.
+#[test]
+fn real_time_over_udp_counts_lost_samples_and_reports_not_reproducible() {
+    let port = free_port();
+    let srv = server(port, &["--net-faults", "loss=0.2"]);
+    let addr = format!("127.0.0.1:{port}");
+    let (code, _, err) = common::dart(&[
+        "run",
+        "dart2_drone",
+        "--seed",
+        "1",
+        "--duration",
+        "3",
+        "--sim",
+        &addr,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("HIL real time over UDP"))
+        .unwrap_or_else(|| panic!("no HIL summary: {err}"));
+    let received: u64 = line
+        .split("samples ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(received > 100, "{line}");
+    let lost: u64 = line
+        .split("lost ")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    // 20 % of about 600 samples a second for 3 s
+    assert!(lost * 10 > received / 4 && lost < received, "{line}");
+    assert!(line.contains("NOT reproducible"), "{line}");
+    let (code, out, err) = wait(srv, 30);
+    assert_eq!(code, 1, "{err}");
+    let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(summary["realtime"], true);
+    assert!(summary["link"]["samples_received"].as_u64().unwrap() > 100);
+    assert!(summary["link"]["fault_lost"].as_u64().unwrap() > 0);
 }

@@ -18,6 +18,8 @@ pub struct SimLink<'a> {
     pub faults: NetFaults,
     pub record: Option<&'a str>,
     pub wires: &'a [String],
+    /// Real time (the real-time executor, the server paced on the wall clock).
+    pub realtime: bool,
 }
 
 pub fn run(
@@ -41,7 +43,8 @@ pub fn run(
     let sock = UdpSocket::bind(local).map_err(|e| Error::Run(format!("udp socket: {e}")))?;
     size_buffers(&sock, 8 << 20);
     let rt = Runtime::new(graph, seed).map_err(Error::input)?;
-    let hello = hil::hello(&rt, name, seed, duration_s);
+    let mut hello = hil::hello(&rt, name, seed, duration_s);
+    hello.realtime = s.realtime;
     let session = std::process::id()
         ^ (std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -49,15 +52,11 @@ pub fn run(
             .unwrap_or(0));
     let mut link = Link::new(sock, peer, session, s.timeout, s.faults, seed ^ 0x5eed);
     let welcome = handshake(&mut link, &hello, s.timeout)?;
-    // the drone runs on the mission's time base: ticks inside messages (a detection's
-    // capture tick) mean the same on both sides. Every drone rate divides it (the
-    // server checked); the LET deadlines keep their length in seconds.
-    let mut graph = rt.graph.clone();
+    let graph =
+        hil::rebase(rt.graph.clone(), &welcome).map_err(|e| Error::Run(format!("--sim: {e}")))?;
     drop(rt);
-    graph.time = dart_framework::TimeBase::new(welcome.base_hz)
-        .map_err(|e| Error::Run(format!("--sim: the server's time base: {e}")))?;
-    for b in &mut graph.blocks {
-        b.deadline_ticks *= welcome.scale;
+    if s.realtime {
+        return super::hil_rt::run(name, graph, seed, &welcome, link, s);
     }
     let mut rt = Runtime::new(graph, seed).map_err(Error::input)?;
     for b in &welcome.replace {

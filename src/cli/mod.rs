@@ -5,6 +5,7 @@ mod blocks;
 mod devices;
 mod drivers;
 mod graph;
+mod hil_rt;
 mod hil_run;
 mod replay;
 mod run;

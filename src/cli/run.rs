@@ -63,7 +63,8 @@ pub struct RunArgs {
     /// Hardware in the loop (docs/hil.md): feed every device node of the graph (and each
     /// block the simulator models) over UDP from `dart sim-server` at ADDR (host:port),
     /// instead of from its device. With --lockstep the two sides run window by window
-    /// and the logs equal the in-process run of the server's mission.
+    /// and the logs equal the in-process run of the server's mission; without it the
+    /// graph runs in real time and late or lost samples are counted.
     #[arg(long, value_name = "ADDR")]
     pub sim: Option<String>,
     /// With --sim: end the run when the simulator sends nothing for this long, seconds.
@@ -80,13 +81,6 @@ pub fn run(a: RunArgs) -> Result<Exit, Error> {
     let graph = load_runnable(&a.graph, &a.params)?;
     let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
     if let Some(addr) = &a.sim {
-        if !a.lockstep {
-            return Err(Error::Input(
-                "--sim runs in lockstep only (add --lockstep): real time over UDP is not \
-                 built yet (docs/hil.md)"
-                    .into(),
-            ));
-        }
         positive_seconds("sim-timeout", a.sim_timeout)?;
         let link = super::hil_run::SimLink {
             addr,
@@ -94,6 +88,7 @@ pub fn run(a: RunArgs) -> Result<Exit, Error> {
             faults: a.net_faults.unwrap_or_default(),
             record: a.record.as_deref(),
             wires: &a.wires,
+            realtime: !a.lockstep,
         };
         return super::hil_run::run(&a.graph, graph, a.seed, a.duration, &link);
     }

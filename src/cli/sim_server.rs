@@ -70,6 +70,7 @@ fn mission_graph(s: Scenario, v: Vision) -> Result<&'static str, Error> {
 struct SessionSummary {
     mission: crate::sim::Summary,
     peer: String,
+    realtime: bool,
     windows: u64,
     speed_factor: f64,
     link: Counters,
@@ -104,6 +105,18 @@ pub fn sim_server(a: SimServerArgs) -> Result<Exit, Error> {
         let Some((hello, peer, session)) = wait_hello(&sock, &mut before, &stop)? else {
             return Ok(Exit::Ok);
         };
+        if before.dropped_bad() > 0 {
+            eprintln!(
+                "dropped {} bad datagrams before the session: {} of another protocol, {} of \
+                 another version, {} truncated, {} with a bad CRC, {} of an unknown kind",
+                before.dropped_bad(),
+                before.other_protocol,
+                before.bad_version,
+                before.truncated,
+                before.bad_crc,
+                before.unknown_kind
+            );
+        }
         match serve(&a, name, &sock, hello, peer, session, before) {
             Ok(exit) if a.once => return Ok(exit),
             Err(e) if a.once => return Err(e),
@@ -240,14 +253,18 @@ fn serve(
                     .get()
                     .is_some_and(|c| t as f64 / base_hz as f64 >= c + linger)
         };
-        hil::run_lockstep(
-            &mut rt,
-            &mut link,
-            &side,
-            &plan.welcome,
-            &mut obs,
-            &mut stopper,
-        )
+        if hello.realtime {
+            run_realtime(&mut rt, &mut link, &plan, &mut obs, &mut stopper)
+        } else {
+            hil::run_lockstep(
+                &mut rt,
+                &mut link,
+                &side,
+                &plan.welcome,
+                &mut obs,
+                &mut stopper,
+            )
+        }
     };
     let session = match result {
         Ok(s) => s,
@@ -262,6 +279,12 @@ fn serve(
             return Err(Error::Run(format!("session with {peer}: {e}")));
         }
     };
+    if let RunEnd::Stopped { tick, reason } = &session.end {
+        eprintln!(
+            "the mission stopped at {:.3} s: {reason}",
+            *tick as f64 / base_hz as f64
+        );
+    }
     if let Some(r) = rec.as_mut() {
         r.finish(&session.end)
             .map_err(|e| Error::Run(format!("--record {e}")))?;
@@ -282,6 +305,7 @@ fn serve(
     let completed = mission.completed;
     let s = SessionSummary {
         peer: peer.to_string(),
+        realtime: hello.realtime,
         windows: session.windows,
         speed_factor,
         link: link.counters.clone(),
@@ -293,9 +317,10 @@ fn serve(
     } else {
         print!("{}", crate::sim::table(&s.mission, 5.0));
         println!(
-            "HIL lockstep over UDP with {}: {} windows, {:.1}x real time; datagrams {} sent, \
+            "HIL {} over UDP with {}: {} windows, {:.1}x real time; datagrams {} sent, \
              {} received; {} samples sent, {} received; dropped bad {} (+{} before the \
              session), duplicates {}, stale {}; nacks {} sent, {} received, {} retransmitted",
+            if s.realtime { "real time" } else { "lockstep" },
             s.peer,
             s.windows,
             s.speed_factor,
@@ -333,4 +358,164 @@ impl Observer for Complete {
             self.at.set(Some(tick as f64 / self.base_hz as f64));
         }
     }
+}
+
+/// Collects the publications of the channels the drone is fed.
+struct Collect {
+    wires: std::collections::HashMap<usize, u16>,
+    out: Vec<(u16, u64, Vec<u8>)>,
+}
+
+impl Observer for Collect {
+    fn published(&mut self, tick: u64, ch: usize, slot: &dyn AnySlot) {
+        if let Some(&w) = self.wires.get(&ch) {
+            let mut b = Vec::new();
+            slot.encode(&mut b);
+            self.out.push((w, tick, b));
+        }
+    }
+}
+
+struct Both<'a, O: Observer + ?Sized>(&'a mut O, &'a mut Collect);
+
+impl<O: Observer + ?Sized> Observer for Both<'_, O> {
+    fn published(&mut self, tick: u64, ch: usize, slot: &dyn AnySlot) {
+        self.0.published(tick, ch, slot);
+        self.1.published(tick, ch, slot);
+    }
+}
+
+/// Real time: the mission paced on the wall clock in 1 ms steps; what the drone sends
+/// is published when it arrives (a sample more than one window late is counted), what
+/// the drone is fed is sent when it is published, one datagram per sample.
+fn run_realtime<O: Observer + ?Sized>(
+    rt: &mut Runtime,
+    link: &mut Link,
+    plan: &hil::ServerPlan,
+    obs: &mut O,
+    stopper: &mut dyn hil::Stopper,
+) -> Result<hil::SessionEnd, dart::hil::link::LinkError> {
+    use dart::hil::proto::Data;
+    use dart_framework::exec::Injection;
+    let w = &plan.welcome;
+    let base = w.base_hz;
+    let step = (base / 1000).max(1);
+    let mut collect = Collect {
+        wires: plan
+            .feeds
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| (c, i as u16))
+            .collect(),
+        out: Vec::new(),
+    };
+    let mut index = vec![0u32; plan.feeds.len()];
+    let mut last: Vec<Option<u32>> = vec![None; plan.fed.len()];
+    let start = Instant::now();
+    let mut heard = Instant::now();
+    let timeout = link.timeout();
+    loop {
+        let a = rt.now();
+        if a >= w.end_tick || (a % w.chunk == 0 && stopper.stop_at(a)) {
+            break;
+        }
+        let b = (a + step).min(w.end_tick);
+        let due = start + Duration::from_secs_f64(a as f64 / base as f64);
+        // receive until the wall clock reaches tick a (at least one look at the socket)
+        let mut looked = false;
+        loop {
+            let wait = due.saturating_duration_since(Instant::now());
+            if looked && wait.is_zero() {
+                break;
+            }
+            looked = true;
+            let Some((h, p)) = link.recv(wait)? else {
+                continue;
+            };
+            heard = Instant::now();
+            match h.kind {
+                Kind::Bye => {
+                    return Ok(hil::SessionEnd {
+                        end: RunEnd::Duration { tick: rt.now() },
+                        windows: 0,
+                    });
+                }
+                Kind::Data => {}
+                _ => {
+                    link.counters.stale += 1;
+                    continue;
+                }
+            }
+            let Ok(d) = Data::decode(&p) else {
+                link.counters.truncated += 1;
+                continue;
+            };
+            let wi = usize::from(d.channel);
+            if wi >= plan.fed.len() || d.chunks != 1 {
+                link.counters.unknown_channel += 1;
+                continue;
+            }
+            match last[wi] {
+                Some(l) if d.index <= l => {
+                    link.counters.stale += 1;
+                    continue;
+                }
+                Some(l) => link.counters.lost += u64::from(d.index - l - 1),
+                None => link.counters.lost += u64::from(d.index),
+            }
+            last[wi] = Some(d.index);
+            link.counters.samples_received += 1;
+            let now_tick = rt.now();
+            if d.tick + w.window < now_tick {
+                link.counters.late += 1;
+            }
+            rt.inject([Injection {
+                tick: now_tick,
+                channel: plan.fed[wi],
+                bytes: d.bytes.to_vec(),
+            }]);
+        }
+        if heard.elapsed() > timeout {
+            return Err(dart::hil::link::LinkError::Timeout {
+                peer: link.peer(),
+                timeout,
+                window: 0,
+                tick: a,
+                base_hz: base,
+                seconds: a as f64 / base as f64,
+            });
+        }
+        let r = rt.run_until(b, &mut Both(obs, &mut collect));
+        if !matches!(r, RunEnd::Duration { .. }) {
+            return Ok(hil::SessionEnd { end: r, windows: 0 });
+        }
+        for (wi, tick, bytes) in std::mem::take(&mut collect.out) {
+            if bytes.len() > dart::hil::proto::MAX_CHUNK {
+                continue;
+            }
+            let mut p = Vec::new();
+            Data {
+                channel: wi,
+                chunk: 0,
+                chunks: 1,
+                index: index[usize::from(wi)],
+                len: bytes.len() as u32,
+                tick,
+                bytes: &bytes,
+            }
+            .encode(&mut p);
+            index[usize::from(wi)] += 1;
+            let dg = link.datagram(Kind::Data, 0, &p);
+            link.send(&dg)?;
+            link.counters.samples_sent += 1;
+        }
+    }
+    let bye = link.datagram(Kind::Bye, 0, &[]);
+    for _ in 0..3 {
+        link.send(&bye)?;
+    }
+    Ok(hil::SessionEnd {
+        end: RunEnd::Duration { tick: rt.now() },
+        windows: 0,
+    })
 }

@@ -44,6 +44,10 @@ pub struct Counters {
     pub fault_duplicated: u64,
     pub fault_reordered: u64,
     pub fault_delayed: u64,
+    /// Real time: samples published more than one window after their tick.
+    pub late: u64,
+    /// Real time: gaps in a channel's sample numbers.
+    pub lost: u64,
 }
 
 impl Counters {
@@ -265,6 +269,18 @@ impl Link {
         self.peer
     }
 
+    pub fn timeout(&self) -> Duration {
+        self.timeout
+    }
+
+    pub fn session(&self) -> u32 {
+        self.session
+    }
+
+    pub fn socket(&self) -> &UdpSocket {
+        &self.sock
+    }
+
     /// One datagram of this session.
     pub fn datagram(&mut self, kind: Kind, window: u64, payload: &[u8]) -> Vec<u8> {
         let h = Header {
@@ -343,12 +359,21 @@ impl Link {
             .map(|(t, _)| t.saturating_duration_since(now)))
     }
 
-    /// Receives one datagram from the peer within `wait` (None: nothing, or dropped).
+    /// Receives one datagram from the peer within `wait` (None: nothing, or dropped;
+    /// zero: only what is there already).
     /// Datagrams from elsewhere, of another session, or bad are counted and dropped.
     pub fn recv(&mut self, wait: Duration) -> std::io::Result<Option<(Header, Vec<u8>)>> {
-        self.sock
-            .set_read_timeout(Some(wait.max(Duration::from_micros(100))))?;
-        let (n, from) = match self.sock.recv_from(&mut self.buf) {
+        // zero: a look without waiting (a side behind the wall clock drains its socket)
+        if wait.is_zero() {
+            self.sock.set_nonblocking(true)?;
+        } else {
+            self.sock.set_read_timeout(Some(wait))?;
+        }
+        let got = self.sock.recv_from(&mut self.buf);
+        if wait.is_zero() {
+            self.sock.set_nonblocking(false)?;
+        }
+        let (n, from) = match got {
             Ok(x) => x,
             Err(e)
                 if matches!(

@@ -62,6 +62,9 @@ pub struct Hello {
     pub base_hz: u64,
     pub blocks: Vec<BlockInfo>,
     pub channels: Vec<ChannelInfo>,
+    /// Real time: the server paces on the wall clock (docs/hil.md); else lockstep.
+    #[serde(default)]
+    pub realtime: bool,
 }
 
 /// `Welcome`: the plan of the session.
@@ -140,6 +143,52 @@ pub fn hello(rt: &Runtime, graph: &str, seed: u64, duration_s: f64) -> Hello {
         base_hz: g.time.base_hz,
         blocks,
         channels,
+        realtime: false,
+    }
+}
+
+/// The drone's graph on the mission's time base (`Welcome::base_hz`, a multiple of the
+/// drone's: the server checked): ticks inside messages (a detection's capture tick)
+/// mean the same on both sides; LET deadlines keep their length in seconds.
+pub fn rebase(mut g: dart_framework::Graph, w: &Welcome) -> Result<dart_framework::Graph, String> {
+    g.time = dart_framework::TimeBase::new(w.base_hz)
+        .map_err(|e| format!("the server's time base: {e}"))?;
+    for b in &mut g.blocks {
+        b.deadline_ticks *= w.scale;
+    }
+    Ok(g)
+}
+
+/// Turns the blocks the server models into network-fed nodes (never stepped by the
+/// real-time executor; their outputs come through a source handle).
+pub fn feed_from_network(g: &mut dart_framework::Graph, names: &[String]) {
+    use dart_framework::DriverSpec;
+    use dart_framework::driver::DeviceError;
+    for b in &mut g.blocks {
+        if !names.contains(&b.name) || b.driver.is_some() {
+            continue;
+        }
+        let s = b.spec;
+        let spec = DriverSpec {
+            kind: s.kind,
+            doc: "fed over the HIL link",
+            inputs: s.inputs,
+            outputs: s.outputs,
+            params: s.params,
+            rates: s.rates,
+            default_rate: s.default_rate,
+            streams: &[],
+            check: |_, _| Ok(()),
+            open: |_, ctx| {
+                Err(DeviceError::new(
+                    &ctx.name,
+                    "fed over the HIL link, no device",
+                ))
+            },
+            probe: |_, _, _| Vec::new(),
+        };
+        b.spec = spec.block_spec();
+        b.driver = Some(spec);
     }
 }
 

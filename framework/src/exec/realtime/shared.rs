@@ -159,6 +159,32 @@ impl SourceHandle {
         self.publish_with(port, |v: &mut T| *v = value)
     }
 
+    /// Publishes the CDR encoding of a value of the port's message type (a sample that
+    /// came over a network, [`crate::msg::AnySlot::encode`] on the far side); `None` as
+    /// for [`SourceHandle::publish`], and for bytes that do not decode.
+    pub fn publish_bytes(&mut self, port: usize, bytes: &[u8]) -> Option<Tick> {
+        let s = &*self.shared;
+        let start = s.start_ns.load(Ordering::Acquire);
+        if start == 0 || sys::now_ns() < start || s.finished.load(Ordering::Acquire) {
+            return None;
+        }
+        let ch = *self.outputs.get(port)?;
+        let scratch = self.scratch.get_mut(port)?;
+        scratch.decode(bytes).ok()?;
+        let last = self.last.get_mut(port)?;
+        let floor = last.map_or(0, |l| l + 1);
+        let stamp = s.rings[ch].publish_with(&**scratch, || (s.now_tick() + 1).max(floor))?;
+        *last = Some(stamp);
+        fence(Ordering::SeqCst);
+        if s.now_tick() >= stamp {
+            s.late_injections.fetch_add(1, Ordering::Relaxed);
+        }
+        if s.observed.load(Ordering::Acquire) {
+            s.queues[ch].push(stamp, &**scratch);
+        }
+        Some(stamp)
+    }
+
     /// Like [`SourceHandle::publish`], the value written in place by `fill` into the
     /// handle's own slot (which holds the port's previous value): large messages (a
     /// camera frame) are not moved through the stack.

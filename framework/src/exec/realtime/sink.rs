@@ -121,4 +121,23 @@ impl SinkHandle {
         *last = Some(stamp);
         Some((slot.value, stamp))
     }
+
+    /// Like [`SinkHandle::take`] for a wire of any type: the sample's CDR encoding
+    /// into `out` (cleared first), for a sink that sends it over a network.
+    pub fn take_bytes(&mut self, port: usize, at: Tick, out: &mut Vec<u8>) -> Option<Tick> {
+        let ch = (*self.inputs.get(port)?)?;
+        let ring = self.shared.rings.get(ch)?;
+        let Pick::Found(pin) = ring.pin(at) else {
+            return None;
+        };
+        let stamp = pin.slot().tick()?;
+        let last = self.last.get_mut(port)?;
+        if last.is_some_and(|l| l >= stamp) {
+            return None;
+        }
+        *last = Some(stamp);
+        out.clear();
+        pin.slot().encode(out);
+        Some(stamp)
+    }
 }
