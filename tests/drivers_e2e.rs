@@ -454,6 +454,7 @@ fn until_replayed<R>(
             let _ = std::fs::remove_file(&log);
             return Some((seen, l));
         }
+        let _ = std::fs::remove_file(&log);
         assert!(
             !outputs_exact(&stderr),
             "a run whose reads were all lockstep's diverged on replay:\n{out}{err}\n{stderr}"
@@ -810,4 +811,80 @@ fn the_autopilot_follows_until_the_pilot_switches_and_the_flight_replays() {
         st.last()
             .is_some_and(|(_, s)| !s.offboard && s.mode_changes >= 1)
     );
+}
+
+/// `dart devices` probes every device of a graph: a pty that sends bytes (ok), a
+/// missing UART and I2C bus (missing), a UDP port nobody sends to (silent), a
+/// videotestsrc pipeline (ok, first frame); one row each, exit 1 since not all are ok.
+#[test]
+fn devices_probes_every_device_of_a_graph() {
+    let (mut master, slave) = TTYPort::pair().unwrap();
+    let port = free_udp_port();
+    let text = format!(
+        r#"(
+    blocks: {{ "rx": (kind: "link_decode", rate: 200), "sbus": (kind: "sbus_decode", rate: 200) }},
+    drivers: {{
+        "link": (kind: "serial_link", params: (path: "{}", require_exact: false)),
+        "receiver": (kind: "sbus_uart", params: (path: "/dev/ttyDART_NONE")),
+        "vio": (kind: "mavlink_pose", params: (address: "udpin:127.0.0.1:{port}")),
+        "imu": (kind: "altimu", params: (bus: "/dev/i2c-97")),
+        "camera": (kind: "camera", rate: 30, params: (source: "gstreamer", width: 64, height: 48,
+            pipeline: "videotestsrc is-live=true ! video/x-raw,format=GRAY8,width=64,height=48,framerate=30/1 ! appsink drop=true max-buffers=1 sync=false")),
+    }},
+    wires: ["link.rx -> rx.frame", "receiver.rx -> sbus.frame"],
+)"#,
+        slave.name().unwrap()
+    );
+    let file = tmp("devices.ron");
+    std::fs::write(&file, text).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let writer = std::thread::spawn({
+        let stop = stop.clone();
+        move || {
+            while !stop.load(Ordering::Acquire) {
+                let _ = master.write_all(&telemetry(0, false));
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    });
+    let (code, out, err) = dart(&["devices", file.to_str().unwrap(), "--wait", "0.5"]);
+    stop.store(true, Ordering::Release);
+    writer.join().unwrap();
+    assert_eq!(code, 1, "{out}{err}");
+    let row = |driver: &str| {
+        out.lines()
+            .find(|l| l.starts_with(&format!("{driver} ")))
+            .unwrap_or_else(|| panic!("no row for {driver}: {out}"))
+            .to_string()
+    };
+    let labels = [
+        "ok", "silent", "missing", "denied", "busy", "wrong", "failed",
+    ];
+    let status = |line: &str| {
+        line.split_whitespace()
+            .find(|w| labels.contains(w))
+            .unwrap_or("")
+            .to_string()
+    };
+    let link = row("link");
+    assert_eq!(status(&link), "ok", "{link}");
+    assert!(
+        link.contains("bytes in") && link.contains("a5 5a 03"),
+        "{link}"
+    );
+    let receiver = row("receiver");
+    assert_eq!(status(&receiver), "missing", "{receiver}");
+    assert!(
+        receiver.contains("devices.ron:"),
+        "points at the graph line: {receiver}"
+    );
+    assert_eq!(status(&row("vio")), "silent");
+    let imu = row("imu");
+    assert_eq!(status(&imu), "missing", "{imu}");
+    assert!(imu.contains("/dev/i2c-97"), "{imu}");
+    let camera = row("camera");
+    assert_eq!(status(&camera), "ok", "{camera}");
+    assert!(camera.contains("first frame 64x48"), "{camera}");
+    assert!(out.contains("of 5 devices not ok"), "{out}");
+    drop(slave);
 }

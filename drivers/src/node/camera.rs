@@ -292,7 +292,7 @@ fn probe(p: &Params, _: &DriverContext, wait: Duration) -> Vec<Probe> {
                 CameraError::WrongSize { .. } => ProbeStatus::Wrong,
                 _ => ProbeStatus::Failed,
             };
-            return vec![Probe::new(name, status, e.to_string())];
+            return vec![Probe::new(name, status, camera_error(&cfg, e).message)];
         }
     };
     let mut buf: Box<GrayFrame> = Box::default();
