@@ -61,6 +61,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     .doc("telemetry older than this is stale (the mixer sends it at 44 Hz)")],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
+    portable: true,
     build,
 };
 

@@ -41,6 +41,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
+    portable: true,
     build,
 };
 

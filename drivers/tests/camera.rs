@@ -88,7 +88,7 @@ fn live_videotestsrc_delivers_gray8_660_at_30_fps_stamped_on_grab() {
     let c = cam.counters();
     assert_eq!((c.bad_size, c.bad_format, c.bus_errors), (0, 0, 0));
     assert!(c.frames_ok >= 20);
-    assert_eq!(c.last_arrival_ns >= frames[19].1, true);
+    assert!(c.last_arrival_ns >= frames[19].1);
 }
 
 #[test]

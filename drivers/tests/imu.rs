@@ -351,7 +351,7 @@ fn a_recorded_session_replays_with_the_same_samples_counts_and_bytes() {
     let a = samples.iter().map(|s| s.accel).sum::<Vector3<f64>>() / n;
     let w = samples.iter().map(|s| s.gyro).sum::<Vector3<f64>>() / n;
     assert!((a.norm() - G0).abs() / G0 < 1e-3, "{a:?}");
-    let tilt = (a.xy().norm() / -a.z).atan().to_degrees();
+    let tilt = libm::atan(a.xy().norm() / -a.z).to_degrees();
     assert!(a.z < 0.0 && tilt < 0.6, "{a:?} tilt {tilt}");
     assert!(w.norm().to_degrees() < 0.5, "{w:?}");
 }

@@ -85,6 +85,8 @@ impl DriverSpec {
             params: self.params,
             rates: self.rates,
             default_rate: self.default_rate,
+            // never executed: replay feeds a driver node's outputs from the log anywhere
+            portable: true,
             build: driver_node,
         }
     }

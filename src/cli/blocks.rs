@@ -1,10 +1,10 @@
 //! `dart blocks`: the registry.
 
-use super::registry;
 use clap::Args;
+use dart::load::registry;
+use dart::{Error, Exit};
 use dart_framework::BlockSpec;
 use serde_json::{Value, json};
-use std::process::ExitCode;
 
 #[derive(Args)]
 pub struct BlocksArgs {
@@ -35,6 +35,7 @@ fn spec_json(s: &BlockSpec) -> Value {
         "doc": s.doc,
         "default_rate": s.default_rate,
         "rates": rates_json(s),
+        "portable": s.portable,
         "inputs": s.inputs.iter().map(port).collect::<Vec<_>>(),
         "outputs": s.outputs.iter().map(|p| {
             json!({ "name": p.name, "type": p.msg.name, "doc": p.doc, "columns": p.msg.columns(),
@@ -54,6 +55,12 @@ fn spec_text(s: &BlockSpec) -> String {
         "{}  ({}, default {} Hz)\n  {}\n",
         s.kind, s.rates, s.default_rate, s.doc
     );
+    if !s.portable {
+        t.push_str(
+            "  not portable: its bits depend on the architecture and CPU; replay on another \
+             platform feeds its recorded outputs (docs/determinism.md)\n",
+        );
+    }
     for p in s.inputs {
         let req = if p.required { "required" } else { "optional" };
         t.push_str(&format!(
@@ -85,8 +92,8 @@ fn spec_text(s: &BlockSpec) -> String {
     t
 }
 
-pub fn blocks(a: BlocksArgs) -> Result<ExitCode, String> {
-    let reg = registry().map_err(|e| e.to_string())?;
+pub fn blocks(a: BlocksArgs) -> Result<Exit, Error> {
+    let reg = registry()?;
     let specs: Vec<&BlockSpec> = match &a.kind {
         Some(k) => vec![reg.get(k).ok_or_else(|| {
             let hint = reg
@@ -103,14 +110,11 @@ pub fn blocks(a: BlocksArgs) -> Result<ExitCode, String> {
         }
     } else if a.json {
         let v: Vec<Value> = specs.iter().map(|s| spec_json(s)).collect();
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&v).map_err(Error::run)?);
     } else {
         for s in specs {
             println!("{}", spec_text(s));
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }

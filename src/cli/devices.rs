@@ -1,10 +1,10 @@
 //! `dart devices GRAPH`: probes every device of a graph for bring-up.
 
-use super::load_graph;
 use clap::Args;
+use dart::load::load_graph;
+use dart::{Error, Exit};
 use dart_framework::driver::{DriverContext, Probe, ProbeStatus};
 use dart_framework::graph::Override;
-use std::process::ExitCode;
 use std::time::Duration;
 
 #[derive(Args)]
@@ -25,9 +25,12 @@ pub struct DevicesArgs {
 /// Probes each driver node's devices (present, permissions, exclusive open, identity
 /// register or first frame / message) and prints one row per device. Exit 0 when every
 /// device is ok, 1 otherwise (a device missing, denied, busy, silent or wrong).
-pub fn devices(a: DevicesArgs) -> Result<ExitCode, String> {
+pub fn devices(a: DevicesArgs) -> Result<Exit, Error> {
     if !(a.wait.is_finite() && (0.05..=60.0).contains(&a.wait)) {
-        return Err(format!("--wait {} must be in [0.05, 60] seconds", a.wait));
+        return Err(Error::Input(format!(
+            "--wait {}: must be in [0.05, 60] seconds",
+            dart::error::num(a.wait)
+        )));
     }
     let g = load_graph(&a.graph, &a.params)?;
     let nodes: Vec<usize> = g
@@ -37,10 +40,12 @@ pub fn devices(a: DevicesArgs) -> Result<ExitCode, String> {
         .collect();
     if nodes.is_empty() {
         println!("{}: no drivers (nothing to probe)", a.graph);
-        return Ok(ExitCode::SUCCESS);
+        return Ok(Exit::Ok);
     }
     let wait = Duration::from_secs_f64(a.wait);
-    let mut rows: Vec<(String, String, String, Probe)> = Vec::new();
+    // (driver, kind, graph line, probe)
+    type Row = (String, String, String, Probe);
+    let mut rows: Vec<Row> = Vec::new();
     for i in nodes {
         let b = &g.blocks[i];
         let Some(spec) = b.driver else { continue };
@@ -54,9 +59,7 @@ pub fn devices(a: DevicesArgs) -> Result<ExitCode, String> {
             rows.push((b.name.clone(), b.kind.clone(), b.loc.to_string(), p));
         }
     }
-    let w = |f: &dyn Fn(&(String, String, String, Probe)) -> usize, min: usize| {
-        rows.iter().map(f).max().unwrap_or(0).max(min)
-    };
+    let w = |f: &dyn Fn(&Row) -> usize, min: usize| rows.iter().map(f).max().unwrap_or(0).max(min);
     let (wn, wk, wd) = (
         w(&|r| r.0.len(), 6),
         w(&|r| r.1.len(), 4),
@@ -87,9 +90,9 @@ pub fn devices(a: DevicesArgs) -> Result<ExitCode, String> {
         .count();
     if ok {
         println!("all {} devices ok", rows.len());
-        Ok(ExitCode::SUCCESS)
+        Ok(Exit::Ok)
     } else {
         println!("{bad} of {} devices not ok", rows.len());
-        Ok(ExitCode::from(1))
+        Ok(Exit::Negative)
     }
 }

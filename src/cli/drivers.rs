@@ -1,10 +1,10 @@
 //! `dart drivers`: the driver kinds compiled into this binary (like `dart blocks`).
 
-use super::registry;
 use clap::Args;
+use dart::load::registry;
+use dart::{Error, Exit};
 use dart_framework::DriverSpec;
 use serde_json::{Value, json};
-use std::process::ExitCode;
 
 #[derive(Args)]
 pub struct DriversArgs {
@@ -88,8 +88,8 @@ fn spec_text(d: &DriverSpec) -> String {
     t
 }
 
-pub fn drivers(a: DriversArgs) -> Result<ExitCode, String> {
-    let reg = registry().map_err(|e| e.to_string())?;
+pub fn drivers(a: DriversArgs) -> Result<Exit, Error> {
+    let reg = registry()?;
     let specs: Vec<&DriverSpec> = match &a.kind {
         Some(k) => vec![reg.driver(k).ok_or_else(|| {
             if reg.get(k).is_some() {
@@ -109,21 +109,18 @@ pub fn drivers(a: DriversArgs) -> Result<ExitCode, String> {
         }
     } else if a.json {
         let v: Vec<Value> = specs.iter().map(|d| spec_json(d)).collect();
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&v).map_err(Error::run)?);
     } else {
         for d in specs {
             println!("{}", spec_text(d));
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }
 
 /// A graph with driver nodes does not run in lockstep: there, their outputs come from a
 /// log. The error says how to get one and how to use it.
-pub fn refuse_lockstep(name: &str, g: &dart_framework::Graph) -> Result<(), String> {
+pub fn refuse_lockstep(name: &str, g: &dart_framework::Graph) -> Result<(), Error> {
     let nodes: Vec<String> = g
         .drivers()
         .iter()
@@ -132,11 +129,11 @@ pub fn refuse_lockstep(name: &str, g: &dart_framework::Graph) -> Result<(), Stri
     if nodes.is_empty() {
         return Ok(());
     }
-    Err(format!(
+    Err(Error::Input(format!(
         "`{name}` has driver nodes ({}): in lockstep their outputs come from a log, not from \
          devices. Fly it in real time and record it (`dart run {name} --record flight.mcap`), \
          then re-execute every block on the desk with `dart replay flight.mcap`; without the \
          hardware, `dart devices {name}` says which devices are missing",
         nodes.join(", ")
-    ))
+    )))
 }
