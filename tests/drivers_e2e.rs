@@ -888,3 +888,103 @@ fn devices_probes_every_device_of_a_graph() {
     assert!(out.contains("of 5 devices not ok"), "{out}");
     drop(slave);
 }
+
+/// The built-in `dart2_drone.ron` itself, unchanged but for its device parameters, on
+/// stand-ins (what docs/drivers.md "On the desk" does by hand): the mixer on a pty
+/// (autonomous telemetry with its corruption and silence), the VIO on UDP loopback and
+/// `videotestsrc` at the graph's 660x660. The whole cyber-pilot of dart2_nav.ron runs
+/// in real time on real file descriptors; the mixer receives set-points, the pilot's
+/// switch reaches the controller, and the log replays bit for bit.
+#[test]
+fn the_dart2_drone_graph_flies_on_stand_ins_and_replays() {
+    let flown = until_replayed(|attempt| {
+        let (master, slave) = TTYPort::pair().expect("pseudo-terminal pair");
+        let port = free_udp_port();
+        let log = tmp(&format!("dart2_drone{attempt}.mcap"));
+        let stop = Arc::new(AtomicBool::new(false));
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let started = Arc::new(Started::default());
+        let rx_master = master.try_clone_native().unwrap();
+        let threads = (
+            std::thread::spawn({
+                let (stop, started) = (stop.clone(), started.clone());
+                move || mixer(master, stop, started)
+            }),
+            std::thread::spawn({
+                let (stop, got, started) = (stop.clone(), got.clone(), started.clone());
+                move || mixer_rx(rx_master, stop, got, started)
+            }),
+            std::thread::spawn({
+                let (stop, started) = (stop.clone(), started.clone());
+                move || vio(port, stop, started)
+            }),
+        );
+        let params = [
+            format!("vio.address=\"udpin:127.0.0.1:{port}\""),
+            "camera.pipeline=\"videotestsrc is-live=true ! video/x-raw,format=GRAY8,width=660,height=660,framerate=30/1 ! appsink drop=true max-buffers=1 sync=false\"".to_string(),
+            format!("link.path=\"{}\"", slave.name().unwrap()),
+            "link.require_exact=false".to_string(),
+        ];
+        let mut args = vec![
+            "run",
+            "dart2_drone",
+            "--duration",
+            "3",
+            "--rt-priority",
+            "10",
+        ];
+        for p in &params {
+            args.extend(["--param", p.as_str()]);
+        }
+        args.extend(["--record", log.to_str().unwrap()]);
+        let (code, _, stderr) = dart(&args);
+        stop.store(true, Ordering::Release);
+        threads.0.join().unwrap();
+        threads.1.join().unwrap();
+        threads.2.join().unwrap();
+        drop(slave);
+        let down = got.lock().unwrap().clone();
+        (code, stderr, log, down)
+    });
+    let Some((down, log)) = flown else {
+        return;
+    };
+    // the graph that flies: every block of dart2_nav.ron and the drone's additions ran
+    for topic in [
+        "planner.setpoint",
+        "control.command",
+        "comm.rc",
+        "link_tx.frame",
+        "detector.detections",
+    ] {
+        assert!(
+            log.topics.iter().any(|t| t == topic),
+            "{topic} not recorded: {:?}",
+            log.topics
+        );
+    }
+    let setpoints = down
+        .iter()
+        .filter(|m| matches!(m, LinkMessage::Setpoints { .. }))
+        .count();
+    assert!(
+        setpoints > 20,
+        "{setpoints} set-point frames reached the mixer"
+    );
+    // the pilot's switch (autonomous in the telemetry) reached the cyber-pilot, and the
+    // mixer's silence turned it manual
+    let auto: Vec<bool> = samples::<FlightMode>(&log, "mode.mode")
+        .iter()
+        .map(|(_, m)| m.autonomous)
+        .collect();
+    let on = auto.iter().position(|a| *a).expect("autonomous");
+    assert!(auto[on..].contains(&false), "manual in the silence");
+    // poses from the VIO in the fixed frame: 1 m up (NED z = -1) is y = 1
+    let poses = samples::<Pose>(&log, "vio.pose");
+    assert!(poses.len() > 50, "{} poses", poses.len());
+    let p = poses.iter().find(|(_, p)| p.valid).expect("a valid pose").1;
+    assert!((p.p_fixed[1] - 1.0).abs() < 1e-6, "{:?}", p.p_fixed);
+    let frames = frames(&log, "camera.frame");
+    assert!(frames.len() > 10, "{} frames", frames.len());
+    assert!(frames.iter().all(|&(_, _, w, h)| (w, h) == (660, 660)));
+}
