@@ -81,8 +81,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     ],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
-    build,
     portable: true,
+    build,
 };
 
 /// The `autopilot_mode` block.

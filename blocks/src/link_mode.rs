@@ -61,8 +61,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     .doc("telemetry older than this is stale (the mixer sends it at 44 Hz)")],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
-    build,
     portable: true,
+    build,
 };
 
 /// The `link_mode` block.

@@ -41,8 +41,8 @@ pub const SPEC: BlockSpec = BlockSpec {
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
-    build,
     portable: true,
+    build,
 };
 
 /// The `mixer_telemetry` block.

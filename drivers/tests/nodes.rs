@@ -35,6 +35,7 @@ const FRAME_SUM: BlockSpec = BlockSpec {
     params: &[],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 30,
+    portable: true,
     build: build_sum,
 };
 fn build_sum(_: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {

@@ -85,9 +85,9 @@ impl DriverSpec {
             params: self.params,
             rates: self.rates,
             default_rate: self.default_rate,
-            build: driver_node,
-            // never stepped: a replay feeds a driver node's outputs from the log anyway
+            // never executed: replay feeds a driver node's outputs from the log anywhere
             portable: true,
+            build: driver_node,
         }
     }
 

@@ -5,7 +5,6 @@ use dart::load::load_graph;
 use dart::{Error, Exit};
 use dart_framework::driver::{DriverContext, Probe, ProbeStatus};
 use dart_framework::graph::Override;
-
 use std::time::Duration;
 
 #[derive(Args)]
@@ -29,8 +28,8 @@ pub struct DevicesArgs {
 pub fn devices(a: DevicesArgs) -> Result<Exit, Error> {
     if !(a.wait.is_finite() && (0.05..=60.0).contains(&a.wait)) {
         return Err(Error::Input(format!(
-            "--wait {} must be in [0.05, 60] seconds",
-            a.wait
+            "--wait {}: must be in [0.05, 60] seconds",
+            dart::error::num(a.wait)
         )));
     }
     let g = load_graph(&a.graph, &a.params)?;
@@ -44,7 +43,9 @@ pub fn devices(a: DevicesArgs) -> Result<Exit, Error> {
         return Ok(Exit::Ok);
     }
     let wait = Duration::from_secs_f64(a.wait);
-    let mut rows: Vec<(String, String, String, Probe)> = Vec::new();
+    // (driver, kind, graph line, probe)
+    type Row = (String, String, String, Probe);
+    let mut rows: Vec<Row> = Vec::new();
     for i in nodes {
         let b = &g.blocks[i];
         let Some(spec) = b.driver else { continue };
@@ -58,9 +59,7 @@ pub fn devices(a: DevicesArgs) -> Result<Exit, Error> {
             rows.push((b.name.clone(), b.kind.clone(), b.loc.to_string(), p));
         }
     }
-    let w = |f: &dyn Fn(&(String, String, String, Probe)) -> usize, min: usize| {
-        rows.iter().map(f).max().unwrap_or(0).max(min)
-    };
+    let w = |f: &dyn Fn(&Row) -> usize, min: usize| rows.iter().map(f).max().unwrap_or(0).max(min);
     let (wn, wk, wd) = (
         w(&|r| r.0.len(), 6),
         w(&|r| r.1.len(), 4),

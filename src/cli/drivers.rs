@@ -1,7 +1,7 @@
 //! `dart drivers`: the driver kinds compiled into this binary (like `dart blocks`).
 
 use clap::Args;
-use dart::registry;
+use dart::load::registry;
 use dart::{Error, Exit};
 use dart_framework::DriverSpec;
 use serde_json::{Value, json};
@@ -109,10 +109,7 @@ pub fn drivers(a: DriversArgs) -> Result<Exit, Error> {
         }
     } else if a.json {
         let v: Vec<Value> = specs.iter().map(|d| spec_json(d)).collect();
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&v).map_err(Error::run)?);
     } else {
         for d in specs {
             println!("{}", spec_text(d));
@@ -123,7 +120,7 @@ pub fn drivers(a: DriversArgs) -> Result<Exit, Error> {
 
 /// A graph with driver nodes does not run in lockstep: there, their outputs come from a
 /// log. The error says how to get one and how to use it.
-pub fn refuse_lockstep(name: &str, g: &dart_framework::Graph) -> Result<(), String> {
+pub fn refuse_lockstep(name: &str, g: &dart_framework::Graph) -> Result<(), Error> {
     let nodes: Vec<String> = g
         .drivers()
         .iter()
@@ -132,11 +129,11 @@ pub fn refuse_lockstep(name: &str, g: &dart_framework::Graph) -> Result<(), Stri
     if nodes.is_empty() {
         return Ok(());
     }
-    Err(format!(
+    Err(Error::Input(format!(
         "`{name}` has driver nodes ({}): in lockstep their outputs come from a log, not from \
          devices. Fly it in real time and record it (`dart run {name} --record flight.mcap`), \
          then re-execute every block on the desk with `dart replay flight.mcap`; without the \
          hardware, `dart devices {name}` says which devices are missing",
         nodes.join(", ")
-    ))
+    )))
 }

@@ -145,11 +145,17 @@ fn run_realtime(
     for w in ex.warnings() {
         eprintln!("warning: {w}");
     }
-    // the devices of every driver node, before the log is created: an error names the
-    // device and the graph line
+    // the devices of every driver node first: an error names the device and the graph
+    // line, and no log is created (nor an old one overwritten) for a run that cannot start
     let drivers = dart_framework::driver::start(&mut ex, None)?;
     let mut rec = match &a.record {
-        Some(path) => Some(create_log(path, &ex.graph, a.seed, &a.wires)?),
+        Some(path) => match create_log(path, &ex.graph, a.seed, &a.wires) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                drivers.stop();
+                return Err(e);
+            }
+        },
         None => None,
     };
     dart::on_interrupt(ex.stop_handle());

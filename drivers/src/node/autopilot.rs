@@ -121,7 +121,7 @@ pub const SPEC: DriverSpec = DriverSpec {
             "max_yaw_lead",
             ParamKind::Float {
                 min: 0.01,
-                max: 3.14,
+                max: std::f64::consts::PI,
             },
             "rad",
         )

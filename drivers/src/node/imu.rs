@@ -202,10 +202,11 @@ impl<I: I2c + Send> Driver for ImuNode<I> {
             }
             // at most one sample per period of the node: a faster chip's extra samples
             // are replaced by the newest, not queued
-            if pending.is_some() && out.window_open(IMU) {
-                if let Some(s) = pending.take() {
-                    out.publish(IMU, s);
-                }
+            if pending.is_some()
+                && out.window_open(IMU)
+                && let Some(s) = pending.take()
+            {
+                out.publish(IMU, s);
             }
             if !stalled && monotonic_ns().saturating_sub(last) > stall_ns {
                 stalled = true;
@@ -251,7 +252,9 @@ fn probe(p: &Params, _: &DriverContext, _: Duration) -> Vec<Probe> {
             return vec![Probe::new(cfg.bus, status, text)];
         }
     };
-    let chips: [(&str, u8, &[(u8, &str)]); 3] = [
+    // (chip, address, the WHO_AM_I values it may answer with their names)
+    type Chip<'a> = (&'a str, u8, &'a [(u8, &'a str)]);
+    let chips: [Chip; 3] = [
         (
             "LSM6",
             cfg.config.address,

@@ -210,10 +210,11 @@ impl Driver for PoseNode {
             self.input.poll(|s| pending = Some(s.pose));
             // at most one pose per period of the node: a faster sender's extra poses are
             // replaced by the newest, not queued (before tick 0 they are refused)
-            if pending.is_some() && out.window_open(POSE) {
-                if let Some(p) = pending.take() {
-                    out.publish(POSE, p);
-                }
+            if pending.is_some()
+                && out.window_open(POSE)
+                && let Some(p) = pending.take()
+            {
+                out.publish(POSE, p);
             }
             let (m, p) = self.input.stats();
             count(&mut out, &m, &p);

@@ -286,14 +286,14 @@ fn read_loop(mut reader: SerialReader, mut out: DriverOut) {
         } else {
             out.window_wait(RX)
         };
-        if let ReadEvent::Data(c) = reader.read_within(wait) {
-            if out.accepting() {
-                for &b in c.bytes() {
-                    if backlog.len() < BACKLOG {
-                        backlog.push_back(b);
-                    } else {
-                        overflow += 1;
-                    }
+        if let ReadEvent::Data(c) = reader.read_within(wait)
+            && out.accepting()
+        {
+            for &b in c.bytes() {
+                if backlog.len() < BACKLOG {
+                    backlog.push_back(b);
+                } else {
+                    overflow += 1;
                 }
             }
         }
