@@ -38,6 +38,9 @@ pub struct RtCounters {
     pub longest_silence_s: f64,
 }
 
+/// A device node's sink: (block, handle, (input port, wire channel) it drains).
+type Drain = (usize, SinkHandle, Vec<(usize, u16)>);
+
 /// Sends samples as single-chunk `Data` datagrams (real time: window 0, per-channel
 /// sample numbers).
 struct Sender {
@@ -136,7 +139,7 @@ pub fn run(
         recv.push((i, c.port));
     }
     // what leaves: through the sink of the device node that drains it, or the observer
-    let mut sinks: Vec<(usize, SinkHandle, Vec<(usize, u16)>)> = Vec::new();
+    let mut sinks: Vec<Drain> = Vec::new();
     let mut mirrored: HashMap<usize, u16> = HashMap::new();
     for (w, n) in welcome.send.iter().enumerate() {
         let ch = chan(n)?;

@@ -248,7 +248,7 @@ fn serve(
             .with(rec.as_mut())
             .with(&mut watch);
         let mut stopper = |t: u64| {
-            t % base_hz == 0
+            t.is_multiple_of(base_hz)
                 && complete
                     .get()
                     .is_some_and(|c| t as f64 / base_hz as f64 >= c + linger)
@@ -416,7 +416,7 @@ fn run_realtime<O: Observer + ?Sized>(
     let timeout = link.timeout();
     loop {
         let a = rt.now();
-        if a >= w.end_tick || (a % w.chunk == 0 && stopper.stop_at(a)) {
+        if a >= w.end_tick || (a.is_multiple_of(w.chunk) && stopper.stop_at(a)) {
             break;
         }
         let b = (a + step).min(w.end_tick);

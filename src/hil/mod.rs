@@ -202,7 +202,7 @@ pub fn plan(rt: &Runtime, h: &Hello, mirror: &[&str]) -> Result<ServerPlan, Stri
     let g = &rt.graph;
     let w = rt.wiring();
     let base = g.time.base_hz;
-    if h.base_hz == 0 || base % h.base_hz != 0 {
+    if h.base_hz == 0 || !base.is_multiple_of(h.base_hz) {
         return Err(format!(
             "the drone's time base ({} Hz) does not divide the mission's ({base} Hz): its \
              rates are not the mission's",
