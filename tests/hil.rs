@@ -256,6 +256,27 @@ fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
             }
         }
         assert_eq!(summary["windows"].as_u64().unwrap(), 6 * 200 + 1);
+        // each side's log replays bit for bit on its own, the network-fed nodes fed back
+        let d_log = dir.join(format!("{tag}_drone.mcap"));
+        let (code, out, err) = common::dart(&[
+            "replay",
+            d_log.to_str().unwrap(),
+            "--sources",
+            "vio,camera,link,detector",
+        ]);
+        assert_eq!(code, 0, "drone replay: {out}{err}");
+        assert!(
+            out.contains("replay ok") || err.contains("replay ok"),
+            "{out}{err}"
+        );
+        let s_log = dir.join(format!("{tag}_server.mcap"));
+        let (code, out, err) = common::dart(&[
+            "replay",
+            s_log.to_str().unwrap(),
+            "--sources",
+            "pilot,planner,control,comm,link_tx,link_rx,mode",
+        ]);
+        assert_eq!(code, 0, "server replay: {out}{err}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

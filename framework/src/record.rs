@@ -543,6 +543,19 @@ pub fn replay_on(
                     .join("\n"),
             )
         })?;
+    let mut graph = graph;
+    // a log recorded on a finer time base than the graph's own (a hardware-in-the-loop
+    // drone runs on its mission's base): the same schedule in seconds, in the log's ticks
+    if log.base_hz != graph.time.base_hz
+        && log.base_hz.is_multiple_of(graph.time.base_hz)
+        && let Ok(tb) = TimeBase::new(log.base_hz)
+    {
+        let scale = log.base_hz / graph.time.base_hz;
+        graph.time = tb;
+        for b in &mut graph.blocks {
+            b.deadline_ticks *= scale;
+        }
+    }
     if graph.time.base_hz != log.base_hz {
         return Err(LogError::Graph(format!(
             "the graph's base rate {} Hz differs from the log's {} Hz",

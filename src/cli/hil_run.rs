@@ -108,7 +108,20 @@ pub fn run(
     if let Some(r) = rec.as_mut() {
         r.finish(&end.end)
             .map_err(|e| Error::Run(format!("--record {e}")))?;
-        eprintln!("recorded {} messages", r.messages);
+        let mut fed: Vec<&str> = rt
+            .graph
+            .blocks
+            .iter()
+            .filter(|b| b.driver.is_some() || welcome.replace.contains(&b.name))
+            .map(|b| b.name.as_str())
+            .collect();
+        fed.dedup();
+        eprintln!(
+            "recorded {} messages; replay them with `dart replay {} --sources {}`",
+            r.messages,
+            s.record.unwrap_or_default(),
+            fed.join(",")
+        );
     }
     let sim = rt.graph.time.seconds(end.end.tick());
     let wall = wall.elapsed().as_secs_f64();
