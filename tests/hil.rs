@@ -100,11 +100,13 @@ fn by_topic(log: &Log, ref_base: u64) -> BTreeMap<String, Vec<(u64, Vec<u8>)>> {
 }
 
 /// The drone's device outputs are the mission's simulator outputs.
-fn drone_topic(t: &str) -> &str {
+/// With rendered vision the detector is the drone's own: it reads the rendered frames.
+fn drone_topic(t: &str, rendered: bool) -> &str {
     match t {
         "vio.pose" => "t265.pose",
         "link.rx" => "mixer_tx.frame",
-        "detector.detections" => "camera_model.markers",
+        "detector.detections" if !rendered => "camera_model.markers",
+        "camera.frame" => "render.frame",
         other => other,
     }
 }
@@ -116,11 +118,12 @@ fn assert_equal(
     side: &BTreeMap<String, Vec<(u64, Vec<u8>)>>,
     what: &str,
 ) -> Vec<String> {
+    let rendered = what.starts_with("rendered");
     let mut covered = Vec::new();
     // the earliest divergence over every topic (where it started, not where it shows)
     let mut first: Option<(u64, String)> = None;
     for (t, msgs) in side {
-        let r = drone_topic(t);
+        let r = drone_topic(t, rendered);
         let empty = Vec::new();
         let want = reference.get(r).unwrap_or(&empty);
         if want.is_empty() && first.as_ref().is_none_or(|(f, _)| msgs[0].0 < *f) {
@@ -159,11 +162,13 @@ fn hil_run(
     dir: &std::path::Path,
     tag: &str,
     faults: Option<&str>,
+    vision: &str,
+    seconds: &str,
 ) -> (Log, Log, serde_json::Value) {
     let port = free_port();
     let s_log = dir.join(format!("{tag}_server.mcap"));
     let d_log = dir.join(format!("{tag}_drone.mcap"));
-    let mut extra = vec!["--record", s_log.to_str().unwrap()];
+    let mut extra = vec!["--record", s_log.to_str().unwrap(), "--vision", vision];
     if let Some(f) = faults {
         extra.extend(["--net-faults", f]);
     }
@@ -176,7 +181,7 @@ fn hil_run(
         "--seed",
         "1",
         "--duration",
-        SECONDS,
+        seconds,
         "--sim",
         &addr,
         "--record",
@@ -221,7 +226,7 @@ fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
         ("clean", None),
         ("lossy", Some("loss=0.1,reorder=0.05,dup=0.02")),
     ] {
-        let (server, drone, summary) = hil_run(&dir, tag, faults);
+        let (server, drone, summary) = hil_run(&dir, tag, faults, "modelled", SECONDS);
         assert_eq!(server.base_hz, base);
         let mut covered = assert_equal(&r, &by_topic(&drone, base), &format!("{tag} drone"));
         covered.extend(assert_equal(
@@ -438,4 +443,51 @@ fn real_time_over_udp_counts_lost_samples_and_reports_not_reproducible() {
     assert_eq!(summary["realtime"], true);
     assert!(summary["link"]["samples_received"].as_u64().unwrap() > 100);
     assert!(summary["link"]["fault_lost"].as_u64().unwrap() > 0);
+}
+
+/// Rendered vision: 660x660 frames in 380 datagrams each, through 5 % loss; the drone's
+/// own detector finds the gates; both logs equal the in-process rendered run.
+#[test]
+fn rendered_frames_cross_in_chunks_and_the_logs_equal_the_in_process_run() {
+    let dir = common::tmp("hil", "rendered")
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    let ref_log = dir.join("ref_rendered.mcap");
+    let (code, _, err) = common::dart(&[
+        "sim",
+        "hil_dart2",
+        "--vision",
+        "rendered",
+        "--seed",
+        "1",
+        "--duration",
+        "2",
+        "--record",
+        ref_log.to_str().unwrap(),
+    ]);
+    assert!(code == 0 || code == 1, "dart sim: {err}");
+    let reference = Log::read_file(ref_log.to_str().unwrap()).unwrap();
+    let base = reference.base_hz;
+    let r = by_topic(&reference, base);
+    let (server, drone, summary) = hil_run(&dir, "rendered", Some("loss=0.05"), "rendered", "2");
+    let mut covered = assert_equal(&r, &by_topic(&drone, base), "rendered drone");
+    covered.extend(assert_equal(
+        &r,
+        &by_topic(&server, base),
+        "rendered server",
+    ));
+    for t in r.keys() {
+        assert!(covered.contains(t), "`{t}` is in neither side's log");
+    }
+    let d = by_topic(&drone, base);
+    // 30 frames a second, each 435,600 pixels
+    assert!(
+        d["camera.frame"].len() >= 55,
+        "{} frames",
+        d["camera.frame"].len()
+    );
+    assert!(d["camera.frame"][10].1.len() > 660 * 660);
+    assert!(summary["link"]["datagrams_sent"].as_u64().unwrap() > 55 * 380);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -26,7 +26,8 @@ pub struct SimServerArgs {
     #[arg(long, value_enum, default_value = "gates")]
     pub scenario: Scenario,
     /// Camera data for the drone: modelled detections (the drone's detector is fed from
-    /// the network).
+    /// the network), or rendered 660x660 frames (chunked into datagrams) for the drone's
+    /// own detector.
     #[arg(long, value_enum, default_value = "modelled")]
     pub vision: Vision,
     /// Address to listen on (`0.0.0.0:5760` to serve another machine).
@@ -56,10 +57,10 @@ pub struct SimServerArgs {
 fn mission_graph(s: Scenario, v: Vision) -> Result<&'static str, Error> {
     match (s, v) {
         (Scenario::Gates, Vision::Modelled) => Ok("hil_dart2.ron"),
-        _ => Err(Error::Input(
-            "dart sim-server serves --scenario gates --vision modelled (hil_dart2.ron, for \
-             dart2_drone.ron); the line mission and rendered frames over UDP are not built \
-             in yet (docs/hil.md)"
+        (Scenario::Gates, Vision::Rendered) => Ok("hil_dart2_rendered.ron"),
+        (Scenario::Line, _) => Err(Error::Input(
+            "dart sim-server serves --scenario gates (hil_dart2.ron, for dart2_drone.ron); \
+             the line mission of dart12_drone.ron is not built in yet (docs/hil.md)"
                 .into(),
         )),
     }

@@ -598,6 +598,11 @@ impl Link {
             };
             if let Some((h, p)) = self.recv(wait)? {
                 heard = Instant::now();
+                // ask again only after 20 ms without progress on this window (a frame's
+                // 380 datagrams take a while), not 20 ms after the start
+                if matches!(h.kind, Kind::Data | Kind::End) && h.window == k {
+                    asked = heard;
+                }
                 self.handle(k, h, &p, max_channel)?;
                 continue;
             }
