@@ -491,3 +491,104 @@ fn rendered_frames_cross_in_chunks_and_the_logs_equal_the_in_process_run() {
     assert!(summary["link"]["datagrams_sent"].as_u64().unwrap() > 55 * 380);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Two network namespaces joined by a veth pair (where the machine permits it: root and
+/// `ip`; otherwise the test says so and passes on loopback's tests alone). netem is not
+/// available here (no `sch_netem`), so the shim delays every datagram by 2 ms each way.
+/// The drone's log still equals the in-process run.
+#[test]
+fn lockstep_across_two_network_namespaces_equals_the_in_process_run() {
+    struct Netns(Vec<String>);
+    impl Drop for Netns {
+        fn drop(&mut self) {
+            for n in &self.0 {
+                let _ = Command::new("ip").args(["netns", "del", n]).status();
+            }
+        }
+    }
+    let ip = |args: &[&str]| {
+        Command::new("ip")
+            .args(args)
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    let id = std::process::id() % 10_000;
+    let (a, b) = (format!("dart-hil-a{id}"), format!("dart-hil-b{id}"));
+    let (va, vb) = (format!("dha{id}"), format!("dhb{id}"));
+    if !ip(&["netns", "add", &a]) {
+        eprintln!("network namespaces not permitted here: covered on loopback only");
+        return;
+    }
+    let _guard = Netns(vec![a.clone(), b.clone()]);
+    for args in [
+        vec!["netns", "add", &b],
+        vec!["link", "add", &va, "type", "veth", "peer", "name", &vb],
+        vec!["link", "set", &va, "netns", &a],
+        vec!["link", "set", &vb, "netns", &b],
+        vec!["-n", &a, "addr", "add", "10.78.0.1/24", "dev", &va],
+        vec!["-n", &b, "addr", "add", "10.78.0.2/24", "dev", &vb],
+        vec!["-n", &a, "link", "set", &va, "up"],
+        vec!["-n", &b, "link", "set", &vb, "up"],
+    ] {
+        assert!(ip(&args), "ip {args:?}");
+    }
+    let dir = common::tmp("hil", "netns").parent().unwrap().to_path_buf();
+    let ref_log = dir.join("ref_netns.mcap");
+    let d_log = dir.join("netns_drone.mcap");
+    let (code, _, err) = common::dart(&[
+        "sim",
+        "hil_dart2",
+        "--seed",
+        "1",
+        "--duration",
+        "2",
+        "--record",
+        ref_log.to_str().unwrap(),
+    ]);
+    assert!(code == 0 || code == 1, "{err}");
+    let mut srv = Command::new("ip")
+        .args(["netns", "exec", &a, BIN, "sim-server", "--once", "--json"])
+        .args(["--bind", "10.78.0.1:5760", "--net-faults", "delay=2ms"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let srv_err = wait_line(&mut srv, "dart sim-server:");
+    let out = Command::new("ip")
+        .args([
+            "netns",
+            "exec",
+            &b,
+            BIN,
+            "run",
+            "dart2_drone",
+            "--lockstep",
+            "--seed",
+            "1",
+        ])
+        .args([
+            "--duration",
+            "2",
+            "--sim",
+            "10.78.0.1:5760",
+            "--net-faults",
+            "delay=2ms",
+        ])
+        .args(["--record", d_log.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "drone: {err}");
+    let (code, _, serr) = wait((srv, srv_err), 60);
+    assert_eq!(code, 1, "{serr}");
+    let reference = Log::read_file(ref_log.to_str().unwrap()).unwrap();
+    let base = reference.base_hz;
+    let drone = Log::read_file(d_log.to_str().unwrap()).unwrap();
+    assert_equal(
+        &by_topic(&reference, base),
+        &by_topic(&drone, base),
+        "netns drone",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -160,7 +160,8 @@ fn handshake(link: &mut Link, hello: &hil::Hello, timeout: Duration) -> Result<W
             link.send(&dg).map_err(Error::run)?;
             sent = Some(Instant::now());
         }
-        if let Some((h, p)) = link.recv(Duration::from_millis(50)).map_err(Error::run)? {
+        link.pump().map_err(Error::run)?;
+        if let Some((h, p)) = link.recv(Duration::from_millis(10)).map_err(Error::run)? {
             match h.kind {
                 Kind::Welcome => {
                     return serde_json::from_slice(&p).map_err(|e| {

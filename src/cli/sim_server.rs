@@ -192,6 +192,7 @@ fn serve(
         Err(why) => {
             let dg = link.datagram(Kind::Refuse, 0, why.as_bytes());
             link.send(&dg).map_err(Error::run)?;
+            link.flush().map_err(Error::run)?;
             return Err(Error::Input(format!(
                 "refused {} from {peer}: {why}",
                 hello.graph
@@ -515,6 +516,7 @@ fn run_realtime<O: Observer + ?Sized>(
     for _ in 0..3 {
         link.send(&bye)?;
     }
+    link.flush()?;
     Ok(hil::SessionEnd {
         end: RunEnd::Duration { tick: rt.now() },
         windows: 0,

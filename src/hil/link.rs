@@ -342,8 +342,19 @@ impl Link {
         }
     }
 
+    /// Sends everything the shim holds now (before a side stops using the link).
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        while let Some((_, dg)) = self.delayed.pop_front() {
+            self.raw_send(&dg)?;
+        }
+        if let Some(h) = self.held.take() {
+            self.raw_send(&h)?;
+        }
+        Ok(())
+    }
+
     /// Sends what the shim holds whose time has come; the wait until the next one.
-    fn pump(&mut self) -> std::io::Result<Option<Duration>> {
+    pub fn pump(&mut self) -> std::io::Result<Option<Duration>> {
         let now = Instant::now();
         while self.delayed.front().is_some_and(|(t, _)| *t <= now) {
             if let Some((_, dg)) = self.delayed.pop_front() {
@@ -652,8 +663,7 @@ impl Link {
                 self.send(&bye)?;
             }
         }
-        self.pump()?;
-        Ok(())
+        self.flush()
     }
 }
 
