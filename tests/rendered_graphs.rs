@@ -70,10 +70,19 @@ fn rendered_graphs_are_their_modelled_twins_plus_rendering() {
         .map(|(n, _)| *n)
         .filter(|n| n.ends_with("_rendered.ron"))
         .collect();
-    assert_eq!(rendered.len(), 5, "{rendered:?}");
+    assert_eq!(rendered.len(), 6, "{rendered:?}");
     for name in rendered {
         let twin = name.replace("_rendered.ron", ".ron");
         let (r, m) = (load(name), load(&twin));
+        // the modelled camera (`camera`, or `camera_model` in hil_dart2.ron, where
+        // `camera` is the drone's device)
+        let cam = m
+            .blocks
+            .iter()
+            .find(|b| b.kind == "marker_camera")
+            .map(|b| b.name.clone())
+            .unwrap_or_else(|| panic!("{twin}: no marker_camera"));
+        let markers = format!("{cam}.markers -> ");
         // the modelled graph's blocks, unchanged
         let rb = blocks(&r);
         for b in blocks(&m) {
@@ -89,17 +98,14 @@ fn rendered_graphs_are_their_modelled_twins_plus_rendering() {
         let rw = wires(&r);
         let changed: Vec<String> = wires(&m).into_iter().filter(|w| !rw.contains(w)).collect();
         assert_eq!(changed.len(), 1, "{name}: {changed:?}");
-        assert!(
-            changed[0].starts_with("camera.markers -> "),
-            "{name}: {changed:?}"
-        );
-        let consumer = changed[0].trim_start_matches("camera.markers -> ");
+        assert!(changed[0].starts_with(&markers), "{name}: {changed:?}");
+        let consumer = changed[0].trim_start_matches(&markers);
         assert!(
             rw.contains(&format!("detector.detections -> {consumer}")),
             "{name}"
         );
         // the world the camera would report is the world that is drawn
-        let w_model: World = param(&m, "camera", "world");
+        let w_model: World = param(&m, &cam, "world");
         let w_drawn: World = param(&r, "render", "world");
         assert_eq!(w_model, w_drawn, "{name}");
         let tags: Vec<dart_sim::camera_render::WorldTag> = param(&r, "render", "tags");
