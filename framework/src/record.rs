@@ -1,7 +1,9 @@
 //! Record and replay (DESIGN.md §2 "Record and replay").
 //!
 //! A log is one MCAP file: a channel per recorded wire (`block.port`, CDR encoding,
-//! flat `ros2msg` schema, so Foxglove and PlotJuggler open and plot it), every
+//! a `ros2msg` schema `dart_msgs/msg/TYPE` with its nested types, so that the ROS 2
+//! tool chain, Foxglove and PlotJuggler decode and plot it; logs written before the
+//! schemas were nested have the same bytes under a flat schema, and replay alike), every
 //! publication with its tick (log time = tick in ns, exactly invertible), and a
 //! `dart` metadata record holding the merged graph text, seed and base rate, plus a
 //! `dart.end` record with the tick and reason the run ended.
@@ -91,7 +93,8 @@ impl<W: Write + Seek> McapRecorder<W> {
             let schema = match schemas.get(msg.name) {
                 Some(id) => *id,
                 None => {
-                    let id = writer.add_schema(msg.name, "ros2msg", msg.schema().as_bytes())?;
+                    let (name, text) = (msg.ros2_name(), msg.schema());
+                    let id = writer.add_schema(&name, "ros2msg", text.as_bytes())?;
                     schemas.insert(msg.name, id);
                     id
                 }

@@ -7,7 +7,7 @@ use common::{COUNTER, mem};
 use dart_framework::block::{BlockFault, Counter, PortFault};
 use dart_framework::exec::{RtConfig, RtExecutor, RunEnd, Runtime};
 use dart_framework::msg::{
-    Fields, Health, LeafMut, Message, MsgType, PlainData, Pose, Scalar, Walker, WalkerMut,
+    Fields, Health, LeafMut, Message, MsgType, PlainData, Pose, Scalar, Shape, Walker, WalkerMut,
     check_coverage,
 };
 use dart_framework::registry::RegistryError;
@@ -313,6 +313,15 @@ impl Fields for Forgetful {
         self.valid.walk_mut(w);
         w.leave();
     }
+    fn describe() -> Shape {
+        Shape::Struct {
+            name: "Forgetful",
+            fields: vec![
+                ("p", Vector3::<f64>::describe()),
+                ("valid", bool::describe()),
+            ],
+        }
+    }
 }
 impl Message for Forgetful {
     const NAME: &'static str = "Forgetful";
@@ -347,6 +356,9 @@ fn a_hand_written_fields_that_forgets_an_f64_is_refused_at_registry_build() {
             w.leaf(LeafMut::F64(&mut self.0.psi));
             w.leaf(LeafMut::F64(&mut self.0.psi));
             self.0.valid.walk_mut(w);
+        }
+        fn describe() -> Shape {
+            Forgetful::describe()
         }
     }
     assert_eq!(

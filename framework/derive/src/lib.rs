@@ -73,10 +73,39 @@ fn expand(input: &DeriveInput, message: bool) -> syn::Result<Tokens> {
         .iter()
         .map(|n| LitStr::new(&n.unraw().to_string(), n.span()))
         .collect();
+    for l in &labels {
+        if !ros2_field_name(&l.value()) {
+            return Err(Error::new(
+                l.span(),
+                format!(
+                    "field `{}`: not a ROS 2 field name, which logs and live views need \
+                     (lowercase `[a-z][a-z0-9_]*`, no `__`, no trailing `_`)",
+                    l.value()
+                ),
+            ));
+        }
+    }
+    let types: Vec<&syn::Type> = fields.iter().map(|f| &f.ty).collect();
     let asserts = fields.iter().map(|f| {
         let ty = &f.ty;
         quote_spanned! {ty.span()=> plain::<#ty>(); }
     });
+    // the type name in schemas: the message's NAME, or the struct's own name
+    let type_name = if message {
+        message_name(input)?
+    } else {
+        let n = ident.unraw().to_string();
+        if !ros2_type_name(&n) {
+            return Err(Error::new(
+                ident.span(),
+                format!(
+                    "#[derive(Fields)] on `{n}`: the name must be a ROS 2 message name \
+                     ([A-Z][A-Za-z0-9]*), the nested type's name in logs"
+                ),
+            ));
+        }
+        LitStr::new(&n, ident.span())
+    };
     let fm = quote!(::dart_framework::msg);
     let mut out = quote! {
         impl #fm::Fields for #ident {
@@ -85,6 +114,12 @@ fn expand(input: &DeriveInput, message: bool) -> syn::Result<Tokens> {
             }
             fn walk_mut(&mut self, w: &mut dyn #fm::WalkerMut) {
                 #( w.enter(#labels); #fm::Fields::walk_mut(&mut self.#names, w); w.leave(); )*
+            }
+            fn describe() -> #fm::Shape {
+                #fm::Shape::Struct {
+                    name: #type_name,
+                    fields: ::std::vec![ #( (#labels, <#types as #fm::Fields>::describe()), )* ],
+                }
             }
         }
         // SAFETY: `#[repr(C)]` (checked by the derive) and every field is `PlainData`
@@ -97,7 +132,7 @@ fn expand(input: &DeriveInput, message: bool) -> syn::Result<Tokens> {
         };
     };
     if message {
-        let name = message_name(input)?;
+        let name = type_name;
         out.extend(quote! {
             impl #fm::Message for #ident {
                 const NAME: &'static str = #name;
@@ -159,7 +194,22 @@ fn check_repr_c(input: &DeriveInput, what: &str) -> syn::Result<()> {
     }
 }
 
-/// The `name` of `#[message(name = "...")]`: letters, digits and `_`.
+/// ROS 2 field names (rosidl): `[a-z][a-z0-9_]*`, no `__`, no trailing `_`.
+fn ros2_field_name(n: &str) -> bool {
+    n.starts_with(|c: char| c.is_ascii_lowercase())
+        && n.chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+        && !n.contains("__")
+        && !n.ends_with('_')
+}
+
+/// ROS 2 message names (rosidl): `[A-Z][A-Za-z0-9]*`.
+fn ros2_type_name(n: &str) -> bool {
+    n.starts_with(|c: char| c.is_ascii_uppercase()) && n.chars().all(|c| c.is_ascii_alphanumeric())
+}
+
+/// The `name` of `#[message(name = "...")]`: a ROS 2 message name, `[A-Z][A-Za-z0-9]*`
+/// (it names the schema `dart_msgs/msg/NAME` in logs and live views).
 fn message_name(input: &DeriveInput) -> syn::Result<LitStr> {
     let mut name: Option<LitStr> = None;
     for a in input.attrs.iter().filter(|a| a.path().is_ident("message")) {
@@ -183,10 +233,13 @@ fn message_name(input: &DeriveInput) -> syn::Result<LitStr> {
         ));
     };
     let v = name.value();
-    if v.is_empty() || !v.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+    if !ros2_type_name(&v) {
         return Err(Error::new(
             name.span(),
-            format!("message name `{v}` must be non-empty ASCII letters, digits or `_`"),
+            format!(
+                "message name `{v}` must be a ROS 2 message name: an upper-case ASCII letter, \
+                 then letters and digits (it names the schema `dart_msgs/msg/{v}` in logs)"
+            ),
         ));
     }
     Ok(name)
@@ -243,6 +296,29 @@ mod tests {
             true,
         );
         assert!(e.contains("unknown `message` attribute"), "{e}");
+        for bad in ["pose", "My_Pose", "P-1"] {
+            let e = err(
+                &format!("#[repr(C)] #[message(name = \"{bad}\")] struct P {{ a: f64 }}"),
+                true,
+            );
+            assert!(e.contains("must be a ROS 2 message name"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn field_and_struct_names_must_be_ros2_names() {
+        for f in ["Big", "a__b", "a_", "_a", "x\u{e9}"] {
+            let e = err(&format!("#[repr(C)] struct P {{ {f}: f64 }}"), false);
+            assert!(e.contains("not a ROS 2 field name"), "{f}: {e}");
+        }
+        let e = err("#[repr(C)] struct inner_t { a: f64 }", false);
+        assert!(e.contains("must be a ROS 2 message name"), "{e}");
+        let input: DeriveInput =
+            syn::parse_str("#[repr(C)] struct P2 { a_1: f64, r#type: u8 }").expect("parses");
+        let t = expand(&input, false)
+            .expect("valid names expand")
+            .to_string();
+        assert!(t.contains("name : \"P2\""), "{t}");
     }
 
     #[test]

@@ -1,13 +1,19 @@
 //! Stable binary encoding of messages: plain little-endian CDR (XCDR1, the ROS 2
-//! wire encoding), with a flat `ros2msg` schema. Foxglove Studio and PlotJuggler
-//! decode and plot these MCAP channels without any DART plug-in.
+//! wire encoding), with a `ros2msg` schema per message type ([`ros2msg_schema`],
+//! `dart_msgs/msg/Pose` with nested `dart_msgs/Vector3` ...). The ROS 2 tool chain
+//! (`mcap-ros2-support`, the `mcap` tools, Foxglove, PlotJuggler) decodes these MCAP
+//! channels without any DART plug-in; `tests/ros2_decoder.rs` checks it with the
+//! reference Python decoder.
 //!
-//! Layout: 4-byte encapsulation header `00 01 00 00` (CDR_LE), then every leaf in
-//! declaration order, each aligned to its own size relative to the end of the header;
-//! `bool` is one byte (0 or 1); byte buffers are fixed `uint8[N]` arrays without a
-//! length prefix.
+//! Layout (OMG DDS-XTypes 1.3, 7.4.3 "XCDR1", the encoding ROS 2's Fast-CDR writes
+//! by default): 4-byte encapsulation header `00 01 00 00` (CDR_LE), then every leaf in
+//! declaration order, each aligned to its own size (at most 8) relative to the end of
+//! the header; `bool` is one byte (0 or 1); fixed arrays (byte buffers `uint8[N]`,
+//! `uint16[16]`, arrays of structs) have no length prefix; a nested struct is its
+//! fields in order, with no alignment of its own. Logs recorded before the schemas
+//! were nested (a flat schema with one line per leaf) have the same bytes.
 
-use super::fields::{Fields, Leaf, LeafMut, Walker, WalkerMut};
+use super::fields::{Fields, Leaf, LeafMut, ScalarKind, Shape, Walker, WalkerMut};
 
 pub const ENCAPSULATION: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
@@ -174,62 +180,189 @@ pub fn decode<T: Fields + ?Sized>(input: &[u8], value: &mut T) -> Result<(), Dec
     }
 }
 
-/// The flat `ros2msg` schema of a message: one field per leaf, dots become `_`.
-pub fn ros2msg_schema<T: Fields + ?Sized>(value: &T) -> String {
-    struct Schema {
-        path: Vec<String>,
-        out: String,
-    }
-    impl Walker for Schema {
-        fn enter(&mut self, name: &str) {
-            self.path.push(name.to_string());
-        }
-        fn leave(&mut self) {
-            self.path.pop();
-        }
-        fn leaf(&mut self, leaf: Leaf<'_>) {
-            let ty = match leaf {
-                Leaf::F64(_) => "float64".to_string(),
-                Leaf::F32(_) => "float32".to_string(),
-                Leaf::U8(_) => "uint8".to_string(),
-                Leaf::U16(_) => "uint16".to_string(),
-                Leaf::U32(_) => "uint32".to_string(),
-                Leaf::U64(_) => "uint64".to_string(),
-                Leaf::I32(_) => "int32".to_string(),
-                Leaf::I64(_) => "int64".to_string(),
-                Leaf::Bool(_) => "bool".to_string(),
-                Leaf::Bytes(b) => format!("uint8[{}]", b.len()),
-            };
-            let name = self.path.join("_");
-            let name = if name.is_empty() {
-                "value".into()
-            } else {
-                name
-            };
-            self.out.push_str(&format!("{ty} {}\n", field_ident(&name)));
-        }
-    }
-    let mut s = Schema {
-        path: Vec::new(),
-        out: String::new(),
-    };
-    value.walk(&mut s);
-    s.out
+/// The ROS 2 package of every DART message type (schema names `dart_msgs/msg/Pose`).
+pub const ROS2_PACKAGE: &str = "dart_msgs";
+
+/// The line between concatenated definitions of a `ros2msg` schema (as rosbag2 writes).
+pub const SEPARATOR: &str =
+    "================================================================================";
+
+/// The ROS 2 type name of the message named `name`: `dart_msgs/msg/NAME`.
+pub fn ros2_type_name(name: &str) -> String {
+    format!("{ROS2_PACKAGE}/msg/{name}")
 }
 
-/// ros2msg field names must start with a letter.
-fn field_ident(name: &str) -> String {
-    if name.starts_with(|c: char| c.is_ascii_alphabetic()) {
-        name.to_string()
-    } else {
-        format!("f_{name}")
+/// The `ros2msg` schema of `T` (named [`ros2_type_name`]`(T::NAME)`): the message's own
+/// definition, then each nested type once, after a [`SEPARATOR`] line and a
+/// `MSG: dart_msgs/Type` line, the form rosbag2 writes and `mcap-ros2-support`, the
+/// `mcap` tools and Foxglove read. Field types follow the walk ([`Fields::shape`]):
+/// scalars as `float64`, `uint32`, ...; [`super::Bytes`] and arrays of scalars as fixed
+/// arrays `uint8[N]`, `uint16[16]`; nested structs (`Vector3`, `QuaternionWxyz`,
+/// derived structs, messages inside messages) as `dart_msgs/Type`, arrays of them as
+/// `dart_msgs/Type[N]`.
+///
+/// Its CDR layout is exactly what [`encode`] writes: XCDR1 (plain CDR, the ROS 2
+/// default) aligns each primitive to its own size (8 at most) from the end of the
+/// encapsulation header, and gives a nested struct or a fixed array no header, length
+/// or alignment of its own: its fields in order. Text for a type that
+/// [`check_schema`] refuses carries the reason as a comment.
+pub fn ros2msg_schema<T: Fields>() -> String {
+    ros2msg(&T::describe()).unwrap_or_else(|e| format!("# not a valid ROS 2 schema: {e}\n"))
+}
+
+/// Checks that `T`'s schema exists and describes exactly what its walk encodes: the
+/// same leaves, in the same order, of the same types; ROS 2 names for every type
+/// (`[A-Z][A-Za-z0-9]*`) and field (`[a-z][a-z0-9_]*`, no `__`, no trailing `_`); one
+/// definition per nested type name. Run for every port type when the registry is built.
+pub fn check_schema<T: Fields + Default>() -> Result<(), String> {
+    let shape = T::describe();
+    let walked: Vec<(String, Option<ScalarKind>)> = {
+        struct Kinds {
+            path: Vec<String>,
+            out: Vec<(String, Option<ScalarKind>)>,
+        }
+        impl Walker for Kinds {
+            fn enter(&mut self, name: &str) {
+                self.path.push(name.to_string());
+            }
+            fn leave(&mut self) {
+                self.path.pop();
+            }
+            fn leaf(&mut self, leaf: Leaf<'_>) {
+                self.out.push((self.path.join("."), ScalarKind::of(&leaf)));
+            }
+        }
+        let mut k = Kinds {
+            path: Vec::new(),
+            out: Vec::new(),
+        };
+        T::default().walk(&mut k);
+        k.out
+    };
+    let described = shape.leaves();
+    if let Some(i) =
+        (0..walked.len().max(described.len())).find(|&i| walked.get(i) != described.get(i))
+    {
+        let show = |l: Option<&(String, Option<ScalarKind>)>| match l {
+            Some((n, Some(k))) => format!("`{n}` ({})", k.ros2()),
+            Some((n, None)) => format!("`{n}` (bytes)"),
+            None => "nothing".to_string(),
+        };
+        return Err(format!(
+            "its describe() disagrees with its walk at leaf {i}: the walk visits {}, the shape \
+             describes {}",
+            show(walked.get(i)),
+            show(described.get(i))
+        ));
     }
+    ros2msg(&shape).map(|_| ())
+}
+
+/// ROS 2 field names: `[a-z][a-z0-9_]*`, no `__`, no trailing `_` (rosidl's rule).
+pub fn valid_field_name(n: &str) -> bool {
+    n.starts_with(|c: char| c.is_ascii_lowercase())
+        && n.chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+        && !n.contains("__")
+        && !n.ends_with('_')
+}
+
+/// ROS 2 message type names: `[A-Z][A-Za-z0-9]*`.
+pub fn valid_type_name(n: &str) -> bool {
+    n.starts_with(|c: char| c.is_ascii_uppercase()) && n.chars().all(|c| c.is_ascii_alphanumeric())
+}
+
+/// (type name, definition body) of each struct, in order of first use.
+type Definitions = Vec<(&'static str, String)>;
+
+fn ros2msg(shape: &Shape) -> Result<String, String> {
+    let mut defs = Definitions::new();
+    match shape {
+        Shape::Struct { name, fields } => {
+            struct_type(name, fields, &mut defs)?;
+        }
+        // a hand-written message that is one leaf: a struct with one field `value`
+        other => {
+            defs.push(("", String::new()));
+            let line = format!("{} value\n", field_type(other, &mut defs)?);
+            defs[0].1 = line;
+        }
+    }
+    let mut out = String::new();
+    for (i, (name, body)) in defs.iter().enumerate() {
+        if i > 0 {
+            out.push_str(&format!("{SEPARATOR}\nMSG: {ROS2_PACKAGE}/{name}\n"));
+        }
+        out.push_str(body);
+    }
+    Ok(out)
+}
+
+fn struct_type(
+    name: &'static str,
+    fields: &[(&'static str, Shape)],
+    defs: &mut Definitions,
+) -> Result<String, String> {
+    if !valid_type_name(name) {
+        return Err(format!(
+            "type name `{name}` is not a ROS 2 message name ([A-Z][A-Za-z0-9]*)"
+        ));
+    }
+    let known = defs.iter().position(|(n, _)| *n == name);
+    let at = known.unwrap_or_else(|| {
+        defs.push((name, String::new()));
+        defs.len() - 1
+    });
+    let mut body = String::new();
+    if fields.is_empty() {
+        return Err(format!("type `{name}` has no fields"));
+    }
+    for (f, s) in fields {
+        if !valid_field_name(f) {
+            return Err(format!(
+                "field `{f}` of `{name}` is not a ROS 2 field name ([a-z][a-z0-9_]*, no `__`, \
+                 no trailing `_`)"
+            ));
+        }
+        body.push_str(&format!("{} {f}\n", field_type(s, defs)?));
+    }
+    match known {
+        Some(_) if defs[at].1 != body => {
+            return Err(format!(
+                "two different types are named `{name}`: ROS 2 needs one definition per name"
+            ));
+        }
+        Some(_) => {}
+        None => defs[at].1 = body,
+    }
+    Ok(format!("{ROS2_PACKAGE}/{name}"))
+}
+
+fn field_type(s: &Shape, defs: &mut Definitions) -> Result<String, String> {
+    Ok(match s {
+        Shape::Scalar(k) => k.ros2().to_string(),
+        Shape::Bytes(n) => format!("uint8[{n}]"),
+        Shape::Array(inner, n) => match &**inner {
+            Shape::Scalar(k) => format!("{}[{n}]", k.ros2()),
+            Shape::Struct { name, fields } => format!("{}[{n}]", struct_type(name, fields, defs)?),
+            Shape::Bytes(_) | Shape::Array(..) => {
+                return Err(
+                    "an array of arrays has no ROS 2 form: wrap the inner array in a \
+                     #[derive(Fields)] struct"
+                        .into(),
+                );
+            }
+        },
+        Shape::Struct { name, fields } => struct_type(name, fields, defs)?,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::{GrayFrame, ImuSample, MarkerDetections, MarkerPose, Pose, RcChannels};
+    use crate::msg::{
+        GrayFrame, ImuSample, MarkerDetections, MarkerPose, Message, Pose, RcChannels,
+    };
     use nalgebra::{UnitQuaternion, Vector3};
 
     #[test]
@@ -336,15 +469,139 @@ mod tests {
     }
 
     #[test]
-    fn schema_is_flat_ros2msg() {
-        let s = ros2msg_schema(&ImuSample::default());
+    fn schemas_are_nested_ros2msg_definitions() {
+        assert_eq!(
+            ros2msg_schema::<ImuSample>(),
+            format!(
+                "dart_msgs/Vector3 gyro\ndart_msgs/Vector3 accel\n{SEPARATOR}\n\
+                 MSG: dart_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
+            )
+        );
+        assert_eq!(ros2_type_name(ImuSample::NAME), "dart_msgs/msg/ImuSample");
+        let s = ros2msg_schema::<GrayFrame>();
         assert_eq!(
             s,
-            "float64 gyro_x\nfloat64 gyro_y\nfloat64 gyro_z\nfloat64 accel_x\nfloat64 accel_y\nfloat64 accel_z\n"
+            "uint64 capture_tick\nuint32 width\nuint32 height\nuint8[435600] pixels\n"
         );
-        let s = ros2msg_schema(&GrayFrame::default());
-        assert!(s.ends_with("uint8[435600] pixels\n"), "{s}");
-        let s = ros2msg_schema(&RcChannels::default());
-        assert!(s.starts_with("uint16 us_0\n"), "{s}");
+        let s = ros2msg_schema::<RcChannels>();
+        assert_eq!(s, "uint16[16] us\nuint8 count\nbool failsafe\n");
+        // a message inside a message, an array of it, and each nested type defined once
+        let s = ros2msg_schema::<MarkerDetections>();
+        let defs: Vec<&str> = s.split(&format!("{SEPARATOR}\n")).collect();
+        assert_eq!(
+            defs,
+            [
+                "uint64 capture_tick\nuint32 count\ndart_msgs/MarkerPose[8] markers\n",
+                "MSG: dart_msgs/MarkerPose\nuint32 id\ndart_msgs/Vector3 p_marker_cam\n\
+                 dart_msgs/QuaternionWxyz q_cam_marker\n",
+                "MSG: dart_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
+                "MSG: dart_msgs/QuaternionWxyz\nfloat64 w\nfloat64 x\nfloat64 y\nfloat64 z\n",
+            ]
+        );
+    }
+
+    #[test]
+    fn every_framework_message_has_a_valid_schema_matching_its_walk() {
+        use crate::msg::*;
+        fn ok<T: Message>() {
+            assert_eq!(check_schema::<T>(), Ok(()), "{}", T::NAME);
+            assert!(!ros2msg_schema::<T>().starts_with('#'), "{}", T::NAME);
+        }
+        ok::<ImuSample>();
+        ok::<Attitude>();
+        ok::<MarkerPose>();
+        ok::<MarkerDetections>();
+        ok::<Pose>();
+        ok::<Setpoint>();
+        ok::<AttitudeCommand>();
+        ok::<RcChannels>();
+        ok::<SerialFrame>();
+        ok::<FlightMode>();
+        ok::<MissionStatus>();
+        ok::<Scalar>();
+        ok::<GrayFrame>();
+        ok::<LatencyFilterStatus>();
+        ok::<Health>();
+        ok::<MotorCommands>();
+        ok::<BodyState>();
+        ok::<CameraPose>();
+        ok::<TagCorners>();
+        ok::<TagDetections>();
+        ok::<MixerStatus>();
+        ok::<MixerTelemetry>();
+        ok::<LinkStats>();
+        ok::<GateTarget>();
+    }
+
+    /// A hand-written Fields whose shape says f32 where the walk writes f64, one whose
+    /// shape forgets a field, and names ROS 2 refuses.
+    #[test]
+    fn schema_disagreeing_with_the_walk_or_badly_named_is_refused() {
+        #[derive(Default)]
+        struct Wrong(f64, u8);
+        impl Fields for Wrong {
+            fn walk(&self, w: &mut dyn Walker) {
+                w.enter("a");
+                w.leaf(Leaf::F64(self.0));
+                w.leave();
+                w.enter("b");
+                w.leaf(Leaf::U8(self.1));
+                w.leave();
+            }
+            fn walk_mut(&mut self, _: &mut dyn WalkerMut) {}
+            fn describe() -> Shape {
+                Shape::Struct {
+                    name: "Wrong",
+                    fields: vec![("a", Shape::Scalar(ScalarKind::F32))],
+                }
+            }
+        }
+        assert_eq!(
+            check_schema::<Wrong>(),
+            Err(
+                "its describe() disagrees with its walk at leaf 0: the walk visits `a` \
+                 (float64), the shape describes `a` (float32)"
+                    .into()
+            )
+        );
+        let named = |name: &'static str, field: &'static str| {
+            ros2msg(&Shape::Struct {
+                name,
+                fields: vec![(field, Shape::Scalar(ScalarKind::U8))],
+            })
+        };
+        assert!(named("Ok", "a_1").is_ok());
+        for (t, f) in [("lower", "a"), ("Under_score", "a"), ("Ok", "Caps")] {
+            assert!(named(t, f).is_err(), "{t} {f}");
+        }
+        for f in ["a__b", "trailing_", "_lead", "9x"] {
+            let e = named("Ok", f).unwrap_err();
+            assert!(e.contains("not a ROS 2 field name"), "{f}: {e}");
+        }
+        // two types of one name with different definitions
+        let two = Shape::Struct {
+            name: "Outer",
+            fields: vec![
+                ("a", Vector3::<f64>::describe()),
+                (
+                    "b",
+                    Shape::Struct {
+                        name: "Vector3",
+                        fields: vec![("x", Shape::Scalar(ScalarKind::F32))],
+                    },
+                ),
+            ],
+        };
+        assert!(
+            ros2msg(&two)
+                .unwrap_err()
+                .contains("two different types are named `Vector3`")
+        );
+        // arrays of arrays have no ROS 2 form
+        let nested = Shape::Struct {
+            name: "Grid",
+            fields: vec![("m", <[[f64; 2]; 2]>::describe())],
+        };
+        assert!(ros2msg(&nested).unwrap_err().contains("array of arrays"));
     }
 }

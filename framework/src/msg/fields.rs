@@ -53,6 +53,107 @@ pub trait WalkerMut {
 pub trait Fields {
     fn walk(&self, w: &mut dyn Walker);
     fn walk_mut(&mut self, w: &mut dyn WalkerMut);
+    /// The type's structure (struct and field names, arrays, leaf types), the source of
+    /// its ROS 2 schema ([`super::cdr::ros2msg_schema`]). It must describe exactly what
+    /// [`walk`](Self::walk) visits; [`super::cdr::check_schema`] checks that for every
+    /// port type when the registry is built.
+    fn describe() -> Shape
+    where
+        Self: Sized;
+}
+
+/// The scalar types of a leaf, named as in ROS 2 (`float64`, `uint32`, ...).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ScalarKind {
+    F64,
+    F32,
+    U8,
+    U16,
+    U32,
+    U64,
+    I32,
+    I64,
+    Bool,
+}
+
+impl ScalarKind {
+    /// The ROS 2 primitive type.
+    pub fn ros2(self) -> &'static str {
+        match self {
+            Self::F64 => "float64",
+            Self::F32 => "float32",
+            Self::U8 => "uint8",
+            Self::U16 => "uint16",
+            Self::U32 => "uint32",
+            Self::U64 => "uint64",
+            Self::I32 => "int32",
+            Self::I64 => "int64",
+            Self::Bool => "bool",
+        }
+    }
+
+    /// The kind of a leaf (`None` for a byte buffer).
+    pub fn of(leaf: &Leaf<'_>) -> Option<Self> {
+        Some(match leaf {
+            Leaf::F64(_) => Self::F64,
+            Leaf::F32(_) => Self::F32,
+            Leaf::U8(_) => Self::U8,
+            Leaf::U16(_) => Self::U16,
+            Leaf::U32(_) => Self::U32,
+            Leaf::U64(_) => Self::U64,
+            Leaf::I32(_) => Self::I32,
+            Leaf::I64(_) => Self::I64,
+            Leaf::Bool(_) => Self::Bool,
+            Leaf::Bytes(_) => return None,
+        })
+    }
+}
+
+/// The static structure of a [`Fields`] type.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Shape {
+    /// One scalar leaf.
+    Scalar(ScalarKind),
+    /// A [`Bytes<N>`] buffer: one leaf of N bytes (`uint8[N]`).
+    Bytes(usize),
+    /// A fixed array `[T; N]`, elements walked as fields `0`, `1`, ...
+    Array(Box<Shape>, usize),
+    /// A struct: its type name (a message's NAME, a derived struct's name, `Vector3`) and
+    /// its fields in declaration order.
+    Struct {
+        name: &'static str,
+        fields: Vec<(&'static str, Shape)>,
+    },
+}
+
+impl Shape {
+    /// The dotted leaf names and kinds this shape walks, in order (the names of
+    /// [`leaves`]; `None` for a byte buffer).
+    pub fn leaves(&self) -> Vec<(String, Option<ScalarKind>)> {
+        fn go(s: &Shape, path: &mut Vec<String>, out: &mut Vec<(String, Option<ScalarKind>)>) {
+            match s {
+                Shape::Scalar(k) => out.push((path.join("."), Some(*k))),
+                Shape::Bytes(_) => out.push((path.join("."), None)),
+                Shape::Array(inner, n) => {
+                    for i in 0..*n {
+                        path.push(index_name(i).to_string());
+                        go(inner, path, out);
+                        path.pop();
+                    }
+                }
+                Shape::Struct { fields, .. } => {
+                    for (name, f) in fields {
+                        path.push((*name).to_string());
+                        go(f, path, out);
+                        path.pop();
+                    }
+                }
+            }
+        }
+        let mut out = Vec::new();
+        go(self, &mut Vec::new(), &mut out);
+        out
+    }
 }
 
 /// Plain data: a `Copy` value with a fixed layout (`#[repr(C)]` or a primitive) and no
@@ -92,6 +193,9 @@ macro_rules! scalar {
             fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
                 w.leaf(LeafMut::$v(self));
             }
+            fn describe() -> Shape {
+                Shape::Scalar(ScalarKind::$v)
+            }
         }
     };
 }
@@ -123,24 +227,36 @@ impl<const N: usize> Fields for Bytes<N> {
     fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
         w.leaf(LeafMut::Bytes(&mut self.0));
     }
+    fn describe() -> Shape {
+        Shape::Bytes(N)
+    }
 }
 
 /// Arrays of fields are named by index: `corners.0.x`.
 impl<T: Fields, const N: usize> Fields for [T; N] {
     fn walk(&self, w: &mut dyn Walker) {
         for (i, item) in self.iter().enumerate() {
-            w.enter(INDEX_NAMES.get(i).copied().unwrap_or("n"));
+            w.enter(index_name(i));
             item.walk(w);
             w.leave();
         }
     }
     fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
         for (i, item) in self.iter_mut().enumerate() {
-            w.enter(INDEX_NAMES.get(i).copied().unwrap_or("n"));
+            w.enter(index_name(i));
             item.walk_mut(w);
             w.leave();
         }
     }
+    fn describe() -> Shape {
+        Shape::Array(Box::new(T::describe()), N)
+    }
+}
+
+/// The field name of element `i` of an array: `0` .. `31`, then `n` (longer arrays of
+/// scalars belong in [`Bytes`] or a struct).
+fn index_name(i: usize) -> &'static str {
+    INDEX_NAMES.get(i).copied().unwrap_or("n")
 }
 
 const INDEX_NAMES: [&str; 32] = [
@@ -174,6 +290,9 @@ impl Fields for Vector3<f64> {
         };
         walk_named_mut(w, &["x", "y", "z"], &mut [x, y, z]);
     }
+    fn describe() -> Shape {
+        named_shape("Vector3", &["x", "y", "z"])
+    }
 }
 
 impl Fields for Vector2<f64> {
@@ -185,6 +304,9 @@ impl Fields for Vector2<f64> {
             return;
         };
         walk_named_mut(w, &["x", "y"], &mut [x, y]);
+    }
+    fn describe() -> Shape {
+        named_shape("Vector2", &["x", "y"])
     }
 }
 
@@ -200,6 +322,10 @@ impl Fields for Quaternion<f64> {
         };
         walk_named_mut(w, &["w", "x", "y", "z"], &mut [s, i, j, k]);
     }
+    /// `QuaternionWxyz`, not ROS's `geometry_msgs/Quaternion`, which orders x, y, z, w.
+    fn describe() -> Shape {
+        named_shape("QuaternionWxyz", &["w", "x", "y", "z"])
+    }
 }
 
 impl Fields for UnitQuaternion<f64> {
@@ -208,6 +334,19 @@ impl Fields for UnitQuaternion<f64> {
     }
     fn walk_mut(&mut self, w: &mut dyn WalkerMut) {
         self.as_mut_unchecked().walk_mut(w);
+    }
+    fn describe() -> Shape {
+        Quaternion::<f64>::describe()
+    }
+}
+
+fn named_shape(name: &'static str, fields: &[&'static str]) -> Shape {
+    Shape::Struct {
+        name,
+        fields: fields
+            .iter()
+            .map(|f| (*f, Shape::Scalar(ScalarKind::F64)))
+            .collect(),
     }
 }
 

@@ -26,8 +26,8 @@ pub use cdr::DecodeError;
 pub use dart_derive::{Fields, Message};
 pub use estimators::*;
 pub use fields::{
-    Bytes, Fields, Leaf, LeafMut, LeafValue, PlainData, Walker, WalkerMut, check_coverage, fnv1a,
-    leaves, set_leaves,
+    Bytes, Fields, Leaf, LeafMut, LeafValue, PlainData, ScalarKind, Shape, Walker, WalkerMut,
+    check_coverage, fnv1a, leaves, set_leaves,
 };
 pub use health::{Health, MAX_COUNTERS};
 /// iceoryx2 0.10's marker for types that may be sent between processes without copying
@@ -72,9 +72,9 @@ impl MsgType {
             ipc: T::IPC,
             type_id: TypeId::of::<T>,
             new_slot: Slot::<T>::boxed,
-            schema: schema_of::<T>,
+            schema: cdr::ros2msg_schema::<T>,
             columns: columns_of::<T>,
-            coverage: check_coverage::<T>,
+            coverage: check_fields::<T>,
         }
     }
 
@@ -83,8 +83,9 @@ impl MsgType {
         self.ipc
     }
 
-    /// Whether its [`Fields`] walk every byte a field occupies ([`check_coverage`]);
-    /// run for every port's type when the registry is built.
+    /// Whether its [`Fields`] walk every byte a field occupies ([`check_coverage`]) and
+    /// its ROS 2 schema describes exactly that walk ([`cdr::check_schema`]); run for
+    /// every port's type when the registry is built.
     pub fn check_coverage(&self) -> Result<(), String> {
         (self.coverage)()
     }
@@ -98,9 +99,14 @@ impl MsgType {
         (self.new_slot)()
     }
 
-    /// The flat `ros2msg` schema text (one leaf per line).
+    /// The `ros2msg` schema text ([`cdr::ros2msg_schema`]), named [`Self::ros2_name`].
     pub fn schema(&self) -> String {
         (self.schema)()
+    }
+
+    /// The ROS 2 type name of the schema: `dart_msgs/msg/NAME`.
+    pub fn ros2_name(&self) -> String {
+        cdr::ros2_type_name(self.name)
     }
 
     /// Dotted leaf names in encoding order (`gyro.x`, ...).
@@ -121,8 +127,9 @@ impl std::fmt::Debug for MsgType {
     }
 }
 
-fn schema_of<T: Message>() -> String {
-    cdr::ros2msg_schema(&T::default())
+fn check_fields<T: Message>() -> Result<(), String> {
+    check_coverage::<T>()?;
+    cdr::check_schema::<T>()
 }
 
 fn columns_of<T: Message>() -> Vec<String> {

@@ -206,6 +206,13 @@ impl dart_framework::msg::Fields for Local {
         self.value.walk_mut(w);
         w.leave();
     }
+    fn describe() -> dart_framework::msg::Shape {
+        use dart_framework::msg::Shape;
+        Shape::Struct {
+            name: "Local",
+            fields: vec![("value", f64::describe())],
+        }
+    }
 }
 impl dart_framework::Message for Local {
     const NAME: &'static str = "Local";
