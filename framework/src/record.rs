@@ -12,6 +12,8 @@
 //! blocks back at their ticks, re-executes in lockstep and compares every other
 //! recorded publication bit for bit.
 
+pub mod raw;
+
 use crate::exec::{Injection, Observer, RunEnd, Runtime, Wiring};
 use crate::graph::{self, Graph, GraphError, MemSource, Override};
 use crate::msg::AnySlot;

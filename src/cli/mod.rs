@@ -4,6 +4,7 @@ mod block_csv;
 mod blocks;
 pub mod display;
 mod graph;
+mod log;
 mod replay;
 mod run;
 mod vision;
@@ -37,6 +38,9 @@ enum Cmd {
     Run(run::RunArgs),
     /// Re-execute a recorded log and compare every recorded wire bit for bit.
     Replay(replay::ReplayArgs),
+    /// Look into recorded logs: info, CSV export, plots, merging per-process logs.
+    #[command(subcommand)]
+    Log(log::LogCmd),
     /// Check graph files or draw them.
     #[command(subcommand)]
     Graph(graph::GraphCmd),
@@ -59,6 +63,7 @@ pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
     match cli.cmd {
         Cmd::Run(a) => run::run(a),
         Cmd::Replay(a) => replay::replay(a),
+        Cmd::Log(c) => log::log(c),
         Cmd::Graph(g) => graph::graph(g),
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),

@@ -1,7 +1,8 @@
 //! `cargo xtask`: what a fresh Debian machine with only the Rust toolchain needs.
 //!
 //! * `cargo xtask setup`: installs the system packages the build needs (apt-get),
-//!   skipping those already installed.
+//!   skipping those already installed, and the Python packages of the tests
+//!   (`target/py-tools`, a virtual environment).
 //! * `cargo xtask sim [ARGS...]`: setup, then the main job: `dart sim ARGS` in release mode.
 //! * `cargo xtask test [ARGS...]`: setup, then the whole test suite.
 //! * `cargo xtask docs`: rewrites the generated port and parameter tables of docs/*.md
@@ -21,7 +22,54 @@ const PACKAGES: &[&str] = &[
     // the camera driver's tests: GStreamer `videotestsrc` (OpenCV's GStreamer backend is
     // compiled in, but the element lives in plugins-base, which libopencv-dev does not pull)
     "gstreamer1.0-plugins-base",
+    // `python3 -m venv` for PY_PACKAGES with Debian's python3
+    "python3-venv",
 ];
+
+/// Python packages of the tests, installed into `target/py-tools` (a venv):
+/// `tests/ros2_decoder.rs` decodes recorded logs with the reference ROS 2 decoder.
+const PY_PACKAGES: &[&str] = &["mcap==1.6.0", "mcap-ros2-support==0.6.0"];
+
+/// Creates `target/py-tools` with PY_PACKAGES unless it already has them.
+fn python_tools() -> Result<(), String> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .ok_or("xtask is not inside the workspace")?;
+    let venv = root.join("target/py-tools");
+    let py = venv.join("bin/python3");
+    let ready = Command::new(&py)
+        .args(["-c", "import mcap, mcap_ros2.decoder"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ready {
+        return Ok(());
+    }
+    eprintln!(
+        "xtask: installing {} into {}",
+        PY_PACKAGES.join(" "),
+        venv.display()
+    );
+    let run = |prog: &std::path::Path, args: &[&str]| -> Result<(), String> {
+        let st = Command::new(prog)
+            .args(args)
+            .status()
+            .map_err(|e| format!("{}: {e}", prog.display()))?;
+        if st.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "`{} {}` failed: {st}",
+                prog.display(),
+                args.join(" ")
+            ))
+        }
+    };
+    let venv_s = venv.to_str().ok_or("non-UTF-8 target path")?;
+    run("python3".as_ref(), &["-m", "venv", venv_s])?;
+    let mut args = vec!["-m", "pip", "install", "-q", "--disable-pip-version-check"];
+    args.extend(PY_PACKAGES);
+    run(&py, &args)
+}
 
 fn installed(pkg: &str) -> bool {
     Command::new("dpkg-query")
@@ -31,6 +79,11 @@ fn installed(pkg: &str) -> bool {
 }
 
 fn setup() -> Result<(), String> {
+    system_packages()?;
+    python_tools()
+}
+
+fn system_packages() -> Result<(), String> {
     let missing: Vec<&str> = PACKAGES.iter().copied().filter(|p| !installed(p)).collect();
     if missing.is_empty() {
         return Ok(());

@@ -1,0 +1,165 @@
+//! `dart log plot LOG FIELD... -o FILE.png`.
+
+use super::{Decoders, LogFile, PlotArgs, decode};
+use dart_framework::TimeBase;
+use dart_framework::msg::LeafValue;
+use mcap::records::Record;
+use plotters::prelude::*;
+use std::process::ExitCode;
+
+/// One plotted leaf: channel, leaf index in its message, label, samples (t s, value).
+struct Series {
+    topic: String,
+    leaf: usize,
+    label: String,
+    points: Vec<(f64, f64)>,
+}
+
+pub fn plot(a: &PlotArgs) -> Result<ExitCode, String> {
+    let f = LogFile::read(&a.log)?;
+    let series = collect(&f, &a.fields)?;
+    draw(&a.output, &f.path, &series).map_err(|e| format!("{}: {e}", a.output.display()))?;
+    let n: usize = series.iter().map(|s| s.points.len()).sum();
+    println!(
+        "plotted {} series ({n} samples) to {}",
+        series.len(),
+        a.output.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The samples of every leaf that `fields` name (`block.port.leaf`, or a prefix of
+/// leaves), read from the log.
+fn collect(f: &LogFile, fields: &[String]) -> Result<Vec<Series>, String> {
+    let meta = f.dart()?;
+    let (_, wiring) = meta.load(&f.path)?;
+    let time = TimeBase::new(meta.base_hz).map_err(|e| format!("{}: base rate: {e}", f.path))?;
+    let mut series = Vec::new();
+    for field in fields {
+        let ch = wiring
+            .channels
+            .iter()
+            .filter(|c| field == &c.name || field.starts_with(&format!("{}.", c.name)))
+            .max_by_key(|c| c.name.len())
+            .ok_or_else(|| {
+                format!(
+                    "`{field}`: no channel of the log's graph is a prefix of it (channels: {})",
+                    wiring
+                        .channels
+                        .iter()
+                        .map(|c| c.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })?;
+        let rest = field[ch.name.len()..].trim_start_matches('.');
+        let columns = ch.msg.columns();
+        let picked: Vec<usize> = (0..columns.len())
+            .filter(|&i| {
+                rest.is_empty() || columns[i] == rest || columns[i].starts_with(&format!("{rest}."))
+            })
+            .collect();
+        if picked.is_empty() {
+            return Err(format!(
+                "`{field}`: {} ({}) has no field `{rest}` (fields: {})",
+                ch.name,
+                ch.msg.name,
+                columns.join(", ")
+            ));
+        }
+        for i in picked {
+            series.push(Series {
+                topic: ch.name.clone(),
+                leaf: i,
+                label: format!("{}.{}", ch.name, columns[i]),
+                points: Vec::new(),
+            });
+        }
+    }
+    let mut decoders = Decoders::new();
+    let bar = f.progress("reading");
+    let mut it = f.records()?;
+    while let Some(r) = it.next() {
+        bar.set(it.consumed());
+        match r? {
+            Record::Channel(c) if series.iter().any(|s| s.topic == c.topic) => {
+                decoders.channel(&f.path, &wiring, c.id, &c.topic)?;
+            }
+            Record::Message { header, data } => {
+                let Some((topic, msg)) = decoders.get(header.channel_id) else {
+                    continue;
+                };
+                let t = time.seconds(time.tick_from_nanos(header.log_time));
+                let leaves =
+                    decode(*msg, &data).map_err(|e| format!("{}: `{topic}`: {e}", f.path))?;
+                for s in series.iter_mut().filter(|s| &s.topic == topic) {
+                    let v = match &leaves[s.leaf].1 {
+                        LeafValue::Bytes(_) => {
+                            return Err(format!("`{}` is a byte buffer: nothing to plot", s.label));
+                        }
+                        v => v.as_f64(),
+                    };
+                    s.points.push((t, v));
+                }
+            }
+            _ => {}
+        }
+    }
+    if let Some(s) = series.iter().find(|s| s.points.is_empty()) {
+        return Err(format!(
+            "`{}`: the log has no message on `{}`",
+            s.label, s.topic
+        ));
+    }
+    Ok(series)
+}
+
+fn draw(
+    path: &std::path::Path,
+    title: &str,
+    series: &[Series],
+) -> Result<(), Box<dyn std::error::Error>> {
+    crate::sim::report::fonts();
+    let finite = || {
+        series
+            .iter()
+            .flat_map(|s| s.points.iter())
+            .filter(|p| p.1.is_finite())
+    };
+    let (t0, t1) = finite().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+        (a.min(p.0), b.max(p.0))
+    });
+    let (v0, v1) = finite().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+        (a.min(p.1), b.max(p.1))
+    });
+    if !(t0.is_finite() && v0.is_finite()) {
+        return Err("no finite sample to plot".into());
+    }
+    let (t1, pad) = (t1.max(t0 + 1e-3), ((v1 - v0) * 0.05).max(1e-6));
+    let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(70)
+        .build_cartesian_2d(t0..t1, (v0 - pad)..(v1 + pad))?;
+    chart.configure_mesh().x_desc("t (s)").draw()?;
+    for (i, s) in series.iter().enumerate() {
+        let c = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(
+                s.points.iter().copied().filter(|p| p.1.is_finite()),
+                c.stroke_width(2),
+            ))?
+            .label(&s.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
