@@ -3,6 +3,7 @@
 mod block_csv;
 mod blocks;
 pub mod display;
+pub mod foxglove;
 mod graph;
 mod log;
 mod replay;

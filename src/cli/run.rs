@@ -52,6 +52,13 @@ pub struct RunArgs {
     /// display (DISPLAY or WAYLAND_DISPLAY); refreshed at every frame, non-blocking.
     #[arg(long)]
     pub windows: bool,
+    /// Serve every wire live over the Foxglove WebSocket protocol on ADDR (default
+    /// 127.0.0.1:8765), with the log's schemas, plus the overlay video as
+    /// /camera/overlay; open it in Foxglove (Open connection). A lockstep run is paced to
+    /// the wall clock. Never blocks the run: what a slow client cannot take is dropped
+    /// and counted.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = super::foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<String>,
     /// Override a parameter: BLOCK.NAME=VALUE (VALUE in RON syntax), repeatable.
     #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
     pub params: Vec<Override>,
@@ -72,9 +79,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
     let graph = load_runnable(&a.graph, &a.params)?;
     let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
     let mut video = display::open(&graph, a.rec.as_deref(), a.windows, &[])?;
+    let mut live = super::foxglove::open(&graph, a.foxglove.as_deref(), &[], a.lockstep)?;
     if !a.lockstep {
-        let r = run_realtime(&a, graph, end_tick, video.as_mut());
+        let r = run_realtime(&a, graph, end_tick, video.as_mut(), live.as_mut());
         display::close(video, a.rec.as_deref())?;
+        super::foxglove::close(live);
         return r;
     }
     let mut rt = Runtime::new(graph, a.seed).map_err(|e| e.to_string())?;
@@ -85,15 +94,22 @@ pub fn run(a: RunArgs) -> Result<ExitCode, String> {
                 .map_err(|e| e.to_string())?;
             let end = rt.run_until(
                 end_tick,
-                &mut Fanout::new().with(&mut rec).with(video.as_mut()),
+                &mut Fanout::new()
+                    .with(&mut rec)
+                    .with(video.as_mut())
+                    .with(live.as_mut()),
             );
             rec.finish(&end).map_err(|e| e.to_string())?;
             eprintln!("recorded {} messages to {path}", rec.messages);
             end
         }
-        None => rt.run_until(end_tick, &mut Fanout::new().with(video.as_mut())),
+        None => rt.run_until(
+            end_tick,
+            &mut Fanout::new().with(video.as_mut()).with(live.as_mut()),
+        ),
     };
     display::close(video, a.rec.as_deref())?;
+    super::foxglove::close(live);
     let wall = started.elapsed().as_secs_f64();
     let sim = rt.graph.time.seconds(end.tick());
     match &end {
@@ -118,6 +134,7 @@ fn run_realtime(
     graph: dart_framework::Graph,
     end_tick: dart_framework::Tick,
     video: Option<&mut dart_vision::display::Display>,
+    live: Option<&mut super::foxglove::LiveView>,
 ) -> Result<ExitCode, String> {
     let cfg = RtConfig {
         priority: (a.rt_priority > 0).then_some(i32::from(a.rt_priority)),
@@ -142,7 +159,7 @@ fn run_realtime(
         a.graph, a.duration
     );
     // the observer runs on this thread, in tick order: the display sees what lockstep sees
-    let mut obs = Fanout::new().with(rec.as_mut()).with(video);
+    let mut obs = Fanout::new().with(rec.as_mut()).with(video).with(live);
     let report = if obs.is_empty() {
         ex.run(end_tick, None)
     } else {

@@ -114,6 +114,12 @@ pub struct SimArgs {
     /// Show the same video live in a window (5.7); needs DISPLAY or WAYLAND_DISPLAY.
     #[arg(long)]
     pub windows: bool,
+    /// Serve every wire live over the Foxglove WebSocket protocol on ADDR (default
+    /// 127.0.0.1:8765), with the log's schemas, plus the overlay video as
+    /// /camera/overlay; open it in Foxglove (Open connection). The lockstep flight is
+    /// paced to the wall clock (same bits); a slow client loses messages, counted.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::cli::foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<String>,
     /// Write CSV samples and PNG plots (3-D trajectory, axes over time) into DIR.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
@@ -222,6 +228,8 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
     };
     // the display reads the scenario's estimate, set-point and status channels
     let mut video = crate::cli::display::open(&rt.graph, a.rec.as_deref(), a.windows, &names)?;
+    let mut live =
+        crate::cli::foxglove::open(&rt.graph, a.foxglove.as_deref(), &names, !a.realtime)?;
     let mut tracker = Tracker::new(ch, base_hz);
     let mut rec = match &a.record {
         Some(p) => {
@@ -243,6 +251,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
             .with(&mut tracker)
             .with(rec.as_mut())
             .with(video.as_mut())
+            .with(live.as_mut())
             .with(&mut mission_end);
         let report = ex.run(end_tick, Some(&mut obs));
         if !a.json {
@@ -253,6 +262,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
             r.finish(&end).map_err(|e| e.to_string())?;
         }
         crate::cli::display::close(video, a.rec.as_deref())?;
+        crate::cli::foxglove::close(live);
         if let RunEnd::Fault(f) = &end {
             return Err(f.to_string());
         }
@@ -267,7 +277,8 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         let mut obs = Fanout::new()
             .with(&mut tracker)
             .with(rec.as_mut())
-            .with(video.as_mut());
+            .with(video.as_mut())
+            .with(live.as_mut());
         end = rt.run_until(until, &mut obs);
         if let Some(b) = &bar {
             b.set_position(rt.now() / base_hz);
@@ -286,6 +297,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), String> 
         r.finish(&end).map_err(|e| e.to_string())?;
     }
     crate::cli::display::close(video, a.rec.as_deref())?;
+    crate::cli::foxglove::close(live);
     if let RunEnd::Fault(f) = &end {
         return Err(f.to_string());
     }

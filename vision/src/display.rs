@@ -517,11 +517,38 @@ pub struct Display {
     bgr: Mat,
     avi: Option<AviWriter>,
     window: Option<LiveWindow>,
+    stream: Option<FrameSink>,
+    /// Tick of the frame being drawn.
+    tick: Tick,
     /// Frames drawn.
     pub frames: u64,
     /// First error while running (the run goes on).
     pub error: Option<String>,
 }
+
+/// JPEG encoding of a BGR image (`width` x `height`, 3 bytes per pixel), quality 85:
+/// the compressed camera channel of the live view.
+pub fn jpeg(width: u32, height: u32, bgr: &[u8]) -> Result<Vec<u8>, String> {
+    let n = (width as usize) * (height as usize) * 3;
+    let px = bgr.get(..n).filter(|_| n > 0).ok_or("bad image size")?;
+    let flat = cv(Mat::new_rows_cols_with_data(
+        height as i32,
+        (width * 3) as i32,
+        px,
+    ))?;
+    let img = cv(flat.reshape(3, height as i32))?;
+    let mut out = opencv::core::Vector::<u8>::new();
+    let params =
+        opencv::core::Vector::<i32>::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 85]);
+    if !cv(opencv::imgcodecs::imencode(".jpg", &img, &mut out, &params))? {
+        return Err("JPEG encoding failed".into());
+    }
+    Ok(out.to_vec())
+}
+
+/// Receives every drawn frame: (tick, width, height, BGR pixels, 3 bytes per pixel,
+/// row-major); see [`Display::stream`].
+pub type FrameSink = Box<dyn FnMut(Tick, u32, u32, &[u8])>;
 
 /// What the display produced.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -552,6 +579,8 @@ impl Display {
             bgr: Mat::default(),
             avi: None,
             window: None,
+            stream: None,
+            tick: 0,
             frames: 0,
             error: None,
         })
@@ -569,6 +598,12 @@ impl Display {
     pub fn window(&mut self) -> Result<(), String> {
         self.window = Some(LiveWindow::open("DART display")?);
         Ok(())
+    }
+
+    /// Also hands every drawn frame to `sink` (the live view of `--foxglove`), on the
+    /// executor's observer thread: the sink must only copy or queue it.
+    pub fn stream(&mut self, sink: FrameSink) {
+        self.stream = Some(sink);
     }
 
     /// Closes the outputs.
@@ -616,6 +651,10 @@ impl Display {
         if let Some(w) = self.window.as_mut() {
             w.show(&self.bgr)?;
         }
+        if let Some(sink) = self.stream.as_mut() {
+            let (w, h) = (self.bgr.cols() as u32, self.bgr.rows() as u32);
+            sink(self.tick, w, h, cv(self.bgr.data_bytes())?);
+        }
         self.frames += 1;
         Ok(())
     }
@@ -660,6 +699,7 @@ impl Observer for Display {
             return;
         }
         t.time_s = tick as f64 / self.base_hz;
+        self.tick = tick;
         let frame = slot.as_any().downcast_ref::<Slot<GrayFrame>>();
         if let Err(e) = self.image(frame.map(|f| &f.value))
             && self.error.is_none()

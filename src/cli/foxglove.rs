@@ -1,0 +1,395 @@
+//! `--foxglove [ADDR]` of `dart run` and `dart sim`: every wire of the graph served
+//! live over the Foxglove WebSocket protocol (the `foxglove` SDK's server), so that
+//! Foxglove (Open connection, `ws://ADDR`) or any client of the protocol shows the
+//! flight while it runs: the thesis's `--plot` and `--ssh` windows, in one viewer.
+//!
+//! * **Channels.** One per output wire (`block.port`), with the same schema as the log:
+//!   `ros2msg` text `dart_msgs/msg/TYPE` and CDR payloads, the very bytes the recorder
+//!   writes (the SDK takes any schema and message encoding; Foxglove decodes
+//!   `ros2msg` + `cdr` natively, so no JSON twin is needed). Log time = logical time
+//!   (tick in ns, as in the log). Plus `/camera/overlay`, a `foxglove.CompressedImage`
+//!   (JPEG) of the display sink's frame with the telemetry overlay of Fig. 5.8
+//!   (`dart_vision::display`), when the graph has images or marker detections.
+//! * **Never blocking the run.** The executor's observer only checks whether anyone
+//!   subscribed to a wire, encodes it and hands it to a bounded queue (8192 messages,
+//!   64 MB, at most 2 overlay frames in flight); the server thread drains the queue into
+//!   the SDK, whose per-client queues are lossy too (each client's backlog keeps the
+//!   newest 1024 messages, the SDK drops the oldest). What the queue had to drop is
+//!   counted and reported at the end of the run. In real time the observer already runs
+//!   on the caller's thread, not on the rate threads.
+//! * **Pacing.** A lockstep run with `--foxglove` is paced to the wall clock (logical
+//!   time never runs ahead of real time), so that the flight is watched at its speed;
+//!   the bits are those of any lockstep run.
+
+use dart_framework::Graph;
+use dart_framework::exec::{Observer, Wiring};
+use dart_framework::msg::AnySlot;
+use dart_framework::time::{Tick, TimeBase};
+use dart_vision::display::Display;
+use foxglove::messages::{CompressedImage, Timestamp};
+use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema, WebSocketServerHandle};
+use std::cell::Cell;
+use std::rc::Rc;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::time::{Duration, Instant};
+
+/// Where `--foxglove` without a value serves: Foxglove's default port, this machine only.
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+/// The overlay video's topic.
+pub const IMAGE_TOPIC: &str = "/camera/overlay";
+const QUEUE_MESSAGES: usize = 8192;
+const QUEUE_BYTES: usize = 64 << 20;
+const FRAMES_IN_FLIGHT: usize = 2;
+
+enum Item {
+    Msg {
+        wire: usize,
+        ns: u64,
+        bytes: Vec<u8>,
+    },
+    Frame {
+        ns: u64,
+        w: u32,
+        h: u32,
+        bgr: Vec<u8>,
+    },
+}
+
+/// What the live view did, printed at the end of the run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LiveReport {
+    pub messages: u64,
+    pub frames: u64,
+    pub dropped_messages: u64,
+    pub dropped_frames: u64,
+    pub jpeg_errors: u64,
+}
+
+struct Shared {
+    bytes: AtomicUsize,
+    frames: AtomicUsize,
+}
+
+/// The live view: an executor [`Observer`] feeding a WebSocket server thread.
+pub struct LiveView {
+    /// Per runtime channel: (index into `channels`, the SDK channel).
+    wires: Vec<Option<(usize, Arc<RawChannel>)>>,
+    tx: Option<SyncSender<Item>>,
+    shared: Arc<Shared>,
+    display: Option<Display>,
+    dropped_frames: Rc<Cell<u64>>,
+    report: LiveReport,
+    time: TimeBase,
+    pace: Option<Instant>,
+    server: Option<std::thread::JoinHandle<(u64, u64, u64)>>,
+    handle: Option<WebSocketServerHandle>,
+    /// The SDK context the channels and the server belong to: alive as long as they are.
+    _ctx: Arc<Context>,
+    pub url: String,
+}
+
+/// `HOST:PORT` of `--foxglove`.
+pub fn parse_addr(addr: &str) -> Result<(String, u16), String> {
+    let (host, port) = addr.rsplit_once(':').ok_or_else(|| {
+        format!(
+            "--foxglove {addr}: expected HOST:PORT, e.g. {DEFAULT_ADDR} (port 0: any free port)"
+        )
+    })?;
+    let port = port
+        .parse::<u16>()
+        .map_err(|e| format!("--foxglove {addr}: port `{port}`: {e}"))?;
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    if host.is_empty() {
+        return Err(format!(
+            "--foxglove {addr}: no host (use 127.0.0.1, or 0.0.0.0 for every interface)"
+        ));
+    }
+    Ok((host.to_string(), port))
+}
+
+impl LiveView {
+    /// Starts the server on `addr` and advertises every output of `graph`; `prefer`
+    /// picks the overlay's telemetry channels (as `--rec`). `pace`: hold logical time
+    /// to the wall clock (lockstep).
+    pub fn start(graph: &Graph, addr: &str, prefer: &[&str], pace: bool) -> Result<Self, String> {
+        let (host, port) = parse_addr(addr)?;
+        let ctx = Context::new();
+        let wiring = Wiring::new(graph);
+        let mut channels = Vec::new();
+        let mut wires = vec![None; wiring.len()];
+        for (c, slot) in wiring.channels.iter().zip(wires.iter_mut()) {
+            let b = &graph.blocks[c.block];
+            let ch = ctx
+                .channel_builder(c.name.as_str())
+                .message_encoding("cdr")
+                .schema(Schema::new(
+                    c.msg.ros2_name(),
+                    "ros2msg",
+                    c.msg.schema().into_bytes(),
+                ))
+                .add_metadata("block", &b.name)
+                .add_metadata("kind", &b.kind)
+                .build_raw()
+                .map_err(|e| format!("--foxglove: channel {}: {e}", c.name))?;
+            *slot = Some((channels.len(), ch.clone()));
+            channels.push(ch);
+        }
+        let mut display = match Display::new(graph, prefer) {
+            Ok(d) => Some(d),
+            Err(_) => None, // nothing to draw: no image channel
+        };
+        let image: Option<Arc<Channel<CompressedImage>>> = display
+            .as_ref()
+            .map(|_| Arc::new(ctx.channel_builder(IMAGE_TOPIC).build::<CompressedImage>()));
+        let handle = ctx
+            .websocket_server()
+            .name("dart")
+            .bind(host.clone(), port)
+            .start_blocking()
+            .map_err(|e| format!("--foxglove {addr}: cannot serve: {e}"))?;
+        let url = format!("ws://{host}:{}", handle.port());
+        let (tx, rx) = sync_channel(QUEUE_MESSAGES);
+        let shared = Arc::new(Shared {
+            bytes: AtomicUsize::new(0),
+            frames: AtomicUsize::new(0),
+        });
+        let dropped_frames = Rc::new(Cell::new(0));
+        if let (Some(d), Some(img)) = (display.as_mut(), image.as_ref()) {
+            let (tx, shared, dropped, img) = (
+                tx.clone(),
+                shared.clone(),
+                dropped_frames.clone(),
+                img.clone(),
+            );
+            let time = graph.time;
+            d.stream(Box::new(move |tick: Tick, w, h, bgr: &[u8]| {
+                if !img.has_sinks() {
+                    return;
+                }
+                if shared.frames.fetch_add(1, Ordering::AcqRel) >= FRAMES_IN_FLIGHT {
+                    shared.frames.fetch_sub(1, Ordering::AcqRel);
+                    dropped.set(dropped.get() + 1);
+                    return;
+                }
+                let item = Item::Frame {
+                    ns: time.nanos(tick),
+                    w,
+                    h,
+                    bgr: bgr.to_vec(),
+                };
+                if tx.try_send(item).is_err() {
+                    shared.frames.fetch_sub(1, Ordering::AcqRel);
+                    dropped.set(dropped.get() + 1);
+                }
+            }));
+        }
+        let server = {
+            let shared = shared.clone();
+            std::thread::Builder::new()
+                .name("foxglove".into())
+                .spawn(move || serve(rx, &channels, image.as_deref(), &shared))
+                .map_err(|e| format!("--foxglove: cannot start the server thread: {e}"))?
+        };
+        Ok(Self {
+            wires,
+            tx: Some(tx),
+            shared,
+            display,
+            dropped_frames,
+            report: LiveReport::default(),
+            time: graph.time,
+            pace: pace.then(Instant::now),
+            server: Some(server),
+            handle: Some(handle),
+            _ctx: ctx,
+            url,
+        })
+    }
+
+    /// Whether an overlay image channel is served.
+    pub fn has_image(&self) -> bool {
+        self.display.is_some()
+    }
+
+    /// Drains the queue, stops the server and says what was served.
+    pub fn finish(mut self) -> LiveReport {
+        // the server thread ends when the queue is drained and every sender is gone:
+        // this one and the overlay's, inside the display
+        self.tx = None;
+        self.display = None;
+        if let Some(s) = self.server.take()
+            && let Ok((m, f, j)) = s.join()
+        {
+            self.report.messages = m;
+            self.report.frames = f;
+            self.report.jpeg_errors = j;
+        }
+        if let Some(h) = self.handle.take() {
+            h.stop().wait_blocking();
+        }
+        self.report.dropped_frames = self.dropped_frames.get();
+        self.report
+    }
+
+    fn pace(&self, tick: Tick) {
+        let Some(start) = self.pace else { return };
+        let due = Duration::from_nanos(self.time.nanos(tick));
+        let now = start.elapsed();
+        // sleep in steps of at least 2 ms: the flight stays smooth, the VM stays idle
+        if due > now + Duration::from_millis(2) {
+            std::thread::sleep(due - now);
+        }
+    }
+}
+
+impl Observer for LiveView {
+    fn published(&mut self, tick: Tick, ch: usize, slot: &dyn AnySlot) {
+        self.pace(tick);
+        if let Some(d) = self.display.as_mut() {
+            d.published(tick, ch, slot);
+        }
+        let (Some(Some((wire, chan))), Some(tx)) = (self.wires.get(ch), self.tx.as_ref()) else {
+            return;
+        };
+        if !chan.has_sinks() {
+            return;
+        }
+        let mut bytes = Vec::with_capacity(64);
+        slot.encode(&mut bytes);
+        let n = bytes.len();
+        if self.shared.bytes.fetch_add(n, Ordering::AcqRel) + n > QUEUE_BYTES {
+            self.shared.bytes.fetch_sub(n, Ordering::AcqRel);
+            self.report.dropped_messages += 1;
+            return;
+        }
+        let item = Item::Msg {
+            wire: *wire,
+            ns: self.time.nanos(tick),
+            bytes,
+        };
+        match tx.try_send(item) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.shared.bytes.fetch_sub(n, Ordering::AcqRel);
+                self.report.dropped_messages += 1;
+            }
+        }
+    }
+}
+
+/// The server thread: publishes what the observer queued. Returns (messages, frames,
+/// frames that failed to encode).
+fn serve(
+    rx: Receiver<Item>,
+    channels: &[Arc<RawChannel>],
+    image: Option<&Channel<CompressedImage>>,
+    shared: &Shared,
+) -> (u64, u64, u64) {
+    let (mut messages, mut frames, mut errors) = (0, 0, 0);
+    while let Ok(item) = rx.recv() {
+        match item {
+            Item::Msg { wire, ns, bytes } => {
+                channels[wire].log_with_meta(&bytes, PartialMetadata { log_time: Some(ns) });
+                shared.bytes.fetch_sub(bytes.len(), Ordering::AcqRel);
+                messages += 1;
+            }
+            Item::Frame { ns, w, h, bgr } => {
+                match (dart_vision::display::jpeg(w, h, &bgr), image) {
+                    (Ok(jpeg), Some(img)) => {
+                        let msg = CompressedImage {
+                            timestamp: Some(Timestamp::new(
+                                (ns / 1_000_000_000) as u32,
+                                (ns % 1_000_000_000) as u32,
+                            )),
+                            frame_id: "camera".into(),
+                            data: jpeg.into(),
+                            format: "jpeg".into(),
+                        };
+                        img.log_with_meta(&msg, PartialMetadata { log_time: Some(ns) });
+                        frames += 1;
+                    }
+                    _ => errors += 1,
+                }
+                shared.frames.fetch_sub(1, Ordering::AcqRel);
+            }
+        }
+    }
+    (messages, frames, errors)
+}
+
+/// The live view of `--foxglove [ADDR]`, or None without the flag; says where it
+/// serves (stderr).
+pub fn open(
+    graph: &Graph,
+    addr: Option<&str>,
+    prefer: &[&str],
+    pace: bool,
+) -> Result<Option<LiveView>, String> {
+    let Some(addr) = addr else { return Ok(None) };
+    let v = LiveView::start(graph, addr, prefer, pace)?;
+    eprintln!(
+        "foxglove: serving {} wires{} on {} (Foxglove: Open connection){}",
+        v.wires.iter().flatten().count(),
+        if v.has_image() {
+            format!(" and {IMAGE_TOPIC}")
+        } else {
+            String::new()
+        },
+        v.url,
+        if pace {
+            ", paced to the wall clock"
+        } else {
+            ""
+        }
+    );
+    Ok(Some(v))
+}
+
+/// Stops the live view and prints what it served (stderr).
+pub fn close(v: Option<LiveView>) {
+    if let Some(v) = v {
+        let url = v.url.clone();
+        eprintln!("{}", summary(&v.finish(), &url));
+    }
+}
+
+/// The end-of-run line.
+pub fn summary(r: &LiveReport, url: &str) -> String {
+    let mut s = format!(
+        "foxglove: served {} messages and {} overlay frames on {url}",
+        r.messages, r.frames
+    );
+    if r.dropped_messages + r.dropped_frames > 0 {
+        s.push_str(&format!(
+            "; DROPPED {} messages and {} frames (the live view's queue was full: a slow \
+             client or server thread)",
+            r.dropped_messages, r.dropped_frames
+        ));
+    } else {
+        s.push_str("; none dropped");
+    }
+    if r.jpeg_errors > 0 {
+        s.push_str(&format!("; {} frames failed to encode", r.jpeg_errors));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn addresses() {
+        assert_eq!(parse_addr("127.0.0.1:8765"), Ok(("127.0.0.1".into(), 8765)));
+        assert_eq!(parse_addr("[::1]:0"), Ok(("::1".into(), 0)));
+        assert!(
+            parse_addr("localhost")
+                .unwrap_err()
+                .contains("expected HOST:PORT")
+        );
+        assert!(parse_addr("h:99999").unwrap_err().contains("port `99999`"));
+        assert!(parse_addr(":80").unwrap_err().contains("no host"));
+    }
+}

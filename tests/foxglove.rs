@@ -1,0 +1,278 @@
+//! `dart sim --foxglove`: a WebSocket client speaking the Foxglove protocol (written
+//! here from the protocol's specification, not the SDK) connects while the mission
+//! flies, subscribes to every advertised channel and checks what arrives against the
+//! log recorded by the same run: the schemas are the log's, every message received is
+//! the log's message of that wire at that time, bit for bit, in order, every wire that
+//! publishes while the client listens is received, and the overlay video arrives as
+//! JPEG frames of the camera's size.
+
+mod common;
+use common::tmp;
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use tungstenite::Message;
+use tungstenite::client::IntoClientRequest;
+
+/// (topic -> [(log time, payload)]) and (topic -> (schema name, schema text)) of a log.
+type Log = (
+    BTreeMap<String, Vec<(u64, Vec<u8>)>>,
+    BTreeMap<String, (String, String)>,
+);
+
+fn read_log(path: &str) -> Log {
+    let buf = std::fs::read(path).unwrap();
+    let mut msgs: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
+    let mut schemas = BTreeMap::new();
+    for m in mcap::MessageStream::new(&buf).unwrap() {
+        let m = m.unwrap();
+        let s = m.channel.schema.as_ref().unwrap();
+        schemas.insert(
+            m.channel.topic.clone(),
+            (s.name.clone(), String::from_utf8(s.data.to_vec()).unwrap()),
+        );
+        msgs.entry(m.channel.topic.clone())
+            .or_default()
+            .push((m.log_time, m.data.into_owned()));
+    }
+    (msgs, schemas)
+}
+
+/// The length-delimited fields (number -> bytes) of a protobuf message: enough to read
+/// `foxglove.CompressedImage` (2: data, 3: format) without its generated code.
+fn protobuf_fields(mut b: &[u8]) -> BTreeMap<u64, Vec<u8>> {
+    fn varint(b: &mut &[u8]) -> u64 {
+        let mut v = 0;
+        for shift in (0..64).step_by(7) {
+            let x = b[0];
+            *b = &b[1..];
+            v |= u64::from(x & 0x7f) << shift;
+            if x < 0x80 {
+                break;
+            }
+        }
+        v
+    }
+    let mut out = BTreeMap::new();
+    while !b.is_empty() {
+        let key = varint(&mut b);
+        match key & 7 {
+            0 => {
+                varint(&mut b);
+            }
+            2 => {
+                let n = varint(&mut b) as usize;
+                out.insert(key >> 3, b[..n].to_vec());
+                b = &b[n..];
+            }
+            5 => b = &b[4..],
+            1 => b = &b[8..],
+            w => panic!("wire type {w}"),
+        }
+    }
+    out
+}
+
+/// (width, height) from a JPEG's start-of-frame marker.
+fn jpeg_size(j: &[u8]) -> (u16, u16) {
+    assert_eq!(&j[..2], [0xff, 0xd8], "JPEG start of image");
+    let mut i = 2;
+    while i + 9 < j.len() {
+        assert_eq!(j[i], 0xff);
+        let marker = j[i + 1];
+        let len = usize::from(u16::from_be_bytes([j[i + 2], j[i + 3]]));
+        if (0xc0..=0xc2).contains(&marker) {
+            let h = u16::from_be_bytes([j[i + 5], j[i + 6]]);
+            let w = u16::from_be_bytes([j[i + 7], j[i + 8]]);
+            return (w, h);
+        }
+        i += 2 + len;
+    }
+    panic!("no start-of-frame marker");
+}
+
+#[test]
+fn a_live_client_receives_every_wire_of_a_simulated_mission() {
+    let log = tmp("foxglove", "live.mcap");
+    let log = log.to_str().unwrap().to_string();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args([
+            "sim",
+            "--foxglove",
+            "127.0.0.1:0",
+            "--duration",
+            "3",
+            "--seed",
+            "2",
+            "--record",
+            &log,
+            "--json",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (lines_tx, lines) = std::sync::mpsc::channel::<String>();
+    let stderr = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        for l in BufReader::new(stderr).lines() {
+            let Ok(l) = l else { break };
+            if lines_tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    let mut said = Vec::new();
+    let url = loop {
+        let l = lines
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|e| panic!("no `foxglove: serving` line ({e}): {said:?}"));
+        said.push(l.clone());
+        if l.starts_with("foxglove: serving") {
+            let at = l.find("ws://").unwrap();
+            break l[at..].split_whitespace().next().unwrap().to_string();
+        }
+    };
+    assert!(
+        said.last().unwrap().contains("and /camera/overlay"),
+        "{said:?}"
+    );
+    let mut req = url.as_str().into_client_request().unwrap();
+    req.headers_mut()
+        .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, resp) = tungstenite::connect(req).unwrap();
+    assert_eq!(
+        resp.headers()["sec-websocket-protocol"],
+        "foxglove.sdk.v1",
+        "negotiated subprotocol"
+    );
+    if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_ref() {
+        s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    }
+    // serverInfo, then the advertisement of every channel
+    let mut channels: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
+    while channels.is_empty() {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                for c in v["channels"].as_array().unwrap() {
+                    channels.insert(c["id"].as_u64().unwrap(), c.clone());
+                }
+            }
+        }
+    }
+    let subs: Vec<serde_json::Value> = channels
+        .keys()
+        .enumerate()
+        .map(|(i, id)| serde_json::json!({"id": i, "channelId": id}))
+        .collect();
+    let by_sub: Vec<String> = channels
+        .values()
+        .map(|c| c["topic"].as_str().unwrap().to_string())
+        .collect();
+    ws.send(Message::text(
+        serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+    ))
+    .unwrap();
+    // message data (opcode 1): subscription id u32, log time u64, payload
+    let mut got: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
+    loop {
+        match ws.read() {
+            Ok(Message::Binary(b)) => {
+                assert_eq!(b[0], 1, "message data opcode");
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as usize;
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                got.entry(by_sub[sub].clone())
+                    .or_default()
+                    .push((t, b[13..].to_vec()));
+            }
+            Ok(Message::Close(_)) | Err(_) => break,
+            Ok(_) => {}
+        }
+    }
+    let status = child.wait().unwrap();
+    reader.join().unwrap();
+    said.extend(lines.try_iter());
+    assert!(matches!(status.code(), Some(0 | 1)), "{status}: {said:?}");
+    let summary = said
+        .iter()
+        .find(|l| l.starts_with("foxglove: served"))
+        .unwrap_or_else(|| panic!("{said:?}"));
+
+    let (log_msgs, log_schemas) = read_log(&log);
+    // every wire of the graph is advertised with the log's schema, plus the overlay
+    let advertised: BTreeMap<&str, &serde_json::Value> = channels
+        .values()
+        .map(|c| (c["topic"].as_str().unwrap(), c))
+        .collect();
+    for (topic, (name, text)) in &log_schemas {
+        let c = advertised
+            .get(topic.as_str())
+            .unwrap_or_else(|| panic!("{topic} not advertised"));
+        assert_eq!(c["encoding"], "cdr", "{topic}");
+        assert_eq!(c["schemaEncoding"], "ros2msg", "{topic}");
+        assert_eq!(c["schemaName"].as_str(), Some(name.as_str()), "{topic}");
+        assert_eq!(c["schema"].as_str(), Some(text.as_str()), "{topic}");
+    }
+    assert_eq!(
+        advertised["/camera/overlay"]["schemaName"],
+        "foxglove.CompressedImage"
+    );
+
+    // what arrived is what was recorded: each wire's messages, in order, bit for bit
+    let first = got
+        .iter()
+        .filter(|(t, _)| t.as_str() != "/camera/overlay")
+        .flat_map(|(_, v)| v.iter().map(|m| m.0))
+        .min()
+        .expect("no message received");
+    let mut received = 0;
+    for (topic, msgs) in got.iter().filter(|(t, _)| t.as_str() != "/camera/overlay") {
+        let rec = &log_msgs[topic];
+        let mut k = 0;
+        for m in msgs {
+            while k < rec.len() && rec[k] != *m {
+                k += 1;
+            }
+            assert!(
+                k < rec.len(),
+                "{topic}: a message at {} ns that the log does not hold (or out of order)",
+                m.0
+            );
+            received += 1;
+        }
+    }
+    // every wire that published while the client listened was received
+    for (topic, rec) in &log_msgs {
+        if rec.iter().any(|m| m.0 > first + 300_000_000) {
+            assert!(
+                got.contains_key(topic),
+                "{topic}: nothing received; got {:?}",
+                got.keys()
+            );
+        }
+    }
+    assert!(got.len() >= 10, "{:?}", got.keys());
+    // the overlay video: JPEG frames of the camera's size
+    let frames = &got["/camera/overlay"];
+    assert!(frames.len() >= 10, "{} frames", frames.len());
+    for (_, f) in frames.iter().take(3) {
+        let fields = protobuf_fields(f);
+        assert_eq!(fields[&3], b"jpeg");
+        assert_eq!(jpeg_size(&fields[&2]), (660, 660));
+    }
+    // the server says what it served (at least what this client received)
+    let served: u64 = summary
+        .split_whitespace()
+        .nth(2)
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{summary}"));
+    assert!(served >= received, "{summary}: received {received}");
+    eprintln!(
+        "{summary}; this client received {received} messages on {} wires and {} frames",
+        got.len() - 1,
+        frames.len()
+    );
+    let _ = std::fs::remove_file(&log);
+}
