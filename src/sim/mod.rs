@@ -1,6 +1,7 @@
 //! `dart sim`: fly a DART variant in the built-in simulator (lockstep, seeded, bit-exact)
 //! and print the thesis-style table of tracking errors.
 
+pub mod compare;
 pub mod metrics;
 pub mod report;
 
@@ -81,7 +82,7 @@ impl Scenario {
     }
 }
 
-#[derive(Args)]
+#[derive(Args, Clone)]
 pub struct SimArgs {
     /// Graph file or built-in graph name (default: the scenario's DART variant).
     pub graph: Option<String>,
@@ -120,6 +121,12 @@ pub struct SimArgs {
     /// paced to the wall clock (same bits); a slow client loses messages, counted.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::cli::foxglove::DEFAULT_ADDR)]
     pub foxglove: Option<String>,
+    /// Fly each of these graphs on the same scenario and seed and print one table of
+    /// their tracking errors (thesis 4.6.2) and one plot of their altitude and distance
+    /// against the set-point (Fig. 4.14) to DIR/compare.png with --report, else
+    /// ./compare.png.
+    #[arg(long, num_args = 1.., value_name = "GRAPH")]
+    pub compare: Vec<String>,
     /// Write CSV samples and PNG plots (3-D trajectory, axes over time) into DIR.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
@@ -438,13 +445,23 @@ fn table(s: &Summary) -> String {
 }
 
 pub fn sim(a: SimArgs) -> Result<ExitCode, String> {
+    if !a.compare.is_empty() {
+        return compare::compare(&a);
+    }
     let (summary, samples) = simulate(&a)?;
     if let Some(dir) = &a.report {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         report::write_csv(&dir.join("samples.csv"), &samples)?;
-        report::plot_3d(&dir.join("trajectory_3d.png"), &samples, &summary.graph)
-            .map_err(|e| e.to_string())?;
-        report::plot_axes(&dir.join("axes.png"), &samples).map_err(|e| e.to_string())?;
+        let gates = report::gates_of(&load_runnable(&summary.graph, &a.params)?);
+        report::plot_3d(
+            &dir.join("trajectory_3d.png"),
+            &samples,
+            &summary.graph,
+            &gates,
+        )
+        .map_err(|e| e.to_string())?;
+        let crossed = report::crossings(&samples, &gates);
+        report::plot_axes(&dir.join("axes.png"), &samples, &crossed).map_err(|e| e.to_string())?;
         let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
         std::fs::write(dir.join("summary.json"), json).map_err(|e| e.to_string())?;
     }
