@@ -236,6 +236,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 22,
     build,
+    portable: true,
 };
 
 /// Limits and trims of the control routine (SI units, see the module doc).
@@ -566,9 +567,9 @@ mod tests {
     /// (5.3) exactly as printed in the thesis.
     fn eq_5_3_as_printed(e: &Vector3<f64>, psi: f64) -> Vector3<f64> {
         Vector3::new(
-            e.x * psi.cos() + e.z * psi.sin(),
+            e.x * libm::cos(psi) + e.z * libm::sin(psi),
             e.y,
-            e.z * psi.cos() - e.x * psi.sin(),
+            e.z * libm::cos(psi) - e.x * libm::sin(psi),
         )
     }
 

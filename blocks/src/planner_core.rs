@@ -298,6 +298,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 200,
     build,
+    portable: true,
 };
 
 /// The supervisor's phase.
@@ -877,7 +878,7 @@ mod tests {
 
     impl Gate {
         fn normal(&self) -> Vector3<f64> {
-            Vector3::new(self.yaw.sin(), 0.0, self.yaw.cos())
+            Vector3::new(libm::sin(self.yaw), 0.0, libm::cos(self.yaw))
         }
         fn e1(&self) -> Vector3<f64> {
             self.p + self.normal()

@@ -35,6 +35,7 @@ fn spec(kind: &'static str) -> BlockSpec {
         rates: RateSpec::Range { min: 1, max: 1000 },
         default_rate: 100,
         build: |_, _| Ok(Box::new(Reader)),
+        portable: true,
     }
 }
 

@@ -12,6 +12,7 @@ mod merge;
 mod plot;
 
 use clap::{Args, Subcommand};
+use dart::{Error, Exit};
 use dart_framework::Graph;
 use dart_framework::exec::Wiring;
 use dart_framework::graph::{self, MemSource};
@@ -21,7 +22,6 @@ use mcap::records::Record;
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::process::ExitCode;
 
 #[derive(Subcommand)]
 pub enum LogCmd {
@@ -80,7 +80,7 @@ pub struct MergeArgs {
     pub output: String,
 }
 
-pub fn log(cmd: LogCmd) -> Result<ExitCode, String> {
+pub fn log(cmd: LogCmd) -> Result<Exit, Error> {
     match cmd {
         LogCmd::Info(a) => info::info(&a),
         LogCmd::Export(a) => export::export(&a),
@@ -96,8 +96,15 @@ pub struct LogFile {
 }
 
 impl LogFile {
+    /// Reads at most [`dart::load::MAX_LOG_BYTES`] (a directory, a FIFO nobody writes
+    /// to, an endless file are errors); the tools then stream through its records.
     pub fn read(path: &str) -> Result<Self, String> {
-        let buf = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
+        let buf = dart_framework::files::read_bounded(
+            std::path::Path::new(path),
+            dart::load::MAX_LOG_BYTES,
+            "a log",
+        )
+        .map_err(|e| format!("{path}: {e}"))?;
         Ok(Self {
             path: path.to_string(),
             buf,
@@ -227,11 +234,11 @@ impl DartMeta {
         let src = MemSource {
             files: vec![("<log>/graph.ron".into(), self.graph.clone())],
         };
-        let reg = super::registry().map_err(|e| e.to_string())?;
+        let reg = dart::registry().map_err(|e| e.to_string())?;
         let g = graph::load_checked(&src, "<log>/graph.ron", &reg, &[]).map_err(|es| {
             format!(
                 "{path}: the log's graph does not load in this binary:\n{}",
-                super::join_errors(es)
+                dart::error::join_graph_errors(&es)
             )
         })?;
         if g.time.base_hz != self.base_hz {

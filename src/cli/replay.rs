@@ -1,10 +1,10 @@
 //! `dart replay`.
 
-use super::registry;
 use clap::Args;
+use dart::load::{platform, read_log, registry};
+use dart::{Error, Exit};
 use dart_framework::graph::Override;
-use dart_framework::record::{Log, replay as replay_log};
-use std::process::ExitCode;
+use dart_framework::record::{Log, ReplayReport, replay_on};
 
 #[derive(Args)]
 pub struct ReplayArgs {
@@ -20,25 +20,70 @@ pub struct ReplayArgs {
 }
 
 /// Exit 0 when every recorded output is reproduced bit for bit, 1 on a divergence
-/// (printed as `tick T block B port P` with expected and actual values).
-pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
-    let log = Log::read_file(&a.log).map_err(|e| e.to_string())?;
-    let reg = registry().map_err(|e| e.to_string())?;
-    let report = replay_log(&log, &reg, &a.params, &a.sources).map_err(|e| e.to_string())?;
+/// (printed as `tick T block B port P` with expected and actual values). On a platform
+/// that differs from the log's, the non-portable blocks are fed from the log, and the
+/// replay says which (docs/determinism.md).
+pub fn replay(a: ReplayArgs) -> Result<Exit, Error> {
+    let log = read_log(&a.log)?;
+    let reg = registry()?;
+    let here = platform();
+    let report = replay_on(&log, &reg, &a.params, &a.sources, &here).map_err(|e| match e {
+        dart_framework::record::LogError::Graph(lines) => Error::GraphText(lines),
+        e => Error::input(e),
+    })?;
     if let dart_framework::exec::RunEnd::Fault(f) = &report.end {
-        return Err(f.to_string());
+        return Err(Error::run(f));
     }
+    print_platform(&log, &report);
     match report.divergence {
         None => {
             println!(
                 "replay ok: {} publications compared bit for bit, {} source samples fed, up to tick {}",
                 report.compared, report.fed, log.end_tick
             );
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::Ok)
         }
         Some(d) => {
             print!("divergence at {d}");
-            Ok(ExitCode::from(1))
+            Ok(Exit::Negative)
         }
+    }
+}
+
+/// What a replay on another platform did about the blocks that are not portable.
+fn print_platform(log: &Log, r: &ReplayReport) {
+    if r.platform_differences.is_empty() {
+        return;
+    }
+    println!(
+        "recorded on another platform: {}",
+        r.platform_differences.join("; ")
+    );
+    if let Some(p) = &log.platform {
+        println!("  recorded on {p}");
+    }
+    let show = |fed: bool| -> Vec<String> {
+        r.not_portable
+            .iter()
+            .filter(|n| n.fed == fed)
+            .map(|n| format!("{} ({})", n.block, n.kind))
+            .collect()
+    };
+    let (fed, ran) = (show(true), show(false));
+    if !fed.is_empty() {
+        println!(
+            "not portable, so fed from the log instead of re-executed: {}",
+            fed.join(", ")
+        );
+    }
+    if !ran.is_empty() {
+        println!(
+            "not portable but not all their outputs were recorded, so re-executed and compared \
+             (a divergence in or after them may be the platform's): {}",
+            ran.join(", ")
+        );
+    }
+    if r.not_portable.is_empty() {
+        println!("every block of the graph is portable: all compared");
     }
 }

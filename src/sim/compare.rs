@@ -8,9 +8,9 @@
 
 use super::metrics::Sample;
 use super::{SimArgs, Summary, report, simulate};
+use dart::{Error, Exit};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 /// The comparison table.
 pub fn table(runs: &[(Summary, Vec<Sample>)], a: &SimArgs) -> String {
@@ -143,7 +143,7 @@ pub fn plot(
 
 /// Runs the comparison: the table (or JSON, a list of summaries) on stdout, the plot
 /// into `--report DIR/compare.png`, else `compare.png`.
-pub fn compare(a: &SimArgs) -> Result<ExitCode, String> {
+pub fn compare(a: &SimArgs) -> Result<Exit, Error> {
     if a.graph.is_some() {
         return Err(
             "--compare takes the graphs to compare itself: `dart sim --compare A B ...` \
@@ -151,9 +151,9 @@ pub fn compare(a: &SimArgs) -> Result<ExitCode, String> {
                 .into(),
         );
     }
-    if a.record.is_some() || a.rec.is_some() || a.windows || a.foxglove.is_some() {
+    if a.record.is_some() || a.video.is_some() || a.windows || a.foxglove.is_some() {
         return Err(
-            "--compare flies several graphs: --record, --rec, --windows and --foxglove \
+            "--compare flies several graphs: --record, --video, --windows and --foxglove \
              belong to single runs"
                 .into(),
         );
@@ -163,12 +163,17 @@ pub fn compare(a: &SimArgs) -> Result<ExitCode, String> {
         let mut one = a.clone();
         one.graph = Some(g.clone());
         one.compare = Vec::new();
-        let (summary, samples) = simulate(&one).map_err(|e| format!("--compare {g}: {e}"))?;
+        let (summary, samples) = simulate(&one).map_err(|e| match e {
+            Error::Input(m) => Error::Input(format!("--compare {g}: {m}")),
+            Error::Run(m) => Error::Run(format!("--compare {g}: {m}")),
+            other => other,
+        })?;
         runs.push((summary, samples));
     }
     let png: PathBuf = match &a.report {
         Some(dir) => {
-            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+            std::fs::create_dir_all(dir)
+                .map_err(|e| Error::Input(format!("--report {}: {e}", dir.display())))?;
             dir.join("compare.png")
         }
         None => PathBuf::from("compare.png"),
@@ -177,20 +182,20 @@ pub fn compare(a: &SimArgs) -> Result<ExitCode, String> {
         "{:?} scenario, seed {}: estimated position against the set-point",
         a.scenario, a.seed
     );
-    plot(&png, &runs, &title).map_err(|e| format!("{}: {e}", png.display()))?;
+    plot(&png, &runs, &title).map_err(|e| Error::Run(format!("{}: {e}", png.display())))?;
     if a.json {
         let all: Vec<&Summary> = runs.iter().map(|(s, _)| s).collect();
         println!(
             "{}",
-            serde_json::to_string_pretty(&all).map_err(|e| e.to_string())?
+            serde_json::to_string_pretty(&all).map_err(Error::run)?
         );
     } else {
         print!("{}", table(&runs, a));
         println!("plot of altitude and distance written to {}", png.display());
     }
     Ok(if runs.iter().all(|(s, _)| s.completed) {
-        ExitCode::SUCCESS
+        Exit::Ok
     } else {
-        ExitCode::from(1)
+        Exit::Negative
     })
 }

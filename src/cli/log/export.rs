@@ -1,10 +1,10 @@
 //! `dart log export LOG --csv DIR [--wires ...]`.
 
 use super::{Decoders, ExportArgs, LogFile, cell, decode};
+use dart::{Error, Exit};
 use dart_framework::TimeBase;
 use mcap::records::Record;
 use std::collections::BTreeMap;
-use std::process::ExitCode;
 
 struct Out {
     topic: String,
@@ -13,7 +13,7 @@ struct Out {
     rows: u64,
 }
 
-pub fn export(a: &ExportArgs) -> Result<ExitCode, String> {
+pub fn export(a: &ExportArgs) -> Result<Exit, Error> {
     let f = LogFile::read(&a.log)?;
     let (files, rows) = export_csv(&f, &a.csv, &a.wires)?;
     println!(
@@ -21,7 +21,7 @@ pub fn export(a: &ExportArgs) -> Result<ExitCode, String> {
         f.path,
         a.csv.display()
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }
 
 /// Writes `dir/TOPIC.csv` for every channel of the log (or those in `wires`): header
@@ -53,8 +53,9 @@ pub fn export_csv(
                 let ch = &wiring.channels[wiring.channel(&topic).unwrap_or_default()];
                 let port = graph.blocks[ch.block].spec.outputs[ch.port].name;
                 let path = dir.join(format!("{topic}.csv"));
-                let mut w = csv::Writer::from_path(&path)
+                let file = dart_framework::files::create(&path)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
+                let mut w = csv::Writer::from_writer(file);
                 let mut header = vec!["tick".to_string(), "time_s".to_string()];
                 header.extend(msg.columns().iter().map(|c| format!("{port}.{c}")));
                 w.write_record(&header)

@@ -1,11 +1,11 @@
 //! `dart log info LOG`.
 
 use super::{InfoArgs, LogFile};
+use dart::{Error, Exit};
 use dart_framework::TimeBase;
 use mcap::records::Record;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::process::ExitCode;
 
 /// What `dart log info` gathers from one pass over the file.
 #[derive(Default)]
@@ -18,10 +18,10 @@ struct Channel {
     last_ns: u64,
 }
 
-pub fn info(a: &InfoArgs) -> Result<ExitCode, String> {
+pub fn info(a: &InfoArgs) -> Result<Exit, Error> {
     let f = LogFile::read(&a.log)?;
     print!("{}", describe(&f, a.graph)?);
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }
 
 /// The text `dart log info` prints.

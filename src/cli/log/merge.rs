@@ -13,9 +13,9 @@
 //!   fault or a stop in one process ends the run), else the latest duration end.
 
 use super::{LogFile, MergeArgs};
+use dart::{Error, Exit};
 use mcap::records::{MessageHeader, Metadata, Record};
 use std::collections::BTreeMap;
-use std::process::ExitCode;
 
 /// One input's records that the merge needs.
 #[derive(Default)]
@@ -54,12 +54,12 @@ fn read(f: &LogFile) -> Result<Input, String> {
     Ok(i)
 }
 
-pub fn merge(a: &MergeArgs) -> Result<ExitCode, String> {
+pub fn merge(a: &MergeArgs) -> Result<Exit, Error> {
     if a.logs.contains(&a.output) {
-        return Err(format!(
+        return Err(Error::Input(format!(
             "-o {}: the output is also an input; write the merged log elsewhere",
             a.output
-        ));
+        )));
     }
     let files: Vec<LogFile> = a
         .logs
@@ -72,7 +72,7 @@ pub fn merge(a: &MergeArgs) -> Result<ExitCode, String> {
         files.len(),
         a.output
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }
 
 /// Merges `files` into a new log at `out`; returns the number of messages.
@@ -117,7 +117,8 @@ pub fn merge_files(files: &[LogFile], out: &str) -> Result<u64, String> {
             owner.insert(&c.1, k);
         }
     }
-    let file = std::fs::File::create(out).map_err(|e| format!("{out}: {e}"))?;
+    let file = dart_framework::files::create_seekable(std::path::Path::new(out))
+        .map_err(|e| format!("-o {out}: {e}"))?;
     let mut w = mcap::WriteOptions::new()
         .profile(if inputs[0].profile.is_empty() {
             "dart"

@@ -1,11 +1,11 @@
 //! `dart log plot LOG FIELD... -o FILE.png`.
 
 use super::{Decoders, LogFile, PlotArgs, decode};
+use dart::{Error, Exit};
 use dart_framework::TimeBase;
 use dart_framework::msg::LeafValue;
 use mcap::records::Record;
 use plotters::prelude::*;
-use std::process::ExitCode;
 
 /// One plotted leaf: channel, leaf index in its message, label, samples (t s, value).
 struct Series {
@@ -15,17 +15,20 @@ struct Series {
     points: Vec<(f64, f64)>,
 }
 
-pub fn plot(a: &PlotArgs) -> Result<ExitCode, String> {
+pub fn plot(a: &PlotArgs) -> Result<Exit, Error> {
+    dart_framework::files::check_seekable_output(&a.output)
+        .map_err(|e| Error::Input(format!("-o {}: {e}", a.output.display())))?;
     let f = LogFile::read(&a.log)?;
     let series = collect(&f, &a.fields)?;
-    draw(&a.output, &f.path, &series).map_err(|e| format!("{}: {e}", a.output.display()))?;
+    draw(&a.output, &f.path, &series)
+        .map_err(|e| Error::Run(format!("-o {}: {e}", a.output.display())))?;
     let n: usize = series.iter().map(|s| s.points.len()).sum();
     println!(
         "plotted {} series ({n} samples) to {}",
         series.len(),
         a.output.display()
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(Exit::Ok)
 }
 
 /// The samples of every leaf that `fields` name (`block.port.leaf`, or a prefix of
