@@ -136,10 +136,8 @@ impl LiveView {
             *slot = Some((channels.len(), ch.clone()));
             channels.push(ch);
         }
-        let mut display = match Display::new(graph, prefer) {
-            Ok(d) => Some(d),
-            Err(_) => None, // nothing to draw: no image channel
-        };
+        // none when there is nothing to draw (no image channel)
+        let mut display = Display::new(graph, prefer).ok();
         let image: Option<Arc<Channel<CompressedImage>>> = display
             .as_ref()
             .map(|_| Arc::new(ctx.channel_builder(IMAGE_TOPIC).build::<CompressedImage>()));

@@ -40,18 +40,16 @@ fn describe(f: &LogFile, with_graph: bool) -> Result<String, String> {
             Record::Schema { header, .. } => {
                 schemas.insert(header.id, header.name.clone());
             }
-            Record::Channel(c) => {
-                if !channels.iter().any(|(id, _)| *id == c.id) {
-                    channels.push((
-                        c.id,
-                        Channel {
-                            topic: c.topic.clone(),
-                            schema: schemas.get(&c.schema_id).cloned().unwrap_or_default(),
-                            encoding: c.message_encoding.clone(),
-                            ..Channel::default()
-                        },
-                    ));
-                }
+            Record::Channel(c) if !channels.iter().any(|(id, _)| *id == c.id) => {
+                channels.push((
+                    c.id,
+                    Channel {
+                        topic: c.topic.clone(),
+                        schema: schemas.get(&c.schema_id).cloned().unwrap_or_default(),
+                        encoding: c.message_encoding.clone(),
+                        ..Channel::default()
+                    },
+                ));
             }
             Record::Message { header, .. } => {
                 messages += 1;

@@ -17,13 +17,15 @@ use dart::{Error, Exit};
 use mcap::records::{MessageHeader, Metadata, Record};
 use std::collections::BTreeMap;
 
+/// A channel record: id, topic, schema id, message encoding, metadata.
+type ChannelRecord = (u16, String, u16, String, BTreeMap<String, String>);
+
 /// One input's records that the merge needs.
 #[derive(Default)]
 struct Input {
     profile: String,
     schemas: BTreeMap<u16, (String, String, Vec<u8>)>,
-    /// (id, topic, schema id, message encoding, metadata)
-    channels: Vec<(u16, String, u16, String, BTreeMap<String, String>)>,
+    channels: Vec<ChannelRecord>,
     messages: Vec<(MessageHeader, Vec<u8>)>,
     metadata: Vec<(String, BTreeMap<String, String>)>,
 }
@@ -40,11 +42,9 @@ fn read(f: &LogFile) -> Result<Input, String> {
                 i.schemas
                     .insert(header.id, (header.name, header.encoding, data.into_owned()));
             }
-            Record::Channel(c) => {
-                if !i.channels.iter().any(|x| x.0 == c.id) {
-                    i.channels
-                        .push((c.id, c.topic, c.schema_id, c.message_encoding, c.metadata));
-                }
+            Record::Channel(c) if !i.channels.iter().any(|x| x.0 == c.id) => {
+                i.channels
+                    .push((c.id, c.topic, c.schema_id, c.message_encoding, c.metadata));
             }
             Record::Message { header, data } => i.messages.push((header, data.into_owned())),
             Record::Metadata(m) => i.metadata.push((m.name, m.metadata)),
