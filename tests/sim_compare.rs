@@ -69,5 +69,16 @@ fn compare_flies_each_variant_as_a_single_run_would() {
         err.contains("--compare takes the graphs to compare itself"),
         "{err}"
     );
+    assert!(
+        table.starts_with("comparison of 2 variants, line scenario, seed 4"),
+        "{table}"
+    );
+    // graphs of different missions are not compared (the scenario is the graphs')
+    let (code, _, err) = dart(&["sim", "--compare", "dart10_fcf_mf", "dart2_gates"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("dart10_fcf_mf flies the line mission and dart2_gates the gates"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

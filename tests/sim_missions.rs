@@ -13,9 +13,34 @@ fn sim(args: &[&str]) -> Value {
 
 #[test]
 fn gate_mission_at_0_8_tracks_better_than_the_real_flights() {
-    let s = sim(&[]); // the default: DART-2, three gates, 0.8 m/s
+    let dir = std::env::temp_dir().join(format!("dart-gates-report-{}", std::process::id()));
+    // the default: DART-2, three gates, 0.8 m/s
+    let s = sim(&["--report", dir.to_str().unwrap()]);
     assert_eq!(s["completed"], true, "{s}");
     assert_eq!(s["gates_crossed"], serde_json::json!([0, 1, 2]));
+    // the report's crossings, found geometrically on the true path (through each
+    // gate's opening), are the planner's, in its order, during the flight
+    let text = std::fs::read_to_string(dir.join("crossings.csv")).unwrap();
+    let rows: Vec<(f64, u32)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let (t, g) = l.split_once(',').unwrap();
+            (t.parse().unwrap(), g.parse().unwrap())
+        })
+        .collect();
+    assert_eq!(
+        rows.iter().map(|r| r.1).collect::<Vec<_>>(),
+        [0, 1, 2],
+        "{text}"
+    );
+    assert!(
+        rows.windows(2).all(|w| w[0].0 < w[1].0)
+            && rows[0].0 > 0.0
+            && rows[2].0 < f(&s, &["sim_seconds"]),
+        "{text}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
     // thesis 5.8, real flights at 0.8 m/s: x 4.144, y 1.944, z 4.319 cm, yaw 2.217 deg
     assert!(f(&s, &["sigma_truth_cm", "x"]) < 4.144, "{s}");
     assert!(f(&s, &["sigma_truth_cm", "y"]) < 1.944, "{s}");

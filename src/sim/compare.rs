@@ -7,18 +7,18 @@
 //! FCF-MF and SCF-MF-2DOF).
 
 use super::metrics::Sample;
-use super::{SimArgs, Summary, report, simulate};
+use super::{Scenario, SimArgs, Summary, graph_and_scenario, report, simulate};
 use dart::{Error, Exit};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
 /// The comparison table.
-pub fn table(runs: &[(Summary, Vec<Sample>)], a: &SimArgs) -> String {
+pub fn table(runs: &[(Summary, Vec<Sample>)], scenario: Scenario, a: &SimArgs) -> String {
     let mut t = format!(
-        "comparison of {} variants, {:?} scenario, seed {} (thesis 4.6.2): corrected sample \
+        "comparison of {} variants, {} scenario, seed {} (thesis 4.6.2): corrected sample \
          standard deviation (4.22) of the error\n",
         runs.len(),
-        a.scenario,
+        scenario.name(),
         a.seed
     );
     t.push_str(
@@ -38,6 +38,21 @@ pub fn table(runs: &[(Summary, Vec<Sample>)], a: &SimArgs) -> String {
         "outcome"
     ));
     for (s, _) in runs {
+        if s.samples < 2 {
+            // (4.22) needs two samples; no row of NaN
+            t.push_str(&format!(
+                "{:<26} no tracking statistics yet ({} samples with a valid estimate after \
+                 --settle)  {}\n",
+                s.graph,
+                s.samples,
+                if s.completed {
+                    "complete"
+                } else {
+                    "NOT complete"
+                }
+            ));
+            continue;
+        }
         let e = &s.sigma_estimate_cm;
         let tr = &s.sigma_truth_cm;
         t.push_str(&format!(
@@ -158,11 +173,34 @@ pub fn compare(a: &SimArgs) -> Result<Exit, Error> {
                 .into(),
         );
     }
+    // one scenario for all: --scenario, else the one every graph flies by itself
+    let mut flies: Vec<(String, Scenario)> = Vec::new();
+    for g in &a.compare {
+        let mut one = a.clone();
+        one.graph = Some(g.clone());
+        one.compare = Vec::new();
+        let (_, s, _) = graph_and_scenario(&one).map_err(|e| match e {
+            Error::Input(m) => Error::Input(format!("--compare {g}: {m}")),
+            other => other,
+        })?;
+        flies.push((g.clone(), s));
+    }
+    let scenario = flies[0].1;
+    if let Some((g, s)) = flies.iter().find(|(_, s)| *s != scenario) {
+        return Err(Error::Input(format!(
+            "--compare: {} flies the {} mission and {g} the {}: compare variants of one \
+             mission, or give --scenario",
+            flies[0].0,
+            scenario.name(),
+            s.name()
+        )));
+    }
     let mut runs = Vec::new();
     for g in &a.compare {
         let mut one = a.clone();
         one.graph = Some(g.clone());
         one.compare = Vec::new();
+        one.scenario = Some(scenario);
         let (summary, samples) = simulate(&one).map_err(|e| match e {
             Error::Input(m) => Error::Input(format!("--compare {g}: {m}")),
             Error::Run(m) => Error::Run(format!("--compare {g}: {m}")),
@@ -179,8 +217,9 @@ pub fn compare(a: &SimArgs) -> Result<Exit, Error> {
         None => PathBuf::from("compare.png"),
     };
     let title = format!(
-        "{:?} scenario, seed {}: estimated position against the set-point",
-        a.scenario, a.seed
+        "{} scenario, seed {}: estimated position against the set-point",
+        scenario.name(),
+        a.seed
     );
     plot(&png, &runs, &title).map_err(|e| Error::Run(format!("{}: {e}", png.display())))?;
     if a.json {
@@ -190,7 +229,7 @@ pub fn compare(a: &SimArgs) -> Result<Exit, Error> {
             serde_json::to_string_pretty(&all).map_err(Error::run)?
         );
     } else {
-        print!("{}", table(&runs, a));
+        print!("{}", table(&runs, scenario, a));
         println!("plot of altitude and distance written to {}", png.display());
     }
     Ok(if runs.iter().all(|(s, _)| s.completed) {

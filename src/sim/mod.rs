@@ -602,6 +602,7 @@ pub fn sim(a: SimArgs) -> Result<Exit, Error> {
         )
         .map_err(|e| failed(e.to_string()))?;
         let crossed = report::crossings(&samples, &gates);
+        report::write_crossings(&dir.join("crossings.csv"), &crossed).map_err(failed)?;
         report::plot_axes(&dir.join("axes.png"), &samples, &crossed)
             .map_err(|e| failed(e.to_string()))?;
         let json = serde_json::to_string_pretty(&summary).map_err(Error::run)?;

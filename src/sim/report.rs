@@ -88,6 +88,18 @@ pub fn fonts() {
     });
 }
 
+/// `crossings.csv`: `t_s,gate`, one row per crossing of [`crossings`] (the marks of the
+/// axes plot), in time order.
+pub fn write_crossings(path: &Path, crossed: &[(f64, u32)]) -> Result<(), String> {
+    let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    w.write_record(["t_s", "gate"]).map_err(|e| e.to_string())?;
+    for (t, id) in crossed {
+        w.write_record([format!("{t:?}"), id.to_string()])
+            .map_err(|e| e.to_string())?;
+    }
+    w.flush().map_err(|e| e.to_string())
+}
+
 pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), String> {
     let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
     w.write_record([
