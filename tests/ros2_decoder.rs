@@ -5,7 +5,8 @@
 //!
 //! The decoder runs in `tests/ros2_decode.py`, with the Python that `cargo xtask setup`
 //! prepares (`target/py-tools`, or `DART_PYTHON`, or a `python3` that has the
-//! packages). Without one the test fails under CI and is skipped, loudly, elsewhere.
+//! packages). Without one the test fails when `DART_PYTHON` is set (as `cargo xtask
+//! test`, hence CI, sets it) or under `CI`, and is skipped, loudly, elsewhere.
 
 mod common;
 use common::{dart, tmp};
@@ -24,7 +25,9 @@ fn python() -> Option<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut candidates: Vec<PathBuf> = Vec::new();
     if let Some(p) = std::env::var_os("DART_PYTHON") {
-        candidates.push(p.into());
+        // named: that one or none
+        let p = PathBuf::from(p);
+        return has_decoder(&p).then_some(p);
     }
     candidates.push(root.join("target/py-tools/bin/python3"));
     candidates.push("python3".into());
@@ -33,9 +36,10 @@ fn python() -> Option<PathBuf> {
 
 fn decodes_and_equals_the_export(name: &str, run: &[&str]) {
     let Some(py) = python() else {
-        let msg = "the Python packages `mcap` and `mcap-ros2-support` are not installed: \
-                   run `cargo xtask setup` (or set DART_PYTHON to a python3 that has them)";
-        if std::env::var_os("CI").is_some() {
+        let msg = "the Python packages `mcap` and `mcap-ros2-support` are not installed \
+                   (or not in DART_PYTHON): run `cargo xtask setup` (or set DART_PYTHON to a \
+                   python3 that has them)";
+        if std::env::var_os("CI").is_some() || std::env::var_os("DART_PYTHON").is_some() {
             panic!("{msg}");
         }
         eprintln!("SKIPPED {name}: {msg}");

@@ -3,8 +3,11 @@
 //! * `cargo xtask setup`: installs the system packages the build needs (apt-get),
 //!   skipping those already installed, and the Python packages of the tests
 //!   (`target/py-tools`, a virtual environment).
-//! * `cargo xtask sim [ARGS...]`: setup, then the main job: `dart sim ARGS` in release mode.
-//! * `cargo xtask test [ARGS...]`: setup, then the whole test suite.
+//! * `cargo xtask sim [ARGS...]`: the system packages, then the main job: `dart sim ARGS`
+//!   in release mode.
+//! * `cargo xtask test [ARGS...]`: setup, then the whole test suite, with `DART_PYTHON`
+//!   naming `target/py-tools`'s Python so that the ROS 2 decoder test runs (it skips
+//!   without one only when nothing asked for it).
 //! * `cargo xtask docs`: rewrites the generated port and parameter tables of docs/*.md
 //!   from the registry (`tests/docs.rs` with `DART_BLESS_DOCS=1`; without it the test
 //!   fails when a table differs).
@@ -31,11 +34,14 @@ const PACKAGES: &[&str] = &[
 const PY_PACKAGES: &[&str] = &["mcap==1.6.0", "mcap-ros2-support==0.6.0"];
 
 /// Creates `target/py-tools` with PY_PACKAGES unless it already has them.
+/// `target/py-tools` of the workspace (xtask lives in `WORKSPACE/xtask`).
+fn py_tools() -> std::path::PathBuf {
+    let xtask = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    xtask.parent().unwrap_or(xtask).join("target/py-tools")
+}
+
 fn python_tools() -> Result<(), String> {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .ok_or("xtask is not inside the workspace")?;
-    let venv = root.join("target/py-tools");
+    let venv = py_tools();
     let py = venv.join("bin/python3");
     let ready = Command::new(&py)
         .args(["-c", "import mcap, mcap_ros2.decoder"])
@@ -141,7 +147,7 @@ fn main() -> ExitCode {
     let rest: Vec<&str> = args.iter().skip(1).map(String::as_str).collect();
     let result = match args.first().map(String::as_str) {
         Some("setup") => setup().map(|_| ExitCode::SUCCESS),
-        Some("sim") => setup().and_then(|_| {
+        Some("sim") => system_packages().and_then(|_| {
             let mut a = vec!["run", "--release", "--quiet", "-p", "dart", "--", "sim"];
             a.extend(&rest);
             cargo(&a)
@@ -149,7 +155,10 @@ fn main() -> ExitCode {
         Some("test") => setup().and_then(|_| {
             let mut a = vec!["test", "--workspace", "--profile", "ci"];
             a.extend(&rest);
-            cargo(&a)
+            // the decoder test must run, not skip: name the Python setup prepared
+            let py = py_tools().join("bin/python3");
+            let py = py.to_str().ok_or("non-UTF-8 target path")?;
+            cargo_env(&a, &[("DART_PYTHON", py)])
         }),
         Some("docs") => cargo_env(
             &["test", "-p", "dart", "--test", "docs"],
