@@ -336,3 +336,100 @@ fn merge_joins_per_process_logs_into_one_that_replays_bit_for_bit() {
     assert_eq!(code, 2);
     assert!(err.contains("the output is also an input"), "{err}");
 }
+
+/// Careless and hostile input to the log tools (bounded children, as
+/// `tests/hostile_inputs.rs`): every case is an input error (exit 2) that names the file
+/// or flag, before any output is written.
+#[test]
+fn log_tools_refuse_endless_damaged_and_unwritable_paths() {
+    let refused = |args: &[&str], says: &str| {
+        let (code, out, err) = common::dart_bounded(args, common::HOSTILE_MEM, 30);
+        assert_eq!(code, 2, "{args:?}: {out}{err}");
+        assert!(
+            err.starts_with("error: ") && err.contains(says),
+            "{args:?}: {err}"
+        );
+    };
+    let log = record(
+        "hostile",
+        &["run", "example_hover", "--lockstep", "--duration", "0.5"],
+    );
+    let dir = tmp("logtools", "hostile_dir");
+    std::fs::create_dir_all(&dir).unwrap();
+    let d = dir.to_str().unwrap();
+    // endless, directory, missing, a FIFO nobody writes to
+    refused(
+        &["log", "info", "/dev/zero"],
+        "/dev/zero: larger than 1 GiB, the most a log may have",
+    );
+    refused(&["log", "export", "/", "--csv", d], "/: is a directory");
+    refused(
+        &["log", "plot", "/nonexistent.mcap", "x", "-o", "/tmp/x.png"],
+        "/nonexistent.mcap: No such file",
+    );
+    let fifo = dir.join("fifo");
+    common::mkfifo(&fifo);
+    refused(
+        &["log", "info", fifo.to_str().unwrap()],
+        "a FIFO that nobody wrote to within 5 s",
+    );
+    // damaged: truncated in its data, a chunk that declares 5 GiB
+    let bytes = std::fs::read(&log).unwrap();
+    let trunc = dir.join("trunc.mcap");
+    std::fs::write(&trunc, &bytes[..bytes.len() / 2]).unwrap();
+    let bomb = dir.join("bomb.mcap");
+    let mut f = b"\x89MCAP0\r\n".to_vec();
+    f.push(0x06);
+    f.extend(34u64.to_le_bytes());
+    f.extend([0u8; 16]);
+    f.extend((5u64 << 30).to_le_bytes());
+    f.extend([0u8; 10]);
+    f.extend(b"\x89MCAP0\r\n");
+    std::fs::write(&bomb, f).unwrap();
+    for bad in [&trunc, &bomb] {
+        let b = bad.to_str().unwrap();
+        refused(&["log", "info", b], "not a readable MCAP log");
+        refused(&["log", "export", b, "--csv", d], "not a readable MCAP log");
+        refused(
+            &[
+                "log",
+                "merge",
+                b,
+                "-o",
+                dir.join("m.mcap").to_str().unwrap(),
+            ],
+            "not a readable MCAP log",
+        );
+    }
+    // outputs: a directory, a FIFO, a missing directory, the input itself
+    let fifo_s = fifo.to_str().unwrap();
+    refused(
+        &["log", "plot", &log, "plant.state", "-o", d],
+        "is a directory",
+    );
+    refused(
+        &["log", "plot", &log, "plant.state", "-o", fifo_s],
+        "a FIFO or socket",
+    );
+    refused(
+        &[
+            "log",
+            "plot",
+            &log,
+            "plant.state",
+            "-o",
+            "/nonexistent/p.png",
+        ],
+        "-o /nonexistent/p.png: No such file",
+    );
+    refused(&["log", "merge", &log, "-o", fifo_s], "a FIFO or socket");
+    refused(
+        &["log", "merge", &log, "-o", &log],
+        "the output is also an input",
+    );
+    refused(&["log", "export", &log, "--csv", &log], "--csv ");
+    // nothing was written next to the input
+    assert_eq!(std::fs::read(&log).unwrap(), bytes);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_file(&log);
+}

@@ -16,7 +16,10 @@ struct Series {
 }
 
 pub fn plot(a: &PlotArgs) -> Result<Exit, Error> {
+    // the output must be writable before the log is read (a missing directory, a
+    // directory, a FIFO are input errors)
     dart_framework::files::check_seekable_output(&a.output)
+        .and_then(|()| dart_framework::files::create(&a.output).map(drop))
         .map_err(|e| Error::Input(format!("-o {}: {e}", a.output.display())))?;
     let f = LogFile::read(&a.log)?;
     let series = collect(&f, &a.fields)?;
