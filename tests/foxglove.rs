@@ -92,23 +92,22 @@ fn jpeg_size(j: &[u8]) -> (u16, u16) {
     panic!("no start-of-frame marker");
 }
 
-#[test]
-fn a_live_client_receives_every_wire_of_a_simulated_mission() {
-    let log = tmp("foxglove", "live.mcap");
-    let log = log.to_str().unwrap().to_string();
+/// What a client saw of a run: (channel id -> advertisement), (topic -> [(log time,
+/// payload)]), the run's stderr lines, its `foxglove: served` line.
+struct Watched {
+    channels: BTreeMap<u64, serde_json::Value>,
+    got: BTreeMap<String, Vec<(u64, Vec<u8>)>>,
+    said: Vec<String>,
+    summary: String,
+}
+
+/// Runs `dart ARGS --foxglove 127.0.0.1:0 --record LOG`, connects as soon as it serves,
+/// subscribes to every advertised channel and reads until the server closes.
+fn watch(args: &[&str], log: &str) -> Watched {
+    let mut all = args.to_vec();
+    all.extend(["--foxglove", "127.0.0.1:0", "--record", log]);
     let mut child = Command::new(env!("CARGO_BIN_EXE_dart"))
-        .args([
-            "sim",
-            "--foxglove",
-            "127.0.0.1:0",
-            "--duration",
-            "3",
-            "--seed",
-            "2",
-            "--record",
-            &log,
-            "--json",
-        ])
+        .args(&all)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -134,10 +133,6 @@ fn a_live_client_receives_every_wire_of_a_simulated_mission() {
             break l[at..].split_whitespace().next().unwrap().to_string();
         }
     };
-    assert!(
-        said.last().unwrap().contains("and /camera/overlay"),
-        "{said:?}"
-    );
     let mut req = url.as_str().into_client_request().unwrap();
     req.headers_mut()
         .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
@@ -198,9 +193,23 @@ fn a_live_client_receives_every_wire_of_a_simulated_mission() {
     let summary = said
         .iter()
         .find(|l| l.starts_with("foxglove: served"))
-        .unwrap_or_else(|| panic!("{said:?}"));
+        .unwrap_or_else(|| panic!("{said:?}"))
+        .clone();
+    Watched {
+        channels,
+        got,
+        said,
+        summary,
+    }
+}
 
-    let (log_msgs, log_schemas) = read_log(&log);
+/// Checks what a client received against the log of the same run: every wire
+/// advertised with the log's schema; each received message is the log's message of that
+/// wire at that time, in order, bit for bit; every wire that published while the client
+/// listened was received. Returns the number of wire messages received.
+fn matches_log(w: &Watched, log: &str) -> u64 {
+    let (channels, got) = (&w.channels, &w.got);
+    let (log_msgs, log_schemas) = read_log(log);
     // every wire of the graph is advertised with the log's schema, plus the overlay
     let advertised: BTreeMap<&str, &serde_json::Value> = channels
         .values()
@@ -215,10 +224,6 @@ fn a_live_client_receives_every_wire_of_a_simulated_mission() {
         assert_eq!(c["schemaName"].as_str(), Some(name.as_str()), "{topic}");
         assert_eq!(c["schema"].as_str(), Some(text.as_str()), "{topic}");
     }
-    assert_eq!(
-        advertised["/camera/overlay"]["schemaName"],
-        "foxglove.CompressedImage"
-    );
 
     // what arrived is what was recorded: each wire's messages, in order, bit for bit
     let first = got
@@ -253,9 +258,41 @@ fn a_live_client_receives_every_wire_of_a_simulated_mission() {
             );
         }
     }
-    assert!(got.len() >= 10, "{:?}", got.keys());
+    received
+}
+
+/// The count in `foxglove: served N messages ...`.
+fn served(summary: &str) -> u64 {
+    summary
+        .split_whitespace()
+        .nth(2)
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{summary}"))
+}
+
+#[test]
+fn a_live_client_receives_every_wire_of_a_simulated_mission() {
+    let log = tmp("foxglove", "live.mcap");
+    let log = log.to_str().unwrap().to_string();
+    let w = watch(&["sim", "--duration", "3", "--seed", "2", "--json"], &log);
+    assert!(
+        w.said
+            .iter()
+            .any(|l| l.starts_with("foxglove: serving") && l.contains("and /camera/overlay")),
+        "{:?}",
+        w.said
+    );
+    let received = matches_log(&w, &log);
+    assert_eq!(
+        w.channels
+            .values()
+            .find(|c| c["topic"] == "/camera/overlay")
+            .map(|c| c["schemaName"].clone()),
+        Some("foxglove.CompressedImage".into())
+    );
+    assert!(w.got.len() >= 10, "{:?}", w.got.keys());
     // the overlay video: JPEG frames of the camera's size
-    let frames = &got["/camera/overlay"];
+    let frames = &w.got["/camera/overlay"];
     assert!(frames.len() >= 10, "{} frames", frames.len());
     for (_, f) in frames.iter().take(3) {
         let fields = protobuf_fields(f);
@@ -263,16 +300,41 @@ fn a_live_client_receives_every_wire_of_a_simulated_mission() {
         assert_eq!(jpeg_size(&fields[&2]), (660, 660));
     }
     // the server says what it served (at least what this client received)
-    let served: u64 = summary
-        .split_whitespace()
-        .nth(2)
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("{summary}"));
-    assert!(served >= received, "{summary}: received {received}");
+    assert!(
+        served(&w.summary) >= received,
+        "{}: received {received}",
+        w.summary
+    );
     eprintln!(
-        "{summary}; this client received {received} messages on {} wires and {} frames",
-        got.len() - 1,
+        "{}; this client received {received} messages on {} wires and {} frames",
+        w.summary,
+        w.got.len() - 1,
         frames.len()
     );
+    let _ = std::fs::remove_file(&log);
+}
+
+/// `dart run GRAPH --foxglove` in real time (normal scheduling): the wires reach the
+/// client from the executor's observer as they reach the recorder.
+#[test]
+fn a_live_client_receives_every_wire_of_a_real_time_run() {
+    let log = tmp("foxglove", "realtime.mcap");
+    let log = log.to_str().unwrap().to_string();
+    let w = watch(
+        &["run", "sim_hover", "--duration", "3", "--rt-priority", "0"],
+        &log,
+    );
+    assert!(
+        w.said
+            .iter()
+            .any(|l| l.starts_with("ran 3.000 s in real time")),
+        "{:?}",
+        w.said
+    );
+    let received = matches_log(&w, &log);
+    // the plant (1 kHz), the IMU, the estimator, the controller at least
+    assert!(w.got.len() >= 6, "{:?}", w.got.keys());
+    assert!(received > 1000, "{received}: {}", w.summary);
+    assert!(served(&w.summary) >= received, "{}", w.summary);
     let _ = std::fs::remove_file(&log);
 }
