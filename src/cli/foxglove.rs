@@ -99,7 +99,7 @@ pub fn parse_addr(addr: &str) -> Result<(String, u16), String> {
     })?;
     let port = port
         .parse::<u16>()
-        .map_err(|e| format!("--foxglove {addr}: port `{port}`: {e}"))?;
+        .map_err(|_| format!("--foxglove {addr}: port `{port}` is not a number from 0 to 65535"))?;
     let host = host.trim_start_matches('[').trim_end_matches(']');
     if host.is_empty() {
         return Err(format!(
@@ -387,7 +387,11 @@ mod tests {
                 .unwrap_err()
                 .contains("expected HOST:PORT")
         );
-        assert!(parse_addr("h:99999").unwrap_err().contains("port `99999`"));
+        assert!(
+            parse_addr("h:99999")
+                .unwrap_err()
+                .contains("port `99999` is not a number from 0 to 65535")
+        );
         assert!(parse_addr(":80").unwrap_err().contains("no host"));
     }
 }
