@@ -50,6 +50,7 @@ pub struct InfoArgs {
 
 #[derive(Args)]
 pub struct ExportArgs {
+    /// A log written by `dart run --record` or `dart sim --record`.
     pub log: String,
     /// Directory to write the CSV files into (created if needed).
     #[arg(long, value_name = "DIR")]
@@ -61,6 +62,7 @@ pub struct ExportArgs {
 
 #[derive(Args)]
 pub struct PlotArgs {
+    /// A log written by `dart run --record` or `dart sim --record`.
     pub log: String,
     /// Fields, `block.port.leaf` or a prefix of leaves (`plant.state.p_fixed`).
     #[arg(required = true, value_name = "FIELD")]
