@@ -11,9 +11,14 @@ use dart_vision::detect::{DetectorConfig, PoseSolver, TagDetector, refine_corner
 use dart_vision::detector::MarkerDetector;
 use nalgebra::{Vector2, Vector3};
 
+/// The detector defaults, except that the OpenCV backend's corner refinement is pinned
+/// to `subpix`: the accuracy table of docs/vision.md is measured with it. (The default,
+/// `auto`, picks `contour` for AprilTag dictionaries because it is the better one on
+/// real photographs; on these rendered frames it gives about 0.14 px and 10 mm at 2 m.)
 fn cfg(backend: &str) -> DetectorConfig {
     DetectorConfig {
         backend: backend.into(),
+        refine: "subpix".into(),
         ..DetectorConfig::default()
     }
 }
