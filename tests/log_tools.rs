@@ -433,3 +433,103 @@ fn log_tools_refuse_endless_damaged_and_unwritable_paths() {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_file(&log);
 }
+
+/// On a long log (16 MB and more) and a terminal, the tools show a progress bar; the
+/// output is the same as without a terminal. The terminal is a pseudo-terminal; the long
+/// log is a recording with a 17 MiB attachment (which the tools skip).
+#[test]
+fn a_long_log_on_a_terminal_shows_a_progress_bar() {
+    use std::io::Read;
+    use std::os::fd::{FromRawFd, OwnedFd};
+    let small = record(
+        "progress",
+        &["run", "example_hover", "--lockstep", "--duration", "0.5"],
+    );
+    let buf = std::fs::read(&small).unwrap();
+    let long = tmp("logtools", "long.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&long).unwrap(),
+        ))
+        .unwrap();
+        let mut meta = Vec::new();
+        for r in mcap::read::LinearReader::new(&buf).unwrap() {
+            if let mcap::records::Record::Metadata(m) = r.unwrap() {
+                meta.push(m);
+            }
+        }
+        for m in mcap::MessageStream::new(&buf).unwrap() {
+            w.write(&m.unwrap()).unwrap();
+        }
+        // 17 MiB that LZ4 cannot shrink (attachments are stored as they are anyway)
+        let mut x = 0x9e3779b97f4a7c15u64;
+        let pad: Vec<u8> = (0..17 << 20)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                x as u8
+            })
+            .collect();
+        w.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: "pad".into(),
+            media_type: "application/octet-stream".into(),
+            data: pad.into(),
+        })
+        .unwrap();
+        for m in &meta {
+            w.write_metadata(m).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let long_s = long.to_str().unwrap();
+    let (code, plain, err) = dart(&["log", "info", long_s]);
+    assert_eq!(code, 0, "{plain}{err}");
+    assert!(!plain.contains("reading"), "{plain}");
+    // the same on a pseudo-terminal (stdout and stderr)
+    let (mut master, mut slave) = (0, 0);
+    // SAFETY: two out-pointers to ints; no name, termios or window size.
+    let rc = unsafe {
+        libc::openpty(
+            &mut master,
+            &mut slave,
+            std::ptr::null_mut(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
+    };
+    assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
+    // SAFETY: openpty returned two descriptors that nothing else owns.
+    let (master, slave) = unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args(["log", "info", long_s])
+        .stdin(std::process::Stdio::null())
+        .stdout(slave.try_clone().unwrap())
+        .stderr(slave)
+        .spawn()
+        .unwrap();
+    let mut m = std::fs::File::from(master);
+    let mut seen = Vec::new();
+    let mut chunk = [0u8; 65536];
+    // read until the child closed its end (EIO on Linux once no slave is open)
+    while let Ok(n) = m.read(&mut chunk) {
+        if n == 0 {
+            break;
+        }
+        seen.extend_from_slice(&chunk[..n]);
+    }
+    assert!(child.wait().unwrap().success());
+    let seen = String::from_utf8_lossy(&seen).replace("\r\n", "\n");
+    assert!(
+        seen.contains(&format!("reading {long_s}")) && seen.contains("MiB"),
+        "no progress bar: {seen}"
+    );
+    // the report itself is unchanged (after the bar, which clears its line)
+    let first = plain.lines().next().unwrap();
+    assert!(seen.contains(first), "{seen}");
+    assert!(seen.contains("channels:"), "{seen}");
+    let _ = std::fs::remove_file(&long);
+    let _ = std::fs::remove_file(&small);
+}
