@@ -234,7 +234,15 @@ fn mixer_link_through_a_pty_with_corruption_silence_and_hang_up() {
     }
     drop(master);
     drop(_slave);
-    let ev = reader.read();
+    // the kernel delivers the hang-up through a work queue: on a loaded machine a read
+    // or two may still time out first (Idle) before it is seen
+    let hung_up_by = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    let ev = loop {
+        match reader.read() {
+            ReadEvent::Idle { .. } if std::time::Instant::now() < hung_up_by => {}
+            ev => break ev,
+        }
+    };
     let ReadEvent::LinkLost(LostCause::HangUp(why)) = &ev else {
         panic!("expected a hang-up, got {ev:?}");
     };
