@@ -533,3 +533,64 @@ fn a_long_log_on_a_terminal_shows_a_progress_bar() {
     let _ = std::fs::remove_file(&long);
     let _ = std::fs::remove_file(&small);
 }
+
+/// `dart log export` writes what `dart block` reads: the exported IMU wire of a recorded
+/// mission, run through `dart block madgwick`, gives the recorded attitude bit for bit
+/// (the graph's `attitude` is a `madgwick` with default parameters fed by `imu.imu`).
+#[test]
+fn an_exported_wire_feeds_dart_block_and_reproduces_the_recording() {
+    let log = record(
+        "block",
+        &["run", "dart12_scf_mf_3dof", "--lockstep", "--duration", "2"],
+    );
+    let dir = tmp("logtools", "block_csv");
+    let d = dir.to_str().unwrap();
+    let (code, out, err) = dart(&[
+        "log",
+        "export",
+        &log,
+        "--csv",
+        d,
+        "--wires",
+        "imu.imu,attitude.attitude",
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let att = dir.join("att.csv");
+    let (code, out, err) = dart(&[
+        "block",
+        "madgwick",
+        "--input",
+        dir.join("imu.imu.csv").to_str().unwrap(),
+        "--output",
+        att.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    // (header, rows of the attitude.q.* cells as f64 bits)
+    let quats = |path: &Path| -> Vec<[u64; 4]> {
+        let text = std::fs::read_to_string(path).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let cols: Vec<usize> = ["w", "x", "y", "z"]
+            .map(|c| {
+                header
+                    .iter()
+                    .position(|h| *h == format!("attitude.q.{c}"))
+                    .unwrap_or_else(|| panic!("{path:?}: {header:?}"))
+            })
+            .to_vec();
+        lines
+            .map(|l| {
+                let cells: Vec<&str> = l.split(',').collect();
+                [0, 1, 2, 3].map(|k| cells[cols[k]].parse::<f64>().unwrap().to_bits())
+            })
+            .collect()
+    };
+    let recorded = quats(&dir.join("attitude.attitude.csv"));
+    let rerun = quats(&att);
+    // 2 s at 200 Hz; the last release's output falls after the end of the recording
+    assert!(recorded.len() > 390, "{}", recorded.len());
+    assert!(rerun.len() >= recorded.len());
+    assert_eq!(rerun[..recorded.len()], recorded[..]);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_file(&log);
+}
