@@ -4,9 +4,11 @@ mod block_csv;
 mod blocks;
 mod devices;
 mod drivers;
+pub mod foxglove;
 mod graph;
 mod hil_rt;
 mod hil_run;
+mod log;
 mod replay;
 mod run;
 mod sim_server;
@@ -43,6 +45,9 @@ enum Cmd {
     Run(run::RunArgs),
     /// Re-execute a recorded log and compare every recorded wire bit for bit.
     Replay(replay::ReplayArgs),
+    /// Look into recorded logs: info, CSV export, plots, merging per-process logs.
+    #[command(subcommand)]
+    Log(log::LogCmd),
     /// Check graph files or draw them.
     #[command(subcommand)]
     Graph(graph::GraphCmd),
@@ -76,6 +81,7 @@ pub fn dispatch(cli: Cli) -> Result<Exit, Error> {
     match cli.cmd {
         Cmd::Run(a) => run::run(a),
         Cmd::Replay(a) => replay::replay(a),
+        Cmd::Log(c) => log::log(c),
         Cmd::Graph(g) => graph::graph(g),
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),
