@@ -4,8 +4,8 @@
 //! | status | meaning |
 //! |---|---|
 //! | 0 | success: the graphs check, the replay is bit-identical, the mission completed, the run ended at its duration, its mission's end or Ctrl-C |
-//! | 1 | a negative verdict: `graph check` found errors or a missed deadline (`--rta`), `replay` diverged, the simulated mission did not complete |
-//! | 2 | usage or input error: a bad option, a file that cannot be read or is not valid, a graph that does not load, an output that cannot be created; nothing ran |
+//! | 1 | a negative verdict: `graph check` found errors or a missed deadline (`--rta`), `replay` diverged, the simulated mission did not complete, `devices` found a device not ok |
+//! | 2 | usage or input error: a bad option, a file that cannot be read or is not valid, a graph that does not load, a device a driver cannot open, an output that cannot be created; nothing ran |
 //! | 3 | `run --strict`: the real-time run was not reproducible |
 //! | 4 | the run started and failed: a block or port fault, an output (log, video, report) that could not be written |
 //!

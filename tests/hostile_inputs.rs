@@ -688,3 +688,82 @@ fn graph_check_rejects_what_run_rejects() {
     let (code, _, err) = dart(&["run", s(&fine), "--lockstep", "--duration", "0.2"]);
     assert_eq!(code, 0, "{err}");
 }
+
+/// Drivers given the wrong thing where a device belongs (a directory, a FIFO, a regular
+/// file, /dev/null, /dev/zero as a video): `dart run` refuses to start, one error per
+/// driver at its graph line saying what the path is, exit 2, at once (no open blocks on
+/// a FIFO, no read of /dev/zero); `dart devices` reports each not ok (exit 1);
+/// `dart drivers` and `dart devices` refuse bad names and options.
+#[test]
+fn drivers_refuse_what_is_not_their_device() {
+    let fifo = tmp("serial.fifo");
+    mkfifo(&fifo);
+    let dir = tmp("a_dir");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = tmp("plain.txt");
+    std::fs::write(&file, "not a tty").unwrap();
+    let graph = tmp("wrong_devices.ron");
+    std::fs::write(
+        &graph,
+        format!(
+            r#"(
+    blocks: {{ "rx": (kind: "link_decode", rate: 200) }},
+    drivers: {{
+        "null": (kind: "serial_link", params: (path: "/dev/null")),
+        "dir": (kind: "serial_link", params: (path: "{dir}")),
+        "fifo": (kind: "sbus_uart", params: (path: "{fifo}")),
+        "plain": (kind: "serial_link", params: (path: "{file}")),
+        "zero": (kind: "camera", params: (source: "file", file: "/dev/zero")),
+        "vdir": (kind: "camera", params: (source: "file", file: "{dir}")),
+        "bus": (kind: "altimu", params: (bus: "/dev/null")),
+        "bus_dir": (kind: "altimu", params: (bus: "{dir}")),
+        "mav": (kind: "mavlink_pose", params: (address: "serial:/dev/null:115200")),
+    }},
+    wires: ["null.rx -> rx.frame"],
+)"#,
+            dir = s(&dir),
+            fifo = s(&fifo),
+            file = s(&file)
+        ),
+    )
+    .unwrap();
+    let (code, out, err) = dart(&["run", s(&graph), "--duration", "1"]);
+    assert_eq!(code, 2, "{out}{err}");
+    let line = |driver: &str| {
+        err.lines()
+            .find(|l| l.contains(&format!("driver `{driver}` (")))
+            .unwrap_or_else(|| panic!("no error for `{driver}`: {err}"))
+            .to_string()
+    };
+    for (driver, says) in [
+        (
+            "null",
+            "a character device that is not a terminal, not a serial port",
+        ),
+        ("dir", "a directory, not a serial port"),
+        ("fifo", "a FIFO, not a serial port"),
+        ("plain", "a regular file, not a serial port"),
+        ("zero", "/dev/zero: a device, not a video file"),
+        ("vdir", "a directory, not a video file"),
+        ("bus", "a device that is not an I2C bus"),
+        ("bus_dir", "not a device, not an I2C bus"),
+        ("mav", "a character device that is not a terminal"),
+    ] {
+        let l = line(driver);
+        assert!(l.contains(says), "`{says}` not in {l}");
+        assert!(
+            l.starts_with(&format!("{}:", s(&graph))),
+            "at its line: {l}"
+        );
+    }
+    assert!(!err.contains("panicked"), "{err}");
+    let (code, out, _) = dart(&["devices", s(&graph), "--wait", "0.1"]);
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("9 of 9 devices not ok"), "{out}");
+
+    refused(&["drivers", "serial_lnk"], "did you mean `serial_link`");
+    refused(&["drivers", "madgwick"], "`madgwick` is a block kind");
+    refused(&["devices", s(&graph), "--wait", "nan"], "--wait");
+    refused(&["devices", s(&graph), "--wait", "1e308"], "--wait 1e308");
+    refused(&["devices", s(&tmp("no_such.ron"))], "no_such.ron");
+}

@@ -180,6 +180,9 @@ pub enum CameraError {
     DeviceAccess { device: PathBuf, reason: String },
     #[error("video file {path}: no such file")]
     FileMissing { path: PathBuf },
+    /// The path exists but is not a regular file (a directory, a device, a FIFO).
+    #[error("video file {path}: {what}, not a video file")]
+    NotAFile { path: PathBuf, what: &'static str },
     #[error("camera {what}: OpenCV was built without the {backend} backend")]
     NoBackend { what: String, backend: &'static str },
     #[error("camera {what}: {backend} could not open it{hint}")]
@@ -281,8 +284,25 @@ impl Camera {
                 need_backend(&what, videoio::VideoCaptureAPIs::CAP_GSTREAMER, "GStreamer")?
             }
             CameraSource::File { path, .. } => {
-                if !path.is_file() {
-                    return Err(CameraError::FileMissing { path: path.clone() });
+                use std::os::unix::fs::FileTypeExt;
+                let t = match std::fs::metadata(path) {
+                    Ok(m) => m.file_type(),
+                    Err(_) => return Err(CameraError::FileMissing { path: path.clone() }),
+                };
+                let what = if t.is_dir() {
+                    "a directory"
+                } else if t.is_fifo() {
+                    "a FIFO"
+                } else if t.is_char_device() || t.is_block_device() {
+                    "a device"
+                } else {
+                    "a socket"
+                };
+                if !t.is_file() {
+                    return Err(CameraError::NotAFile {
+                        path: path.clone(),
+                        what,
+                    });
                 }
             }
         }

@@ -98,12 +98,23 @@ pub fn open_bus(path: impl AsRef<Path>) -> Result<linux_embedded_hal::I2cdev, I2
             ));
         }
         Err(e) => return Err(err(e.to_string())),
-        Ok(_) => {}
+        Ok(m) => {
+            use std::os::unix::fs::FileTypeExt;
+            if !m.file_type().is_char_device() {
+                return Err(err(
+                    "not a device, not an I2C bus (the buses are /dev/i2c-N)".into(),
+                ));
+            }
+        }
     }
     linux_embedded_hal::I2cdev::new(path).map_err(|e| {
         let text = e.to_string();
         if text.contains("ermission") {
             err(format!("{text} (add the user to the `i2c` group)"))
+        } else if text.contains("ENOTTY") {
+            err(format!(
+                "a device that is not an I2C bus ({text}; the buses are /dev/i2c-N)"
+            ))
         } else {
             err(text)
         }

@@ -274,12 +274,29 @@ fn serial_error(path: &str, e: serialport::Error) -> DriverError {
             op: "open",
             source: std::io::Error::new(k, e.description),
         },
+        // a character device that is not a terminal (/dev/null, /dev/i2c-1): termios
+        // fails with ENOTTY (glibc's and musl's texts)
+        S::Unknown
+            if e.description.contains("Not a typewriter")
+                || e.description.contains("Not a tty") =>
+        {
+            not_a_serial_port("a character device that is not a terminal")
+        }
         S::Unknown => ErrorKind::Config {
             setting: "termios",
             detail: e.description,
         },
     };
     DriverError::new(path, kind)
+}
+
+fn not_a_serial_port(what: &str) -> ErrorKind {
+    ErrorKind::InvalidParam {
+        param: "path",
+        detail: format!(
+            "{what}, not a serial port (a UART is /dev/ttyAMA*, /dev/ttyS*, /dev/ttyTHS*; USB /dev/ttyACM*, /dev/ttyUSB*)"
+        ),
+    }
 }
 
 /// Drops bytes with parity errors instead of reading them as 0x00 (see module doc).
@@ -308,8 +325,28 @@ fn ignore_parity_errors(path: &str, fd: i32) -> Result<()> {
 fn open_port(cfg: &SerialConfig) -> Result<(TTYPort, Applied, Vec<String>)> {
     let path = cfg.path.as_str();
     // serialport's own NotFound is a string; ask the file system for a clear answer
-    if let Err(e) = std::fs::metadata(path) {
-        return Err(DriverError::from_io(path, "open", e));
+    let meta = match std::fs::metadata(path) {
+        Ok(m) => m,
+        Err(e) => return Err(DriverError::from_io(path, "open", e)),
+    };
+    // a directory, a regular file or a FIFO is a wrong path, not a device to configure
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        let what = if t.is_dir() {
+            Some("a directory")
+        } else if t.is_fifo() {
+            Some("a FIFO")
+        } else if t.is_socket() {
+            Some("a socket")
+        } else if t.is_file() {
+            Some("a regular file")
+        } else {
+            None
+        };
+        if let Some(what) = what {
+            return Err(DriverError::new(path, not_a_serial_port(what)));
+        }
     }
     let port = serialport::new(path, cfg.baud)
         .data_bits(cfg.data_bits)

@@ -23,8 +23,8 @@ use dart::{Error, Exit};
 /// `dart replay run.mcap`.
 ///
 /// Exit status: 0 success; 1 a negative verdict (graph check errors or a missed
-/// deadline, a replay divergence, a simulated mission not completed); 2 a usage or
-/// input error (nothing ran); 3 `run --strict` and the run was not reproducible; 4 the
+/// deadline, a replay divergence, a simulated mission not completed, a device not ok);
+/// 2 a usage or input error, or a device a driver cannot open (nothing ran); 3 `run --strict` and the run was not reproducible; 4 the
 /// run started and failed (a fault, an output that could not be written).
 #[derive(Parser)]
 #[command(name = "dart", version, about, long_about, max_term_width = 100)]

@@ -289,7 +289,7 @@ fn probe(p: &Params, _: &DriverContext, wait: Duration) -> Vec<Probe> {
                     ProbeStatus::Missing
                 }
                 CameraError::DeviceAccess { .. } => ProbeStatus::Denied,
-                CameraError::WrongSize { .. } => ProbeStatus::Wrong,
+                CameraError::WrongSize { .. } | CameraError::NotAFile { .. } => ProbeStatus::Wrong,
                 _ => ProbeStatus::Failed,
             };
             return vec![Probe::new(name, status, camera_error(&cfg, e).message)];
