@@ -599,30 +599,48 @@ fn the_linux_mixer_mixes_hands_back_and_replays() {
         return;
     };
     // the flight controller got the pilot plus the cyber-pilot's +100 µs, the pilot
-    // alone once the set-points had been silent for the timeout, and the mix again
-    let at = |from: f64, to: f64| -> Vec<u16> {
-        fc_frames
-            .iter()
-            .filter(|(t, _)| (from..to).contains(t))
-            .map(|(_, c)| *c)
-            .collect()
-    };
+    // alone in the silence, and the mix again (what went out on the wire)
     assert!(fc_frames.len() > 100, "{} SBUS frames", fc_frames.len());
+    let first_mix = fc_frames.iter().position(|f| f.1 == 1600).expect("mixed");
+    let alone = first_mix
+        + fc_frames[first_mix..]
+            .iter()
+            .position(|f| f.1 == 1500)
+            .expect("the pilot alone in the silence");
     assert!(
-        at(0.3, 0.9).iter().all(|&c| c == 1600),
-        "{:?}",
-        at(0.3, 0.9)
-    );
-    assert!(
-        at(1.3, 1.55).iter().all(|&c| c == 1500),
-        "{:?}",
-        at(1.3, 1.55)
-    );
-    assert!(
-        at(2.0, 2.8).contains(&1600),
+        fc_frames[alone..].iter().any(|f| f.1 == 1600),
         "recovered: {:?}",
-        at(2.0, 2.8)
+        &fc_frames[alone..]
     );
+    assert!(
+        fc_frames.iter().all(|f| f.1 == 1500 || f.1 == 1600),
+        "only the pilot or the mix: {fc_frames:?}"
+    );
+    // when, in ticks (the log: independent of how the loaded machine scheduled the test's
+    // threads): the pilot alone exactly where the set-points had been silent for longer
+    // than the mixer's timeout (0.2 s), mixed while they were fresh
+    let per_s = log.base_hz;
+    let sp: Vec<u64> = samples::<RcChannels>(&log, "link_rx.setpoints")
+        .iter()
+        .map(|(t, _)| *t)
+        .collect();
+    let (g0, g1) = sp
+        .windows(2)
+        .map(|w| (w[0], w[1]))
+        .max_by_key(|(a, b)| b - a)
+        .unwrap();
+    assert!(g1 - g0 >= per_s * 4 / 10, "the 0.6 s silence: {g0}..{g1}");
+    let rc = samples::<RcChannels>(&log, "mixer.rc");
+    let timeout = per_s / 5 + per_s / 100; // 0.2 s and one mixer period
+    let in_silence: Vec<u16> = rc
+        .iter()
+        .filter(|(t, _)| *t > g0 + timeout && *t < g1)
+        .map(|(_, r)| r.us[0])
+        .collect();
+    assert!(!in_silence.is_empty());
+    assert!(in_silence.iter().all(|&c| c == 1500), "{in_silence:?}");
+    assert!(rc.iter().any(|(t, r)| *t < g0 && r.us[0] == 1600));
+    assert!(rc.iter().any(|(t, r)| *t > g1 && r.us[0] == 1600));
     // up the link: the pilot's channels and the telemetry with the failsafe and buzzer
     let telemetry: Vec<MixerTelemetry> = up
         .iter()
