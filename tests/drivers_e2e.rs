@@ -16,8 +16,8 @@ use common::dart;
 use dart_blocks::mixer_link::{self, LinkDecoder, LinkMessage};
 use dart_blocks::sbus::{SbusDecoder, SbusFrame};
 use dart_framework::msg::{
-    AutopilotStatus, FlightMode, GrayFrame, Health, Message, MixerStatus, MixerTelemetry, MsgType,
-    Pose, RcChannels, SerialFrame, Slot,
+    AttitudeCommand, AutopilotStatus, FlightMode, GrayFrame, Health, Message, MixerStatus,
+    MixerTelemetry, MsgType, Pose, RcChannels, SerialFrame, Slot,
 };
 use dart_framework::record::Log;
 use mavlink::MavHeader;
@@ -799,15 +799,43 @@ fn the_autopilot_follows_until_the_pilot_switches_and_the_flight_replays() {
     };
     assert!(commands.len() > 20, "{} commands", commands.len());
     let tilted = |s: &SET_ATTITUDE_TARGET_DATA| s.q[1].abs() > 1e-4 || s.q[2].abs() > 1e-4;
-    // following us: the controller tilts towards the set-point 0.5 m to the side
+    // on the wire: following us, the controller tilts towards the set-point 0.5 m to the
+    // side; after the pilot's switch the commands are level to the end
+    let first_tilt = commands
+        .iter()
+        .position(|(_, s)| tilted(s))
+        .expect("no tilted command while in OFFBOARD");
+    let last_tilt = commands.iter().rposition(|(_, s)| tilted(s)).unwrap();
+    assert!(last_tilt >= first_tilt && last_tilt + 5 < commands.len());
+    // in ticks (the log): every command one control period after the hand-back is level
+    let per_s = log.base_hz;
+    let modes = samples::<FlightMode>(&log, "fc_mode.mode");
+    let on = modes
+        .iter()
+        .position(|(_, m)| m.autonomous)
+        .expect("autonomous");
+    let back = modes[on..]
+        .iter()
+        .find(|(_, m)| !m.autonomous)
+        .expect("handed back")
+        .0;
+    let sent = samples::<AttitudeCommand>(&log, "control.command");
+    let level: Vec<&AttitudeCommand> = sent
+        .iter()
+        .filter(|(t, _)| *t > back + per_s / 22 + 1)
+        .map(|(_, c)| c)
+        .collect();
+    assert!(!level.is_empty());
     assert!(
-        commands.iter().any(|(t, s)| *t < 1.1 && tilted(s)),
-        "no tilted command while in OFFBOARD"
+        level.iter().all(|c| c.roll == 0.0 && c.pitch == 0.0),
+        "{:?}",
+        level.first()
     );
-    // after the switch (one heartbeat and a control period later): level commands only
-    let after: Vec<_> = commands.iter().filter(|(t, _)| *t > 1.6).collect();
-    assert!(!after.is_empty());
-    assert!(after.iter().all(|(_, s)| !tilted(s)), "{:?}", after.first());
+    assert!(
+        sent.iter()
+            .any(|(t, c)| *t < back && (c.roll != 0.0 || c.pitch != 0.0)),
+        "tilted while autonomous"
+    );
     // the status reached the graph: autonomous, then handed back
     let modes = samples::<FlightMode>(&log, "fc_mode.mode");
     let first = modes
