@@ -363,7 +363,13 @@ fn check_params(d: &Decl, spec: &BlockSpec, errors: &mut Vec<GraphError>) -> Par
 
 /// The location `off` bytes into `text`, which starts at `loc`.
 fn advance(loc: &Loc, text: &str, off: usize) -> Loc {
-    let before = &text[..text.floor_char_boundary(off.min(text.len()))];
+    // the char boundary at or before `off` (str::floor_char_boundary is newer than the
+    // rust-version)
+    let mut end = off.min(text.len());
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    let before = &text[..end];
     let lines = before.matches('\n').count();
     let last = before.rsplit('\n').next().map_or(0, |l| l.chars().count());
     Loc {
