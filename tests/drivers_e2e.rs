@@ -16,8 +16,8 @@ use common::dart;
 use dart_blocks::mixer_link::{self, LinkDecoder, LinkMessage};
 use dart_blocks::sbus::{SbusDecoder, SbusFrame};
 use dart_framework::msg::{
-    AutopilotStatus, FlightMode, GrayFrame, Health, Message, MixerStatus, MixerTelemetry, MsgType,
-    Pose, RcChannels, SerialFrame, Slot,
+    AttitudeCommand, AutopilotStatus, FlightMode, GrayFrame, Health, Message, MixerStatus,
+    MixerTelemetry, MsgType, Pose, RcChannels, SerialFrame, Slot,
 };
 use dart_framework::record::Log;
 use mavlink::MavHeader;
@@ -599,30 +599,48 @@ fn the_linux_mixer_mixes_hands_back_and_replays() {
         return;
     };
     // the flight controller got the pilot plus the cyber-pilot's +100 µs, the pilot
-    // alone once the set-points had been silent for the timeout, and the mix again
-    let at = |from: f64, to: f64| -> Vec<u16> {
-        fc_frames
-            .iter()
-            .filter(|(t, _)| (from..to).contains(t))
-            .map(|(_, c)| *c)
-            .collect()
-    };
+    // alone in the silence, and the mix again (what went out on the wire)
     assert!(fc_frames.len() > 100, "{} SBUS frames", fc_frames.len());
+    let first_mix = fc_frames.iter().position(|f| f.1 == 1600).expect("mixed");
+    let alone = first_mix
+        + fc_frames[first_mix..]
+            .iter()
+            .position(|f| f.1 == 1500)
+            .expect("the pilot alone in the silence");
     assert!(
-        at(0.3, 0.9).iter().all(|&c| c == 1600),
-        "{:?}",
-        at(0.3, 0.9)
-    );
-    assert!(
-        at(1.3, 1.55).iter().all(|&c| c == 1500),
-        "{:?}",
-        at(1.3, 1.55)
-    );
-    assert!(
-        at(2.0, 2.8).contains(&1600),
+        fc_frames[alone..].iter().any(|f| f.1 == 1600),
         "recovered: {:?}",
-        at(2.0, 2.8)
+        &fc_frames[alone..]
     );
+    assert!(
+        fc_frames.iter().all(|f| f.1 == 1500 || f.1 == 1600),
+        "only the pilot or the mix: {fc_frames:?}"
+    );
+    // when, in ticks (the log: independent of how the loaded machine scheduled the test's
+    // threads): the pilot alone exactly where the set-points had been silent for longer
+    // than the mixer's timeout (0.2 s), mixed while they were fresh
+    let per_s = log.base_hz;
+    let sp: Vec<u64> = samples::<RcChannels>(&log, "link_rx.setpoints")
+        .iter()
+        .map(|(t, _)| *t)
+        .collect();
+    let (g0, g1) = sp
+        .windows(2)
+        .map(|w| (w[0], w[1]))
+        .max_by_key(|(a, b)| b - a)
+        .unwrap();
+    assert!(g1 - g0 >= per_s * 4 / 10, "the 0.6 s silence: {g0}..{g1}");
+    let rc = samples::<RcChannels>(&log, "mixer.rc");
+    let timeout = per_s / 5 + per_s / 100; // 0.2 s and one mixer period
+    let in_silence: Vec<u16> = rc
+        .iter()
+        .filter(|(t, _)| *t > g0 + timeout && *t < g1)
+        .map(|(_, r)| r.us[0])
+        .collect();
+    assert!(!in_silence.is_empty());
+    assert!(in_silence.iter().all(|&c| c == 1500), "{in_silence:?}");
+    assert!(rc.iter().any(|(t, r)| *t < g0 && r.us[0] == 1600));
+    assert!(rc.iter().any(|(t, r)| *t > g1 && r.us[0] == 1600));
     // up the link: the pilot's channels and the telemetry with the failsafe and buzzer
     let telemetry: Vec<MixerTelemetry> = up
         .iter()
@@ -781,15 +799,43 @@ fn the_autopilot_follows_until_the_pilot_switches_and_the_flight_replays() {
     };
     assert!(commands.len() > 20, "{} commands", commands.len());
     let tilted = |s: &SET_ATTITUDE_TARGET_DATA| s.q[1].abs() > 1e-4 || s.q[2].abs() > 1e-4;
-    // following us: the controller tilts towards the set-point 0.5 m to the side
+    // on the wire: following us, the controller tilts towards the set-point 0.5 m to the
+    // side; after the pilot's switch the commands are level to the end
+    let first_tilt = commands
+        .iter()
+        .position(|(_, s)| tilted(s))
+        .expect("no tilted command while in OFFBOARD");
+    let last_tilt = commands.iter().rposition(|(_, s)| tilted(s)).unwrap();
+    assert!(last_tilt >= first_tilt && last_tilt + 5 < commands.len());
+    // in ticks (the log): every command one control period after the hand-back is level
+    let per_s = log.base_hz;
+    let modes = samples::<FlightMode>(&log, "fc_mode.mode");
+    let on = modes
+        .iter()
+        .position(|(_, m)| m.autonomous)
+        .expect("autonomous");
+    let back = modes[on..]
+        .iter()
+        .find(|(_, m)| !m.autonomous)
+        .expect("handed back")
+        .0;
+    let sent = samples::<AttitudeCommand>(&log, "control.command");
+    let level: Vec<&AttitudeCommand> = sent
+        .iter()
+        .filter(|(t, _)| *t > back + per_s / 22 + 1)
+        .map(|(_, c)| c)
+        .collect();
+    assert!(!level.is_empty());
     assert!(
-        commands.iter().any(|(t, s)| *t < 1.1 && tilted(s)),
-        "no tilted command while in OFFBOARD"
+        level.iter().all(|c| c.roll == 0.0 && c.pitch == 0.0),
+        "{:?}",
+        level.first()
     );
-    // after the switch (one heartbeat and a control period later): level commands only
-    let after: Vec<_> = commands.iter().filter(|(t, _)| *t > 1.6).collect();
-    assert!(!after.is_empty());
-    assert!(after.iter().all(|(_, s)| !tilted(s)), "{:?}", after.first());
+    assert!(
+        sent.iter()
+            .any(|(t, c)| *t < back && (c.roll != 0.0 || c.pitch != 0.0)),
+        "tilted while autonomous"
+    );
     // the status reached the graph: autonomous, then handed back
     let modes = samples::<FlightMode>(&log, "fc_mode.mode");
     let first = modes
