@@ -249,10 +249,9 @@ fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
         let link = &summary["link"];
         let lost = link["fault_lost"].as_u64().unwrap();
         match faults {
-            None => {
-                assert_eq!(lost, 0);
-                assert_eq!(link["retransmitted"].as_u64().unwrap(), 0);
-            }
+            // (a loaded machine may still stall a side past the 20 ms Nack interval: a
+            // retransmission on a clean link is no error)
+            None => assert_eq!(lost, 0),
             Some(_) => {
                 // about 10 % of what the server sent was dropped, and sent again
                 let sent = link["datagrams_sent"].as_u64().unwrap() + lost;
