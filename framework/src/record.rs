@@ -1,7 +1,9 @@
 //! Record and replay (DESIGN.md §2 "Record and replay").
 //!
 //! A log is one MCAP file: a channel per recorded wire (`block.port`, CDR encoding,
-//! flat `ros2msg` schema, so Foxglove and PlotJuggler open and plot it), every
+//! a `ros2msg` schema `dart_msgs/msg/TYPE` with its nested types, so that the ROS 2
+//! tool chain, Foxglove and PlotJuggler decode and plot it; logs written before the
+//! schemas were nested have the same bytes under a flat schema, and replay alike), every
 //! publication with its tick (log time = tick in ns, exactly invertible), and a
 //! `dart` metadata record holding the merged graph text, seed and base rate, a
 //! `dart.platform` record with the machine it ran on ([`Platform`]: architecture, CPU
@@ -14,6 +16,8 @@
 //! feeds the recorded outputs of the blocks whose spec says they are not portable
 //! (docs/determinism.md), and says so, instead of reporting a divergence that is the
 //! machine's and not the code's.
+
+pub mod raw;
 
 use crate::exec::{Injection, Observer, RunEnd, Runtime, Wiring};
 use crate::graph::{self, Graph, GraphError, MemSource, Override};
@@ -99,7 +103,8 @@ impl<W: Write + Seek> McapRecorder<W> {
             let schema = match schemas.get(msg.name) {
                 Some(id) => *id,
                 None => {
-                    let id = writer.add_schema(msg.name, "ros2msg", msg.schema().as_bytes())?;
+                    let (name, text) = (msg.ros2_name(), msg.schema());
+                    let id = writer.add_schema(&name, "ros2msg", text.as_bytes())?;
                     schemas.insert(msg.name, id);
                     id
                 }

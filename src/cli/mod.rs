@@ -4,7 +4,9 @@ mod block_csv;
 mod blocks;
 mod devices;
 mod drivers;
+pub mod foxglove;
 mod graph;
+mod log;
 mod replay;
 mod run;
 mod vision;
@@ -24,8 +26,9 @@ use dart::{Error, Exit};
 ///
 /// Exit status: 0 success; 1 a negative verdict (graph check errors or a missed
 /// deadline, a replay divergence, a simulated mission not completed, a device not ok);
-/// 2 a usage or input error, or a device a driver cannot open (nothing ran); 3 `run --strict` and the run was not reproducible; 4 the
-/// run started and failed (a fault, an output that could not be written).
+/// 2 a usage or input error, or a device a driver cannot open (nothing ran); 3 `run
+/// --strict` and the run was not reproducible; 4 the run started and failed (a fault,
+/// an output that could not be written).
 #[derive(Parser)]
 #[command(name = "dart", version, about, long_about, max_term_width = 100)]
 pub struct Cli {
@@ -40,6 +43,9 @@ enum Cmd {
     Run(run::RunArgs),
     /// Re-execute a recorded log and compare every recorded wire bit for bit.
     Replay(replay::ReplayArgs),
+    /// Look into recorded logs: info, CSV export, plots, merging per-process logs.
+    #[command(subcommand)]
+    Log(log::LogCmd),
     /// Check graph files or draw them.
     #[command(subcommand)]
     Graph(graph::GraphCmd),
@@ -69,6 +75,7 @@ pub fn dispatch(cli: Cli) -> Result<Exit, Error> {
     match cli.cmd {
         Cmd::Run(a) => run::run(a),
         Cmd::Replay(a) => replay::replay(a),
+        Cmd::Log(c) => log::log(c),
         Cmd::Graph(g) => graph::graph(g),
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),

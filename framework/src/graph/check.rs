@@ -363,8 +363,7 @@ fn check_params(d: &Decl, spec: &BlockSpec, errors: &mut Vec<GraphError>) -> Par
 
 /// The location `off` bytes into `text`, which starts at `loc`.
 fn advance(loc: &Loc, text: &str, off: usize) -> Loc {
-    // the char boundary at or before `off` (str::floor_char_boundary is newer than the
-    // rust-version)
+    // the char boundary at or before `off` (str::floor_char_boundary needs Rust 1.91)
     let mut end = off.min(text.len());
     while !text.is_char_boundary(end) {
         end -= 1;
