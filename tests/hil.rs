@@ -205,7 +205,7 @@ fn hil_run(
 
 #[test]
 fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
-    let dir = common::tmp("hil", "equal").parent().unwrap().to_path_buf();
+    let dir = common::tmp("hil-equal", "x").parent().unwrap().to_path_buf();
     let ref_log = dir.join("ref.mcap");
     let (code, _, err) = common::dart(&[
         "sim",
@@ -448,7 +448,7 @@ fn real_time_over_udp_counts_lost_samples_and_reports_not_reproducible() {
 /// own detector finds the gates; both logs equal the in-process rendered run.
 #[test]
 fn rendered_frames_cross_in_chunks_and_the_logs_equal_the_in_process_run() {
-    let dir = common::tmp("hil", "rendered")
+    let dir = common::tmp("hil-rendered", "x")
         .parent()
         .unwrap()
         .to_path_buf();
@@ -532,7 +532,7 @@ fn lockstep_across_two_network_namespaces_equals_the_in_process_run() {
     ] {
         assert!(ip(&args), "ip {args:?}");
     }
-    let dir = common::tmp("hil", "netns").parent().unwrap().to_path_buf();
+    let dir = common::tmp("hil-netns", "x").parent().unwrap().to_path_buf();
     let ref_log = dir.join("ref_netns.mcap");
     let d_log = dir.join("netns_drone.mcap");
     let (code, _, err) = common::dart(&[
