@@ -205,7 +205,10 @@ fn hil_run(
 
 #[test]
 fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
-    let dir = common::tmp("hil-equal", "x").parent().unwrap().to_path_buf();
+    let dir = common::tmp("hil-equal", "x")
+        .parent()
+        .unwrap()
+        .to_path_buf();
     let ref_log = dir.join("ref.mcap");
     let (code, _, err) = common::dart(&[
         "sim",
@@ -532,7 +535,10 @@ fn lockstep_across_two_network_namespaces_equals_the_in_process_run() {
     ] {
         assert!(ip(&args), "ip {args:?}");
     }
-    let dir = common::tmp("hil-netns", "x").parent().unwrap().to_path_buf();
+    let dir = common::tmp("hil-netns", "x")
+        .parent()
+        .unwrap()
+        .to_path_buf();
     let ref_log = dir.join("ref_netns.mcap");
     let d_log = dir.join("netns_drone.mcap");
     let (code, _, err) = common::dart(&[
