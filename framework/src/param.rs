@@ -177,19 +177,41 @@ fn parse_f64(name: &str, text: &str) -> Result<f64, ParamError> {
     }
 }
 
-fn in_range<T: PartialOrd + std::fmt::Display>(
-    name: &str,
-    v: T,
-    min: T,
-    max: T,
-) -> Result<(), ParamError> {
+fn in_range<T: PartialOrd + Shown>(name: &str, v: T, min: T, max: T) -> Result<(), ParamError> {
     if v >= min && v <= max {
         Ok(())
     } else {
         Err(ParamError::new(
             name,
-            format!("value {v} is outside [{min}, {max}]"),
+            format!(
+                "value {} is outside [{}, {}]",
+                v.shown(),
+                min.shown(),
+                max.shown()
+            ),
         ))
+    }
+}
+
+/// A number as an error message shows it: `1e300`, not its 301 decimal digits.
+trait Shown {
+    fn shown(&self) -> String;
+}
+
+impl Shown for f64 {
+    fn shown(&self) -> String {
+        let a = self.abs();
+        if a == 0.0 || !a.is_finite() || (1e-6..1e16).contains(&a) {
+            format!("{self}")
+        } else {
+            format!("{self:e}")
+        }
+    }
+}
+
+impl Shown for i64 {
+    fn shown(&self) -> String {
+        self.to_string()
     }
 }
 
@@ -383,6 +405,13 @@ mod tests {
                 .message
                 .contains("missing")
         );
+        // huge and tiny values are shown as they were written, not as 300 digits
+        let e = Params::resolve(SPECS, &[("n", "2"), ("beta", "1e308")]).unwrap_err();
+        assert_eq!(e.message, "value 1e308 is outside [0, 1]");
+        let e = Params::resolve(SPECS, &[("n", "2"), ("q_cb", "(0, -2.5e-9, 3e20)")]).unwrap_err();
+        assert_eq!(e.message, "value 3e20 is outside [-1, 1]");
+        let e = Params::resolve(SPECS, &[("n", "2"), ("beta", "-0.25")]).unwrap_err();
+        assert_eq!(e.message, "value -0.25 is outside [0, 1]");
         let e = Params::resolve(SPECS, &[("n", "2"), ("beta", "\"x\"")]).unwrap_err();
         assert!(e.message.contains("expected a number"), "{e}");
         assert!(Params::resolve(SPECS, &[("n", "2"), ("b", "1")]).is_err());

@@ -357,6 +357,45 @@ fn file_and_total_sizes_are_bounded_for_every_source() {
 }
 
 #[test]
+fn repeated_includes_are_merged_once_and_counted() {
+    // eight files, each including the next eight times: 8^7 merges before includes
+    // were de-duplicated (it never finished); now each file is merged once, where
+    // first included, and the 56 entries are well under the bound
+    let names: Vec<String> = (0..8).map(|i| format!("f{i}.ron")).collect();
+    let texts: Vec<String> = (0..8)
+        .map(|i| match names.get(i + 1) {
+            Some(next) => format!(
+                "(include: [{}], blocks: {{ \"c{i}\": (kind: \"counter\") }})",
+                vec![format!("{next:?}"); 8].join(", ")
+            ),
+            None => "(blocks: { \"c7\": (kind: \"counter\") })".into(),
+        })
+        .collect();
+    let files: Vec<(&str, &str)> = names
+        .iter()
+        .map(String::as_str)
+        .zip(texts.iter().map(String::as_str))
+        .collect();
+    let g = load(&files).unwrap();
+    let mut blocks: Vec<&str> = g.blocks.iter().map(|b| b.name.as_str()).collect();
+    blocks.sort();
+    assert_eq!(blocks, ["c0", "c1", "c2", "c3", "c4", "c5", "c6", "c7"]);
+    // repeats count against the bound of include entries: 300 of one file
+    let top = format!("(include: [{}])", vec!["\"f7.ron\""; 300].join(", "));
+    let es = load(&[("top.ron", &top), ("f7.ron", &texts[7])])
+        .err()
+        .unwrap();
+    assert_eq!(es.len(), 1, "{es:#?}");
+    assert!(
+        es[0]
+            .to_string()
+            .contains("more than 256 includes in one graph (repeats counted)"),
+        "{}",
+        es[0]
+    );
+}
+
+#[test]
 fn too_many_files_is_an_error() {
     // a chain of 70 files, each including the next
     let names: Vec<String> = (0..70).map(|i| format!("f{i}.ron")).collect();

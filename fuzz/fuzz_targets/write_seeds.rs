@@ -11,7 +11,7 @@ use dart_framework::exec::Runtime;
 use dart_framework::graph;
 use dart_framework::msg::{FlightMode, MixerTelemetry, RcChannels};
 use dart_framework::record::McapRecorder;
-use dart_fuzz::{FILE_MARK, MAIN, PARAM_MARK, join_bundle};
+use dart_fuzz::support::{FILE_MARK, MAIN, PARAM_MARK, join_bundle, registry};
 use libfuzzer_sys::fuzz_target;
 use mavlink::dialects::common::{
     ATTITUDE_DATA, HEARTBEAT_DATA, MavAutopilot, MavFrame, MavMessage, MavModeFlag, MavState,
@@ -76,7 +76,7 @@ fn graph_seeds(root: &Path) {
     put(root, "graph", "small-chain", small.as_bytes());
 
     // dictionary: RON field names, every kind, port and parameter name
-    let reg = dart::registry();
+    let reg = registry();
     let mut words: BTreeSet<String> = [
         "include",
         "remove",
@@ -160,12 +160,13 @@ fn write_dict(root: &Path, target: &str, words: &BTreeSet<String>) {
 
 /// Records `secs` of `graph_name` (lockstep) into an in-memory MCAP log.
 fn record(graph_name: &str, secs: f64, wires: &[String]) -> Vec<u8> {
-    let reg = dart::registry();
     let src = dart::builtin_graphs();
-    let g = graph::load_checked(&src, graph_name, &reg, &[]).expect("built-in graph");
-    let end = g.time.ticks_ceil(secs);
+    let g = graph::load_runnable(&src, graph_name, registry(), &[]).expect("built-in graph");
+    let end = g.time.ticks(secs).expect("a short duration");
     let mut rt = Runtime::new(g, 1).expect("builds");
-    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &rt, 1, wires).expect("recorder");
+    let mut rec =
+        McapRecorder::new(Cursor::new(Vec::new()), &rt.graph, 1, wires).expect("recorder");
+    rec.set_platform(dart::platform());
     let e = rt.run_until(end, &mut rec);
     rec.finish(&e)
         .expect("finish")
@@ -229,9 +230,8 @@ fn mcap_seeds(root: &Path) {
 }
 
 fn csv_seeds(root: &Path) {
-    let reg = dart::registry();
     let mut words = BTreeSet::new();
-    for (i, spec) in dart_fuzz::csv_kinds(&reg).iter().enumerate() {
+    for (i, spec) in dart_fuzz::support::csv_kinds(registry()).iter().enumerate() {
         let ctl = [i as u8];
         let header: Vec<String> = spec
             .inputs
