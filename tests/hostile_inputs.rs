@@ -82,6 +82,15 @@ fn detect_checks_images_and_settings_before_the_c_library() {
     let empty = tmp("empty.png");
     std::fs::write(&empty, b"").unwrap();
     refused(&["detect", s(&empty)], "empty.png: cannot read the image");
+    // a header claiming 40000x40000 px: OpenCV's size assertion, now naming the file
+    let bomb = tmp("bomb.pgm");
+    let mut b = b"P5\n40000 40000\n255\n".to_vec();
+    b.extend([0u8; 100]);
+    std::fs::write(&bomb, b).unwrap();
+    refused(
+        &["detect", s(&bomb)],
+        "bomb.pgm: cannot read the image: more than 2^30 pixels, the most OpenCV reads",
+    );
 }
 
 #[test]

@@ -35,7 +35,15 @@ fn load_gray_mat(path: &str) -> Result<Mat, String> {
         Ok(_) => return Err(format!("{path}: not a regular file, so not an image")),
         Err(e) => return Err(format!("{path}: {e}")),
     }
-    let m = cv(imgcodecs::imread(path, imgcodecs::IMREAD_GRAYSCALE))?;
+    // OpenCV refuses images of more than 2^30 pixels (CV_IO_MAX_IMAGE_PIXELS) before
+    // decoding them, with an assertion message that names no file
+    let m = imgcodecs::imread(path, imgcodecs::IMREAD_GRAYSCALE).map_err(|e| {
+        if e.message.contains("CV_IO_MAX_IMAGE_PIXELS") {
+            format!("{path}: cannot read the image: more than 2^30 pixels, the most OpenCV reads")
+        } else {
+            format!("{path}: cannot read the image: {}", e.message.trim())
+        }
+    })?;
     if m.empty() {
         return Err(format!("{path}: cannot read the image"));
     }
