@@ -396,6 +396,35 @@ fn repeated_includes_are_merged_once_and_counted() {
 }
 
 #[test]
+fn an_empty_file_name_is_named_so() {
+    // `dart graph check ""` and `include: [""]` read the directory `.`
+    let src = graph::FsSource { builtin: None };
+    let es = graph::load_checked(&src, "", &registry(), &[])
+        .err()
+        .unwrap();
+    assert_eq!(es.len(), 1, "{es:#?}");
+    assert!(
+        es[0].to_string().contains("an empty graph file name"),
+        "{}",
+        es[0]
+    );
+    let dir = std::env::temp_dir().join(format!("dart-empty-include-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let top = dir.join("top.ron");
+    std::fs::write(&top, "(include: [\"\"])").unwrap();
+    let es = graph::load_checked(&src, top.to_str().unwrap(), &registry(), &[])
+        .err()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(es.len(), 1, "{es:#?}");
+    assert_at(
+        &es[0].to_string(),
+        &format!("{}:1:13", top.display()),
+        "an empty graph file name",
+    );
+}
+
+#[test]
 fn too_many_files_is_an_error() {
     // a chain of 70 files, each including the next
     let names: Vec<String> = (0..70).map(|i| format!("f{i}.ron")).collect();

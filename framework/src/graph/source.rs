@@ -111,6 +111,10 @@ pub struct FsSource<'a> {
 
 impl GraphSource for FsSource<'_> {
     fn load(&self, name: &str, from: Option<&str>) -> Result<(String, String), String> {
+        if name.trim().is_empty() {
+            // it would resolve to the directory `.` (or of the including file)
+            return Err("an empty graph file name".into());
+        }
         let path = match from.map(Path::new).and_then(Path::parent) {
             Some(dir) if !Path::new(name).is_absolute() => normalize(&dir.join(name)),
             _ => normalize(Path::new(name)),
