@@ -16,9 +16,12 @@ pub mod mixer_link;
 pub mod ppm;
 pub mod sbus;
 
+/// A target: feeds one input to the code under test, panics on a finding.
+pub type Target = fn(&[u8]);
+
 /// Every target by name: the name of its binary (`fuzz_targets/NAME.rs`), of its
 /// corpus (`fuzz/corpus/NAME/`) and of its dictionary (`fuzz/dict/NAME.dict`).
-pub const ALL: &[(&str, fn(&[u8]))] = &[
+pub const ALL: &[(&str, Target)] = &[
     ("graph", graph::run),
     ("mcap", mcap::run),
     ("block_csv", block_csv::run),
