@@ -82,8 +82,9 @@
 //!
 //! # Safe behaviour
 //!
-//! If the pose is missing, `valid == false`, or its position or heading is non-finite,
-//! or the set-point is missing or non-finite, the controller holds ("if the marker is
+//! If the pose is missing or stale (`Io::read_live`: no sample for two periods of its
+//! producer, whose process died or hangs), `valid == false`, or its position or heading
+//! is non-finite, or the set-point is missing, stale or non-finite, the controller holds ("if the marker is
 //! lost the controller holds", DESIGN.md §4): roll = pitch = yaw_rate = 0 and hover
 //! thrust, where hover thrust is `hover_thrust` plus the C_y integral (the trim the
 //! controller has learned, clamped to the thrust limits; zero right after a
@@ -91,7 +92,8 @@
 //! the hold and their derivative memories are cleared, so the return of the pose does
 //! not produce a derivative kick. Each held step is counted (`held_steps` on the
 //! `health` output, [`ControlRoutine::held_steps`]), non-finite inputs also
-//! (`nonfinite_inputs`, [`ControlRoutine::nonfinite_inputs`]).
+//! (`nonfinite_inputs`, [`ControlRoutine::nonfinite_inputs`]). A stale `mode` reads as
+//! manual (the mixer's process stopped).
 //!
 //! # Ports
 //!
@@ -494,12 +496,15 @@ impl ControlRoutine {
 
 impl Block for ControlRoutine {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
+        // a stale input (its producer stopped: `Io::read_live`) reads as missing: no
+        // pose or no set-point holds, no mode is manual
         let autonomous = if io.is_wired(MODE) {
-            io.read(MODE).is_some_and(|m| m.autonomous)
+            io.read_live(MODE).is_some_and(|m| m.autonomous)
         } else {
             true
         };
-        let cmd = self.update(autonomous, io.read(POSE), io.read(SETPOINT), ctx.period_s());
+        let (pose, setpoint) = (io.read_live(POSE), io.read_live(SETPOINT));
+        let cmd = self.update(autonomous, pose, setpoint, ctx.period_s());
         io.write(COMMAND, cmd);
         io.count_to(HELD_STEPS, self.held_steps);
         io.count_to(NONFINITE_INPUTS, self.nonfinite_inputs);

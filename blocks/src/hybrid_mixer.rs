@@ -740,6 +740,7 @@ mod tests {
                 wires,
                 time,
                 text: String::new(),
+                recorder: None,
             }
         }
 

@@ -12,9 +12,12 @@
 //!
 //! # Ports
 //! * in `pose` ([`Pose`], required): body in the fixed frame (T265). Only valid,
-//!   finite samples are used. Columns `pose.p_fixed.x` ... `pose.valid`.
+//!   finite samples are used; a stale pose (`Io::is_stale`: its producer stopped) is no
+//!   pose (the supervisor holds). Columns `pose.p_fixed.x` ... `pose.valid`.
 //! * in `gates` ([`MarkerDetections`], required): gate tags seen in one frame. Only a
-//!   sample published after the previous release (`io.fresh`) updates the map.
+//!   sample published after the previous release (`io.fresh`) updates the map. While
+//!   the input is stale (the camera's process stopped) the mission is suspended as if
+//!   switched off.
 //! * in `mode` ([`FlightMode`], optional): the mission runs while
 //!   `autonomous && mission`. Not wired: the mission runs from the start (simulated
 //!   runs). Wired but never published: off.
@@ -737,19 +740,27 @@ impl PlannerCore {
 impl Block for PlannerCore {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
         let tick = ctx.tick;
-        if let Some((pose, t)) = io.read_stamped(POSE) {
-            let pose = *pose;
-            self.take_pose(&pose, t);
+        match io.read_live_stamped(POSE) {
+            Some((pose, t)) => {
+                let pose = *pose;
+                self.take_pose(&pose, t);
+            }
+            // its producer stopped (`Io::is_stale`): no pose, the supervisor holds
+            None if io.is_stale(POSE) => self.body = None,
+            None => {}
         }
         if let Some(det) = io.fresh(GATES) {
             let det = *det;
             self.ingest(&det);
         }
+        // the mission runs while switched on and the camera is alive (gates not stale;
+        // a camera that stopped suspends it: the set-point glides to the hover point)
         let on = if io.is_wired(MODE) {
-            io.read(MODE).is_some_and(|m| m.autonomous && m.mission)
+            io.read_live(MODE)
+                .is_some_and(|m| m.autonomous && m.mission)
         } else {
             true
-        };
+        } && !io.is_stale(GATES);
         self.advance(tick, ctx.base_hz, on);
         let r = self.reference(tick, ctx.base_hz);
         io.write(

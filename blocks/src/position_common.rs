@@ -58,8 +58,11 @@
 //!
 //! Non-finite gyro, attitude or marker samples are rejected, counted on the `health`
 //! output (`bad_gyro`, `bad_attitude`, `bad_marker`) and ignored; the block keeps its last good state. `valid` is false before the first fix,
-//! for the MF variants until an attitude arrives, and once the reference marker has not
-//! been seen for longer than `hold_timeout` (the last position is held meanwhile).
+//! for the MF variants until an attitude arrives, once the reference marker has not
+//! been seen for longer than `hold_timeout` (the last position is held meanwhile), and
+//! at once while `markers`, `imu` or (MF) `attitude` is stale (`Io::is_stale`: two
+//! periods of its producer without a sample, e.g. its process died): the controller
+//! holds.
 
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::{heading_fixed, q_fixed_body_from_ned, r_cam_body, wrap_pi};
@@ -437,13 +440,19 @@ impl Block for PositionEstimator {
         }
 
         self.pose.v_fixed = Vector3::zeros();
-        self.pose.valid = match self.last_seen {
-            Some(t) if self.phi_hat.is_some() => {
-                let age = now.saturating_sub(t) as f64 / ctx.base_hz as f64;
-                age <= self.cfg.hold_timeout
-            }
-            _ => false,
-        };
+        // an input whose producer stopped (`Io::is_stale`: its process died, its device
+        // went silent) invalidates the pose at once: the controller holds
+        let stale = io.is_stale(MARKERS)
+            || io.is_stale(IMU)
+            || (self.source == AttitudeSource::Madgwick && io.is_stale(ATTITUDE));
+        self.pose.valid = !stale
+            && match self.last_seen {
+                Some(t) if self.phi_hat.is_some() => {
+                    let age = now.saturating_sub(t) as f64 / ctx.base_hz as f64;
+                    age <= self.cfg.hold_timeout
+                }
+                _ => false,
+            };
         io.write(POSE, self.pose);
     }
 }

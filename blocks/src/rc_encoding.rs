@@ -29,8 +29,9 @@
 //! release), `mode` ([`FlightMode`], optional); output `rc` ([`RcChannels`], 8
 //! channels). The latest command is re-encoded at every release (the thesis's 44 Hz
 //! thread sends each 22 Hz control sample twice), but only while it is younger than
-//! `command_timeout` (publication tick vs `ctx.tick`): a cyber-pilot that stops (or
-//! never starts) makes this block silent, so that the mixer's cyber-pilot timeout
+//! `command_timeout` (publication tick vs `ctx.tick`) and not stale (`Io::is_stale`: two
+//! control periods without a command): a cyber-pilot that stops (or never starts)
+//! makes this block silent, so that the mixer's cyber-pilot timeout
 //! (3.2.6) sees it instead of receiving the last command for ever.
 //!
 //! Parameters: `max_angle` (deg, full-scale roll/pitch), `max_yaw_rate` (deg/s,
@@ -288,7 +289,8 @@ impl Block for RcEncoding {
         let Some((cmd, stamp)) = io.read_stamped(COMMAND).map(|(c, t)| (*c, t)) else {
             return;
         };
-        if ctx.tick.saturating_sub(stamp) > self.command_timeout_ticks {
+        // too old, or its producer stopped (two of its periods without a command)
+        if ctx.tick.saturating_sub(stamp) > self.command_timeout_ticks || io.is_stale(COMMAND) {
             self.stale += 1;
             io.count_to(STALE, self.stale);
             return;

@@ -407,6 +407,14 @@ impl std::fmt::Display for BlockFault {
 
 impl std::error::Error for BlockFault {}
 
+/// After how many ticks without a publication an input whose producer releases every
+/// `producer_period` ticks is stale: two periods. A live producer's samples are
+/// published at `r + deadline` for its releases `r`, so at any release of the reader the
+/// latest one is less than one period old, and one missed publication is tolerated.
+pub const fn stale_after(producer_period: Tick) -> Tick {
+    2 * producer_period
+}
+
 /// The inputs and outputs of one release. Inputs are references into the published
 /// slots (no copy per reader); outputs are the block's pending slots, published at
 /// release + deadline. Every access through a handle is checked against the block's
@@ -422,6 +430,10 @@ pub struct Io<'a> {
     fault: Cell<Option<PortFault>>,
     /// Running totals of the health counters, kept by the executor.
     health: Option<&'a mut Health>,
+    /// The release tick, when the executor tells staleness ([`Io::with_staleness`]).
+    now: Option<Tick>,
+    /// Per input: ticks without a publication after which it is stale.
+    stale_after: &'a [Tick],
 }
 
 impl<'a> Io<'a> {
@@ -442,7 +454,18 @@ impl<'a> Io<'a> {
             written: 0,
             fault: Cell::new(None),
             health: None,
+            now: None,
+            stale_after: &[],
         }
+    }
+
+    /// Tells the release tick `now` and, per input, after how many ticks without a
+    /// publication it is stale (executors: [`stale_after`], two periods of the input's
+    /// producer). Without it no input is ever stale (tools, unit tests).
+    pub fn with_staleness(mut self, now: Tick, stale_after: &'a [Tick]) -> Self {
+        self.now = Some(now);
+        self.stale_after = stale_after;
+        self
     }
 
     /// Keeps the health counters' running totals in `totals` (the executor's).
@@ -534,6 +557,42 @@ impl<'a> Io<'a> {
             (Some(t), Some(prev)) if t <= prev => None,
             _ => Some(&s.value),
         }
+    }
+
+    /// Whether input `port` is stale: wired, and no sample was published on it during
+    /// the last [`stale_after`] ticks before this release (none at all counts from tick
+    /// 0). Under LET a live producer publishes at least once per period, so a stale
+    /// input means that its producer has stopped: a dead or hung process, a driver
+    /// whose device went silent. It is a property of logical time (publication ticks
+    /// against the release tick), the same in lockstep, in real time and on replay.
+    pub fn is_stale<T: Message>(&self, port: In<T>) -> bool {
+        let Some(now) = self.now else { return false };
+        if !self.is_wired(port) {
+            return false;
+        }
+        let Some(&bound) = self.stale_after.get(port.index) else {
+            return false;
+        };
+        let last = self.slot(port).and_then(|s| s.tick).unwrap_or(0);
+        now.saturating_sub(last) >= bound
+    }
+
+    /// [`Io::read`], except that a stale input ([`Io::is_stale`]) reads as nothing: the
+    /// block applies the behaviour it has for a missing input instead of acting on an
+    /// old sample for ever.
+    pub fn read_live<T: Message>(&self, port: In<T>) -> Option<&T> {
+        if self.is_stale(port) {
+            return None;
+        }
+        self.read(port)
+    }
+
+    /// [`Io::read_stamped`] unless the input is stale.
+    pub fn read_live_stamped<T: Message>(&self, port: In<T>) -> Option<(&T, Tick)> {
+        if self.is_stale(port) {
+            return None;
+        }
+        self.read_stamped(port)
     }
 
     /// Whether input `port` is wired in the graph.

@@ -5,8 +5,9 @@
 //! the prefix is left in `/dev/shm` or under `/tmp/iceoryx2`.
 
 use dart_framework::exec::ipc::{
-    Child, Command, Coordinator, DOCKER_DEFAULT_SHM, Domain, ExitReport, Grant, IpcError, Join,
-    PREFIX_ENV, Qos, Wire, Worker, ZeroCopySend, leftovers, service_name,
+    Child, Coordinator, DOCKER_DEFAULT_SHM, Domain, Down, Event, ExitReport, IpcError, Join,
+    PREFIX_ENV, Progress, Qos, Up, Wire, Worker, ZeroCopySend, leftovers, service_name, wait_start,
+    wait_stop,
 };
 use std::io::Write;
 use std::process::Stdio;
@@ -49,6 +50,9 @@ unsafe impl ZeroCopySend for Frame {
 const P: u64 = 3;
 const D: u64 = 3;
 const C: u64 = 5;
+/// How far the producer may run ahead of the consumer's progress.
+const LEAD: u64 = 7;
+const END: u64 = 60;
 const GRAPH: u64 = 0x0dd5_eed0_c0ff_ee01;
 const WIRE: &str = "src.y";
 
@@ -60,29 +64,12 @@ fn fold(h: u64, t: u64, v: f64) -> u64 {
     (h ^ t ^ v.to_bits().rotate_left(17)).wrapping_mul(0x0000_0100_0000_01b3)
 }
 
-/// The windows of research/iceoryx2.md §3 for the one cross-process wire:
-/// `T' = next release of the producer at or after T, plus its deadline`.
-fn windows(until: u64) -> Vec<Grant> {
-    let mut v = Vec::new();
-    let mut t = 0;
-    while t < until {
-        let next = t.div_ceil(P) * P;
-        v.push(Grant {
-            k: v.len() as u64,
-            from: t,
-            to: next + D,
-        });
-        t = next + D;
-    }
-    v
-}
-
-/// What a single process computes for window `g`: (producer digest, consumer digest).
-/// The consumer released at `t` reads the latest sample published at a tick `<= t`,
-/// i.e. of release `r = floor((t - D) / P) * P` (closed form, no buffer).
-fn expected(g: &Grant) -> (u64, u64) {
-    let (mut hp, mut hc) = (g.k, g.k);
-    for t in g.from..g.to {
+/// What a single process computes for the whole run: (producer digest, consumer
+/// digest). The consumer released at `t` reads the latest sample published at a tick
+/// `<= t`, i.e. of release `r = floor((t - D) / P) * P` (closed form, no buffer).
+fn expected() -> (u64, u64) {
+    let (mut hp, mut hc) = (0, 0);
+    for t in 0..END {
         if t % P == 0 {
             hp = fold(hp, t, value(t));
         }
@@ -95,35 +82,60 @@ fn expected(g: &Grant) -> (u64, u64) {
 }
 
 fn qos() -> Qos {
-    let w = windows(1000).iter().map(|g| g.to - g.from).max().unwrap();
-    Qos::for_wire(P, &[C], w)
+    // between two drains of the consumer the producer runs at most 2 LEAD + D ahead
+    Qos::for_wire(P, &[2 * LEAD + D + C], 0)
 }
 
-/// Worker side of the scenario. `DART_IPC_DIE_AT`: exit 3 on that grant.
+/// The window of research/iceoryx2.md §3 refined by the consumer's releases: the first
+/// consumer release that can see the producer's first release not yet run.
+fn consumer_limit(producer_done: u64) -> u64 {
+    if producer_done >= END {
+        return END;
+    }
+    let r = producer_done.div_ceil(P) * P;
+    (r + D).div_ceil(C) * C
+}
+
+/// Worker side of the scenario. `DART_IPC_DIE_AT`: exit 3 at that window;
+/// `DART_IPC_TEST_HASH`: the graph hash this worker claims (default GRAPH).
 fn worker() -> Result<i32, IpcError> {
-    let (_domain, mut w) = Worker::from_env()?;
+    let hash = std::env::var("DART_IPC_TEST_HASH")
+        .ok()
+        .and_then(|s| u64::from_str_radix(&s, 16).ok())
+        .unwrap_or(GRAPH);
+    let (_domain, mut w) = Worker::from_env(hash)?;
     let die_at: Option<u64> = std::env::var("DART_IPC_DIE_AT")
         .ok()
         .and_then(|s| s.parse().ok());
     let wire = Wire::<TestSample>::open(w.node(), &service_name(GRAPH, WIRE)?, qos())?;
-    let mut publisher = (w.index() == 0).then(|| wire.publisher()).transpose()?;
-    let mut subscriber = (w.index() == 1)
+    let me = w.index();
+    let mut publisher = (me == 0).then(|| wire.publisher()).transpose()?;
+    let mut subscriber = (me == 1)
         .then(|| wire.subscriber(Join::AtStart))
         .transpose()?;
-    if let Some(p) = &publisher {
-        p.update_connections()?;
-    }
     let mut let_ring = std::collections::BTreeMap::new();
     w.ready()?;
-    loop {
-        let g = match w.next(LONG)? {
-            Command::Stop => return Ok(0),
-            Command::Grant(g) => g,
+    if wait_start(&mut w)?.is_none() {
+        return Ok(0);
+    }
+    let (mut done, mut h, mut k) = (0u64, 0u64, 0u64);
+    while done < END {
+        if w.poll()? == Some(Down::Stop) {
+            return Ok(0);
+        }
+        let other = w.progress_of(1 - me)?.map_or(0, |p| p.done);
+        let x = if me == 0 {
+            END.min(other + LEAD)
+        } else {
+            consumer_limit(other)
         };
-        if die_at == Some(g.k) {
+        if x <= done {
+            w.wait(LONG)?;
+            continue;
+        }
+        if die_at == Some(k) {
             std::process::exit(3);
         }
-        let mut h = g.k;
         if let Some(s) = subscriber.as_mut() {
             while let Some(r) = s.receive()? {
                 if r.lost > 0 {
@@ -133,7 +145,7 @@ fn worker() -> Result<i32, IpcError> {
                 let_ring.insert(r.header().publish_tick, r.payload().value);
             }
         }
-        for t in g.from..g.to {
+        for t in done..x {
             if let Some(p) = publisher.as_mut()
                 && t % P == 0
             {
@@ -149,8 +161,19 @@ fn worker() -> Result<i32, IpcError> {
                 h = fold(h, t, v);
             }
         }
-        w.ack(g.k, h)?;
+        done = x;
+        k += 1;
+        let mut p = Progress::new(done);
+        p.digest = h;
+        p.publications = k;
+        w.publish_progress(&p, &[1 - me])?;
     }
+    w.send(Up::Done {
+        index: me,
+        tick: done,
+    })?;
+    wait_stop(&mut w)?;
+    Ok(0)
 }
 
 /// Holds a node, a wire publisher and an event listener until stdin closes.
@@ -314,6 +337,30 @@ fn assert_clean(d: &Domain) {
 
 // ---- the tests ------------------------------------------------------------------------------
 
+/// Runs the coordinator's side until both workers are done; returns their final
+/// progress.
+fn until_done(co: &mut Coordinator) -> Result<Vec<Progress>, String> {
+    let mut done = [false; 2];
+    while !done.iter().all(|&d| d) {
+        match co.next(LONG).map_err(|e| e.to_string())? {
+            Event::Up(Up::Done { index, tick, .. }) => {
+                assert_eq!(tick, END);
+                done[index] = true;
+            }
+            Event::Up(u) => return Err(format!("unexpected {u:?}")),
+            Event::Exited { index, status, .. } => return Err(format!("{index} {status}")),
+            Event::Timeout => return Err("timeout".into()),
+        }
+    }
+    (0..2)
+        .map(|i| {
+            co.progress(i)
+                .map_err(|e| e.to_string())?
+                .ok_or("no progress".into())
+        })
+        .collect()
+}
+
 #[test]
 fn lockstep_windows_across_processes_equal_the_single_process_result() {
     let d = Domain::create(&Domain::fresh_prefix()).unwrap();
@@ -327,14 +374,18 @@ fn lockstep_windows_across_processes_equal_the_single_process_result() {
             co.spawn(&mut child_cmd("worker")).unwrap();
         }
         co.wait_ready(LONG).unwrap();
-        let ws = windows(60);
-        assert_eq!(ws.len(), 20, "windows of 3 ticks: {ws:?}");
-        for g in &ws {
-            co.grant(*g).unwrap();
-            let digests = co.wait_acks(g.k, LONG).unwrap();
-            let (p, c) = expected(g);
-            assert_eq!(digests, [p, c], "window {g:?}");
-        }
+        co.send(Down::Start { t0_ns: 0 }).unwrap();
+        let p = until_done(&mut co).unwrap();
+        let (hp, hc) = expected();
+        assert_eq!((p[0].digest, p[1].digest), (hp, hc));
+        // whatever the interleaving: the consumer is never more than D + C ahead of the
+        // producer's progress, the producer never more than LEAD ahead of the consumer's,
+        // so the producer needs at least END / (LEAD + D + C) windows
+        assert!(
+            p[0].publications >= END / (LEAD + D + C),
+            "{}",
+            p[0].publications
+        );
         let ends = co.stop(LONG).unwrap();
         assert_eq!(ends, [ExitReport::Exited(0), ExitReport::Exited(0)]);
     }
@@ -354,23 +405,13 @@ fn a_worker_that_dies_is_reported_with_its_exit_status() {
         co.spawn(child_cmd("worker").env("DART_IPC_DIE_AT", "2"))
             .unwrap();
         co.wait_ready(LONG).unwrap();
-        let ws = windows(60);
-        for g in &ws[..2] {
-            co.grant(*g).unwrap();
-            co.wait_acks(g.k, LONG).unwrap();
-        }
-        co.grant(ws[2]).unwrap();
+        co.send(Down::Start { t0_ns: 0 }).unwrap();
         let pid = co.workers()[1].pid();
-        match co.wait_acks(2, LONG) {
-            Err(IpcError::ChildExited {
-                index: 1,
-                pid: p,
-                status: ExitReport::Exited(3),
-                ..
-            }) => assert_eq!(p, pid),
-            r => panic!("expected worker 1 to have exited with 3, got {r:?}"),
-        }
-        // worker 0 still runs: stop it cleanly
+        let e = until_done(&mut co).unwrap_err();
+        assert_eq!(e, "1 exited with status 3");
+        assert_eq!(co.exit_of(1), Some(ExitReport::Exited(3)));
+        assert_eq!(co.workers()[1].pid(), pid);
+        // worker 0 waits for the dead one: stopping it ends it cleanly
         let ends = co.stop(LONG).unwrap();
         assert_eq!(ends, [ExitReport::Exited(0), ExitReport::Exited(3)]);
     }
@@ -380,7 +421,7 @@ fn a_worker_that_dies_is_reported_with_its_exit_status() {
 }
 
 #[test]
-fn a_killed_worker_is_seen_at_once_and_a_stopped_one_at_the_deadline() {
+fn a_killed_worker_is_seen_at_once_and_a_stopped_one_makes_no_progress() {
     let d = Domain::create(&Domain::fresh_prefix()).unwrap();
     {
         let mut co = Coordinator::create(&d, GRAPH, 2).unwrap();
@@ -391,32 +432,33 @@ fn a_killed_worker_is_seen_at_once_and_a_stopped_one_at_the_deadline() {
             co.spawn(&mut child_cmd("worker")).unwrap();
         }
         co.wait_ready(LONG).unwrap();
-        let ws = windows(60);
-        // a hang: SIGSTOP leaves the worker Alive to iceoryx2, only the deadline sees it
+        // a hang: SIGSTOP leaves the worker Alive to iceoryx2; nothing tells the
+        // coordinator but the lack of progress
         co.workers()[1].signal(libc::SIGSTOP).unwrap();
         stopped(co.workers()[1].pid());
-        co.grant(ws[0]).unwrap();
-        let pid1 = co.workers()[1].pid();
-        match co.wait_acks(0, Duration::from_millis(300)) {
-            Err(IpcError::Timeout { waiting, .. }) => {
-                assert!(
-                    waiting.contains(&format!("worker 1 (pid {pid1})")),
-                    "{waiting}"
-                );
-                assert!(!waiting.contains("worker 0"), "{waiting}");
+        co.send(Down::Start { t0_ns: 0 }).unwrap();
+        let mut timeouts = 0;
+        while timeouts < 3 {
+            match co.next(Duration::from_millis(100)).unwrap() {
+                Event::Timeout => timeouts += 1,
+                e => panic!("expected nothing from a stopped consumer, got {e:?}"),
             }
-            r => panic!("expected a timeout naming worker 1, got {r:?}"),
         }
+        // the producer ran to its lead and waits for the stopped consumer
+        assert_eq!(co.progress(0).unwrap().map(|p| p.done), Some(LEAD));
+        assert!(co.progress(1).unwrap().is_none());
         // kill -9 of the other one while the coordinator would wait for a whole minute
         co.workers()[0].signal(libc::SIGKILL).unwrap();
-        match co.wait_acks(1, Duration::from_secs(60)) {
-            Err(IpcError::ChildExited {
+        let t = std::time::Instant::now();
+        match co.next(Duration::from_secs(60)).unwrap() {
+            Event::Exited {
                 index: 0,
                 status: ExitReport::Signaled(9),
                 ..
-            }) => {}
-            r => panic!("expected worker 0 killed by signal 9, got {r:?}"),
+            } => {}
+            e => panic!("expected worker 0 killed by signal 9, got {e:?}"),
         }
+        assert!(t.elapsed() < LONG);
         let e = co.workers()[1].kill().unwrap();
         assert_eq!(e, ExitReport::Signaled(libc::SIGKILL));
     }
@@ -433,15 +475,9 @@ fn a_worker_of_another_graph_is_refused_at_ready() {
         let _wire =
             Wire::<TestSample>::create(co.node(), &service_name(GRAPH, WIRE).unwrap(), qos())
                 .unwrap();
-        // spawn puts the coordinator's graph in the environment; `env` runs the worker
-        // with GRAPH instead (same pid: env execs it)
-        let mut cmd = std::process::Command::new("env");
-        cmd.arg(format!("DART_IPC_GRAPH={GRAPH:016x}"))
-            .arg(std::env::current_exe().unwrap())
-            .args(["--exact", "child_process", "--ignored", "--test-threads=1"])
-            .env(ROLE, "worker")
-            .stdout(Stdio::null());
-        co.spawn(&mut cmd).unwrap();
+        // the worker claims GRAPH, the coordinator runs GRAPH ^ 1
+        co.spawn(child_cmd("worker").env("DART_IPC_TEST_HASH", format!("{GRAPH:016x}")))
+            .unwrap();
         match co.wait_ready(LONG) {
             Err(IpcError::Protocol(m)) => assert!(
                 m.contains(&format!("runs graph {GRAPH:016x}"))

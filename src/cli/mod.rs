@@ -4,6 +4,8 @@ mod block_csv;
 mod blocks;
 pub mod display;
 mod graph;
+mod launch;
+mod node;
 mod replay;
 mod run;
 mod vision;
@@ -35,6 +37,12 @@ enum Cmd {
     /// Run a graph: in real time (rate-monotonic threads on the wall clock, the same
     /// results as lockstep when deadlines are met), or with --lockstep on a virtual clock.
     Run(run::RunArgs),
+    /// Run a graph as one OS process per placement (`process:`), linked by iceoryx2
+    /// shared memory, in lockstep (bit-identical to `dart run --lockstep`) or in real
+    /// time; supervises them and stops the run when one dies or hangs.
+    Launch(launch::LaunchArgs),
+    /// One process of a multi-process run (started by `dart launch`).
+    Node(node::NodeArgs),
     /// Re-execute a recorded log and compare every recorded wire bit for bit.
     Replay(replay::ReplayArgs),
     /// Check graph files or draw them.
@@ -58,6 +66,8 @@ enum Cmd {
 pub fn dispatch(cli: Cli) -> Result<ExitCode, String> {
     match cli.cmd {
         Cmd::Run(a) => run::run(a),
+        Cmd::Launch(a) => launch::launch(a),
+        Cmd::Node(a) => node::node(a),
         Cmd::Replay(a) => replay::replay(a),
         Cmd::Graph(g) => graph::graph(g),
         Cmd::Blocks(a) => blocks::blocks(a),

@@ -10,7 +10,7 @@
 //!   nalgebra vectors and quaternions of `f64`, other derived structs).
 //!
 //! `#[derive(Message)]` with `#[message(name = "Pose")]` also generates `Message`
-//! (`NAME`, and `IPC = true`: the type may cross processes) and iceoryx2's
+//! (`NAME`, and `WIRE = Some(WireType::of::<Self>())`: the type may cross processes) and iceoryx2's
 //! `ZeroCopySend` with `type_name()` = the message name, so that processes built from
 //! different crates agree on the type's identity.
 //!
@@ -101,7 +101,8 @@ fn expand(input: &DeriveInput, message: bool) -> syn::Result<Tokens> {
         out.extend(quote! {
             impl #fm::Message for #ident {
                 const NAME: &'static str = #name;
-                const IPC: bool = true;
+                const WIRE: ::core::option::Option<#fm::WireType> =
+                    ::core::option::Option::Some(#fm::WireType::of::<Self>());
             }
             // SAFETY (iceoryx2's contract for `ZeroCopySend`): the type is `#[repr(C)]`
             // (uniform layout in every process), `Copy` (no `Drop`, so it owns no heap

@@ -2,7 +2,7 @@
 
 use super::Observer;
 use super::wiring::Wiring;
-use crate::block::{Block, BlockFault, BuildContext, Context, Io};
+use crate::block::{Block, BlockFault, BuildContext, Context, Io, stale_after};
 use crate::graph::{Graph, GraphError};
 use crate::msg::{AnySlot, Health, Message, Slot, fnv1a};
 use crate::registry::MAX_INPUTS;
@@ -37,6 +37,13 @@ impl RunEnd {
     }
 }
 
+/// Stands for a block placed in another process (never stepped).
+struct Elsewhere;
+
+impl Block for Elsewhere {
+    fn step(&mut self, _: &mut Io<'_>, _: &mut Context<'_>) {}
+}
+
 /// A block could not be built from its parameters.
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("{0}")]
@@ -50,6 +57,8 @@ struct Node {
     k: u64,
     prev_release: Option<Tick>,
     inputs: Vec<Option<usize>>,
+    /// Per input: ticks without a publication after which it is stale.
+    stale_after: Vec<Tick>,
     outputs: std::ops::Range<usize>,
     pending: Vec<Box<dyn AnySlot>>,
     /// Outputs written by the last release (bit per output), published at `pending_at`.
@@ -101,22 +110,78 @@ pub struct Runtime {
     /// The next tick not yet processed.
     now: Tick,
     stop: Option<String>,
+    /// The block whose stop request ended the run.
+    stopped_by: Option<usize>,
     fault: Option<BlockFault>,
     pub injection_errors: u64,
     profiling: bool,
+    /// Per channel: samples fed from outside ([`Runtime::feed`]), oldest first.
+    feeds: Vec<std::collections::VecDeque<Box<dyn AnySlot>>>,
+    /// The channels that have ever been fed, ascending.
+    fed_channels: Vec<usize>,
+    /// Per channel: spare slots for [`Runtime::feed_slot`].
+    pool: Vec<Vec<Box<dyn AnySlot>>>,
+}
+
+/// Why [`Runtime::feed`] refused a sample.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FeedError {
+    #[error("channel {0} does not exist")]
+    NoChannel(usize),
+    #[error("a sample fed on channel {channel} has no publication tick")]
+    NoTick { channel: usize },
+    #[error("a sample for tick {tick} was fed on channel {channel} after one for tick {last}")]
+    OutOfOrder {
+        channel: usize,
+        tick: Tick,
+        last: Tick,
+    },
+    #[error("a sample of type {got} was fed on channel {channel} of type {want}")]
+    Type {
+        channel: usize,
+        got: &'static str,
+        want: &'static str,
+    },
 }
 
 impl Runtime {
     /// Builds every block of a checked graph. `seed` seeds each block's generator
     /// (mixed with the block's name, so adding a block changes no other stream).
     pub fn new(graph: Graph, seed: u64) -> Result<Self, BuildError> {
+        Self::new_placed(graph, seed, |_| true)
+    }
+
+    /// Builds only the blocks for which `local(block index)` holds (those placed in this
+    /// process); the others are not built and never stepped: their outputs are fed
+    /// from outside ([`Runtime::feed`]). The generators of the local blocks are seeded
+    /// as in [`Runtime::new`], so placement changes no stream.
+    pub fn new_placed(
+        graph: Graph,
+        seed: u64,
+        local: impl Fn(usize) -> bool,
+    ) -> Result<Self, BuildError> {
         let wiring = Wiring::new(&graph);
-        let channels = wiring.channels.iter().map(|c| c.msg.new_slot()).collect();
+        let channels: Vec<Box<dyn AnySlot>> =
+            wiring.channels.iter().map(|c| c.msg.new_slot()).collect();
         let mut nodes = Vec::new();
         for (bi, b) in graph.blocks.iter().enumerate() {
-            let (block, rng) = build_block(&graph, bi, seed)?;
+            let here = local(bi);
+            let (block, rng) = if here {
+                build_block(&graph, bi, seed)?
+            } else {
+                (
+                    Box::new(Elsewhere) as Box<dyn Block>,
+                    ChaCha8Rng::seed_from_u64(0),
+                )
+            };
+            let stale = wiring
+                .inputs(bi)
+                .iter()
+                .map(|c| c.map_or(Tick::MAX, |c| stale_after(wiring.channels[c].period)))
+                .collect();
             nodes.push(Node {
                 block,
+                stale_after: stale,
                 period: b.period_ticks(&graph.time),
                 deadline: b.deadline_ticks,
                 next_release: 0,
@@ -128,13 +193,14 @@ impl Runtime {
                 pending_mask: 0,
                 pending_at: None,
                 rng,
-                replaced: false,
+                replaced: !here,
                 steps: 0,
                 rate_hz: b.rate_hz,
                 max_step_ns: 0,
                 health: Health::default(),
             });
         }
+        let n = channels.len();
         Ok(Self {
             graph,
             wiring,
@@ -143,10 +209,71 @@ impl Runtime {
             injections: Default::default(),
             now: 0,
             stop: None,
+            stopped_by: None,
             fault: None,
             injection_errors: 0,
             profiling: false,
+            feeds: (0..n).map(|_| Default::default()).collect(),
+            fed_channels: Vec::new(),
+            pool: (0..n).map(|_| Vec::new()).collect(),
         })
+    }
+
+    /// A slot of channel `ch`'s type to fill and hand to [`Runtime::feed`] (recycled
+    /// from published feeds: no allocation in steady state).
+    pub fn feed_slot(&mut self, ch: usize) -> Option<Box<dyn AnySlot>> {
+        let msg = self.wiring.channels.get(ch)?.msg;
+        Some(
+            self.pool
+                .get_mut(ch)
+                .and_then(Vec::pop)
+                .unwrap_or_else(|| msg.new_slot()),
+        )
+    }
+
+    /// Returns a slot from [`Runtime::feed_slot`] that was not fed.
+    pub fn feed_back(&mut self, ch: usize, slot: Box<dyn AnySlot>) {
+        if let Some(p) = self.pool.get_mut(ch) {
+            p.push(slot);
+        }
+    }
+
+    /// Queues a sample from outside (another process) for publication on channel `ch`
+    /// at its tick (`slot.tick()`, the producer's release tick plus deadline): a channel
+    /// fed by publication tick, in any arrival order across channels. Per channel the
+    /// ticks must increase. A sample whose tick has already been processed is
+    /// published at the next tick processed, keeping its own tick (what a reader sees):
+    /// the caller guarantees that no release in between read the channel (the
+    /// multi-process window, `exec::ipc::Plan::limit`).
+    pub fn feed(&mut self, ch: usize, slot: Box<dyn AnySlot>) -> Result<(), FeedError> {
+        let c = self
+            .wiring
+            .channels
+            .get(ch)
+            .ok_or(FeedError::NoChannel(ch))?;
+        if slot.msg_name() != c.msg.name {
+            return Err(FeedError::Type {
+                channel: ch,
+                got: slot.msg_name(),
+                want: c.msg.name,
+            });
+        }
+        let tick = slot.tick().ok_or(FeedError::NoTick { channel: ch })?;
+        let q = &mut self.feeds[ch];
+        if let Some(last) = q.back().and_then(|s| s.tick())
+            && tick <= last
+        {
+            return Err(FeedError::OutOfOrder {
+                channel: ch,
+                tick,
+                last,
+            });
+        }
+        q.push_back(slot);
+        if let Err(i) = self.fed_channels.binary_search(&ch) {
+            self.fed_channels.insert(i, ch);
+        }
+        Ok(())
     }
 
     /// Which output feeds which input (the channel numbering of every executor).
@@ -195,6 +322,12 @@ impl Runtime {
         self.injections.extend(injections);
     }
 
+    /// The block (graph index) whose stop request ended the run ([`RunEnd::Stopped`]);
+    /// the first in graph order when several asked at the same tick.
+    pub fn stopped_by(&self) -> Option<usize> {
+        self.stopped_by
+    }
+
     /// The next tick to be processed.
     pub fn now(&self) -> Tick {
         self.now
@@ -217,6 +350,11 @@ impl Runtime {
 
     fn next_event(&self) -> Tick {
         let mut t = self.injections.front().map_or(Tick::MAX, |i| i.tick);
+        for &ch in &self.fed_channels {
+            if let Some(f) = self.feeds[ch].front().and_then(|s| s.tick()) {
+                t = t.min(f);
+            }
+        }
         for n in &self.nodes {
             if !n.replaced {
                 t = t.min(n.next_release);
@@ -249,8 +387,27 @@ impl Runtime {
 
     fn process_tick<O: Observer + ?Sized>(&mut self, t: Tick, obs: &mut O) {
         self.publish_pending(t, obs);
+        self.publish_feeds(t, obs);
         self.publish_injections(t, obs);
-        self.release(t);
+        self.release(t, obs);
+    }
+
+    fn publish_feeds<O: Observer + ?Sized>(&mut self, t: Tick, obs: &mut O) {
+        for &ch in &self.fed_channels {
+            while self.feeds[ch]
+                .front()
+                .and_then(|s| s.tick())
+                .is_some_and(|f| f <= t)
+            {
+                let Some(mut s) = self.feeds[ch].pop_front() else {
+                    break;
+                };
+                std::mem::swap(&mut s, &mut self.channels[ch]);
+                self.pool[ch].push(s);
+                let published = &*self.channels[ch];
+                obs.published(t, ch, published);
+            }
+        }
     }
 
     fn publish_pending<O: Observer + ?Sized>(&mut self, t: Tick, obs: &mut O) {
@@ -291,7 +448,7 @@ impl Runtime {
         }
     }
 
-    fn release(&mut self, t: Tick) {
+    fn release<O: Observer + ?Sized>(&mut self, t: Tick, obs: &mut O) {
         let base_hz = self.graph.time.base_hz;
         for (bi, n) in self.nodes.iter_mut().enumerate() {
             if n.replaced || n.next_release != t {
@@ -303,8 +460,9 @@ impl Runtime {
                 *r = ch.map(|c| &*self.channels[c]);
             }
             let inputs = &refs[..n.inputs.len()];
-            let mut io =
-                Io::new(&b.spec, inputs, &mut n.pending, n.prev_release).with_health(&mut n.health);
+            let mut io = Io::new(&b.spec, inputs, &mut n.pending, n.prev_release)
+                .with_health(&mut n.health)
+                .with_staleness(t, &n.stale_after);
             let mut ctx = Context {
                 tick: t,
                 k: n.k,
@@ -321,6 +479,9 @@ impl Runtime {
                 n.block.step(&mut io, &mut ctx);
             }
             n.pending_mask = io.written_mask();
+            if self.stop.is_some() && self.stopped_by.is_none() {
+                self.stopped_by = Some(bi);
+            }
             if let Some(fault) = io.fault() {
                 self.fault.get_or_insert(BlockFault {
                     tick: t,
@@ -332,6 +493,11 @@ impl Runtime {
             n.steps += 1;
             if n.pending_mask != 0 {
                 n.pending_at = Some(t + n.deadline);
+                for (i, ch) in n.outputs.clone().enumerate() {
+                    if n.pending_mask & (1 << i) != 0 {
+                        obs.released(t + n.deadline, ch, &*n.pending[i]);
+                    }
+                }
             }
             n.prev_release = Some(t);
             n.k += 1;

@@ -31,9 +31,16 @@ pub mod stats;
 mod sys;
 mod wiring;
 
-pub use lockstep::{BuildError, Injection, RunEnd, Runtime};
+pub use lockstep::{BuildError, FeedError, Injection, RunEnd, Runtime};
 pub use observer::{Fanout, Observer};
 pub use realtime::{
-    BlockReport, RtConfig, RtExecutor, RtReport, SourceHandle, StopHandle, ThreadReport,
+    BlockReport, ClassLink, Inbox, Link, RtConfig, RtExecutor, RtReport, SourceHandle, StopHandle,
+    ThreadReport,
 };
 pub use wiring::{Channel, Reader, Wiring};
+
+/// CLOCK_MONOTONIC, ns (for `ipc`).
+#[cfg(feature = "ipc")]
+pub(crate) fn sys_now_ns() -> u64 {
+    sys::now_ns()
+}

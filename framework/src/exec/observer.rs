@@ -8,6 +8,11 @@ use crate::time::Tick;
 /// Sees every publication (recorders, replay comparison, live displays).
 pub trait Observer {
     fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot);
+    /// An output written by a release, to be published at `stamp` (release tick + LET
+    /// deadline): called right after the release, before the publication, in release
+    /// order (lockstep only). The multi-process worker sends outputs to other processes
+    /// from here, so that they are there before the consumer's window needs them.
+    fn released(&mut self, _stamp: Tick, _channel: usize, _slot: &dyn AnySlot) {}
 }
 
 impl Observer for () {
@@ -49,6 +54,11 @@ impl Observer for Fanout<'_> {
     fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
         for o in &mut self.0 {
             o.published(tick, channel, slot);
+        }
+    }
+    fn released(&mut self, stamp: Tick, channel: usize, slot: &dyn AnySlot) {
+        for o in &mut self.0 {
+            o.released(stamp, channel, slot);
         }
     }
 }

@@ -40,7 +40,7 @@ pub struct Channel {
 }
 
 /// Which output feeds which input, for a whole graph.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct Wiring {
     pub channels: Vec<Channel>,
     /// Per block: its channels (outputs, in port order).

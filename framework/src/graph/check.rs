@@ -80,6 +80,7 @@ impl Merged {
             self.check_connected(&blocks, &index, &mut errors);
         }
         placement::check_wires(&blocks, &wires, &wire_decls, &mut errors);
+        placement::check_recorder(self.recorder.as_ref(), &blocks, &mut errors);
         for ((b, d), ok) in blocks.iter().zip(decl_of).zip(buildable) {
             if ok {
                 build(b, d, &time, &mut errors);
@@ -104,6 +105,7 @@ impl Merged {
             wires,
             time,
             text,
+            recorder: self.recorder.as_ref().map(|r| r.text.clone()),
         })
     }
 }

@@ -13,6 +13,9 @@ impl Merged {
         if self.partial {
             s.push_str("    partial: true,\n");
         }
+        if let Some(r) = &self.recorder {
+            s.push_str(&format!("    recorder: {:?},\n", r.text));
+        }
         s.push_str("    blocks: {\n");
         for d in &self.decls {
             s.push_str(&format!(

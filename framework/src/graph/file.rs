@@ -6,6 +6,7 @@
 //! (
 //!     include: ["base.ron"],
 //!     process: "nav",
+//!     recorder: "log",
 //!     blocks: {
 //!         "imu":    (kind: "sim_imu", rate: 200),
 //!         "fusion": (kind: "madgwick", rate: 200, params: (beta: 0.05)),
@@ -39,6 +40,10 @@ pub struct RawFile<'a> {
     /// Default process of the blocks this file declares.
     #[serde(default, borrow)]
     pub process: Option<&'a RawValue>,
+    /// The process that records a multi-process run (`dart launch --record`): one
+    /// without blocks of its own.
+    #[serde(default, borrow)]
+    pub recorder: Option<&'a RawValue>,
 }
 
 #[derive(Deserialize)]

@@ -137,6 +137,11 @@ impl Loader<'_> {
             }
             None => None,
         };
+        match raw.recorder.map(|p| placement::process_name(&ctx, p)) {
+            Some(Ok(p)) => self.merged.recorder = Some(p),
+            Some(Err(e)) => self.merged.errors.push(e),
+            None => {}
+        }
         let index = self.merged.files.len();
         self.merged.files.push(FileInfo {
             via: via.cloned(),

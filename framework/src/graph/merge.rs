@@ -71,6 +71,8 @@ pub struct Merged {
     pub(super) files: Vec<FileInfo>,
     /// The top-level file declared `partial: true` (a base for includes).
     pub partial: bool,
+    /// The recording process (`recorder:`), from the last file merged that names one.
+    pub(super) recorder: Option<Item>,
     pub(super) errors: Vec<GraphError>,
     /// A file could not be read or parsed: the checks that need the whole graph
     /// (wires naming unknown blocks, unconnected inputs, removals) are skipped.

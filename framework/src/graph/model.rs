@@ -47,6 +47,8 @@ pub struct Graph {
     /// The merged graph as one self-contained RON file (stored in logs; printed by
     /// `dart graph expand`).
     pub text: String,
+    /// The process that records a multi-process run (`recorder:`); it has no blocks.
+    pub recorder: Option<String>,
 }
 
 impl Graph {

@@ -13,7 +13,7 @@
 //! seeded from its name), but a wire between processes must be able to cross:
 //!
 //! * its message must be a fixed-size `#[repr(C)]` value without pointers
-//!   ([`crate::msg::Message::IPC`]), copied as is into shared memory: checked here;
+//!   ([`crate::msg::Message::WIRE`]), copied as is into shared memory: checked here;
 //! * its producer's LET deadline must be at least one tick, since it is how far the
 //!   consumer's process may run ahead without waiting (the window of one
 //!   synchronisation): every deadline is at least one tick already (a zero deadline
@@ -49,6 +49,32 @@ pub(super) fn of(b: &GraphBlock) -> &str {
     b.process.as_deref().unwrap_or(DEFAULT_PROCESS)
 }
 
+/// The recording process (`recorder:`) must host no block: it only gathers what the
+/// other processes publish, and a logger must not share a process with the blocks.
+pub(super) fn check_recorder(
+    recorder: Option<&Item>,
+    blocks: &[GraphBlock],
+    errors: &mut Vec<GraphError>,
+) {
+    let Some(r) = recorder else { return };
+    let hosted: Vec<&str> = blocks
+        .iter()
+        .filter(|b| of(b) == r.text)
+        .map(|b| b.name.as_str())
+        .collect();
+    if !hosted.is_empty() {
+        errors.push(GraphError::at(
+            &r.loc,
+            format!(
+                "recorder process `{}` hosts blocks ({}): the recorder runs in a process \
+                 of its own, without blocks",
+                r.text,
+                hosted.join(", ")
+            ),
+        ));
+    }
+}
+
 /// Checks the wires between processes: `wires[i]` was declared by `decls[i]`.
 pub(super) fn check_wires(
     blocks: &[GraphBlock],
@@ -69,7 +95,7 @@ pub(super) fn check_wires(
                 format!(
                     "wire `{}.{} -> {}.{}` crosses from process `{pf}` to `{pt}`, but its \
                      message {} cannot cross processes (not a fixed-size #[repr(C)] value: \
-                     `Message::IPC` is false); place both blocks in one process",
+                     `Message::WIRE` is `None`); place both blocks in one process",
                     from.name,
                     from.spec.outputs[w.from_port].name,
                     to.name,

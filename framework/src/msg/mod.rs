@@ -45,10 +45,30 @@ use std::any::TypeId;
 pub trait Message: Fields + Copy + Default + Send + Sync + 'static {
     /// Stable type name, used in graph checks, registry listings and MCAP schemas.
     const NAME: &'static str;
-    /// The type may cross processes through shared memory: `#[repr(C)]` plain data
-    /// implementing [`ZeroCopySend`]. `#[derive(Message)]` sets it; hand-written impls
-    /// keep the default `false`.
-    const IPC: bool = false;
+    /// How the type crosses processes through shared memory (`#[repr(C)]` plain data
+    /// implementing [`ZeroCopySend`]): `#[derive(Message)]` sets it to
+    /// `Some(WireType::of::<Self>())`; hand-written impls keep the default `None` (the
+    /// type stays inside one process).
+    const WIRE: Option<WireType> = None;
+}
+
+/// What lets the executors send a message type between processes without knowing it:
+/// the constructor of its typed iceoryx2 service (`exec::ipc`). Made by
+/// [`WireType::of`], for [`Message::WIRE`].
+#[derive(Clone, Copy)]
+pub struct WireType {
+    #[cfg(feature = "ipc")]
+    pub(crate) open: crate::exec::ipc::OpenWire,
+}
+
+impl WireType {
+    /// The wire type of `T` (a `#[repr(C)]` plain-data message).
+    pub const fn of<T: Message + ZeroCopySend>() -> Self {
+        Self {
+            #[cfg(feature = "ipc")]
+            open: crate::exec::ipc::open_wire::<T>,
+        }
+    }
 }
 
 /// Type-erased description of a message type.
@@ -56,7 +76,7 @@ pub trait Message: Fields + Copy + Default + Send + Sync + 'static {
 pub struct MsgType {
     pub name: &'static str,
     pub size: usize,
-    ipc: bool,
+    wire: Option<WireType>,
     type_id: fn() -> TypeId,
     new_slot: fn() -> Box<dyn AnySlot>,
     schema: fn() -> String,
@@ -69,7 +89,7 @@ impl MsgType {
         Self {
             name: T::NAME,
             size: std::mem::size_of::<T>(),
-            ipc: T::IPC,
+            wire: T::WIRE,
             type_id: TypeId::of::<T>,
             new_slot: Slot::<T>::boxed,
             schema: schema_of::<T>,
@@ -78,9 +98,14 @@ impl MsgType {
         }
     }
 
-    /// Whether the type may cross processes ([`Message::IPC`]).
+    /// Whether the type may cross processes ([`Message::WIRE`] is set).
     pub fn can_cross_processes(&self) -> bool {
-        self.ipc
+        self.wire.is_some()
+    }
+
+    /// How the type crosses processes, if it can.
+    pub fn wire(&self) -> Option<WireType> {
+        self.wire
     }
 
     /// Whether its [`Fields`] walk every byte a field occupies ([`check_coverage`]);

@@ -189,8 +189,8 @@ impl Block for AttSink {
     fn step(&mut self, _: &mut Io<'_>, _: &mut Context<'_>) {}
 }
 
-/// A message that cannot cross processes: `Message::IPC` left at its default
-/// (`false`), as for a type that is not a fixed-size `#[repr(C)]` value.
+/// A message that cannot cross processes: `Message::WIRE` left at its default
+/// (`None`), as for a type that is not a fixed-size `#[repr(C)]` value.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Local {
     pub value: f64,

@@ -1,29 +1,34 @@
-//! The lockstep window protocol between a coordinator (the launcher) and its workers
-//! (research/iceoryx2.md §3, "Phase 1"):
+//! The control plane of a multi-process run, between a coordinator (the launcher) and
+//! its workers (one per process of the graph):
 //!
 //! ```text
-//! C  Coordinator::create: creates the control services (and, by the caller, every data wire)
-//! C  Coordinator::spawn per worker (env: prefix, worker index, graph hash); pidfd per child
-//! W  Worker::from_env / open: opens everything (fails fast if C did not create it); ports
-//! W  Worker::ready: Ready{index, pid, graph hash, dart version}; notify
+//! C  Coordinator::create: the control services (and, by the caller, every data wire)
+//! C  Coordinator::spawn per worker (env: prefix, worker index and count, graph hash)
+//! W  Worker::from_env: opens everything (fails fast if C did not create it); data ports
+//! W  Worker::ready: Ready{index, pid, graph hash, dart version}
 //! C  Coordinator::wait_ready: N x Ready, each checked against the child and this graph
-//! C  Coordinator::grant(Grant{k, from: T, to: T'}); notify
-//! W  Worker::next -> Command::Grant: drain the data wires, releases T..T'-1,
-//!    publish outputs (data before the ack), Worker::ack(k, digest); notify
-//! C  Coordinator::wait_acks(k): N acks, or a child's death (pidfd), or the deadline
-//! C  Coordinator::stop: Stop; every worker exits 0; reaped
+//! C  Coordinator::send(Down::Start{t0})
+//! W  runs; lockstep: publishes its Progress after every window and wakes the workers
+//!    that wait for it; real time: Heartbeat every 100 ms; Up::Stopped when a block of
+//!    it asked to stop; Up::Done at its end, Up::Failed on an error
+//! C  Coordinator::next: Up messages, a worker's death (its pidfd), or the timeout
+//! C  Coordinator::stop: Down::Stop; every worker exits 0; reaped
 //! ```
 //!
-//! Messages travel on two [`Wire`]s (`dart/ctl/grant`: coordinator to workers,
-//! `dart/ctl/ack`: workers to coordinator), so every control message has a `seq` and a
-//! lost one is an error, never a silent skip; an event service of the same name each way
-//! wakes the other side (only a listener has a file descriptor). Control services carry
-//! no graph hash in their names: a worker of another graph is told so by its `Ready`.
+//! Services: `dart/ctl/down` (coordinator to every worker), `dart/ctl/up` (every worker
+//! to the coordinator), `dart/ctl/progress/<i>` (worker i's [`Progress`], history 1, read
+//! by every other worker and the coordinator), and one event service per waiter,
+//! `dart/ctl/wake/<i>` and `dart/ctl/wake/coordinator`, so that a notification wakes
+//! only the process it is meant for (only a listener has a file descriptor). Every
+//! control message has a `seq`, and a lost one is an error, never a silent skip.
+//! Control services carry no graph hash in their names: a worker of another graph is
+//! told so by its `Ready`.
 //!
-//! Death of a worker is seen at once (its pidfd is in the coordinator's WaitSet, beside
-//! the ack listener); a hang (a stopped or looping worker stays `Alive` to iceoryx2) is
-//! seen at the deadline. A worker that waits longer than its timeout for a grant
-//! (its coordinator died) gets an error and should exit.
+//! Death of a worker is seen at once (its pidfd is in the coordinator's WaitSet beside
+//! the wake listener); a hang (a stopped or looping worker stays `Alive` to iceoryx2) is
+//! seen by the coordinator's caller when progress or heartbeats stop for longer than its
+//! timeout. A worker whose coordinator is gone gets no more messages: it is started
+//! with a parent-death signal ([`Coordinator::spawn`]).
 
 use super::domain::{Domain, PREFIX_ENV};
 use super::supervise::{Child, ExitReport};
@@ -41,77 +46,213 @@ use std::time::{Duration, Instant};
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 /// Environment of a spawned worker: its index (0..N).
 pub const WORKER_ENV: &str = "DART_IPC_WORKER";
+/// Environment of a spawned worker: the number of workers N.
+pub const WORKERS_ENV: &str = "DART_IPC_WORKERS";
 /// Environment of a spawned worker: the graph hash, 16 hex digits.
 pub const GRAPH_ENV: &str = "DART_IPC_GRAPH";
 
-const GRANT: &str = "dart/ctl/grant";
-const ACK: &str = "dart/ctl/ack";
+const DOWN: &str = "dart/ctl/down";
+const UP: &str = "dart/ctl/up";
+const WAKE_COORDINATOR: &str = "dart/ctl/wake/coordinator";
+
+fn wake_name(i: usize) -> String {
+    format!("dart/ctl/wake/{i}")
+}
+fn progress_name(i: usize) -> String {
+    format!("dart/ctl/progress/{i}")
+}
 
 const READY: u32 = 1;
-const GRANT_MSG: u32 = 2;
-const ACK_MSG: u32 = 3;
-const STOP: u32 = 4;
+const START: u32 = 2;
+const STOP: u32 = 3;
+const DONE: u32 = 4;
+const FAILED: u32 = 5;
+const HEARTBEAT: u32 = 6;
+const END_AT: u32 = 7;
+const DIED: u32 = 8;
+const STOPPED: u32 = 9;
+const FLUSH: u32 = 10;
+
+const TEXT: usize = 160;
 
 /// One control message on the wire (all kinds share the layout).
-#[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("DartControl")]
 #[repr(C)]
 struct Msg {
     kind: u32,
-    /// Worker index (Ready, Ack).
+    /// Worker index (worker messages; Died: the dead worker).
     index: u32,
     /// Worker pid (Ready).
     pid: u32,
     _reserved: u32,
-    /// Window number (Grant, Ack).
-    k: u64,
-    /// Window [from, to) (Grant).
-    from: u64,
-    to: u64,
+    /// A tick (Done, Heartbeat, EndAt, Stopped) or the start time in ns (Start).
+    tick: u64,
+    /// Stopped: the block index.
+    value: u64,
     graph_hash: u64,
-    digest: u64,
-    /// Dart version, NUL-padded (Ready).
-    version: [u8; 32],
+    /// Ready: the dart version; Failed, Stopped: the reason. UTF-8, NUL-padded.
+    text: [u8; TEXT],
 }
 
-fn version_bytes() -> [u8; 32] {
-    let mut v = [0u8; 32];
-    let b = VERSION.as_bytes();
-    let n = b.len().min(32);
-    v[..n].copy_from_slice(&b[..n]);
+impl Default for Msg {
+    fn default() -> Self {
+        Self {
+            kind: 0,
+            index: 0,
+            pid: 0,
+            _reserved: 0,
+            tick: 0,
+            value: 0,
+            graph_hash: 0,
+            text: [0; TEXT],
+        }
+    }
+}
+
+fn text_bytes<const N: usize>(s: &str) -> [u8; N] {
+    let mut v = [0u8; N];
+    // cut at a character boundary
+    let mut n = s.len().min(N);
+    while !s.is_char_boundary(n) {
+        n -= 1;
+    }
+    v[..n].copy_from_slice(&s.as_bytes()[..n]);
     v
 }
 
-fn version_str(v: &[u8; 32]) -> String {
-    let end = v.iter().position(|&b| b == 0).unwrap_or(32);
+fn text_str(v: &[u8]) -> String {
+    let end = v.iter().position(|&b| b == 0).unwrap_or(v.len());
     String::from_utf8_lossy(&v[..end]).into_owned()
 }
 
-/// The window a worker may run: releases at ticks `from..to`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Grant {
-    pub k: u64,
-    pub from: Tick,
-    pub to: Tick,
-}
-
-/// What a worker is told to do next.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Command {
-    Grant(Grant),
+/// What the coordinator tells the workers.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Down {
+    /// Start running. Real time: tick 0 is at `t0_ns` on CLOCK_MONOTONIC (the same clock
+    /// in every process of the machine); lockstep: 0.
+    Start { t0_ns: u64 },
+    /// Real time: end the run before tick `tick` (a block of another process asked to
+    /// stop at `tick - 1`, for `reason`).
+    EndAt { tick: Tick, reason: String },
+    /// Real time, to the recorder: every other process has ended (or died); write what
+    /// is left and end the log.
+    Flush,
+    /// Worker `index` has died: do not wait for it.
+    Died { index: usize },
+    /// Exit now.
     Stop,
 }
 
-fn control_qos(workers: usize) -> Qos {
+/// What a worker tells the coordinator.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Up {
+    /// Every release of the worker before `tick` is done; it waits for `Stop`. `exact`:
+    /// its outputs are those lockstep computes (real time: no LET violation, nothing
+    /// lost); `summary`: its verdict in words.
+    Done {
+        index: usize,
+        tick: Tick,
+        exact: bool,
+        summary: String,
+    },
+    /// The worker cannot go on.
+    Failed { index: usize, reason: String },
+    /// Real time: alive, every release before `tick` done.
+    Heartbeat { index: usize, tick: Tick },
+    /// Real time: block `block` of the worker asked to stop at `tick` (`reason`).
+    Stopped {
+        index: usize,
+        tick: Tick,
+        block: usize,
+        reason: String,
+    },
+}
+
+/// A lockstep worker's progress, published after every window (history 1): every
+/// release before `done` has run and its outputs are sent.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("DartProgress")]
+#[repr(C)]
+pub struct Progress {
+    pub done: u64,
+    /// The tick at which a block of the worker asked to stop (`u64::MAX`: none).
+    pub stop_tick: u64,
+    /// That block (graph index).
+    pub stop_block: u64,
+    /// Placement-independent digest of the worker's publications so far.
+    pub digest: u64,
+    /// Publications so far.
+    pub publications: u64,
+    reason: [u8; 96],
+}
+
+impl Progress {
+    pub fn new(done: Tick) -> Self {
+        Self {
+            done,
+            stop_tick: u64::MAX,
+            stop_block: 0,
+            digest: 0,
+            publications: 0,
+            reason: [0; 96],
+        }
+    }
+
+    /// Records a stop request of block `block` at `tick`.
+    pub fn with_stop(mut self, tick: Tick, block: usize, reason: &str) -> Self {
+        self.stop_tick = tick;
+        self.stop_block = block as u64;
+        self.reason = text_bytes(reason);
+        self
+    }
+
+    /// (tick, block, reason) of the stop request, if any.
+    pub fn stop(&self) -> Option<(Tick, usize, String)> {
+        (self.stop_tick != u64::MAX).then(|| {
+            (
+                self.stop_tick,
+                self.stop_block as usize,
+                text_str(&self.reason),
+            )
+        })
+    }
+}
+
+impl Default for Progress {
+    fn default() -> Self {
+        Self::new(0)
+    }
+}
+
+fn control_qos(publishers: usize, subscribers: usize, buffer: usize, workers: usize) -> Qos {
     Qos {
-        // at most Ready or Ack, plus Stop, per publisher between two drains
-        buffer: 4,
-        max_publishers: workers.max(1),
-        max_subscribers: workers.max(1),
+        buffer,
+        max_publishers: publishers.max(1),
+        max_subscribers: subscribers.max(1),
         borrowed: 2,
         loaned: 2,
         history: 0,
         max_nodes: workers + 1,
+    }
+}
+
+/// Down: the coordinator publishes, every worker reads; a handful of messages per run.
+fn down_qos(workers: usize) -> Qos {
+    control_qos(1, workers, 8, workers)
+}
+
+/// Up: every worker publishes (Ready, heartbeats every 100 ms, Stopped, Done), the
+/// coordinator drains at least every 100 ms.
+fn up_qos(workers: usize) -> Qos {
+    control_qos(workers, 1, 64, workers)
+}
+
+/// Progress: only the latest matters (an overwritten one is superseded, not lost).
+fn progress_qos(workers: usize) -> Qos {
+    Qos {
+        history: 1,
+        ..control_qos(1, workers, 4, workers)
     }
 }
 
@@ -121,12 +262,12 @@ fn event(
     workers: usize,
     create: bool,
 ) -> Result<EventFactory<ipc::Service>, IpcError> {
-    let sn = ServiceName::new(name).map_err(iox(format!("service name `{name}`")))?;
+    let sn = service(name)?;
     let b = node
         .service_builder(&sn)
         .event()
         .max_notifiers(workers + 1)
-        .max_listeners(workers + 1)
+        .max_listeners(1)
         .max_nodes(workers + 1);
     if create {
         b.create()
@@ -141,23 +282,60 @@ fn service(name: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(name).map_err(iox(format!("service name `{name}`")))
 }
 
-/// The launcher's side: creates the control services, spawns and supervises the workers,
-/// grants windows and collects acks.
+fn notifier(
+    f: &EventFactory<ipc::Service>,
+    what: &str,
+) -> Result<Notifier<ipc::Service>, IpcError> {
+    f.notifier_builder()
+        .create()
+        .map_err(iox(format!("notifier of {what}")))
+}
+
+fn listener(
+    f: &EventFactory<ipc::Service>,
+    what: &str,
+) -> Result<Listener<ipc::Service>, IpcError> {
+    f.listener_builder()
+        .create()
+        .map_err(iox(format!("listener of {what}")))
+}
+
+/// The services a side keeps open while it runs.
+struct Services {
+    _msgs: Vec<Wire<Msg>>,
+    _progress: Vec<Wire<Progress>>,
+    _events: Vec<EventFactory<ipc::Service>>,
+}
+
+/// What [`Coordinator::next`] saw.
+#[derive(Debug)]
+pub enum Event {
+    Up(Up),
+    /// Worker `index` (pid) ended.
+    Exited {
+        index: usize,
+        pid: u32,
+        status: ExitReport,
+    },
+    /// Nothing within the timeout.
+    Timeout,
+}
+
+/// The launcher's side: creates the control services, spawns and supervises the
+/// workers, relays what concerns all of them.
 pub struct Coordinator {
-    grant: WirePublisher<Msg>,
-    acks: WireSubscriber<Msg>,
-    wake_workers: Notifier<ipc::Service>,
+    down: WirePublisher<Msg>,
+    up: WireSubscriber<Msg>,
+    wake_workers: Vec<Notifier<ipc::Service>>,
     woken: Listener<ipc::Service>,
+    progress: Vec<WireSubscriber<Progress>>,
+    latest: Vec<Option<Progress>>,
     workers: Vec<Child>,
+    exited: Vec<Option<ExitReport>>,
     expected: usize,
     graph_hash: u64,
     prefix: String,
-    _services: (
-        Wire<Msg>,
-        Wire<Msg>,
-        EventFactory<ipc::Service>,
-        EventFactory<ipc::Service>,
-    ),
+    _services: Services,
     node: Node<ipc::Service>,
 }
 
@@ -170,31 +348,44 @@ impl Coordinator {
             ));
         }
         let node = domain.node("dart-coordinator")?;
-        let q = control_qos(workers);
-        let gw = Wire::<Msg>::create(&node, &service(GRANT)?, q)?;
-        let aw = Wire::<Msg>::create(&node, &service(ACK)?, q)?;
-        let ge = event(&node, GRANT, workers, true)?;
-        let ae = event(&node, ACK, workers, true)?;
-        let grant = gw.publisher()?;
-        let acks = aw.subscriber(Join::AtStart)?;
-        let wake_workers = ge
-            .notifier_builder()
-            .create()
-            .map_err(iox("grant notifier"))?;
-        let woken = ae
-            .listener_builder()
-            .create()
-            .map_err(iox("ack listener"))?;
+        let dw = Wire::<Msg>::create(&node, &service(DOWN)?, down_qos(workers))?;
+        let uw = Wire::<Msg>::create(&node, &service(UP)?, up_qos(workers))?;
+        let mut events = vec![event(&node, WAKE_COORDINATOR, workers, true)?];
+        let mut pws = Vec::new();
+        for i in 0..workers {
+            events.push(event(&node, &wake_name(i), workers, true)?);
+            pws.push(Wire::<Progress>::create(
+                &node,
+                &service(&progress_name(i))?,
+                progress_qos(workers),
+            )?);
+        }
+        let woken = listener(&events[0], "the coordinator's wake-ups")?;
+        let wake_workers = events[1..]
+            .iter()
+            .map(|e| notifier(e, "a worker's wake-ups"))
+            .collect::<Result<_, _>>()?;
+        let progress = pws
+            .iter()
+            .map(|w| w.subscriber(Join::Late))
+            .collect::<Result<_, _>>()?;
         Ok(Self {
-            grant,
-            acks,
+            down: dw.publisher()?,
+            up: uw.subscriber(Join::AtStart)?,
             wake_workers,
             woken,
+            progress,
+            latest: vec![None; workers],
             workers: Vec::new(),
+            exited: Vec::new(),
             expected: workers,
             graph_hash,
             prefix: domain.prefix().to_string(),
-            _services: (gw, aw, ge, ae),
+            _services: Services {
+                _msgs: vec![dw, uw],
+                _progress: pws,
+                _events: events,
+            },
             node,
         })
     }
@@ -205,7 +396,8 @@ impl Coordinator {
     }
 
     /// Spawns the next worker (index = number spawned so far) with the domain prefix,
-    /// its index and the graph hash in its environment.
+    /// its index, the number of workers and the graph hash in its environment, and with
+    /// SIGKILL as its parent-death signal: a worker never outlives a dead launcher.
     pub fn spawn(&mut self, cmd: &mut Process) -> Result<usize, IpcError> {
         let index = self.workers.len();
         if index >= self.expected {
@@ -216,8 +408,19 @@ impl Coordinator {
         }
         cmd.env(PREFIX_ENV, &self.prefix)
             .env(WORKER_ENV, index.to_string())
+            .env(WORKERS_ENV, self.expected.to_string())
             .env(GRAPH_ENV, format!("{:016x}", self.graph_hash));
+        // SAFETY: between fork and exec only async-signal-safe calls: prctl.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(cmd, || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
         self.workers.push(Child::spawn(cmd)?);
+        self.exited.push(None);
         Ok(index)
     }
 
@@ -226,7 +429,13 @@ impl Coordinator {
         &mut self.workers
     }
 
+    /// How worker `i` ended, once [`Coordinator::next`] saw it.
+    pub fn exit_of(&self, i: usize) -> Option<ExitReport> {
+        self.exited.get(i).copied().flatten()
+    }
+
     /// Waits for every worker's `Ready`, checking its index, pid, graph and version.
+    /// A worker that fails or dies before it is ready ends the wait with its reason.
     pub fn wait_ready(&mut self, timeout: Duration) -> Result<(), IpcError> {
         if self.workers.len() != self.expected {
             return Err(IpcError::Invalid(format!(
@@ -235,297 +444,382 @@ impl Coordinator {
                 self.expected
             )));
         }
-        let pids: Vec<u32> = self.workers.iter().map(Child::pid).collect();
-        let (hash, n) = (self.graph_hash, self.expected);
-        let mut seen = vec![false; n];
-        self.collect(
-            "waiting for the workers' Ready",
-            timeout,
-            &mut seen,
-            |m, seen| {
-                let i = m.index as usize;
-                if m.kind != READY || i >= n || seen[i] {
-                    return Err(IpcError::Protocol(format!(
-                        "expected Ready from each worker, got kind {} from worker {i}",
-                        m.kind
-                    )));
-                }
-                if m.pid != pids[i] {
-                    return Err(IpcError::Protocol(format!(
-                        "Ready of worker {i} came from pid {}, the worker is pid {}",
-                        m.pid, pids[i]
-                    )));
-                }
-                if m.graph_hash != hash {
-                    return Err(IpcError::Protocol(format!(
-                        "worker {i} (pid {}) runs graph {:016x}, the coordinator graph {hash:016x}",
-                        m.pid, m.graph_hash
-                    )));
-                }
-                if m.version != version_bytes() {
-                    return Err(IpcError::Protocol(format!(
-                        "worker {i} (pid {}) is dart {}, the coordinator dart {VERSION}",
-                        m.pid,
-                        version_str(&m.version)
-                    )));
-                }
-                seen[i] = true;
-                Ok(())
-            },
-        )
-    }
-
-    fn send(&mut self, m: Msg) -> Result<(), IpcError> {
-        self.grant.publish(m.k, &m)?;
-        self.wake_workers
-            .notify()
-            .map_err(iox("waking the workers"))?;
+        let end = Instant::now() + timeout;
+        let mut seen = vec![false; self.expected];
+        while !seen.iter().all(|&b| b) {
+            while let Some(m) = self.receive_up("waiting for the workers' Ready")? {
+                self.check_ready(&m, &mut seen)?;
+            }
+            if seen.iter().all(|&b| b) {
+                break;
+            }
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                let silent: Vec<String> = (0..self.expected)
+                    .filter(|&i| !seen[i])
+                    .map(|i| format!("{i} (pid {})", self.workers[i].pid()))
+                    .collect();
+                return Err(IpcError::Timeout {
+                    waiting: format!(
+                        "waiting for the workers' Ready: no answer from worker {}",
+                        silent.join(", ")
+                    ),
+                    timeout,
+                });
+            }
+            if let Some((index, pid, status)) = self.sleep(left)? {
+                return Err(IpcError::ChildExited {
+                    index,
+                    pid,
+                    status,
+                    waiting: "waiting for the workers' Ready".into(),
+                });
+            }
+        }
         Ok(())
     }
 
-    /// Grants every worker the window `g`.
-    pub fn grant(&mut self, g: Grant) -> Result<(), IpcError> {
-        if g.to <= g.from {
-            return Err(IpcError::Invalid(format!(
-                "grant {}: empty window [{}, {})",
-                g.k, g.from, g.to
+    fn check_ready(&self, m: &Msg, seen: &mut [bool]) -> Result<(), IpcError> {
+        let i = m.index as usize;
+        if m.kind == FAILED && i < self.expected {
+            return Err(IpcError::Protocol(format!(
+                "worker {i} (pid {}) failed before it was ready: {}",
+                self.workers[i].pid(),
+                text_str(&m.text)
             )));
         }
-        self.send(Msg {
-            kind: GRANT_MSG,
-            k: g.k,
-            from: g.from,
-            to: g.to,
-            ..Msg::default()
-        })
+        if m.kind != READY || i >= self.expected || seen[i] {
+            return Err(IpcError::Protocol(format!(
+                "expected Ready from each worker, got kind {} from worker {i}",
+                m.kind
+            )));
+        }
+        let pid = self.workers[i].pid();
+        if m.pid != pid {
+            return Err(IpcError::Protocol(format!(
+                "Ready of worker {i} came from pid {}, the worker is pid {pid}",
+                m.pid
+            )));
+        }
+        let hash = self.graph_hash;
+        if m.graph_hash != hash {
+            return Err(IpcError::Protocol(format!(
+                "worker {i} (pid {}) runs graph {:016x}, the coordinator graph {hash:016x}: \
+                 not the same graph file, seed and parameters",
+                m.pid, m.graph_hash
+            )));
+        }
+        let v = text_str(&m.text);
+        if v != VERSION {
+            return Err(IpcError::Protocol(format!(
+                "worker {i} (pid {}) is dart {v}, the coordinator dart {VERSION}",
+                m.pid
+            )));
+        }
+        seen[i] = true;
+        Ok(())
     }
 
-    /// Waits for every worker's ack of window `k`; returns their digests by index. Ends
-    /// early with [`IpcError::ChildExited`] when a worker dies and with
-    /// [`IpcError::Timeout`] (naming the silent workers) at the deadline.
-    pub fn wait_acks(&mut self, k: u64, timeout: Duration) -> Result<Vec<u64>, IpcError> {
-        let n = self.expected;
-        let mut digests: Vec<Option<u64>> = vec![None; n];
-        self.collect(
-            &format!("waiting for the acks of window {k}"),
-            timeout,
-            &mut digests,
-            |m, d| {
-                let i = m.index as usize;
-                if m.kind != ACK_MSG || m.k != k || i >= n || d[i].is_some() {
-                    return Err(IpcError::Protocol(format!(
-                        "expected the ack of window {k}, got kind {} for window {} from worker {i}",
-                        m.kind, m.k
-                    )));
-                }
-                d[i] = Some(m.digest);
-                Ok(())
-            },
-        )?;
-        Ok(digests.into_iter().map(|d| d.unwrap_or(0)).collect())
+    fn receive_up(&mut self, waiting: &str) -> Result<Option<Msg>, IpcError> {
+        let Some(r) = self.up.receive()? else {
+            return Ok(None);
+        };
+        if r.lost > 0 {
+            return Err(IpcError::Protocol(format!(
+                "{} control messages lost {waiting}",
+                r.lost
+            )));
+        }
+        Ok(Some(*r.payload()))
     }
 
-    /// Collects one message from every worker into `state`, through `take`, until each
-    /// index has answered (`Answered::done`), a worker dies, or `timeout` passes.
-    fn collect<S: Answered>(
-        &mut self,
-        waiting: &str,
-        timeout: Duration,
-        state: &mut S,
-        mut take: impl FnMut(&Msg, &mut S) -> Result<(), IpcError>,
-    ) -> Result<(), IpcError> {
-        let end = Instant::now() + timeout;
+    /// Sleeps until a wake-up, a worker's death or `timeout`; returns a death (reaped).
+    fn sleep(&mut self, timeout: Duration) -> Result<Option<(usize, u32, ExitReport)>, IpcError> {
         let mut died = None;
         {
             let ws = WaitSetBuilder::new()
                 .signal_handling_mode(SignalHandlingMode::Disabled)
                 .create::<ipc::Service>()
                 .map_err(iox("creating a WaitSet"))?;
-            let g_ack = ws
+            let g_wake = ws
                 .attach_notification(&self.woken)
-                .map_err(iox("attaching the ack listener"))?;
+                .map_err(iox("attaching the wake listener"))?;
             let mut g_dead = Vec::new();
-            for c in &self.workers {
-                g_dead.push(
-                    ws.attach_notification(c.pidfd())
-                        .map_err(iox("attaching a worker's pidfd"))?,
-                );
+            for (i, c) in self.workers.iter().enumerate() {
+                if self.exited[i].is_none() {
+                    g_dead.push((
+                        i,
+                        ws.attach_notification(c.pidfd())
+                            .map_err(iox("attaching a worker's pidfd"))?,
+                    ));
+                }
             }
-            loop {
-                // messages may have arrived before the wait: drain first
-                while let Some(r) = self.acks.receive()? {
-                    if r.lost > 0 {
-                        return Err(IpcError::Protocol(format!(
-                            "{} control messages lost {waiting}",
-                            r.lost
-                        )));
+            let woken = &self.woken;
+            ws.wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(&g_wake) {
+                        // consume the notification, or the WaitSet wakes at once again
+                        let _ = woken.try_wait(|_| {});
                     }
-                    take(r.payload(), state)?;
-                }
-                if state.done() || died.is_some() {
-                    break;
-                }
-                let left = end.saturating_duration_since(Instant::now());
-                if left.is_zero() {
-                    let silent: Vec<String> = state
-                        .missing()
-                        .into_iter()
-                        .map(|i| format!("{i} (pid {})", self.workers[i].pid()))
-                        .collect();
-                    return Err(IpcError::Timeout {
-                        waiting: format!("{waiting}: no answer from worker {}", silent.join(", ")),
-                        timeout,
-                    });
-                }
-                let woken = &self.woken;
-                ws.wait_and_process_once_with_timeout(
-                    |id| {
-                        if id.has_event_from(&g_ack) {
-                            // consume the notification, or the WaitSet wakes at once again
-                            let _ = woken.try_wait(|_| {});
-                        }
-                        if let Some(i) = g_dead.iter().position(|g| id.has_event_from(g)) {
-                            died = Some(i);
-                        }
-                        CallbackProgression::Continue
-                    },
-                    left,
-                )
-                .map_err(iox(format!("WaitSet {waiting}")))?;
-            }
+                    if let Some((i, _)) = g_dead.iter().find(|(_, g)| id.has_event_from(g)) {
+                        died.get_or_insert(*i);
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(iox("waiting in the coordinator's WaitSet"))?;
         }
-        match died {
-            Some(i) if !state.done() => Err(self.exited(i, waiting)),
-            _ => Ok(()),
+        let Some(i) = died else { return Ok(None) };
+        let c = &mut self.workers[i];
+        // the pidfd is readable: the process has ended, reaping does not block
+        let status = match c.wait_timeout(Duration::from_secs(1))? {
+            Some(s) => s,
+            None => {
+                return Err(IpcError::Protocol(format!(
+                    "worker {i}'s pidfd fired but it runs"
+                )));
+            }
+        };
+        self.exited[i] = Some(status);
+        Ok(Some((i, c.pid(), status)))
+    }
+
+    /// The next thing that happens: a worker's message, a worker's death (seen at once
+    /// through its pidfd; it is reaped), or nothing for `timeout`.
+    pub fn next(&mut self, timeout: Duration) -> Result<Event, IpcError> {
+        if let Some(m) = self.receive_up("while running")? {
+            return self.up_event(m);
+        }
+        if let Some((index, pid, status)) = self.sleep(timeout)? {
+            return Ok(Event::Exited { index, pid, status });
+        }
+        match self.receive_up("while running")? {
+            Some(m) => self.up_event(m),
+            None => Ok(Event::Timeout),
         }
     }
 
-    fn exited(&mut self, i: usize, waiting: &str) -> IpcError {
-        let c = &mut self.workers[i];
-        // the pidfd is readable: the process has ended, reaping does not block
-        let status = match c.wait_timeout(Duration::from_secs(1)) {
-            Ok(Some(s)) => s,
-            Ok(None) => return IpcError::Protocol(format!("worker {i}'s pidfd fired but it runs")),
-            Err(e) => return e,
-        };
-        IpcError::ChildExited {
-            index: i,
-            pid: c.pid(),
-            status,
-            waiting: waiting.to_string(),
+    fn up_event(&self, m: Msg) -> Result<Event, IpcError> {
+        let index = m.index as usize;
+        if index >= self.expected {
+            return Err(IpcError::Protocol(format!(
+                "a message from worker {index} of {}",
+                self.expected
+            )));
         }
+        Ok(Event::Up(match m.kind {
+            DONE => Up::Done {
+                index,
+                tick: m.tick,
+                exact: m.value != 0,
+                summary: text_str(&m.text),
+            },
+            FAILED => Up::Failed {
+                index,
+                reason: text_str(&m.text),
+            },
+            HEARTBEAT => Up::Heartbeat {
+                index,
+                tick: m.tick,
+            },
+            STOPPED => Up::Stopped {
+                index,
+                tick: m.tick,
+                block: m.value as usize,
+                reason: text_str(&m.text),
+            },
+            k => {
+                return Err(IpcError::Protocol(format!(
+                    "unexpected message kind {k} from worker {index}"
+                )));
+            }
+        }))
+    }
+
+    /// The latest progress worker `i` published (lockstep).
+    pub fn progress(&mut self, i: usize) -> Result<Option<Progress>, IpcError> {
+        let Some(sub) = self.progress.get_mut(i) else {
+            return Ok(None);
+        };
+        while let Some(r) = sub.receive()? {
+            self.latest[i] = Some(*r.payload());
+        }
+        Ok(self.latest[i])
+    }
+
+    /// Tells every worker `d` and wakes them.
+    pub fn send(&mut self, d: Down) -> Result<(), IpcError> {
+        let m = match d {
+            Down::Start { t0_ns } => Msg {
+                kind: START,
+                tick: t0_ns,
+                ..Msg::default()
+            },
+            Down::EndAt { tick, reason } => Msg {
+                kind: END_AT,
+                tick,
+                text: text_bytes(&reason),
+                ..Msg::default()
+            },
+            Down::Flush => Msg {
+                kind: FLUSH,
+                ..Msg::default()
+            },
+            Down::Died { index } => Msg {
+                kind: DIED,
+                index: index as u32,
+                ..Msg::default()
+            },
+            Down::Stop => Msg {
+                kind: STOP,
+                ..Msg::default()
+            },
+        };
+        self.down.publish(0, &m)?;
+        for n in &self.wake_workers {
+            n.notify().map_err(iox("waking the workers"))?;
+        }
+        Ok(())
     }
 
     /// Tells every worker to stop and waits up to `timeout` for each to exit; one that
     /// does not is killed. Returns how each ended, by index.
     pub fn stop(&mut self, timeout: Duration) -> Result<Vec<ExitReport>, IpcError> {
-        self.send(Msg {
-            kind: STOP,
-            ..Msg::default()
-        })?;
+        self.send(Down::Stop)?;
         let end = Instant::now() + timeout;
         let mut out = Vec::new();
-        for c in &mut self.workers {
+        for (i, c) in self.workers.iter_mut().enumerate() {
             let left = end.saturating_duration_since(Instant::now());
-            out.push(match c.wait_timeout(left)? {
+            let s = match c.wait_timeout(left)? {
                 Some(s) => s,
                 None => c.kill()?,
-            });
+            };
+            self.exited[i] = Some(s);
+            out.push(s);
         }
         Ok(out)
     }
 }
 
-/// What [`Coordinator::collect`] gathers: one answer per worker.
-trait Answered {
-    fn done(&self) -> bool;
-    fn missing(&self) -> Vec<usize>;
-}
-
-impl Answered for Vec<bool> {
-    fn done(&self) -> bool {
-        self.iter().all(|&b| b)
-    }
-    fn missing(&self) -> Vec<usize> {
-        (0..self.len()).filter(|&i| !self[i]).collect()
-    }
-}
-
-impl Answered for Vec<Option<u64>> {
-    fn done(&self) -> bool {
-        self.iter().all(Option::is_some)
-    }
-    fn missing(&self) -> Vec<usize> {
-        (0..self.len()).filter(|&i| self[i].is_none()).collect()
-    }
-}
-
-/// A worker's side: announces itself, waits for grants, acks windows.
+/// A worker's side: announces itself, publishes and reads progress, talks to the
+/// coordinator.
 pub struct Worker {
-    grants: WireSubscriber<Msg>,
-    ack: WirePublisher<Msg>,
+    down: WireSubscriber<Msg>,
+    up: WirePublisher<Msg>,
     woken: Listener<ipc::Service>,
     wake_coordinator: Notifier<ipc::Service>,
+    /// Per worker: its wake-up notifier (`None` for this one).
+    wake: Vec<Option<Notifier<ipc::Service>>>,
+    progress_out: WirePublisher<Progress>,
+    progress_in: Vec<Option<WireSubscriber<Progress>>>,
+    latest: Vec<Option<Progress>>,
     index: usize,
     graph_hash: u64,
-    _services: (
-        Wire<Msg>,
-        Wire<Msg>,
-        EventFactory<ipc::Service>,
-        EventFactory<ipc::Service>,
-    ),
+    _services: Services,
     node: Node<ipc::Service>,
 }
 
 impl Worker {
     /// Opens the control services of the coordinator of `domain` as worker `index` of
-    /// graph `graph_hash`.
-    pub fn open(domain: &Domain, graph_hash: u64, index: usize) -> Result<Self, IpcError> {
+    /// `workers`, on graph `graph_hash`.
+    pub fn open(
+        domain: &Domain,
+        graph_hash: u64,
+        index: usize,
+        workers: usize,
+    ) -> Result<Self, IpcError> {
+        if index >= workers {
+            return Err(IpcError::Invalid(format!(
+                "worker index {index} of {workers} workers"
+            )));
+        }
         let node = domain.node(&format!("dart-worker-{index}"))?;
-        // opening checks the minimum sizes: one worker is what this one needs
-        let q = control_qos(1);
-        let gw = Wire::<Msg>::open(&node, &service(GRANT)?, q)?;
-        let aw = Wire::<Msg>::open(&node, &service(ACK)?, q)?;
-        let ge = event(&node, GRANT, 0, false)?;
-        let ae = event(&node, ACK, 0, false)?;
-        let grants = gw.subscriber(Join::AtStart)?;
-        let ack = aw.publisher()?;
-        let woken = ge
-            .listener_builder()
-            .create()
-            .map_err(iox("grant listener"))?;
-        let wake_coordinator = ae
-            .notifier_builder()
-            .create()
-            .map_err(iox("ack notifier"))?;
+        // opening checks minimum sizes: what this one worker needs
+        let dw = Wire::<Msg>::open(&node, &service(DOWN)?, down_qos(1))?;
+        let uw = Wire::<Msg>::open(&node, &service(UP)?, up_qos(1))?;
+        let ce = event(&node, WAKE_COORDINATOR, 0, false)?;
+        let mut events = Vec::new();
+        let mut pws = Vec::new();
+        for i in 0..workers {
+            events.push(event(&node, &wake_name(i), 0, false)?);
+            pws.push(Wire::<Progress>::open(
+                &node,
+                &service(&progress_name(i))?,
+                progress_qos(1),
+            )?);
+        }
+        let woken = listener(&events[index], "this worker's wake-ups")?;
+        let wake = events
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                (i != index)
+                    .then(|| notifier(e, "a worker's wake-ups"))
+                    .transpose()
+            })
+            .collect::<Result<_, _>>()?;
+        let progress_in = pws
+            .iter()
+            .enumerate()
+            .map(|(i, w)| (i != index).then(|| w.subscriber(Join::Late)).transpose())
+            .collect::<Result<_, _>>()?;
+        let progress_out = pws[index].publisher()?;
+        let wake_coordinator = notifier(&ce, "the coordinator's wake-ups")?;
+        events.push(ce);
         Ok(Self {
-            grants,
-            ack,
+            down: dw.subscriber(Join::AtStart)?,
+            up: uw.publisher()?,
             woken,
             wake_coordinator,
+            wake,
+            progress_out,
+            progress_in,
+            latest: vec![None; workers],
             index,
             graph_hash,
-            _services: (gw, aw, ge, ae),
+            _services: Services {
+                _msgs: vec![dw, uw],
+                _progress: pws,
+                _events: events,
+            },
             node,
         })
     }
 
-    /// [`Worker::open`] with the domain, index and graph hash a [`Coordinator::spawn`]
-    /// put in the environment.
-    pub fn from_env() -> Result<(Domain, Self), IpcError> {
+    /// [`Worker::open`] with the domain, index and count a [`Coordinator::spawn`] put
+    /// in the environment; `graph_hash` is the hash of the graph this worker loaded,
+    /// which its `Ready` reports (the coordinator refuses another graph's worker).
+    /// [`GRAPH_ENV`] holds the coordinator's hash: [`Worker::coordinator_hash`].
+    pub fn from_env(graph_hash: u64) -> Result<(Domain, Self), IpcError> {
         let var = |k: &str| {
             std::env::var(k).map_err(|_| {
-                IpcError::Invalid(format!("{k} is not set: not started by a coordinator"))
+                IpcError::Invalid(format!(
+                    "{k} is not set: not started by a coordinator (`dart launch`)"
+                ))
             })
         };
-        let index = var(WORKER_ENV)?
-            .parse::<usize>()
-            .map_err(|e| IpcError::Invalid(format!("{WORKER_ENV}: {e}")))?;
-        let hash = u64::from_str_radix(&var(GRAPH_ENV)?, 16)
-            .map_err(|e| IpcError::Invalid(format!("{GRAPH_ENV}: {e}")))?;
+        let num = |k: &str| -> Result<usize, IpcError> {
+            var(k)?
+                .parse::<usize>()
+                .map_err(|e| IpcError::Invalid(format!("{k}: {e}")))
+        };
+        let index = num(WORKER_ENV)?;
+        let workers = num(WORKERS_ENV)?;
         let d = Domain::from_env()?;
-        let w = Self::open(&d, hash, index)?;
+        let w = Self::open(&d, graph_hash, index, workers)?;
         Ok((d, w))
+    }
+
+    /// The graph hash the coordinator put in the environment ([`GRAPH_ENV`]).
+    pub fn coordinator_hash() -> Option<u64> {
+        u64::from_str_radix(&std::env::var(GRAPH_ENV).ok()?, 16).ok()
+    }
+
+    /// The worker index and count a coordinator put in the environment.
+    pub fn env_index() -> Option<(usize, usize)> {
+        let n = |k: &str| std::env::var(k).ok()?.parse::<usize>().ok();
+        Some((n(WORKER_ENV)?, n(WORKERS_ENV)?))
     }
 
     pub fn index(&self) -> usize {
@@ -537,72 +831,168 @@ impl Worker {
         &self.node
     }
 
-    fn send(&mut self, m: Msg) -> Result<(), IpcError> {
-        self.ack.publish(m.k, &m)?;
+    fn send_msg(&mut self, m: Msg) -> Result<(), IpcError> {
+        self.up.publish(0, &m)?;
         self.wake_coordinator
             .notify()
             .map_err(iox("waking the coordinator"))?;
         Ok(())
     }
 
-    /// Announces this worker (after its data ports exist).
+    /// Announces this worker (after its data ports exist) with `graph_hash`, the hash
+    /// of the graph this worker loaded (the coordinator compares it with its own).
     pub fn ready(&mut self) -> Result<(), IpcError> {
-        self.send(Msg {
+        self.send_msg(Msg {
             kind: READY,
             index: self.index as u32,
             pid: std::process::id(),
             graph_hash: self.graph_hash,
-            version: version_bytes(),
+            text: text_bytes(VERSION),
             ..Msg::default()
         })
     }
 
-    /// Waits up to `timeout` for the next grant or the stop.
-    pub fn next(&mut self, timeout: Duration) -> Result<Command, IpcError> {
+    /// Tells the coordinator `u` (the index in `u` is replaced by this worker's).
+    pub fn send(&mut self, u: Up) -> Result<(), IpcError> {
+        let index = self.index as u32;
+        let m = match u {
+            Up::Done {
+                tick,
+                exact,
+                summary,
+                ..
+            } => Msg {
+                kind: DONE,
+                index,
+                tick,
+                value: u64::from(exact),
+                text: text_bytes(&summary),
+                ..Msg::default()
+            },
+            Up::Failed { reason, .. } => Msg {
+                kind: FAILED,
+                index,
+                text: text_bytes(&reason),
+                ..Msg::default()
+            },
+            Up::Heartbeat { tick, .. } => Msg {
+                kind: HEARTBEAT,
+                index,
+                tick,
+                ..Msg::default()
+            },
+            Up::Stopped {
+                tick,
+                block,
+                reason,
+                ..
+            } => Msg {
+                kind: STOPPED,
+                index,
+                tick,
+                value: block as u64,
+                text: text_bytes(&reason),
+                ..Msg::default()
+            },
+        };
+        if matches!(m.kind, HEARTBEAT) {
+            // heartbeats are polled, they wake nobody
+            self.up.publish(0, &m)?;
+            return Ok(());
+        }
+        self.send_msg(m)
+    }
+
+    /// The coordinator's next message, if one is queued (never blocks).
+    pub fn poll(&mut self) -> Result<Option<Down>, IpcError> {
+        let Some(r) = self.down.receive()? else {
+            return Ok(None);
+        };
+        if r.lost > 0 {
+            return Err(IpcError::Protocol(format!(
+                "worker {}: {} control messages lost",
+                self.index, r.lost
+            )));
+        }
+        let m = *r.payload();
+        Ok(Some(match m.kind {
+            START => Down::Start { t0_ns: m.tick },
+            END_AT => Down::EndAt {
+                tick: m.tick,
+                reason: text_str(&m.text),
+            },
+            FLUSH => Down::Flush,
+            DIED => Down::Died {
+                index: m.index as usize,
+            },
+            STOP => Down::Stop,
+            k => {
+                return Err(IpcError::Protocol(format!(
+                    "worker {}: unexpected message kind {k}",
+                    self.index
+                )));
+            }
+        }))
+    }
+
+    /// Sleeps until another process wakes this worker (a message, someone's progress)
+    /// or `timeout` passes. A wake-up sent before the call returns at once.
+    pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
+        self.woken
+            .timed_wait(|_| {}, timeout)
+            .map(|_| ())
+            .map_err(iox("waiting for a wake-up"))
+    }
+
+    /// Waits up to `timeout` for the coordinator's next message.
+    pub fn next(&mut self, timeout: Duration) -> Result<Down, IpcError> {
         let end = Instant::now() + timeout;
         loop {
-            if let Some(r) = self.grants.receive()? {
-                if r.lost > 0 {
-                    return Err(IpcError::Protocol(format!(
-                        "worker {}: {} control messages lost",
-                        self.index, r.lost
-                    )));
-                }
-                let m = *r.payload();
-                return match m.kind {
-                    GRANT_MSG => Ok(Command::Grant(Grant {
-                        k: m.k,
-                        from: m.from,
-                        to: m.to,
-                    })),
-                    STOP => Ok(Command::Stop),
-                    k => Err(IpcError::Protocol(format!(
-                        "worker {}: unexpected message kind {k}",
-                        self.index
-                    ))),
-                };
+            if let Some(d) = self.poll()? {
+                return Ok(d);
             }
             let left = end.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 return Err(IpcError::Timeout {
-                    waiting: format!("worker {} waited for a grant", self.index),
+                    waiting: format!(
+                        "worker {} waited for its coordinator (the launcher)",
+                        self.index
+                    ),
                     timeout,
                 });
             }
-            self.woken
-                .timed_wait(|_| {}, left)
-                .map_err(iox("waiting for a grant"))?;
+            self.wait(left)?;
         }
     }
 
-    /// Acks window `k` (after its outputs were published) with the window's digest.
-    pub fn ack(&mut self, k: u64, digest: u64) -> Result<(), IpcError> {
-        self.send(Msg {
-            kind: ACK_MSG,
-            index: self.index as u32,
-            k,
-            digest,
-            ..Msg::default()
-        })
+    /// Publishes this worker's progress and wakes the workers in `wake` (those that
+    /// may be waiting for it).
+    pub fn publish_progress(&mut self, p: &Progress, wake: &[usize]) -> Result<(), IpcError> {
+        self.progress_out.publish(p.done, p)?;
+        for &i in wake {
+            if let Some(Some(n)) = self.wake.get(i) {
+                n.notify().map_err(iox("waking a worker"))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Wakes the coordinator (it reads progress when it is woken).
+    pub fn wake_coordinator(&self) -> Result<(), IpcError> {
+        self.wake_coordinator
+            .notify()
+            .map(|_| ())
+            .map_err(iox("waking the coordinator"))
+    }
+
+    /// The latest progress worker `i` published, if any.
+    pub fn progress_of(&mut self, i: usize) -> Result<Option<Progress>, IpcError> {
+        let Some(Some(sub)) = self.progress_in.get_mut(i) else {
+            return Ok(None);
+        };
+        while let Some(r) = sub.receive()? {
+            self.latest[i] = Some(*r.payload());
+        }
+        Ok(self.latest[i])
     }
 }

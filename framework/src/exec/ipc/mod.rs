@@ -25,14 +25,31 @@
 
 mod control;
 mod domain;
+mod erased;
 mod files;
+mod lockstep;
+mod plan;
+mod realtime;
 mod shm;
 mod supervise;
 mod wire;
 
-pub use control::{Command, Coordinator, GRAPH_ENV, Grant, VERSION, WORKER_ENV, Worker};
+pub use control::{
+    Coordinator, Down, Event, GRAPH_ENV, Progress, Up, VERSION, WORKER_ENV, WORKERS_ENV, Worker,
+};
 pub use domain::{Domain, PREFIX_ENV};
+pub use erased::{
+    AnyPublisher, AnySubscriber, AnyWire, Carried, OpenWire, create_any, open_any, open_wire,
+};
 pub use files::leftovers;
+pub use lockstep::{
+    PublicationDigest, START_TIMEOUT, WorkerEnd, run_recorder, run_worker, wait_start, wait_stop,
+};
+pub use plan::{ChannelPlan, DEFAULT_RECORDER, Plan, graph_hash};
+pub use realtime::{
+    BlockProgress, HEARTBEAT, RECORDER_POLL, RtRecorderEnd, RtWorkerEnd, create_services,
+    recorder_poll_ticks, run_realtime_recorder, run_realtime_worker,
+};
 pub use shm::{DOCKER_DEFAULT_SHM, ShmUsage, shm_free};
 pub use supervise::{Child, ExitReport, PidFd};
 pub use wire::{
@@ -81,6 +98,12 @@ pub enum IpcError {
     Timeout { waiting: String, timeout: Duration },
     #[error("control protocol: {0}")]
     Protocol(String),
+}
+
+/// Nanoseconds of CLOCK_MONOTONIC: one clock for every process of the machine (the
+/// start time of a real-time run).
+pub fn monotonic_ns() -> u64 {
+    crate::exec::sys_now_ns()
 }
 
 /// Maps an iceoryx2 error to [`IpcError::Iceoryx`], saying what was being done.

@@ -1,6 +1,7 @@
 //! One rate class: its thread's periodic loop and the release of one block (LET reads
 //! from the rings, the step, stamped publication, statistics).
 
+use super::link::{ClassLink, Inbox, Link};
 use super::shared::{Live, Shared};
 use crate::block::{Block, BlockSpec, Context, Io};
 use crate::exec::let_ring::{Pick, Pinned};
@@ -17,12 +18,16 @@ pub(super) struct RtNode {
     pub(super) index: usize,
     pub(super) block: Box<dyn Block>,
     pub(super) rng: ChaCha8Rng,
-    pub(super) period: Tick,
     pub(super) deadline: Tick,
     pub(super) rate_hz: u32,
     pub(super) k: u64,
     pub(super) prev_release: Option<Tick>,
     pub(super) inputs: Vec<Option<usize>>,
+    /// Per input: the ring it reads (its channel's, or its class's ring of a channel
+    /// produced elsewhere).
+    pub(super) rings: Vec<Option<usize>>,
+    /// Per input: ticks without a publication after which it is stale.
+    pub(super) stale_after: Vec<Tick>,
     /// A never-published slot per input (what a release sees before any publication).
     pub(super) empty: Vec<Box<dyn AnySlot>>,
     pub(super) outputs: Vec<usize>,
@@ -48,10 +53,26 @@ pub(super) struct Class {
     pub(super) rate_hz: u32,
     pub(super) period: Tick,
     pub(super) nodes: Vec<RtNode>,
+    /// (channel, ring) of every channel produced elsewhere that the class reads.
+    pub(super) outside: Vec<(usize, usize)>,
+}
+
+impl Class {
+    /// The class's connection to the outside, opened in its thread.
+    pub(super) fn open_link(&self, link: &dyn Link) -> Result<Box<dyn ClassLink>, String> {
+        let blocks: Vec<usize> = self.nodes.iter().map(|n| n.index).collect();
+        let inputs: Vec<usize> = self.outside.iter().map(|(c, _)| *c).collect();
+        link.open(self.rate_hz, &blocks, &inputs)
+    }
 }
 
 /// The periodic loop of one rate class.
-pub(super) fn class_loop(s: &Shared, class: &mut Class, live: &Live) {
+pub(super) fn class_loop(
+    s: &Shared,
+    class: &mut Class,
+    live: &Live,
+    link: &mut Option<Box<dyn ClassLink>>,
+) {
     let start = s.start_ns.load(Ordering::Acquire);
     let mut k: u64 = 0;
     'run: loop {
@@ -72,8 +93,17 @@ pub(super) fn class_loop(s: &Shared, class: &mut Class, live: &Live) {
         let woke = sys::now_ns();
         live.max_jitter_ns
             .fetch_max(woke.saturating_sub(ideal), Ordering::Relaxed);
+        if let Some(l) = link.as_mut() {
+            l.poll(
+                t,
+                &mut Inbox {
+                    shared: s,
+                    rings: &class.outside,
+                },
+            );
+        }
         for n in class.nodes.iter_mut() {
-            release(s, n, t, ideal, start, live);
+            release(s, n, t, ideal, start, live, link);
         }
         k += 1;
         live.done_next.store(t + class.period, Ordering::Release);
@@ -83,7 +113,15 @@ pub(super) fn class_loop(s: &Shared, class: &mut Class, live: &Live) {
 }
 
 /// One release of one block at tick `t` (ideal wall time `ideal`).
-fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &Live) {
+fn release(
+    s: &Shared,
+    n: &mut RtNode,
+    t: Tick,
+    ideal: u64,
+    start: u64,
+    live: &Live,
+    link: &mut Option<Box<dyn ClassLink>>,
+) {
     let begin = sys::now_ns();
     let RtNode {
         index,
@@ -93,6 +131,8 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
         k,
         prev_release,
         inputs,
+        rings,
+        stale_after,
         empty,
         outputs,
         pending,
@@ -111,9 +151,8 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
         let mut missing = [false; MAX_INPUTS];
         for (i, inp) in inputs.iter().enumerate().take(MAX_INPUTS) {
             let Some(ch) = *inp else { continue };
-            let (Some(ring), Some(pb)) =
-                (s.rings.get(ch), s.wiring.channels.get(ch).map(|c| c.block))
-            else {
+            let ring = rings.get(i).copied().flatten().and_then(|r| s.rings.get(r));
+            let (Some(ring), Some(pb)) = (ring, s.wiring.channels.get(ch).map(|c| c.block)) else {
                 continue;
             };
             if let Some(p) = s.producers.get(pb)
@@ -144,7 +183,9 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
             };
         }
         let n_in = inputs.len().min(MAX_INPUTS);
-        let mut io = Io::new(spec, &refs[..n_in], pending, *prev_release).with_health(health);
+        let mut io = Io::new(spec, &refs[..n_in], pending, *prev_release)
+            .with_health(health)
+            .with_staleness(t, stale_after);
         let mut ctx = Context::new(t, *k, s.base_hz, *rate_hz, rng, &mut stop_req);
         block.step(&mut io, &mut ctx);
         mask = io.written_mask();
@@ -167,10 +208,16 @@ fn release(s: &Shared, n: &mut RtNode, t: Tick, ideal: u64, start: u64, live: &L
         if observed {
             s.queues[ch].push(stamp, &*pending[i]);
         }
+        if let Some(l) = link.as_mut() {
+            l.output(*index, ch, stamp, &*pending[i]);
+        }
         std::mem::swap(&mut pending[i], &mut spare[i]);
     }
     if let Some(p) = s.producers.get(*index) {
         p.completed.store(*k + 1, Ordering::Release);
+    }
+    if let Some(l) = link.as_mut() {
+        l.completed(*index, *k + 1);
     }
     if let Some(reason) = stop_req {
         s.stop.fetch_min(t, Ordering::AcqRel);

@@ -21,10 +21,12 @@
 //! `--displaySampleTime` printer.
 
 mod class;
+mod link;
 mod rates;
 mod report;
 mod shared;
 
+pub use link::{ClassLink, Inbox, Link};
 pub use report::{BlockReport, RtReport, ThreadReport};
 pub use shared::{SourceHandle, StopHandle};
 
@@ -57,6 +59,9 @@ pub struct RtConfig {
     pub display: bool,
     /// Delay between `run` and tick 0 (threads get ready), seconds.
     pub lead_s: f64,
+    /// Tick 0 at this CLOCK_MONOTONIC time (ns) instead of `lead_s` after `run`: the
+    /// one start time of every process of a multi-process run.
+    pub start_ns: Option<u64>,
 }
 
 impl Default for RtConfig {
@@ -67,6 +72,7 @@ impl Default for RtConfig {
             cpu: None,
             display: false,
             lead_s: 0.05,
+            start_ns: None,
         }
     }
 }
@@ -80,11 +86,26 @@ pub struct RtExecutor {
     cfg: RtConfig,
     warnings: Vec<String>,
     fifo: bool,
+    link: Option<Arc<dyn Link>>,
 }
 
 impl RtExecutor {
     /// Builds every block (same seeds as lockstep) and the rings of every wire.
     pub fn new(graph: Graph, seed: u64, cfg: RtConfig) -> Result<Self, BuildError> {
+        Self::new_placed(graph, seed, cfg, |_| true)
+    }
+
+    /// Builds the blocks for which `local(block index)` holds (those placed in this
+    /// process); the others run elsewhere. A channel of theirs that a local block reads
+    /// is fed from outside through the [`Link`] ([`RtExecutor::set_link`]), into one
+    /// ring per reading class; their releases count as completed when the link says
+    /// so, so that a late outside sample is a LET violation like a local one.
+    pub fn new_placed(
+        graph: Graph,
+        seed: u64,
+        cfg: RtConfig,
+        local: impl Fn(usize) -> bool,
+    ) -> Result<Self, BuildError> {
         let err = |m: String| {
             BuildError(crate::graph::GraphError {
                 loc: None,
@@ -109,18 +130,31 @@ impl RtExecutor {
         let tb = graph.time;
         let wiring = Wiring::new(&graph);
         let mut nodes = Vec::new();
+        let is_local: Vec<bool> = (0..graph.blocks.len()).map(&local).collect();
         for (bi, b) in graph.blocks.iter().enumerate() {
+            if !is_local[bi] {
+                continue;
+            }
             let (block, rng) = build_block(&graph, bi, seed)?;
             nodes.push(RtNode {
                 index: bi,
                 block,
                 rng,
-                period: b.period_ticks(&tb),
                 deadline: b.deadline_ticks,
                 rate_hz: b.rate_hz,
                 k: 0,
                 prev_release: None,
                 inputs: wiring.inputs(bi).to_vec(),
+                rings: wiring.inputs(bi).to_vec(),
+                stale_after: wiring
+                    .inputs(bi)
+                    .iter()
+                    .map(|c| {
+                        c.map_or(Tick::MAX, |c| {
+                            crate::block::stale_after(wiring.channels[c].period)
+                        })
+                    })
+                    .collect(),
                 empty: b.spec.inputs.iter().map(|p| p.msg.new_slot()).collect(),
                 outputs: wiring.outputs(bi).collect(),
                 pending: b.spec.outputs.iter().map(|p| p.msg.new_slot()).collect(),
@@ -137,34 +171,41 @@ impl RtExecutor {
             .fold(0.0, f64::max);
         let mut rings = Vec::new();
         let mut queues = Vec::new();
+        let deadline_of = |b: usize| graph.blocks[b].deadline_ticks;
         for c in &wiring.channels {
-            let n = &nodes[c.block];
+            let (period, deadline) = (c.period, c.deadline);
+            let rate_hz = graph.blocks[c.block].rate_hz;
             // the slowest reader of each wire sizes its ring
             let reader_deadline = c
                 .readers
                 .iter()
-                .map(|r| nodes[r.block].deadline)
+                .map(|r| deadline_of(r.block))
                 .max()
                 .unwrap_or(0);
             // a source may be fed by a driver publishing faster than the block's
             // declared rate: 4x margin for those
             let is_source = graph.blocks[c.block].spec.inputs.is_empty();
             let period = if is_source {
-                (n.period / 4).max(1)
+                (period / 4).max(1)
             } else {
-                n.period
+                period
             };
-            let len = ring_len(period, n.deadline, reader_deadline);
+            let len = ring_len(period, deadline, reader_deadline);
             let msg = c.msg;
-            rings.push(LetRing::new(len, || msg.new_slot()));
-            let qlen = (f64::from(n.rate_hz) * 4.0 * (2.0 * max_period_s + 0.5)).ceil() as usize;
-            queues.push(SampleQueue::new(qlen.clamp(64, 1 << 16), || msg.new_slot()));
+            let here = is_local[c.block];
+            // a channel produced elsewhere has no ring of its own (its readers' classes
+            // have one each, below); nor a recorder queue (the recorder is elsewhere)
+            rings.push(LetRing::new(if here { len } else { 2 }, || msg.new_slot()));
+            let qlen = (f64::from(rate_hz) * 4.0 * (2.0 * max_period_s + 0.5)).ceil() as usize;
+            let qlen = if here { qlen.clamp(64, 1 << 16) } else { 1 };
+            queues.push(SampleQueue::new(qlen, || msg.new_slot()));
         }
-        let producers = nodes
+        let producers = graph
+            .blocks
             .iter()
-            .map(|n| Producer {
-                period: n.period,
-                deadline: n.deadline,
+            .map(|b| Producer {
+                period: b.period_ticks(&tb),
+                deadline: b.deadline_ticks,
                 completed: AtomicU64::new(0),
                 fed: AtomicBool::new(false),
             })
@@ -178,11 +219,39 @@ impl RtExecutor {
                 rate_hz: r,
                 period: tb.period_ticks(r),
                 nodes: Vec::new(),
+                outside: Vec::new(),
             })
             .collect();
         for n in nodes {
             if let Some(c) = classes.iter_mut().find(|c| c.rate_hz == n.rate_hz) {
                 c.nodes.push(n);
+            }
+        }
+        // one ring per channel produced elsewhere and per class that reads it
+        for c in &mut classes {
+            for n in &mut c.nodes {
+                for (i, inp) in n.inputs.iter().enumerate() {
+                    let Some(ch) = *inp else { continue };
+                    let w = &wiring.channels[ch];
+                    if is_local[w.block] {
+                        continue;
+                    }
+                    let ring = match c.outside.iter().find(|(oc, _)| *oc == ch) {
+                        Some(&(_, r)) => r,
+                        None => {
+                            let msg = w.msg;
+                            // what ring_len needs, plus the samples filed before their
+                            // tick (the producer publishes up to a deadline ahead)
+                            let len = ring_len(w.period, w.deadline, n.deadline)
+                                + w.deadline.div_ceil(w.period.max(1)) as usize
+                                + 1;
+                            rings.push(LetRing::new(len, || msg.new_slot()));
+                            c.outside.push((ch, rings.len() - 1));
+                            rings.len() - 1
+                        }
+                    };
+                    n.rings[i] = Some(ring);
+                }
             }
         }
         let mut warnings = Vec::new();
@@ -217,6 +286,7 @@ impl RtExecutor {
             let_violations: AtomicU64::new(0),
             late_injections: AtomicU64::new(0),
             first_violation: AtomicU64::new(u64::MAX),
+            link_lost: AtomicU64::new(0),
         });
         Ok(Self {
             graph,
@@ -226,7 +296,19 @@ impl RtExecutor {
             cfg,
             warnings,
             fifo,
+            link: None,
         })
+    }
+
+    /// Puts tick 0 at CLOCK_MONOTONIC `ns` ([`RtConfig::start_ns`]).
+    pub fn set_start(&mut self, ns: u64) {
+        self.cfg.start_ns = Some(ns);
+    }
+
+    /// Connects the executor to the outside (other processes): feeds the channels of
+    /// blocks placed elsewhere, takes the outputs ([`Link`]).
+    pub fn set_link(&mut self, link: Arc<dyn Link>) {
+        self.link = Some(link);
     }
 
     /// Warnings found while building (e.g. no SCHED_FIFO): print them before running.
@@ -298,6 +380,10 @@ impl RtExecutor {
             warnings.push(format!("mlockall failed: {e}"));
         }
         self.classes.retain(|c| !c.nodes.is_empty());
+        for l in s.live.iter().skip(self.classes.len()) {
+            // no thread: nothing of theirs is pending (StopHandle::progress)
+            l.done_next.store(u64::MAX, Ordering::Release);
+        }
         let prios: Vec<Option<i32>> = (0..self.classes.len())
             .map(|i| {
                 self.cfg
@@ -308,7 +394,10 @@ impl RtExecutor {
             .collect();
         let live: Vec<&Live> = (0..self.classes.len()).map(|i| &s.live[i]).collect();
         let any_fed = !self.fed.is_empty();
-        let start = sys::now_ns() + (self.cfg.lead_s * 1e9) as u64;
+        let start = self
+            .cfg
+            .start_ns
+            .unwrap_or_else(|| sys::now_ns() + (self.cfg.lead_s * 1e9) as u64);
         s.start_ns.store(start.max(1), Ordering::Release);
         let cpu = self.cfg.cpu;
         let meta = self.classes_meta();
@@ -316,10 +405,12 @@ impl RtExecutor {
         let mut observed = 0u64;
         std::thread::scope(|scope| {
             let mut handles = Vec::new();
+            let link = self.link.clone();
             for (ci, class) in self.classes.iter_mut().enumerate() {
                 let prio = prios[ci];
                 let live = live[ci];
                 let tw = &thread_warnings;
+                let link = link.clone();
                 let h = std::thread::Builder::new()
                     .name(format!("dart-rt-{}hz", class.rate_hz))
                     .spawn_scoped(scope, move || {
@@ -336,7 +427,16 @@ impl RtExecutor {
                         {
                             push_warning(tw, format!("{} Hz thread: CPU {c}: {e}", class.rate_hz));
                         }
-                        class_loop(s, class, live);
+                        // the class's ports to the outside, opened in this thread
+                        let mut cl = match link.as_deref().map(|l| class.open_link(l)) {
+                            Some(Ok(cl)) => Some(cl),
+                            Some(Err(e)) => {
+                                push_warning(tw, format!("{} Hz thread: {e}", class.rate_hz));
+                                None
+                            }
+                            None => None,
+                        };
+                        class_loop(s, class, live, &mut cl);
                     });
                 match h {
                     Ok(h) => handles.push(h),

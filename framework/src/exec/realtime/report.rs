@@ -51,6 +51,8 @@ pub struct RtReport {
     pub late_injections: u64,
     /// Publications not recorded because a recorder queue was full.
     pub queue_lost: u64,
+    /// Samples from other processes lost before they were filed (a queue overflowed).
+    pub link_lost: u64,
     /// Publications handed to the observer.
     pub observed: u64,
     pub warnings: Vec<String>,
@@ -66,10 +68,7 @@ impl RtReport {
     /// Every deadline met, every read as lockstep would see it: a lockstep replay of the
     /// recorded sources reproduces every output bit for bit.
     pub fn reproducible(&self) -> bool {
-        self.deadline_misses() == 0
-            && self.let_violations == 0
-            && self.ring_drops == 0
-            && self.late_injections == 0
+        self.deadline_misses() == 0 && self.outputs_exact()
     }
 
     /// Every read was the one lockstep makes (no LET violation, no dropped publication,
@@ -77,7 +76,10 @@ impl RtReport {
     /// missed without a reader noticing. Weaker than [`RtReport::reproducible`], which
     /// also asks for every deadline met (a guarantee, not an observation).
     pub fn outputs_exact(&self) -> bool {
-        self.let_violations == 0 && self.ring_drops == 0 && self.late_injections == 0
+        self.let_violations == 0
+            && self.ring_drops == 0
+            && self.late_injections == 0
+            && self.link_lost == 0
     }
 
     /// The exit summary: one line per block, then the verdict.
@@ -147,14 +149,28 @@ impl RtReport {
                     "(no read was affected by the misses: this run's outputs equal lockstep's)\n",
                 );
             }
+            s.push_str(&format!("NOT REPRODUCIBLE: {}\n", self.verdict_counts()));
+        }
+        s
+    }
+}
+
+impl RtReport {
+    /// The figures behind a "not reproducible" verdict, on one line.
+    pub fn verdict_counts(&self) -> String {
+        let mut s = format!(
+            "{} deadline misses, {} LET violations{}, {} ring drops, {} late driver samples",
+            self.deadline_misses(),
+            self.let_violations,
+            self.first_violation
+                .map_or(String::new(), |t| format!(" (first at tick {t})")),
+            self.ring_drops,
+            self.late_injections
+        );
+        if self.link_lost > 0 {
             s.push_str(&format!(
-                "NOT REPRODUCIBLE: {} deadline misses, {} LET violations{}, {} ring drops, {} late driver samples\n",
-                self.deadline_misses(),
-                self.let_violations,
-                self.first_violation
-                    .map_or(String::new(), |t| format!(" (first at tick {t})")),
-                self.ring_drops,
-                self.late_injections
+                ", {} samples lost between processes",
+                self.link_lost
             ));
         }
         s
@@ -260,6 +276,7 @@ impl RtExecutor {
                 .iter()
                 .map(|q| q.lost.load(Ordering::Acquire))
                 .sum(),
+            link_lost: s.link_lost.load(Ordering::Acquire),
             observed,
             warnings,
             wall_s,

@@ -54,6 +54,8 @@ pub(super) struct Shared {
     pub(super) let_violations: AtomicU64,
     pub(super) late_injections: AtomicU64,
     pub(super) first_violation: AtomicU64,
+    /// Samples from outside lost before they were filed ([`super::Inbox::lost`]).
+    pub(super) link_lost: AtomicU64,
 }
 
 impl Shared {
@@ -90,6 +92,28 @@ impl StopHandle {
             s.now_tick() + 1
         };
         s.end.fetch_min(end, Ordering::AcqRel);
+    }
+
+    /// Ends the run before tick `tick`: no release at or after it happens (a block of
+    /// another process asked to stop at `tick - 1`).
+    pub fn end_before(&self, tick: Tick) {
+        self.0.end.fetch_min(tick, Ordering::AcqRel);
+    }
+
+    /// Every release before this tick has completed, in every class (0 before the
+    /// start; `u64::MAX` once every class has ended).
+    pub fn progress(&self) -> Tick {
+        self.0
+            .live
+            .iter()
+            .map(|l| l.done_next.load(Ordering::Acquire))
+            .min()
+            .unwrap_or(u64::MAX)
+    }
+
+    /// The run has ended (every class thread and the observer loop are done).
+    pub fn finished(&self) -> bool {
+        self.0.finished.load(Ordering::Acquire)
     }
 }
 
