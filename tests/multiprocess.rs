@@ -55,11 +55,11 @@ fn lockstep_log_equals_single_process(graph: &str, duration: &str, seed: &str) -
     let common = ["--lockstep", "--duration", duration, "--seed", seed];
     let mut args = vec!["launch", graph, "--record", m, "--domain", &dom];
     args.extend_from_slice(&common);
-    let (code, _, err) = dart(&args);
-    assert_eq!(code, 0, "{err}");
+    let (code, _, launched) = dart(&args);
+    assert_eq!(code, 0, "{launched}");
     assert!(
-        err.contains("4 processes ready: nav, sim, vision, log"),
-        "{err}"
+        launched.contains("4 processes ready: nav, sim, vision, log"),
+        "{launched}"
     );
     assert_clean(&dom);
     let mut args = vec!["run", graph, "--record", s];
@@ -79,7 +79,7 @@ fn lockstep_log_equals_single_process(graph: &str, duration: &str, seed: &str) -
     assert!(out.contains("replay ok"), "{out}");
     let _ = std::fs::remove_file(m);
     let _ = std::fs::remove_file(s);
-    err
+    launched
 }
 
 #[test]
