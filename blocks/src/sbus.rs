@@ -254,6 +254,7 @@ pub const ENCODE_SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 100,
     build: build_encode,
+    portable: true,
 };
 
 /// The `sbus_encode` block.
@@ -316,6 +317,7 @@ pub const DECODE_SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 100,
     build: build_decode,
+    portable: true,
 };
 
 /// The `sbus_decode` block.

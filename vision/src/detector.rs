@@ -102,11 +102,11 @@ pub const SPEC: BlockSpec = BlockSpec {
             .default(DEFAULT_CAMERA)
             .doc("camera model (4.2-4.4)"),
         ParamSpec::new("refine", ParamKind::Str { choices: REFINES }, "1")
-            .default("\"subpix\"")
-            .doc("corner refinement of the opencv backend"),
+            .default("\"auto\"")
+            .doc("corner refinement of the opencv backend; auto: apriltag for aruco_* dictionaries, contour for apriltag_* (measured on real photographs, docs/vision.md)"),
         ParamSpec::new("decimate", ParamKind::Float { min: 1.0, max: 8.0 }, "1")
             .default("2.0")
-            .doc("apriltag quad_decimate"),
+            .doc("apriltag quad_decimate: 1, 1.5 or a whole number (the library decimates by the whole part but scales the corners back by the value)"),
         ParamSpec::new("sigma", ParamKind::Float { min: 0.0, max: 5.0 }, "px")
             .default("0.0")
             .doc("apriltag quad_sigma (Gaussian blur before segmentation)"),
@@ -143,6 +143,7 @@ pub const SPEC: BlockSpec = BlockSpec {
     rates: RateSpec::Range { min: 1, max: 120 },
     default_rate: 30,
     build,
+    portable: false,
 };
 
 /// The block.
@@ -288,6 +289,14 @@ fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
             "dict",
             "the apriltag backend knows apriltag_* only",
         ));
+    }
+    if let Err(e) = cfg.april.validate() {
+        let param = match e.field {
+            "quad_decimate" => "decimate",
+            "quad_sigma" => "sigma",
+            _ => "sharpening",
+        };
+        return Err(ParamError::new(param, e.message));
     }
     let camera: CameraModel = p.parse("camera")?;
     let n = dart_framework::msg::FRAME_SIZE as u32;

@@ -44,6 +44,7 @@ pub const COUNTER: BlockSpec = BlockSpec {
             noise: p.f64("noise")?,
         }))
     },
+    portable: true,
 };
 struct Counter {
     noise: f64,
@@ -77,6 +78,7 @@ pub const PROBE: BlockSpec = BlockSpec {
     },
     default_rate: 30,
     build: |_, _| Ok(Box::new(Probe)),
+    portable: true,
 };
 struct Probe;
 impl Block for Probe {
@@ -117,6 +119,7 @@ pub const GAIN: BlockSpec = BlockSpec {
     rates: RateSpec::List(&[20, 22, 30, 44, 200]),
     default_rate: 200,
     build: build_gain,
+    portable: true,
 };
 fn build_gain(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let twice = p.string("mode")? == "twice";
@@ -161,6 +164,7 @@ pub const STOP_AFTER: BlockSpec = BlockSpec {
             n: p.i64("n")? as u64,
         }))
     },
+    portable: true,
 };
 struct StopAfter {
     n: u64,
@@ -183,6 +187,7 @@ pub const ATT_SINK: BlockSpec = BlockSpec {
     rates: RateSpec::List(&[200]),
     default_rate: 200,
     build: |_, _| Ok(Box::new(AttSink)),
+    portable: true,
 };
 struct AttSink;
 impl Block for AttSink {
@@ -226,6 +231,7 @@ pub const LOCAL_SRC: BlockSpec = BlockSpec {
     rates: RateSpec::List(&[20, 200]),
     default_rate: 200,
     build: |_, _| Ok(Box::new(LocalSrc)),
+    portable: true,
 };
 struct LocalSrc;
 impl Block for LocalSrc {
@@ -249,6 +255,7 @@ pub const LOCAL_SINK: BlockSpec = BlockSpec {
     rates: RateSpec::List(&[20, 200]),
     default_rate: 20,
     build: |_, _| Ok(Box::new(AttSink)),
+    portable: true,
 };
 
 /// `window`: clamps x to [lo, hi]; its builder refuses lo >= hi, naming `hi` (a check
@@ -281,6 +288,7 @@ pub const WINDOW: BlockSpec = BlockSpec {
     rates: RateSpec::List(&[20, 30, 200]),
     default_rate: 30,
     build: build_window,
+    portable: true,
 };
 fn build_window(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let (lo, hi) = (p.f64("lo")?, p.f64("hi")?);
