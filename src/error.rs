@@ -7,7 +7,8 @@
 //! | 1 | a negative verdict: `graph check` found errors or a missed deadline (`--rta`), `replay` diverged, the simulated mission did not complete |
 //! | 2 | usage or input error: a bad option, a file that cannot be read or is not valid, a graph that does not load, an output that cannot be created; nothing ran |
 //! | 3 | `run --strict`: the real-time run was not reproducible |
-//! | 4 | the run started and failed: a block or port fault, an output (log, video, report) that could not be written |
+//! | 4 | the run started and failed: a block or port fault, an output (log, video, report) that could not be written; `launch`: a process died or failed |
+//! | 5 | `launch`: a process hung (no progress in lockstep, no heartbeat in real time, for `--hang-timeout`) |
 //!
 //! Clap's own usage errors exit with 2 too; `--help` and `--version` with 0.
 
@@ -47,12 +48,17 @@ pub enum Error {
     /// The run started and failed (exit 4): a fault, or an output it could not write.
     #[error("{0}")]
     Run(String),
+    /// `dart launch`: a process hung (exit 5); the message names it.
+    #[error("{0}")]
+    Hung(String),
 }
 
 /// Exit status of an [`Error`] (the table of the module doc).
 pub const INPUT_ERROR: u8 = 2;
 /// Exit status of [`Error::Run`].
 pub const RUN_FAILED: u8 = 4;
+/// Exit status of [`Error::Hung`].
+pub const PROCESS_HUNG: u8 = 5;
 
 impl Error {
     /// The exit status (2 or 4).
@@ -60,6 +66,7 @@ impl Error {
         match self {
             Self::Input(_) | Self::Graph(_) | Self::GraphText(_) => INPUT_ERROR,
             Self::Run(_) => RUN_FAILED,
+            Self::Hung(_) => PROCESS_HUNG,
         }
     }
 
@@ -139,5 +146,6 @@ mod tests {
         assert_eq!(g.status(), 2);
         assert_eq!(g.report(), "error: no blocks");
         assert_eq!(Error::run("block `x`: fault").status(), 4);
+        assert_eq!(Error::Hung("process `nav` hung".into()).status(), 5);
     }
 }

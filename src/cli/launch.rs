@@ -3,11 +3,11 @@
 
 use super::node::RunShape;
 use clap::Args;
+use dart::{Error, Exit};
 use dart_framework::exec::ipc::{
     self, Coordinator, Domain, Down, Event, ExitReport, IpcError, Plan, Up, create_any,
     create_services, shm_free,
 };
-use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 /// How long the launcher waits for every node's `Ready`.
@@ -46,25 +46,36 @@ impl Failure {
     }
 }
 
+impl From<Failure> for Error {
+    fn from(f: Failure) -> Self {
+        match f.code {
+            EXIT_HUNG => Error::Hung(f.message),
+            EXIT_DIED => Error::Run(f.message),
+            _ => Error::Input(f.message),
+        }
+    }
+}
+
 impl From<IpcError> for Failure {
     fn from(e: IpcError) -> Self {
         Self::error(e.to_string())
     }
 }
 
-/// Exit status of a run during which a process died.
-pub const EXIT_DIED: u8 = 4;
-/// Exit status of a run during which a process hung.
-pub const EXIT_HUNG: u8 = 5;
+/// Exit status of a run during which a process died or failed (dart::error's table).
+const EXIT_DIED: u8 = dart::error::RUN_FAILED;
+/// Exit status of a run during which a process hung (dart::error's table).
+const EXIT_HUNG: u8 = dart::error::PROCESS_HUNG;
 
-pub fn launch(a: LaunchArgs) -> Result<ExitCode, String> {
+pub fn launch(a: LaunchArgs) -> Result<Exit, Error> {
     let hang = a
         .hang_timeout
         .unwrap_or(if a.shape.lockstep { 10.0 } else { 1.0 });
     if !(hang.is_finite() && hang > 0.0 && hang <= 3600.0) {
         return Err(format!(
             "--hang-timeout {hang} must be a positive number of seconds (at most 3600)"
-        ));
+        )
+        .into());
     }
     let hang = Duration::from_secs_f64(hang);
     let (graph, plan, end) = a.shape.load()?;
@@ -73,25 +84,31 @@ pub fn launch(a: LaunchArgs) -> Result<ExitCode, String> {
         .clone()
         .or_else(|| std::env::var(ipc::PREFIX_ENV).ok())
         .unwrap_or_else(Domain::fresh_prefix);
-    let domain = Domain::create(&prefix).map_err(|e| e.to_string())?;
+    if let Some(path) = &a.shape.record {
+        // the recorder process creates the log: a path it cannot create fails here
+        dart_framework::files::check_seekable_output(std::path::Path::new(path))
+            .map_err(|e| Error::Input(format!("--record {path}: {e}")))?;
+    }
+    let domain = Domain::create(&prefix).map_err(Error::input)?;
     let r = supervise(&a, &graph, &plan, end, &domain, hang);
     // every node has ended (stopped, killed or reaped): nothing of the run may be left
     let fin = domain.finish();
     let left = domain.leftovers();
     match r {
         Ok(()) => {
-            fin.map_err(|e| e.to_string())?;
+            fin.map_err(Error::run)?;
             if !left.is_empty() {
-                return Err(format!("files of the run left behind: {left:?}"));
+                return Err(Error::Run(format!(
+                    "files of the run left behind: {left:?}"
+                )));
             }
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::Ok)
         }
         Err(f) => {
             if let Err(e) = fin {
                 eprintln!("warning: clean-up of domain `{prefix}`: {e}");
             }
-            eprintln!("error: {}", f.message);
-            Ok(ExitCode::from(f.code))
+            Err(f.into())
         }
     }
 }

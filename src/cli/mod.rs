@@ -25,7 +25,8 @@ use dart::{Error, Exit};
 /// Exit status: 0 success; 1 a negative verdict (graph check errors or a missed
 /// deadline, a replay divergence, a simulated mission not completed); 2 a usage or
 /// input error (nothing ran); 3 `run --strict` and the run was not reproducible; 4 the
-/// run started and failed (a fault, an output that could not be written).
+/// run started and failed (a fault, an output that could not be written, a `launch`ed
+/// process that died); 5 a `launch`ed process hung.
 #[derive(Parser)]
 #[command(name = "dart", version, about, long_about, max_term_width = 100)]
 pub struct Cli {

@@ -1,16 +1,16 @@
 //! `dart node GRAPH --process NAME`: one process of a multi-process run (started by
 //! `dart launch`, or by hand / a systemd unit with the launcher's environment).
 
-use super::{duration_ticks, load_runnable};
 use clap::Args;
+use dart::load::{duration_ticks, load_runnable, positive_seconds};
+use dart::output::create_log;
+use dart::{Error, Exit};
 use dart_framework::exec::ipc::{
     self, IpcError, Plan, Up, Worker, run_realtime_recorder, run_realtime_worker, run_recorder,
     run_worker, wait_stop,
 };
 use dart_framework::exec::{RtConfig, Runtime};
 use dart_framework::graph::Override;
-use dart_framework::record::McapRecorder;
-use std::process::ExitCode;
 
 /// What `dart launch` and `dart node` share: the run both must agree on.
 #[derive(Args, Clone)]
@@ -67,13 +67,8 @@ impl RunShape {
     }
 
     /// The graph, its plan and the end tick.
-    pub fn load(&self) -> Result<(dart_framework::Graph, Plan, dart_framework::Tick), String> {
-        if !(self.duration.is_finite() && self.duration > 0.0) {
-            return Err(format!(
-                "--duration {} must be a positive number of seconds",
-                self.duration
-            ));
-        }
+    pub fn load(&self) -> Result<(dart_framework::Graph, Plan, dart_framework::Tick), Error> {
+        positive_seconds("duration", self.duration)?;
         let graph = load_runnable(&self.graph, &self.params)?;
         let end = duration_ticks(&graph.time, "duration", self.duration)?;
         let plan = Plan::new(&graph, self.seed, self.record.is_some())?;
@@ -91,7 +86,7 @@ pub struct NodeArgs {
     pub process: String,
 }
 
-pub fn node(a: NodeArgs) -> Result<ExitCode, String> {
+pub fn node(a: NodeArgs) -> Result<Exit, Error> {
     let (graph, plan, end) = a.shape.load()?;
     let Some(w) = plan.index(&a.process) else {
         let recorder = if a.shape.record.is_none() && graph.recorder.as_deref() == Some(&a.process)
@@ -105,7 +100,8 @@ pub fn node(a: NodeArgs) -> Result<ExitCode, String> {
             a.shape.graph,
             a.process,
             plan.processes.join(", ")
-        ));
+        )
+        .into());
     };
     let Some((index, workers)) = Worker::env_index() else {
         return Err(format!(
@@ -113,7 +109,8 @@ pub fn node(a: NodeArgs) -> Result<ExitCode, String> {
              start it with `dart launch {}` (the launcher sets {} and the worker index)",
             a.shape.graph,
             ipc::PREFIX_ENV
-        ));
+        )
+        .into());
     };
     if index != w || workers != plan.processes.len() {
         return Err(format!(
@@ -122,7 +119,8 @@ pub fn node(a: NodeArgs) -> Result<ExitCode, String> {
             a.process,
             plan.processes.len(),
             a.shape.graph
-        ));
+        )
+        .into());
     }
     let tag = format!("[{}]", a.process);
     if !a.shape.lockstep && Some(w) != plan.recorder {
@@ -136,21 +134,24 @@ pub fn node(a: NodeArgs) -> Result<ExitCode, String> {
                 for line in e.report.summary().lines() {
                     eprintln!("{tag} {line}");
                 }
-                Ok(ExitCode::SUCCESS)
+                Ok(Exit::Ok)
             }
-            Ok(None) => Ok(ExitCode::SUCCESS),
-            Err(e) => Err(format!("{tag} {e}")),
+            Ok(None) => Ok(Exit::Ok),
+            Err(e) => Err(Error::Run(format!("{tag} {e}"))),
         };
     }
-    let (_domain, mut worker) = Worker::from_env(plan.hash).map_err(|e| e.to_string())?;
+    let (_domain, mut worker) = Worker::from_env(plan.hash).map_err(Error::input)?;
     match run(&a, graph, &plan, end, &mut worker) {
-        Ok(()) => Ok(ExitCode::SUCCESS),
+        Ok(()) => Ok(Exit::Ok),
         Err(e) => {
             let _ = worker.send(Up::Failed {
                 index: w,
-                reason: e.clone(),
+                reason: e.to_string(),
             });
-            Err(format!("{tag} {e}"))
+            Err(match e {
+                Error::Input(m) => Error::Input(format!("{tag} {m}")),
+                e => Error::Run(format!("{tag} {e}")),
+            })
         }
     }
 }
@@ -161,9 +162,9 @@ fn run(
     plan: &Plan,
     end: dart_framework::Tick,
     worker: &mut Worker,
-) -> Result<(), String> {
+) -> Result<(), Error> {
     let w = worker.index();
-    let ipc = |e: IpcError| e.to_string();
+    let ipc = |e: IpcError| Error::Run(e.to_string());
     if !a.shape.lockstep {
         // the real-time recorder (real-time workers do not come here)
         let path = a
@@ -171,13 +172,13 @@ fn run(
             .record
             .as_deref()
             .ok_or("the recorder process runs only with --record")?;
-        let mut rec =
-            McapRecorder::create(path, &graph, a.shape.seed, &[]).map_err(|e| e.to_string())?;
+        let mut rec = create_log(path, &graph, a.shape.seed, &[])?;
         let base = graph.time.base_hz;
         let Some(r) = run_realtime_recorder(worker, plan, &mut rec, base, end).map_err(ipc)? else {
             return Ok(());
         };
-        rec.finish(&r.end).map_err(|e| e.to_string())?;
+        rec.finish(&r.end)
+            .map_err(|e| Error::Run(format!("--record {e}")))?;
         let mut summary = format!("{} publications recorded", r.written);
         if r.lost > 0 {
             summary.push_str(&format!(", {} LOST (recording incomplete)", r.lost));
@@ -199,12 +200,12 @@ fn run(
             .record
             .as_deref()
             .ok_or("the recorder process runs only with --record")?;
-        let mut rec =
-            McapRecorder::create(path, &graph, a.shape.seed, &[]).map_err(|e| e.to_string())?;
+        let mut rec = create_log(path, &graph, a.shape.seed, &[])?;
         let Some((run_end, we)) = run_recorder(worker, plan, &mut rec, end).map_err(ipc)? else {
             return Ok(());
         };
-        rec.finish(&run_end).map_err(|e| e.to_string())?;
+        rec.finish(&run_end)
+            .map_err(|e| Error::Run(format!("--record {e}")))?;
         worker
             .send(Up::Done {
                 index: w,
@@ -215,7 +216,7 @@ fn run(
             .map_err(ipc)?;
     } else {
         let rt = Runtime::new_placed(graph, a.shape.seed, |b| plan.block_process[b] == w)
-            .map_err(|e| e.to_string())?;
+            .map_err(Error::input)?;
         let Some(we) = run_worker(worker, plan, rt, end).map_err(ipc)? else {
             return Ok(());
         };
