@@ -122,3 +122,315 @@ fn a_node_without_its_launcher_says_how_to_start_it() {
         "{err}"
     );
 }
+
+/// The publications of `topic` in a log: (publication tick, value).
+fn series<T: dart_framework::msg::Fields + Default>(
+    log: &dart_framework::record::Log,
+    topic: &str,
+) -> Vec<(u64, T)> {
+    // a channel is listed again in the summary section: any index of the name
+    let ids: Vec<usize> = (0..log.topics.len())
+        .filter(|&i| log.topics[i] == topic)
+        .collect();
+    assert!(!ids.is_empty(), "no topic {topic} in {:?}", log.topics);
+    log.messages
+        .iter()
+        .filter(|m| ids.contains(&m.topic))
+        .map(|m| {
+            let mut v = T::default();
+            dart_framework::msg::cdr::decode(&m.bytes, &mut v).unwrap();
+            (m.tick, v)
+        })
+        .collect()
+}
+
+/// How a worker is made to fail.
+#[derive(Clone, Copy)]
+enum Fault {
+    /// `kill -9`: the launcher sees it through its pidfd.
+    Kill,
+    /// `kill -STOP`: alive, but silent; the launcher's heartbeat timeout kills it.
+    Stop,
+}
+
+/// Launches the simulated gate mission in real time (4 s, the mission switched on at
+/// 1.5 s), fails process `victim` 2.5 s into the run and returns the launcher's exit
+/// status and stderr and the log's path (None when the recorder was the victim). Every
+/// file of the run's domain is gone afterwards.
+fn launch_and_fail(victim: &str, fault: Fault) -> (i32, String, Option<std::path::PathBuf>) {
+    use std::io::BufRead;
+    let tag = match fault {
+        Fault::Kill => "kill",
+        Fault::Stop => "stop",
+    };
+    let log = tmp("multiprocess", &format!("{tag}-{victim}.mcap"));
+    let dom = domain(&format!("{tag}-{victim}"));
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args([
+            "launch",
+            "dart2_gates",
+            "--duration",
+            "4",
+            "--rt-priority",
+            "10",
+        ])
+        .args(["--param", "pilot.mission_at=1.5", "--domain", &dom])
+        .args(["--record", log.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut err = String::new();
+    let mut pid = None;
+    for l in lines.by_ref() {
+        let l = l.unwrap();
+        err.push_str(&l);
+        err.push('\n');
+        if let Some(rest) = l.strip_prefix(&format!("started process `{victim}` (pid ")) {
+            pid = Some(rest.trim_end_matches(')').parse::<i32>().unwrap());
+        }
+        if l.contains("processes ready") {
+            break;
+        }
+    }
+    let pid = pid.unwrap_or_else(|| panic!("no pid of `{victim}`:\n{err}"));
+    // tick 0 is one second after `ready` (the launcher's lead): fail at 2.5 s
+    std::thread::sleep(std::time::Duration::from_millis(3500));
+    let sig = match fault {
+        Fault::Kill => libc::SIGKILL,
+        Fault::Stop => libc::SIGSTOP,
+    };
+    // SAFETY: kill(2) on a child of our child, which is alive until the launcher reaps it.
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0);
+    for l in lines {
+        err.push_str(&l.unwrap());
+        err.push('\n');
+    }
+    let code = child.wait().unwrap().code().unwrap_or(-1);
+    assert_clean(&dom);
+    (code, err, (victim != "log").then_some(log))
+}
+
+/// The time, in seconds after the start, at which the launcher says `victim` was lost.
+fn loss_time(err: &str, victim: &str) -> f64 {
+    let l = err
+        .lines()
+        .find(|l| {
+            l.starts_with(&format!("process `{victim}` (pid ")) && l.contains(" after the start")
+        })
+        .unwrap_or_else(|| panic!("no loss of `{victim}` reported:\n{err}"));
+    let head = l.split(" s after the start").next().unwrap();
+    head.rsplit(' ').next().unwrap().parse().unwrap()
+}
+
+/// Ticks per period of a block releasing at `hz`.
+fn period(log: &dart_framework::record::Log, hz: u64) -> u64 {
+    assert_eq!(log.base_hz % hz, 0);
+    log.base_hz / hz
+}
+
+/// `nav` gone (its `comm.rc` stops): the mixer hands back to the pilot and sounds the
+/// buzzer, no later than its timeout (0.2 s) after the last cyber-pilot frame plus one
+/// release and its deadline, and stays so.
+fn assert_mixer_fails_safe(log: &std::path::Path) {
+    use dart_framework::msg::{MixerStatus, RcChannels};
+    let log = dart_framework::record::Log::read_file(log.to_str().unwrap()).unwrap();
+    let rc = series::<RcChannels>(&log, "comm.rc");
+    let status = series::<MixerStatus>(&log, "mixer.status");
+    let last_rc = rc.last().expect("the cyber-pilot sent frames").0;
+    assert!(
+        status.iter().any(|(t, s)| *t < last_rc && s.auto_active),
+        "the cyber-pilot flew before the fault"
+    );
+    let timeout = (0.2 * log.base_hz as f64).ceil() as u64;
+    let bound = last_rc + timeout + 2 * period(&log, 44);
+    let (first, _) = status
+        .iter()
+        .find(|(t, s)| *t > last_rc && s.failsafe && s.buzzer && !s.auto_active)
+        .expect("a failsafe status after the cyber-pilot's last frame");
+    assert!(
+        *first <= bound,
+        "failsafe at tick {first}, last frame at {last_rc}, bound {bound}"
+    );
+    let after: Vec<_> = status.iter().filter(|(t, _)| t >= first).collect();
+    assert!(
+        after.len() > 10,
+        "the mixer went on: {} statuses",
+        after.len()
+    );
+    assert!(
+        after
+            .iter()
+            .all(|(_, s)| s.failsafe && s.buzzer && !s.auto_active)
+    );
+}
+
+#[test]
+fn a_killed_nav_process_hands_the_drone_back_to_the_pilot_with_the_buzzer() {
+    let (code, err, log) = launch_and_fail("nav", Fault::Kill);
+    assert_eq!(code, 4, "{err}");
+    assert!(err.contains("was killed by signal 9 (SIGKILL)"), "{err}");
+    // seen at once (pidfd), not at the end of the 4 s run
+    let t = loss_time(&err, "nav");
+    assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
+    assert!(
+        err.contains("process `log`:"),
+        "the recording went on:\n{err}"
+    );
+    assert_mixer_fails_safe(&log.unwrap());
+}
+
+#[test]
+fn a_stopped_nav_process_is_killed_as_hung_and_the_drone_goes_back_to_the_pilot() {
+    let (code, err, log) = launch_and_fail("nav", Fault::Stop);
+    assert_eq!(code, 5, "{err}");
+    assert!(
+        err.contains("hung (no heartbeat for 1.0 s) and was killed"),
+        "{err}"
+    );
+    // stopped at 2.5 s, no heartbeat for 1 s: killed a little after 3.5 s
+    let t = loss_time(&err, "nav");
+    assert!((3.0..4.5).contains(&t), "{t} s\n{err}");
+    assert_mixer_fails_safe(&log.unwrap());
+}
+
+#[test]
+fn a_killed_sim_process_makes_the_controller_hold() {
+    use dart_framework::msg::{AttitudeCommand, Pose};
+    let (code, err, log) = launch_and_fail("sim", Fault::Kill);
+    assert_eq!(code, 4, "{err}");
+    assert!(err.contains("process `sim` (pid "), "{err}");
+    let t = loss_time(&err, "sim");
+    assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
+    let log = dart_framework::record::Log::read_file(log.unwrap().to_str().unwrap()).unwrap();
+    let pose = series::<Pose>(&log, "t265.pose");
+    let cmd = series::<AttitudeCommand>(&log, "control.command");
+    let last_pose = pose.last().unwrap().0;
+    let moving = |c: &AttitudeCommand| c.roll != 0.0 || c.pitch != 0.0 || c.yaw_rate != 0.0;
+    assert!(
+        cmd.iter().any(|(t, c)| *t < last_pose && moving(c)),
+        "flew before"
+    );
+    // stale two t265 periods after its last pose, seen at the next control release,
+    // published one control period later at the latest
+    let bound = last_pose + 2 * period(&log, 200) + 2 * period(&log, 22);
+    let late: Vec<_> = cmd.iter().filter(|(t, _)| *t > bound).collect();
+    assert!(late.len() > 5, "control went on: {} commands", late.len());
+    assert!(
+        late.iter().all(|(_, c)| !moving(c)),
+        "holds after {bound}: {late:?}"
+    );
+}
+
+#[test]
+fn a_killed_vision_process_suspends_the_mission() {
+    use dart_framework::msg::{GateTarget, MarkerDetections, mission::phase};
+    let (code, err, log) = launch_and_fail("vision", Fault::Kill);
+    assert_eq!(code, 4, "{err}");
+    let t = loss_time(&err, "vision");
+    assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
+    let log = dart_framework::record::Log::read_file(log.unwrap().to_str().unwrap()).unwrap();
+    let markers = series::<MarkerDetections>(&log, "camera.markers");
+    let target = series::<GateTarget>(&log, "planner.target");
+    let last = markers.last().unwrap().0;
+    assert!(
+        target
+            .iter()
+            .any(|(t, g)| *t < last && g.phase != phase::OFF),
+        "the mission ran before"
+    );
+    let bound = last + 2 * period(&log, 30) + 2 * period(&log, 200);
+    let late: Vec<_> = target.iter().filter(|(t, _)| *t > bound).collect();
+    assert!(late.len() > 10, "the planner went on: {}", late.len());
+    assert!(
+        late.iter().all(|(_, g)| g.phase == phase::OFF),
+        "suspended after {bound}"
+    );
+}
+
+#[test]
+fn a_killed_recorder_leaves_the_flight_going() {
+    let (code, err, _) = launch_and_fail("log", Fault::Kill);
+    assert_eq!(code, 4, "{err}");
+    let t = loss_time(&err, "log");
+    assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
+    // every flying process ran to the end and gave its verdict
+    for p in ["nav", "sim", "vision"] {
+        assert!(err.contains(&format!("process `{p}`: ")), "{p}:\n{err}");
+    }
+}
+
+/// Real time across processes: one start time, non-blocking cross-process reads; the
+/// log gathers every process's publications, and the launcher's verdict agrees with
+/// the replay (a run called reproducible or exact replays bit for bit; a loaded
+/// machine may make it neither, then the replay must still read the log and run).
+#[test]
+fn a_real_time_run_across_processes_records_a_log_whose_replay_agrees_with_the_verdict() {
+    use dart_framework::record::Log;
+    for attempt in 0..2 {
+        let log = tmp("multiprocess", &format!("rt-{attempt}.mcap"));
+        let l = log.to_str().unwrap();
+        let dom = domain("rt");
+        let (code, _, err) = dart(&[
+            "launch",
+            "dart2_gates",
+            "--duration",
+            "1.5",
+            "--rt-priority",
+            "10",
+            "--record",
+            l,
+            "--domain",
+            &dom,
+        ]);
+        assert_eq!(code, 0, "{err}");
+        assert_clean(&dom);
+        for p in ["nav", "sim", "vision"] {
+            assert!(err.contains(&format!("process `{p}`: ")), "{p}:\n{err}");
+        }
+        let verdict = err
+            .lines()
+            .find_map(|l| l.strip_prefix("verdict: "))
+            .unwrap_or_else(|| panic!("no verdict:\n{err}"));
+        // publications of every process, up to the end
+        let parsed = Log::read_file(l).unwrap();
+        let base = parsed.base_hz;
+        for topic in [
+            "t265.pose",
+            "control.command",
+            "camera.markers",
+            "mixer.status",
+        ] {
+            let ids: Vec<usize> = (0..parsed.topics.len())
+                .filter(|&i| parsed.topics[i] == topic)
+                .collect();
+            let ticks: Vec<u64> = parsed
+                .messages
+                .iter()
+                .filter(|m| ids.contains(&m.topic))
+                .map(|m| m.tick)
+                .collect();
+            assert!(
+                ticks.windows(2).all(|w| w[0] < w[1]),
+                "{topic} in tick order"
+            );
+            let last = *ticks.last().unwrap_or(&0);
+            assert!(
+                last * 10 > base * 13,
+                "{topic} recorded up to {last} of 1.5 s"
+            );
+        }
+        let (rcode, out, rerr) = dart(&["replay", l]);
+        let _ = std::fs::remove_file(&log);
+        let agreed = verdict.starts_with("reproducible") || verdict.starts_with("outputs exact");
+        if agreed {
+            assert_eq!(rcode, 0, "{verdict}\n{out}{rerr}");
+            assert!(out.contains("replay ok"), "{out}");
+            return;
+        }
+        assert!(rcode == 0 || rcode == 1, "replay read the log: {out}{rerr}");
+        eprintln!("attempt {attempt}: {verdict}; replay exit {rcode}\n{err}");
+    }
+    eprintln!("machine too loaded: no run met its deadlines; equality not asserted");
+}

@@ -47,7 +47,7 @@ pub use lockstep::{
 };
 pub use plan::{ChannelPlan, DEFAULT_RECORDER, Plan, graph_hash};
 pub use realtime::{
-    BlockProgress, HEARTBEAT, RECORDER_POLL, RtRecorderEnd, RtWorkerEnd, create_services,
+    BlockProgress, HEARTBEAT, RECORDER_POLL, RtRecorderEnd, RtWorkerEnd, Services, create_services,
     recorder_poll_ticks, run_realtime_recorder, run_realtime_worker,
 };
 pub use shm::{DOCKER_DEFAULT_SHM, ShmUsage, shm_free};

@@ -59,13 +59,16 @@ fn service(name: &str) -> Result<ServiceName, IpcError> {
     })
 }
 
+/// The real-time services of a run: the crossing channels and their producers' progress.
+pub type Services = (Vec<Box<dyn AnyWire>>, Vec<Wire<BlockProgress>>);
+
 /// Creates every real-time service of `plan` (the launcher): the crossing channels and
 /// the progress of their producers. Keep the result alive for the run.
 pub fn create_services(
     plan: &Plan,
     node: &Node<ipc::Service>,
     base_hz: u64,
-) -> Result<(Vec<Box<dyn AnyWire>>, Vec<Wire<BlockProgress>>), IpcError> {
+) -> Result<Services, IpcError> {
     let poll = recorder_poll_ticks(base_hz);
     let mut wires = Vec::new();
     for ch in plan.crossing() {
@@ -106,9 +109,12 @@ struct Upstream {
     completed: u64,
 }
 
+/// An outside channel a class reads: (channel, subscriber, scratch slot).
+type ClassInput = (usize, Box<dyn AnySubscriber>, Box<dyn AnySlot>);
+
 struct IpcClassLink {
     /// Outside channels this class reads: (channel, subscriber, scratch slot).
-    inputs: Vec<(usize, Box<dyn AnySubscriber>, Box<dyn AnySlot>)>,
+    inputs: Vec<ClassInput>,
     upstream: Vec<Upstream>,
     /// Per channel: a publisher when another process reads it.
     outputs: BTreeMap<usize, Box<dyn AnyPublisher>>,
