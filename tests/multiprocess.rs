@@ -434,3 +434,64 @@ fn a_real_time_run_across_processes_records_a_log_whose_replay_agrees_with_the_v
     }
     eprintln!("machine too loaded: no run met its deadlines; equality not asserted");
 }
+
+/// A domain in use by a live run is refused; once that run's launcher is killed (its
+/// nodes die with it: PR_SET_PDEATHSIG) what it left in /dev/shm and /tmp/iceoryx2 is
+/// removed by the next launch of the domain, which runs and leaves nothing.
+#[test]
+fn a_live_domain_is_refused_and_a_crashed_one_is_cleaned_up_by_the_next_launch() {
+    use std::io::BufRead;
+    let dom = domain("reuse");
+    let mut first = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args(["launch", "dart12_scf_mf_3dof", "--duration", "30", "--rt-priority", "0"])
+        .args(["--domain", &dom])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(first.stderr.take().unwrap()).lines();
+    let mut pids = Vec::new();
+    for l in lines.by_ref() {
+        let l = l.unwrap();
+        if let Some(rest) = l.strip_prefix("started process `") {
+            let pid = rest.split("(pid ").nth(1).unwrap().trim_end_matches(')');
+            pids.push(pid.parse::<i32>().unwrap());
+        }
+        if l.contains("processes ready") {
+            break;
+        }
+    }
+    assert_eq!(pids.len(), 3, "nav, sim, vision");
+    let (code, _, err) = dart(&["launch", "dart12_scf_mf_3dof", "--lockstep", "--domain", &dom]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(&format!("iceoryx2 domain `{dom}` is in use by a live process")),
+        "{err}"
+    );
+    first.kill().unwrap();
+    first.wait().unwrap();
+    for pid in pids {
+        // the nodes die with their launcher; reaped by init
+        let gone = (0..200).any(|_| {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            // SAFETY: signal 0 only checks that the process exists.
+            let exists = unsafe { libc::kill(pid, 0) } == 0;
+            !exists
+                || std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                    .is_ok_and(|s| s.split(' ').nth(2) == Some("Z"))
+        });
+        assert!(gone, "node {pid} outlived its launcher");
+    }
+    assert!(!leftovers(&dom).is_empty(), "a crash leaves files behind");
+    let (code, _, err) = dart(&[
+        "launch",
+        "dart12_scf_mf_3dof",
+        "--lockstep",
+        "--duration",
+        "1",
+        "--domain",
+        &dom,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_clean(&dom);
+}
