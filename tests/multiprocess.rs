@@ -443,7 +443,14 @@ fn a_live_domain_is_refused_and_a_crashed_one_is_cleaned_up_by_the_next_launch()
     use std::io::BufRead;
     let dom = domain("reuse");
     let mut first = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
-        .args(["launch", "dart12_scf_mf_3dof", "--duration", "30", "--rt-priority", "0"])
+        .args([
+            "launch",
+            "dart12_scf_mf_3dof",
+            "--duration",
+            "30",
+            "--rt-priority",
+            "0",
+        ])
         .args(["--domain", &dom])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
@@ -462,10 +469,18 @@ fn a_live_domain_is_refused_and_a_crashed_one_is_cleaned_up_by_the_next_launch()
         }
     }
     assert_eq!(pids.len(), 3, "nav, sim, vision");
-    let (code, _, err) = dart(&["launch", "dart12_scf_mf_3dof", "--lockstep", "--domain", &dom]);
+    let (code, _, err) = dart(&[
+        "launch",
+        "dart12_scf_mf_3dof",
+        "--lockstep",
+        "--domain",
+        &dom,
+    ]);
     assert_eq!(code, 2, "{err}");
     assert!(
-        err.contains(&format!("iceoryx2 domain `{dom}` is in use by a live process")),
+        err.contains(&format!(
+            "iceoryx2 domain `{dom}` is in use by a live process"
+        )),
         "{err}"
     );
     first.kill().unwrap();

@@ -240,13 +240,15 @@ fn supervise(
     );
     match &stopped {
         Some((tick, _, reason)) => eprintln!(
-            "stopped at {:.3} s ({reason}) after {wall:.3} s",
-            graph.time.seconds(*tick)
+            "stopped at {:.3} s ({reason}) after {wall:.3} s ({} real time) across {n} \
+             processes; {publications} publications, digest {digest:016x}",
+            graph.time.seconds(*tick),
+            speed(logical, wall)
         ),
         None => eprintln!(
-            "ran {logical:.3} s of logical time in {wall:.3} s ({:.0}x real time) across {n} \
+            "ran {logical:.3} s of logical time in {wall:.3} s ({} real time) across {n} \
              processes; {publications} publications, digest {digest:016x}",
-            logical / wall.max(1e-9)
+            speed(logical, wall)
         ),
     }
     if let Some(path) = &a.shape.record {
@@ -254,6 +256,16 @@ fn supervise(
     }
     drop((wires, progress));
     Ok(())
+}
+
+/// Logical seconds per wall second: `1234x`, `2.50x`.
+fn speed(logical: f64, wall: f64) -> String {
+    let x = logical / wall.max(1e-9);
+    if x >= 10.0 {
+        format!("{x:.0}x")
+    } else {
+        format!("{x:.2}x")
+    }
 }
 
 /// Lead between the start message and tick 0: every node's threads start and open
