@@ -510,3 +510,59 @@ fn a_live_domain_is_refused_and_a_crashed_one_is_cleaned_up_by_the_next_launch()
     assert_eq!(code, 0, "{err}");
     assert_clean(&dom);
 }
+
+/// Ctrl-C at the terminal (SIGINT to the whole process group) ends a real-time run
+/// cleanly: the nodes ignore it, the launcher ends every process at the next tick, the
+/// log is finished with the end reason `interrupted`, and nothing is left.
+#[test]
+fn ctrl_c_ends_a_real_time_run_in_every_process_and_finishes_the_log() {
+    use std::io::BufRead;
+    use std::os::unix::process::CommandExt;
+    let log = tmp("multiprocess", "interrupted.mcap");
+    let dom = domain("int");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args([
+            "launch",
+            "dart2_gates",
+            "--duration",
+            "30",
+            "--rt-priority",
+            "0",
+        ])
+        .args(["--domain", &dom, "--record", log.to_str().unwrap()])
+        .process_group(0)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut err = String::new();
+    for l in lines.by_ref() {
+        let l = l.unwrap();
+        err.push_str(&l);
+        err.push('\n');
+        if l.contains("processes ready") {
+            break;
+        }
+    }
+    // one second of lead, then a second of flight
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    // SAFETY: kill(2) on the process group our child leads.
+    assert_eq!(unsafe { libc::kill(-(child.id() as i32), libc::SIGINT) }, 0);
+    for l in lines {
+        err.push_str(&l.unwrap());
+        err.push('\n');
+    }
+    let code = child.wait().unwrap().code().unwrap_or(-1);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("interrupted at "), "{err}");
+    assert!(err.contains("verdict: "), "{err}");
+    assert_clean(&dom);
+    let parsed = dart_framework::record::Log::read_file(log.to_str().unwrap()).unwrap();
+    assert_eq!(parsed.end_reason, "interrupted");
+    assert!(parsed.stopped);
+    // stopped during the flight, far from the 30 s duration
+    let secs = parsed.end_tick as f64 / parsed.base_hz as f64;
+    assert!((0.5..10.0).contains(&secs), "ended at {secs} s");
+    let _ = std::fs::remove_file(&log);
+}

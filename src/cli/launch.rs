@@ -8,7 +8,11 @@ use dart_framework::exec::ipc::{
     self, Coordinator, Domain, Down, Event, ExitReport, IpcError, Plan, Up, create_any,
     create_services, shm_free,
 };
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+
+/// Set by Ctrl-C / SIGTERM.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
 /// How long the launcher waits for every node's `Ready`.
 const READY_TIMEOUT: Duration = Duration::from_secs(120);
@@ -90,6 +94,11 @@ pub fn launch(a: LaunchArgs) -> Result<Exit, Error> {
             .map_err(|e| Error::Input(format!("--record {path}: {e}")))?;
     }
     let domain = Domain::create(&prefix).map_err(Error::input)?;
+    // Ctrl-C / SIGTERM: the launcher ends the run (the nodes ignore SIGINT, which a
+    // terminal sends to the whole process group)
+    if let Err(e) = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::Relaxed)) {
+        eprintln!("warning: cannot install the Ctrl-C handler: {e}");
+    }
     let r = supervise(&a, &graph, &plan, end, &domain, hang);
     // every node has ended (stopped, killed or reaped): nothing of the run may be left
     let fin = domain.finish();
@@ -167,6 +176,13 @@ fn supervise(
     let mut last = vec![0u64; n];
     let mut moved = Instant::now();
     while !done.iter().all(|&d| d) {
+        if INTERRUPTED.load(Ordering::Relaxed) {
+            return Err(Failure {
+                code: EXIT_DIED,
+                message: "interrupted: the lockstep run is stopped (its log is not finished)"
+                    .into(),
+            });
+        }
         match co.next(POLL)? {
             Event::Up(Up::Done { index, .. }) => done[index] = true,
             Event::Up(Up::Failed { index, reason }) => {
@@ -295,7 +311,25 @@ fn realtime(
     let mut stop: Option<dart_framework::Tick> = None;
     let mut flushed = false;
     let others_done = |done: &[bool]| (0..n).all(|i| done[i] || Some(i) == plan.recorder);
+    let mut interrupted = false;
     while !done.iter().all(|&d| d) {
+        if !interrupted && INTERRUPTED.load(Ordering::Relaxed) {
+            // end every process at the next tick, as `dart run` ends on Ctrl-C
+            interrupted = true;
+            let ns = ipc::monotonic_ns().saturating_sub(t0);
+            let tick = (u128::from(ns) * u128::from(graph.time.base_hz) / 1_000_000_000) as u64;
+            if stop.is_none_or(|s| tick < s) {
+                stop = Some(tick);
+                eprintln!(
+                    "interrupted at {:.3} s: ending every process",
+                    graph.time.seconds(tick)
+                );
+                co.send(Down::EndAt {
+                    tick: tick + 1,
+                    reason: "interrupted".into(),
+                })?;
+            }
+        }
         match co.next(Duration::from_millis(50))? {
             Event::Up(Up::Done {
                 index,

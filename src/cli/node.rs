@@ -87,6 +87,12 @@ pub struct NodeArgs {
 }
 
 pub fn node(a: NodeArgs) -> Result<Exit, Error> {
+    // a Ctrl-C at the terminal reaches the whole process group: the launcher ends the
+    // run and tells every node when
+    // SAFETY: setting a signal's disposition to SIG_IGN before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGINT, libc::SIG_IGN);
+    }
     let (graph, plan, end) = a.shape.load()?;
     let Some(w) = plan.index(&a.process) else {
         let recorder = if a.shape.record.is_none() && graph.recorder.as_deref() == Some(&a.process)
