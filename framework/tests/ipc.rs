@@ -171,6 +171,8 @@ fn worker() -> Result<i32, IpcError> {
     w.send(Up::Done {
         index: me,
         tick: done,
+        exact: true,
+        summary: format!("{k} windows"),
     })?;
     wait_stop(&mut w)?;
     Ok(0)
