@@ -566,3 +566,29 @@ fn ctrl_c_ends_a_real_time_run_in_every_process_and_finishes_the_log() {
     assert!((0.5..10.0).contains(&secs), "ended at {secs} s");
     let _ = std::fs::remove_file(&log);
 }
+
+/// Bad options of `dart launch` are input errors (exit 2) before any process starts.
+#[test]
+fn bad_launch_options_are_refused_before_any_process_starts() {
+    let dir = tmp("multiprocess", "");
+    let dir = dir.to_str().unwrap();
+    for (args, says) in [
+        (
+            vec!["--hang-timeout=-1"],
+            "--hang-timeout -1 must be a positive number",
+        ),
+        (
+            vec!["--domain", "bad/x_"],
+            "iceoryx2 domain prefix `bad/x_`",
+        ),
+        (vec!["--record", dir], "is a directory"),
+        (vec!["--duration", "0"], "--duration 0"),
+    ] {
+        let mut all = vec!["launch", "dart2_gates"];
+        all.extend_from_slice(&args);
+        let (code, _, err) = dart(&all);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!err.contains("started process"), "{args:?}: {err}");
+    }
+}
