@@ -2,8 +2,10 @@
 
 mod block_csv;
 mod blocks;
+pub mod foxglove;
 mod graph;
 mod launch;
+mod log;
 mod node;
 mod replay;
 mod run;
@@ -47,6 +49,9 @@ enum Cmd {
     Node(node::NodeArgs),
     /// Re-execute a recorded log and compare every recorded wire bit for bit.
     Replay(replay::ReplayArgs),
+    /// Look into recorded logs: info, CSV export, plots, merging per-process logs.
+    #[command(subcommand)]
+    Log(log::LogCmd),
     /// Check graph files or draw them.
     #[command(subcommand)]
     Graph(graph::GraphCmd),
@@ -72,6 +77,7 @@ pub fn dispatch(cli: Cli) -> Result<Exit, Error> {
         Cmd::Launch(a) => launch::launch(a),
         Cmd::Node(a) => node::node(a),
         Cmd::Replay(a) => replay::replay(a),
+        Cmd::Log(c) => log::log(c),
         Cmd::Graph(g) => graph::graph(g),
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),

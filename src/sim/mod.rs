@@ -1,6 +1,7 @@
 //! `dart sim`: fly a DART variant in the built-in simulator (lockstep, seeded, bit-exact)
 //! and print the thesis-style table of tracking errors.
 
+pub mod compare;
 pub mod metrics;
 pub mod report;
 
@@ -92,7 +93,7 @@ impl Scenario {
     }
 }
 
-#[derive(Args)]
+#[derive(Args, Clone)]
 pub struct SimArgs {
     /// Graph file or built-in graph name (default: the scenario's DART variant).
     pub graph: Option<String>,
@@ -127,6 +128,18 @@ pub struct SimArgs {
     /// Show the same video live in a window (5.7); needs DISPLAY or WAYLAND_DISPLAY.
     #[arg(long)]
     pub windows: bool,
+    /// Serve every wire live over the Foxglove WebSocket protocol on ADDR (default
+    /// 127.0.0.1:8765), with the log's schemas, plus the overlay video as
+    /// /camera/overlay; open it in Foxglove (Open connection). The lockstep flight is
+    /// paced to the wall clock (same bits); a slow client loses messages, counted.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::cli::foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<String>,
+    /// Fly each of these graphs on the same scenario and seed and print one table of
+    /// their tracking errors (thesis 4.6.2) and one plot of their altitude and distance
+    /// against the set-point (Fig. 4.14) to DIR/compare.png with --report, else
+    /// ./compare.png.
+    #[arg(long, num_args = 1.., value_name = "GRAPH")]
+    pub compare: Vec<String>,
     /// Write CSV samples and PNG plots (3-D trajectory, axes over time) into DIR.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
@@ -348,6 +361,8 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
     };
     // the display reads the scenario's estimate, set-point and status channels
     let mut video = display::open(&rt.graph, a.video.as_deref(), a.windows, &names)?;
+    let mut live =
+        crate::cli::foxglove::open(&rt.graph, a.foxglove.as_deref(), &names, !a.realtime)?;
     let mut tracker = Tracker::new(ch, base_hz);
     let mut rec = match &a.record {
         Some(p) => Some(create_log(p, &rt.graph, a.seed, &[])?),
@@ -367,6 +382,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             .with(&mut tracker)
             .with(rec.as_mut())
             .with(video.as_mut())
+            .with(live.as_mut())
             .with(&mut mission_end);
         let report = ex.run(end_tick, Some(&mut obs));
         if !a.json {
@@ -378,6 +394,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
                 .map_err(|e| Error::Run(format!("--record {e}")))?;
         }
         display::close(video, a.video.as_deref())?;
+        crate::cli::foxglove::close(live);
         if let RunEnd::Fault(f) = &end {
             return Err(Error::run(f));
         }
@@ -392,7 +409,8 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         let mut obs = Fanout::new()
             .with(&mut tracker)
             .with(rec.as_mut())
-            .with(video.as_mut());
+            .with(video.as_mut())
+            .with(live.as_mut());
         end = rt.run_until(until, &mut obs);
         if let Some(b) = &bar {
             b.set_position(rt.now() / base_hz);
@@ -412,6 +430,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             .map_err(|e| Error::Run(format!("--record {e}")))?;
     }
     display::close(video, a.video.as_deref())?;
+    crate::cli::foxglove::close(live);
     if let RunEnd::Fault(f) = &end {
         return Err(Error::run(f));
     }
@@ -562,6 +581,9 @@ fn table(s: &Summary, settle: f64) -> String {
 }
 
 pub fn sim(a: SimArgs) -> Result<Exit, Error> {
+    if !a.compare.is_empty() {
+        return compare::compare(&a);
+    }
     // the report directory must exist before the flight, not fail after it
     if let Some(dir) = &a.report {
         std::fs::create_dir_all(dir)
@@ -571,9 +593,18 @@ pub fn sim(a: SimArgs) -> Result<Exit, Error> {
     if let Some(dir) = &a.report {
         let failed = |e: String| Error::Run(format!("--report {}: {e}", dir.display()));
         report::write_csv(&dir.join("samples.csv"), &samples).map_err(failed)?;
-        report::plot_3d(&dir.join("trajectory_3d.png"), &samples, &summary.graph)
+        let gates = report::gates_of(&load_runnable(&summary.graph, &a.params)?);
+        report::plot_3d(
+            &dir.join("trajectory_3d.png"),
+            &samples,
+            &summary.graph,
+            &gates,
+        )
+        .map_err(|e| failed(e.to_string()))?;
+        let crossed = report::crossings(&samples, &gates);
+        report::write_crossings(&dir.join("crossings.csv"), &crossed).map_err(failed)?;
+        report::plot_axes(&dir.join("axes.png"), &samples, &crossed)
             .map_err(|e| failed(e.to_string()))?;
-        report::plot_axes(&dir.join("axes.png"), &samples).map_err(|e| failed(e.to_string()))?;
         let json = serde_json::to_string_pretty(&summary).map_err(Error::run)?;
         std::fs::write(dir.join("summary.json"), json).map_err(|e| failed(e.to_string()))?;
     }
