@@ -368,7 +368,8 @@ mod tests {
                         for dw in 0..30u64 {
                             let x = pl.limit(1, &[dp, dw], 10_000);
                             let reads_unsent = |t: Tick| {
-                                t % c == 0 && (0..=t).any(|r| r % p == 0 && r + d <= t && r >= dp)
+                                t.is_multiple_of(c)
+                                    && (0..=t).any(|r| r.is_multiple_of(p) && r + d <= t && r >= dp)
                             };
                             for t in dw..x {
                                 assert!(
