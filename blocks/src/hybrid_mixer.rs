@@ -744,6 +744,7 @@ mod tests {
                 wires,
                 time,
                 text: String::new(),
+                recorder: None,
             }
         }
 

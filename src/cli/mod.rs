@@ -8,7 +8,9 @@ pub mod foxglove;
 mod graph;
 mod hil_rt;
 mod hil_run;
+mod launch;
 mod log;
+mod node;
 mod replay;
 mod run;
 mod sim_server;
@@ -31,7 +33,8 @@ use dart::{Error, Exit};
 /// deadline, a replay divergence, a simulated mission not completed, a device not ok);
 /// 2 a usage or input error, or a device a driver cannot open (nothing ran); 3 `run
 /// --strict` and the run was not reproducible; 4 the run started and failed (a fault,
-/// an output that could not be written).
+/// an output that could not be written, a `launch`ed process that died); 5 a
+/// `launch`ed process hung.
 #[derive(Parser)]
 #[command(name = "dart", version, about, long_about, max_term_width = 100)]
 pub struct Cli {
@@ -44,6 +47,12 @@ enum Cmd {
     /// Run a graph: in real time (rate-monotonic threads on the wall clock, the same
     /// results as lockstep when deadlines are met), or with --lockstep on a virtual clock.
     Run(run::RunArgs),
+    /// Run a graph as one OS process per placement (`process:`), linked by iceoryx2
+    /// shared memory, in lockstep (bit-identical to `dart run --lockstep`) or in real
+    /// time; supervises them and stops the run when one dies or hangs.
+    Launch(launch::LaunchArgs),
+    /// One process of a multi-process run (started by `dart launch`).
+    Node(node::NodeArgs),
     /// Re-execute a recorded log and compare every recorded wire bit for bit.
     Replay(replay::ReplayArgs),
     /// Look into recorded logs: info, CSV export, plots, merging per-process logs.
@@ -81,6 +90,8 @@ enum Cmd {
 pub fn dispatch(cli: Cli) -> Result<Exit, Error> {
     match cli.cmd {
         Cmd::Run(a) => run::run(a),
+        Cmd::Launch(a) => launch::launch(a),
+        Cmd::Node(a) => node::node(a),
         Cmd::Replay(a) => replay::replay(a),
         Cmd::Log(c) => log::log(c),
         Cmd::Graph(g) => graph::graph(g),

@@ -14,6 +14,9 @@ impl Merged {
         if self.partial {
             s.push_str("    partial: true,\n");
         }
+        if let Some(r) = &self.recorder {
+            s.push_str(&format!("    recorder: {:?},\n", r.text));
+        }
         s.push_str("    blocks: {\n");
         self.entries_ron(&mut s, false);
         if self.decls.iter().any(|d| d.driver) {

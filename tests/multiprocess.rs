@@ -1,0 +1,594 @@
+//! `dart launch` and `dart node` on real processes (docs/multiprocess.md): the built-in
+//! missions placed in `sim`, `nav`, `vision` and `log`, in lockstep (the log equals the
+//! single-process one byte for byte) and in real time (the verdict agrees with the
+//! replay), killed and stopped processes, clean start and stop. Every run has its own
+//! iceoryx2 domain (`--domain`), and every test checks that nothing of it is left in
+//! /dev/shm or /tmp/iceoryx2.
+
+mod common;
+use common::{dart, dart_env, tmp};
+
+/// A domain prefix of this test process, unique per call.
+fn domain(tag: &str) -> String {
+    static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    format!("mpt-{}-{tag}-{n}_", std::process::id())
+}
+
+/// Every file of domain `prefix` in /dev/shm and under /tmp/iceoryx2 (recursively).
+fn leftovers(prefix: &str) -> Vec<String> {
+    fn walk(dir: &std::path::Path, prefix: &str, out: &mut Vec<String>) {
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in rd.flatten() {
+            let p = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with(prefix) {
+                out.push(p.display().to_string());
+            }
+            if p.is_dir() {
+                walk(&p, prefix, out);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(std::path::Path::new("/dev/shm"), prefix, &mut out);
+    walk(std::path::Path::new("/tmp/iceoryx2"), prefix, &mut out);
+    out
+}
+
+fn assert_clean(prefix: &str) {
+    let left = leftovers(prefix);
+    assert!(left.is_empty(), "left behind by {prefix}: {left:#?}");
+}
+
+/// `dart launch G --lockstep --record` and `dart run G --lockstep --record` of the same
+/// graph and seed write the same bytes, and `dart replay` accepts the launcher's log.
+fn lockstep_log_equals_single_process(graph: &str, duration: &str, seed: &str) -> String {
+    let (multi, single) = (
+        tmp("multiprocess", &format!("{graph}-{seed}-multi.mcap")),
+        tmp("multiprocess", &format!("{graph}-{seed}-single.mcap")),
+    );
+    let (m, s) = (multi.to_str().unwrap(), single.to_str().unwrap());
+    let dom = domain("lockstep");
+    let common = ["--lockstep", "--duration", duration, "--seed", seed];
+    let mut args = vec!["launch", graph, "--record", m, "--domain", &dom];
+    args.extend_from_slice(&common);
+    let (code, _, launched) = dart(&args);
+    assert_eq!(code, 0, "{launched}");
+    assert!(
+        launched.contains("4 processes ready: nav, sim, vision, log"),
+        "{launched}"
+    );
+    assert_clean(&dom);
+    let mut args = vec!["run", graph, "--record", s];
+    args.extend_from_slice(&common);
+    let (code, _, err) = dart(&args);
+    assert_eq!(code, 0, "{err}");
+    let (a, b) = (std::fs::read(m).unwrap(), std::fs::read(s).unwrap());
+    assert!(a.len() > 100_000, "{} bytes", a.len());
+    assert!(
+        a == b,
+        "{graph}: the logs differ ({} and {} bytes)",
+        a.len(),
+        b.len()
+    );
+    let (code, out, err) = dart(&["replay", m]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("replay ok"), "{out}");
+    let _ = std::fs::remove_file(m);
+    let _ = std::fs::remove_file(s);
+    launched
+}
+
+#[test]
+fn the_gate_mission_in_four_processes_records_the_single_process_log() {
+    // the whole mission: it ends with the planner's stop request ("mission complete")
+    let err = lockstep_log_equals_single_process("dart2_gates", "60", "3");
+    assert!(err.contains("(mission complete)"), "{err}");
+}
+
+#[test]
+fn the_line_mission_in_four_processes_records_the_single_process_log() {
+    lockstep_log_equals_single_process("dart12_scf_mf_3dof", "20", "0");
+}
+
+#[test]
+fn a_process_the_graph_lacks_is_refused_with_its_processes() {
+    let (code, _, err) = dart(&["node", "dart2_gates", "--process", "camera", "--lockstep"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains(
+            "graph `dart2_gates` has no process `camera`; its processes: nav, sim, vision"
+        ),
+        "{err}"
+    );
+    // the recorder exists only when the run records
+    let (code, _, err) = dart(&["node", "dart2_gates", "--process", "log", "--lockstep"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("it is the recorder"), "{err}");
+}
+
+#[test]
+fn a_node_without_its_launcher_says_how_to_start_it() {
+    let (code, _, err) = dart_env(
+        &["node", "dart2_gates", "--process", "nav", "--lockstep"],
+        &[("DART_IPC_WORKER", None), ("DART_IPC_PREFIX", None)],
+    );
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("start it with `dart launch dart2_gates`"),
+        "{err}"
+    );
+}
+
+/// The publications of `topic` in a log: (publication tick, value).
+fn series<T: dart_framework::msg::Fields + Default>(
+    log: &dart_framework::record::Log,
+    topic: &str,
+) -> Vec<(u64, T)> {
+    // a channel is listed again in the summary section: any index of the name
+    let ids: Vec<usize> = (0..log.topics.len())
+        .filter(|&i| log.topics[i] == topic)
+        .collect();
+    assert!(!ids.is_empty(), "no topic {topic} in {:?}", log.topics);
+    log.messages
+        .iter()
+        .filter(|m| ids.contains(&m.topic))
+        .map(|m| {
+            let mut v = T::default();
+            dart_framework::msg::cdr::decode(&m.bytes, &mut v).unwrap();
+            (m.tick, v)
+        })
+        .collect()
+}
+
+/// How a worker is made to fail.
+#[derive(Clone, Copy)]
+enum Fault {
+    /// `kill -9`: the launcher sees it through its pidfd.
+    Kill,
+    /// `kill -STOP`: alive, but silent; the launcher's heartbeat timeout kills it.
+    Stop,
+}
+
+/// Launches the simulated gate mission in real time (4 s, the mission switched on at
+/// 1.5 s), fails process `victim` 2.5 s into the run and returns the launcher's exit
+/// status and stderr and the log's path (None when the recorder was the victim). Every
+/// file of the run's domain is gone afterwards.
+fn launch_and_fail(victim: &str, fault: Fault) -> (i32, String, Option<std::path::PathBuf>) {
+    use std::io::BufRead;
+    let tag = match fault {
+        Fault::Kill => "kill",
+        Fault::Stop => "stop",
+    };
+    let log = tmp("multiprocess", &format!("{tag}-{victim}.mcap"));
+    let dom = domain(&format!("{tag}-{victim}"));
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args([
+            "launch",
+            "dart2_gates",
+            "--duration",
+            "4",
+            "--rt-priority",
+            "10",
+        ])
+        .args(["--param", "pilot.mission_at=1.5", "--domain", &dom])
+        .args(["--record", log.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut err = String::new();
+    let mut pid = None;
+    for l in lines.by_ref() {
+        let l = l.unwrap();
+        err.push_str(&l);
+        err.push('\n');
+        if let Some(rest) = l.strip_prefix(&format!("started process `{victim}` (pid ")) {
+            pid = Some(rest.trim_end_matches(')').parse::<i32>().unwrap());
+        }
+        if l.contains("processes ready") {
+            break;
+        }
+    }
+    let pid = pid.unwrap_or_else(|| panic!("no pid of `{victim}`:\n{err}"));
+    // tick 0 is one second after `ready` (the launcher's lead): fail at 2.5 s
+    std::thread::sleep(std::time::Duration::from_millis(3500));
+    let sig = match fault {
+        Fault::Kill => libc::SIGKILL,
+        Fault::Stop => libc::SIGSTOP,
+    };
+    // SAFETY: kill(2) on a child of our child, which is alive until the launcher reaps it.
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0);
+    for l in lines {
+        err.push_str(&l.unwrap());
+        err.push('\n');
+    }
+    let code = child.wait().unwrap().code().unwrap_or(-1);
+    assert_clean(&dom);
+    (code, err, (victim != "log").then_some(log))
+}
+
+/// The time, in seconds after the start, at which the launcher says `victim` was lost.
+fn loss_time(err: &str, victim: &str) -> f64 {
+    let l = err
+        .lines()
+        .find(|l| {
+            l.starts_with(&format!("process `{victim}` (pid ")) && l.contains(" after the start")
+        })
+        .unwrap_or_else(|| panic!("no loss of `{victim}` reported:\n{err}"));
+    let head = l.split(" s after the start").next().unwrap();
+    head.rsplit(' ').next().unwrap().parse().unwrap()
+}
+
+/// Ticks per period of a block releasing at `hz`.
+fn period(log: &dart_framework::record::Log, hz: u64) -> u64 {
+    assert_eq!(log.base_hz % hz, 0);
+    log.base_hz / hz
+}
+
+/// `nav` gone (its `comm.rc` stops): the mixer hands back to the pilot and sounds the
+/// buzzer, no later than its timeout (0.2 s) after the last cyber-pilot frame plus one
+/// release and its deadline, and stays so.
+fn assert_mixer_fails_safe(log: &std::path::Path) {
+    use dart_framework::msg::{MixerStatus, RcChannels};
+    let log = dart_framework::record::Log::read_file(log.to_str().unwrap()).unwrap();
+    let rc = series::<RcChannels>(&log, "comm.rc");
+    let status = series::<MixerStatus>(&log, "mixer.status");
+    let last_rc = rc.last().expect("the cyber-pilot sent frames").0;
+    assert!(
+        status.iter().any(|(t, s)| *t < last_rc && s.auto_active),
+        "the cyber-pilot flew before the fault"
+    );
+    let timeout = (0.2 * log.base_hz as f64).ceil() as u64;
+    let bound = last_rc + timeout + 2 * period(&log, 44);
+    let (first, _) = status
+        .iter()
+        .find(|(t, s)| *t > last_rc && s.failsafe && s.buzzer && !s.auto_active)
+        .expect("a failsafe status after the cyber-pilot's last frame");
+    assert!(
+        *first <= bound,
+        "failsafe at tick {first}, last frame at {last_rc}, bound {bound}"
+    );
+    let after: Vec<_> = status.iter().filter(|(t, _)| t >= first).collect();
+    assert!(
+        after.len() > 10,
+        "the mixer went on: {} statuses",
+        after.len()
+    );
+    assert!(
+        after
+            .iter()
+            .all(|(_, s)| s.failsafe && s.buzzer && !s.auto_active)
+    );
+}
+
+#[test]
+fn a_killed_nav_process_hands_the_drone_back_to_the_pilot_with_the_buzzer() {
+    let (code, err, log) = launch_and_fail("nav", Fault::Kill);
+    assert_eq!(code, 4, "{err}");
+    assert!(err.contains("was killed by signal 9 (SIGKILL)"), "{err}");
+    // seen at once (pidfd), not at the end of the 4 s run
+    let t = loss_time(&err, "nav");
+    assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
+    assert!(
+        err.contains("process `log`:"),
+        "the recording went on:\n{err}"
+    );
+    assert_mixer_fails_safe(&log.unwrap());
+}
+
+#[test]
+fn a_stopped_nav_process_is_killed_as_hung_and_the_drone_goes_back_to_the_pilot() {
+    let (code, err, log) = launch_and_fail("nav", Fault::Stop);
+    assert_eq!(code, 5, "{err}");
+    assert!(
+        err.contains("hung (no heartbeat for 1.0 s) and was killed"),
+        "{err}"
+    );
+    // stopped at 2.5 s, no heartbeat for 1 s: killed a little after 3.5 s
+    let t = loss_time(&err, "nav");
+    assert!((3.0..4.5).contains(&t), "{t} s\n{err}");
+    assert_mixer_fails_safe(&log.unwrap());
+}
+
+#[test]
+fn a_killed_sim_process_makes_the_controller_hold() {
+    use dart_framework::msg::{AttitudeCommand, Pose};
+    let (code, err, log) = launch_and_fail("sim", Fault::Kill);
+    assert_eq!(code, 4, "{err}");
+    assert!(err.contains("process `sim` (pid "), "{err}");
+    let t = loss_time(&err, "sim");
+    assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
+    let log = dart_framework::record::Log::read_file(log.unwrap().to_str().unwrap()).unwrap();
+    let pose = series::<Pose>(&log, "t265.pose");
+    let cmd = series::<AttitudeCommand>(&log, "control.command");
+    let last_pose = pose.last().unwrap().0;
+    let moving = |c: &AttitudeCommand| c.roll != 0.0 || c.pitch != 0.0 || c.yaw_rate != 0.0;
+    assert!(
+        cmd.iter().any(|(t, c)| *t < last_pose && moving(c)),
+        "flew before"
+    );
+    // stale two t265 periods after its last pose, seen at the next control release,
+    // published one control period later at the latest
+    let bound = last_pose + 2 * period(&log, 200) + 2 * period(&log, 22);
+    let late: Vec<_> = cmd.iter().filter(|(t, _)| *t > bound).collect();
+    assert!(late.len() > 5, "control went on: {} commands", late.len());
+    assert!(
+        late.iter().all(|(_, c)| !moving(c)),
+        "holds after {bound}: {late:?}"
+    );
+}
+
+#[test]
+fn a_killed_vision_process_suspends_the_mission() {
+    use dart_framework::msg::{GateTarget, MarkerDetections, mission::phase};
+    let (code, err, log) = launch_and_fail("vision", Fault::Kill);
+    assert_eq!(code, 4, "{err}");
+    let t = loss_time(&err, "vision");
+    assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
+    let log = dart_framework::record::Log::read_file(log.unwrap().to_str().unwrap()).unwrap();
+    let markers = series::<MarkerDetections>(&log, "camera.markers");
+    let target = series::<GateTarget>(&log, "planner.target");
+    let last = markers.last().unwrap().0;
+    assert!(
+        target
+            .iter()
+            .any(|(t, g)| *t < last && g.phase != phase::OFF),
+        "the mission ran before"
+    );
+    let bound = last + 2 * period(&log, 30) + 2 * period(&log, 200);
+    let late: Vec<_> = target.iter().filter(|(t, _)| *t > bound).collect();
+    assert!(late.len() > 10, "the planner went on: {}", late.len());
+    assert!(
+        late.iter().all(|(_, g)| g.phase == phase::OFF),
+        "suspended after {bound}"
+    );
+}
+
+#[test]
+fn a_killed_recorder_leaves_the_flight_going() {
+    let (code, err, _) = launch_and_fail("log", Fault::Kill);
+    assert_eq!(code, 4, "{err}");
+    let t = loss_time(&err, "log");
+    assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
+    // every flying process ran to the end and gave its verdict
+    for p in ["nav", "sim", "vision"] {
+        assert!(err.contains(&format!("process `{p}`: ")), "{p}:\n{err}");
+    }
+}
+
+/// Real time across processes: one start time, non-blocking cross-process reads; the
+/// log gathers every process's publications, and the launcher's verdict agrees with
+/// the replay (a run called reproducible or exact replays bit for bit; a loaded
+/// machine may make it neither, then the replay must still read the log and run).
+#[test]
+fn a_real_time_run_across_processes_records_a_log_whose_replay_agrees_with_the_verdict() {
+    use dart_framework::record::Log;
+    for attempt in 0..2 {
+        let log = tmp("multiprocess", &format!("rt-{attempt}.mcap"));
+        let l = log.to_str().unwrap();
+        let dom = domain("rt");
+        let (code, _, err) = dart(&[
+            "launch",
+            "dart2_gates",
+            "--duration",
+            "1.5",
+            "--rt-priority",
+            "10",
+            "--record",
+            l,
+            "--domain",
+            &dom,
+        ]);
+        assert_eq!(code, 0, "{err}");
+        assert_clean(&dom);
+        for p in ["nav", "sim", "vision"] {
+            assert!(err.contains(&format!("process `{p}`: ")), "{p}:\n{err}");
+        }
+        let verdict = err
+            .lines()
+            .find_map(|l| l.strip_prefix("verdict: "))
+            .unwrap_or_else(|| panic!("no verdict:\n{err}"));
+        // publications of every process, up to the end
+        let parsed = Log::read_file(l).unwrap();
+        let base = parsed.base_hz;
+        for topic in [
+            "t265.pose",
+            "control.command",
+            "camera.markers",
+            "mixer.status",
+        ] {
+            let ids: Vec<usize> = (0..parsed.topics.len())
+                .filter(|&i| parsed.topics[i] == topic)
+                .collect();
+            let ticks: Vec<u64> = parsed
+                .messages
+                .iter()
+                .filter(|m| ids.contains(&m.topic))
+                .map(|m| m.tick)
+                .collect();
+            assert!(
+                ticks.windows(2).all(|w| w[0] < w[1]),
+                "{topic} in tick order"
+            );
+            let last = *ticks.last().unwrap_or(&0);
+            assert!(
+                last * 10 > base * 13,
+                "{topic} recorded up to {last} of 1.5 s"
+            );
+        }
+        let (rcode, out, rerr) = dart(&["replay", l]);
+        let _ = std::fs::remove_file(&log);
+        let agreed = verdict.starts_with("reproducible") || verdict.starts_with("outputs exact");
+        if agreed {
+            assert_eq!(rcode, 0, "{verdict}\n{out}{rerr}");
+            assert!(out.contains("replay ok"), "{out}");
+            return;
+        }
+        assert!(rcode == 0 || rcode == 1, "replay read the log: {out}{rerr}");
+        eprintln!("attempt {attempt}: {verdict}; replay exit {rcode}\n{err}");
+    }
+    eprintln!("machine too loaded: no run met its deadlines; equality not asserted");
+}
+
+/// A domain in use by a live run is refused; once that run's launcher is killed (its
+/// nodes die with it: PR_SET_PDEATHSIG) what it left in /dev/shm and /tmp/iceoryx2 is
+/// removed by the next launch of the domain, which runs and leaves nothing.
+#[test]
+fn a_live_domain_is_refused_and_a_crashed_one_is_cleaned_up_by_the_next_launch() {
+    use std::io::BufRead;
+    let dom = domain("reuse");
+    let mut first = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args([
+            "launch",
+            "dart12_scf_mf_3dof",
+            "--duration",
+            "30",
+            "--rt-priority",
+            "0",
+        ])
+        .args(["--domain", &dom])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(first.stderr.take().unwrap()).lines();
+    let mut pids = Vec::new();
+    for l in lines.by_ref() {
+        let l = l.unwrap();
+        if let Some(rest) = l.strip_prefix("started process `") {
+            let pid = rest.split("(pid ").nth(1).unwrap().trim_end_matches(')');
+            pids.push(pid.parse::<i32>().unwrap());
+        }
+        if l.contains("processes ready") {
+            break;
+        }
+    }
+    assert_eq!(pids.len(), 3, "nav, sim, vision");
+    let (code, _, err) = dart(&[
+        "launch",
+        "dart12_scf_mf_3dof",
+        "--lockstep",
+        "--domain",
+        &dom,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(&format!(
+            "iceoryx2 domain `{dom}` is in use by a live process"
+        )),
+        "{err}"
+    );
+    first.kill().unwrap();
+    first.wait().unwrap();
+    for pid in pids {
+        // the nodes die with their launcher; reaped by init
+        let gone = (0..200).any(|_| {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            // SAFETY: signal 0 only checks that the process exists.
+            let exists = unsafe { libc::kill(pid, 0) } == 0;
+            !exists
+                || std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                    .is_ok_and(|s| s.split(' ').nth(2) == Some("Z"))
+        });
+        assert!(gone, "node {pid} outlived its launcher");
+    }
+    assert!(!leftovers(&dom).is_empty(), "a crash leaves files behind");
+    let (code, _, err) = dart(&[
+        "launch",
+        "dart12_scf_mf_3dof",
+        "--lockstep",
+        "--duration",
+        "1",
+        "--domain",
+        &dom,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_clean(&dom);
+}
+
+/// Ctrl-C at the terminal (SIGINT to the whole process group) ends a real-time run
+/// cleanly: the nodes ignore it, the launcher ends every process at the next tick, the
+/// log is finished with the end reason `interrupted`, and nothing is left.
+#[test]
+fn ctrl_c_ends_a_real_time_run_in_every_process_and_finishes_the_log() {
+    use std::io::BufRead;
+    use std::os::unix::process::CommandExt;
+    let log = tmp("multiprocess", "interrupted.mcap");
+    let dom = domain("int");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args([
+            "launch",
+            "dart2_gates",
+            "--duration",
+            "30",
+            "--rt-priority",
+            "0",
+        ])
+        .args(["--domain", &dom, "--record", log.to_str().unwrap()])
+        .process_group(0)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut err = String::new();
+    for l in lines.by_ref() {
+        let l = l.unwrap();
+        err.push_str(&l);
+        err.push('\n');
+        if l.contains("processes ready") {
+            break;
+        }
+    }
+    // one second of lead, then a second of flight
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    // SAFETY: kill(2) on the process group our child leads.
+    assert_eq!(unsafe { libc::kill(-(child.id() as i32), libc::SIGINT) }, 0);
+    for l in lines {
+        err.push_str(&l.unwrap());
+        err.push('\n');
+    }
+    let code = child.wait().unwrap().code().unwrap_or(-1);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("interrupted at "), "{err}");
+    assert!(err.contains("verdict: "), "{err}");
+    assert_clean(&dom);
+    let parsed = dart_framework::record::Log::read_file(log.to_str().unwrap()).unwrap();
+    assert_eq!(parsed.end_reason, "interrupted");
+    assert!(parsed.stopped);
+    // stopped during the flight, far from the 30 s duration
+    let secs = parsed.end_tick as f64 / parsed.base_hz as f64;
+    assert!((0.5..10.0).contains(&secs), "ended at {secs} s");
+    let _ = std::fs::remove_file(&log);
+}
+
+/// Bad options of `dart launch` are input errors (exit 2) before any process starts.
+#[test]
+fn bad_launch_options_are_refused_before_any_process_starts() {
+    let dir = tmp("multiprocess", "");
+    let dir = dir.to_str().unwrap();
+    for (args, says) in [
+        (
+            vec!["--hang-timeout=-1"],
+            "--hang-timeout -1 must be a positive number",
+        ),
+        (
+            vec!["--domain", "bad/x_"],
+            "iceoryx2 domain prefix `bad/x_`",
+        ),
+        (vec!["--record", dir], "is a directory"),
+        (vec!["--duration", "0"], "--duration 0"),
+    ] {
+        let mut all = vec!["launch", "dart2_gates"];
+        all.extend_from_slice(&args);
+        let (code, _, err) = dart(&all);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!err.contains("started process"), "{args:?}: {err}");
+    }
+}
