@@ -86,8 +86,12 @@
 //! or the set-point is missing or non-finite, the controller holds ("if the marker is
 //! lost the controller holds", DESIGN.md §4): roll = pitch = yaw_rate = 0 and hover
 //! thrust, where hover thrust is `hover_thrust` plus the C_y integral (the trim the
-//! controller has learned, clamped to the thrust limits; zero right after a
-//! switch-on), so the drone neither tilts nor sinks. The PIDs do not integrate during
+//! controller has learned; zero right after a switch-on), so the drone neither tilts
+//! nor sinks. The held trim is bounded to ±[`HOLD_TRIM_FRACTION`] of `hover_thrust`
+//! (then clamped to the thrust limits): the integral may legitimately hold up to
+//! `thrust_max − hover_thrust` while the pose is good (wound up by a climb, a gust, the
+//! drone held down), and holding that blind would climb at full thrust; a real trim
+//! (battery sag, payload) stays within the bound (docs/faults.md). The PIDs do not integrate during
 //! the hold and their derivative memories are cleared, so the return of the pose does
 //! not produce a derivative kick. Each held step is counted (`held_steps` on the
 //! `health` output, [`ControlRoutine::held_steps`]), non-finite inputs also
@@ -288,6 +292,11 @@ pub fn error_heading_from_fixed(e_fixed: &Vector3<f64>, psi: f64) -> Vector3<f64
     rot_heading(psi).inverse() * e_fixed
 }
 
+/// Largest thrust trim the hold keeps, as a fraction of `hover_thrust` (module doc,
+/// "Safe behaviour"): thrust goes with the square of the battery voltage, so a pack
+/// sagging by 10 % over a flight needs a trim near +20 %; more than that is wind-up.
+pub const HOLD_TRIM_FRACTION: f64 = 0.2;
+
 /// The neutral command: level, no yaw rate, hover thrust.
 pub fn neutral(hover_thrust: f64) -> AttitudeCommand {
     AttitudeCommand {
@@ -415,11 +424,12 @@ impl ControlRoutine {
         &self.pids
     }
 
-    /// The hold command: level, hover thrust including the learned C_y trim.
+    /// The hold command: level, hover thrust including the learned C_y trim, the trim
+    /// bounded to ±[`HOLD_TRIM_FRACTION`] of the hover thrust.
     fn hold(&self) -> AttitudeCommand {
-        let thrust =
-            (self.hover_thrust + self.pids.y.integral()).clamp(self.thrust_min, self.thrust_max);
-        neutral(thrust)
+        let lim = HOLD_TRIM_FRACTION * self.hover_thrust;
+        let trim = self.pids.y.integral().clamp(-lim, lim);
+        neutral((self.hover_thrust + trim).clamp(self.thrust_min, self.thrust_max))
     }
 
     /// One release: `autonomous` from the mode switch, the latest pose and set-point
@@ -825,6 +835,44 @@ mod tests {
         // the pose returns: P + I with one more increment, and no derivative kick
         let out = c.update(true, Some(&pose(Vector3::zeros(), 0.0)), Some(&s), DT);
         assert_relative_eq!(out.roll, 0.03 + i[0] + 0.1 * 0.1 * DT, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn held_trim_is_bounded_after_a_wound_up_integral() {
+        // the drone held 0.5 m below its set-point for 30 s: C_y's integral charges up
+        // to its anti-windup limit, thrust_max − P − hover = 1 − 0.05 − 0.4 = 0.55
+        let mut c = ControlRoutine::new(&cfg_integral()).unwrap();
+        let p = pose(Vector3::zeros(), 0.0);
+        let up = sp(Vector3::new(0.0, 0.5, 0.0), 0.0);
+        for _ in 0..660 {
+            c.update(true, Some(&p), Some(&up), DT);
+        }
+        assert!(c.pids().integrals()[1] > 0.54, "{:?}", c.pids().integrals());
+        let lost = Pose { valid: false, ..p };
+        let out = c.update(true, Some(&lost), Some(&up), DT);
+        assert_eq!((out.roll, out.pitch, out.yaw_rate), (0.0, 0.0, 0.0));
+        // held: 0.4 (1 + 0.2), not 0.95
+        assert_relative_eq!(
+            out.thrust,
+            0.4 * (1.0 + HOLD_TRIM_FRACTION),
+            epsilon = 1e-15
+        );
+        // and held up: the integral winds down to −0.35, the hold keeps 0.4 (1 − 0.2)
+        let mut c = ControlRoutine::new(&cfg_integral()).unwrap();
+        let down = sp(Vector3::new(0.0, -0.5, 0.0), 0.0);
+        for _ in 0..660 {
+            c.update(true, Some(&p), Some(&down), DT);
+        }
+        let i = c.pids().integrals();
+        assert!(i[1] < -0.34, "{i:?}");
+        let out = c.update(true, None, Some(&down), DT);
+        assert_relative_eq!(
+            out.thrust,
+            0.4 * (1.0 - HOLD_TRIM_FRACTION),
+            epsilon = 1e-15
+        );
+        // the integral itself is kept: the learned trim returns with the pose
+        assert_eq!(c.pids().integrals(), i);
     }
 
     #[test]

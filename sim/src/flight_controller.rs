@@ -35,7 +35,13 @@
 //! The RC link is part of the loop: the FC reads the latest `rc` sample (44 Hz PPM
 //! or 100 Hz SBUS through the decoder blocks) and holds it between frames. Before the
 //! first frame it holds level with the airframe's hover throttle. A frame with the
-//! failsafe flag set levels the attitude with `failsafe_throttle`.
+//! failsafe flag set levels the attitude with `failsafe_throttle` (Betaflight's stage 2
+//! with `failsafe_procedure` DROP when it is 0, the default). With
+//! `failsafe_landing_time` > 0 it is Betaflight's LANDING procedure (4.3+,
+//! `failsafe_landing_time`): level at `failsafe_throttle` (set it below the hover
+//! throttle: a slow descent), and once the failsafe has lasted that long the motors
+//! stop and stay stopped for the rest of the run (disarmed: Betaflight needs a re-arm);
+//! a failsafe that clears earlier hands the sticks back.
 //!
 //! Ports: in `rc` ([`RcChannels`]), in `state` ([`BodyState`]: its gyro and attitude
 //! are the truth plus optional white noise `gyro_noise`, `attitude_noise`, since the
@@ -161,6 +167,16 @@ pub const SPEC: BlockSpec = BlockSpec {
         .default("0.0")
         .doc("throttle while the RC frame reports failsafe (Betaflight stage 2: drop)"),
         ParamSpec::new(
+            "failsafe_landing_time",
+            ParamKind::Float {
+                min: 0.0,
+                max: 600.0,
+            },
+            "s",
+        )
+        .default("0.0")
+        .doc("failsafe this long: motors off and disarmed (Betaflight LANDING); 0 = hold failsafe_throttle while it lasts"),
+        ParamSpec::new(
             "gyro_noise",
             ParamKind::Float { min: 0.0, max: 1.0 },
             "rad/s",
@@ -249,6 +265,12 @@ pub struct FlightController {
     pub rejected: u64,
     /// Releases in which a motor command had to be clipped.
     pub saturated: u64,
+    /// Ticks of continuous failsafe after which the motors stop for good (0: never).
+    pub landing_ticks: u64,
+    /// Tick at which the current failsafe began.
+    failsafe_since: Option<u64>,
+    /// Motors stopped for good after a failsafe landing.
+    pub disarmed: bool,
 }
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
@@ -271,8 +293,12 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         gyro_noise: p.f64("gyro_noise")?,
         attitude_noise: p.f64("attitude_noise")?,
     };
+    let landing = p.f64("failsafe_landing_time")?;
     FlightController::new(af, cfg, ctx.period_s())
-        .map(|f| Box::new(f) as Box<dyn Block>)
+        .map(|mut f| {
+            f.landing_ticks = (landing * ctx.base_hz as f64).round() as u64;
+            Box::new(f) as Box<dyn Block>
+        })
         .ok_or_else(|| ParamError::new("preset", "the mixer of this airframe is singular"))
 }
 
@@ -300,6 +326,9 @@ impl FlightController {
             last: MotorCommands::default(),
             rejected: 0,
             saturated: 0,
+            landing_ticks: 0,
+            failsafe_since: None,
+            disarmed: false,
         })
     }
 
@@ -397,6 +426,37 @@ impl FlightController {
     }
 }
 
+impl FlightController {
+    /// The failsafe landing of the module doc: `m` until the failsafe of `rc` has
+    /// lasted `landing_ticks`, then motors off for good.
+    pub fn landing(
+        &mut self,
+        rc: Option<&RcChannels>,
+        m: MotorCommands,
+        tick: u64,
+    ) -> MotorCommands {
+        let failsafe = rc.is_some_and(|r| r.failsafe);
+        if !failsafe {
+            self.failsafe_since = None;
+        } else if self.failsafe_since.is_none() {
+            self.failsafe_since = Some(tick);
+        }
+        if self.landing_ticks > 0
+            && let Some(t0) = self.failsafe_since
+            && tick.saturating_sub(t0) >= self.landing_ticks
+        {
+            self.disarmed = true;
+        }
+        if self.disarmed {
+            self.integral = Vector3::zeros();
+            self.prev_w = None;
+            self.last = MotorCommands::default();
+            return self.last;
+        }
+        m
+    }
+}
+
 impl Block for FlightController {
     fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
         let Some(s) = io.read(STATE) else {
@@ -405,6 +465,7 @@ impl Block for FlightController {
         let s = *s;
         let rc = io.read(RC).copied();
         let m = self.update(rc.as_ref(), &s, ctx.rng);
+        let m = self.landing(rc.as_ref(), m, ctx.tick);
         io.write(MOTORS, m);
         io.count_to(REJECTED, self.rejected);
     }
@@ -664,5 +725,42 @@ mod tests {
             fc.update(Some(&rc(0.5, 0.0, 0.0, 0.0)), &s, &mut rng),
             MotorCommands::default()
         );
+    }
+
+    #[test]
+    fn failsafe_landing_stops_the_motors_after_the_landing_time() {
+        let mut fc = FlightController::new(DART2, FcConfig::default(), 0.002).unwrap();
+        fc.landing_ticks = 100;
+        let m = MotorCommands {
+            throttle: [0.27; 4],
+        };
+        let mut fs = rc(0.0, 0.0, 0.5, 0.0);
+        fs.failsafe = true;
+        let ok = rc(0.0, 0.0, 0.5, 0.0);
+        // a failsafe of 50 ticks clears before the landing time: nothing latched
+        for k in 0..70 {
+            let r = if (10..60).contains(&k) { &fs } else { &ok };
+            assert_eq!(fc.landing(Some(r), m, k), m, "{k}");
+        }
+        // a failsafe from tick 100 on: the landing throttle until 200, then off for good
+        for k in 100..400 {
+            let r = if k < 300 { &fs } else { &ok };
+            let out = fc.landing(Some(r), m, k);
+            if k < 200 {
+                assert_eq!(out, m, "{k}");
+            } else {
+                assert_eq!(
+                    out,
+                    MotorCommands::default(),
+                    "{k}: disarmed, also after the signal returns"
+                );
+            }
+        }
+        assert!(fc.disarmed);
+        // landing time 0 (the default): the failsafe throttle is held however long
+        let mut fc = FlightController::new(DART2, FcConfig::default(), 0.002).unwrap();
+        for k in 0..100_000 {
+            assert_eq!(fc.landing(Some(&fs), m, k), m);
+        }
     }
 }

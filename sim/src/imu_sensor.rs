@@ -29,7 +29,16 @@
 //!
 //! Safe behaviour: a non-finite state is rejected (counted in `rejected`) and the
 //! last good sample is published again.
+//!
+//! Faults (parameter `faults`, [`crate::fault`], docs/faults.md), applied to the
+//! published sample while the noise model runs on unchanged (the same random draws as
+//! without faults): `nan` publishes NaN on all six axes (a garbled bus read),
+//! `freeze` repeats the last sample published before the window bit for bit (a stuck
+//! FIFO), `gyro_bias` adds `value` rad/s to the gyro (default (0.02, 0.02, 0.02),
+//! 1.1 °/s per axis: a bias step after a temperature jump or a knock), `accel_bias` adds
+//! `value` m/s² to the accelerometer (default (0.3, 0.3, 0.3)).
 
+use super::fault::Schedule;
 use super::{finite_state, gauss3};
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::{BodyState, Health, ImuSample};
@@ -150,6 +159,9 @@ pub const SPEC: BlockSpec = BlockSpec {
         )
         .default("1.0")
         .doc("vibration frequency / mean rotor frequency"),
+        super::fault::param(
+            "fault windows (docs/faults.md): nan, freeze, gyro_bias (value rad/s), accel_bias (value m/s^2)",
+        ),
     ],
     rates: RateSpec::Range {
         min: 1,
@@ -185,6 +197,30 @@ impl AxisNoise {
     }
 }
 
+/// Fault kinds of the IMU (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImuFault {
+    Nan,
+    Freeze,
+    GyroBias,
+    AccelBias,
+}
+
+const FAULT_KINDS: &[(&str, ImuFault, Vector3<f64>)] = &[
+    ("nan", ImuFault::Nan, Vector3::new(0.0, 0.0, 0.0)),
+    ("freeze", ImuFault::Freeze, Vector3::new(0.0, 0.0, 0.0)),
+    (
+        "gyro_bias",
+        ImuFault::GyroBias,
+        Vector3::new(0.02, 0.02, 0.02),
+    ),
+    (
+        "accel_bias",
+        ImuFault::AccelBias,
+        Vector3::new(0.3, 0.3, 0.3),
+    ),
+];
+
 /// The IMU model.
 pub struct ImuSensor {
     pub gyro: AxisNoise,
@@ -201,6 +237,10 @@ pub struct ImuSensor {
     last: Option<ImuSample>,
     /// Non-finite states rejected.
     pub rejected: u64,
+    /// Fault windows.
+    pub faults: Schedule<ImuFault>,
+    /// The last sample published (faults included), repeated by `freeze`.
+    published: Option<ImuSample>,
 }
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
@@ -223,6 +263,7 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         gyro_bias0: p.f64("gyro_bias0")?,
         accel_bias0: p.f64("accel_bias0")?,
         harmonic: p.f64("vibration_harmonic")?,
+        faults: Schedule::from_params(p, ctx, FAULT_KINDS)?,
         ..ImuSensor::new(
             AxisNoise::new(0.0, 0.0, 1.0, dt, Vector3::zeros()),
             AxisNoise::new(0.0, 0.0, 1.0, dt, Vector3::zeros()),
@@ -248,7 +289,34 @@ impl ImuSensor {
             phase: 0.0,
             last: None,
             rejected: 0,
+            faults: Schedule::default(),
+            published: None,
         }
+    }
+
+    /// The sample to publish at `tick`: `clean` with the active faults applied.
+    pub fn faulted(&mut self, clean: ImuSample, tick: u64) -> ImuSample {
+        let f = &self.faults;
+        let mut out = clean;
+        if let Some(w) = f.active(ImuFault::GyroBias, tick) {
+            out.gyro += w.value;
+        }
+        if let Some(w) = f.active(ImuFault::AccelBias, tick) {
+            out.accel += w.value;
+        }
+        if f.active(ImuFault::Freeze, tick).is_some()
+            && let Some(p) = self.published
+        {
+            out = p;
+        }
+        if f.active(ImuFault::Nan, tick).is_some() {
+            out = ImuSample {
+                gyro: Vector3::repeat(f64::NAN),
+                accel: Vector3::repeat(f64::NAN),
+            };
+        }
+        self.published = Some(out);
+        out
     }
 
     fn vib(&self, amp: &Vector3<f64>) -> Vector3<f64> {
@@ -296,7 +364,8 @@ impl Block for ImuSensor {
             return;
         };
         let s = *s;
-        if let Some(out) = self.sample(&s, ctx.rng) {
+        if let Some(clean) = self.sample(&s, ctx.rng) {
+            let out = self.faulted(clean, ctx.tick);
             io.write(IMU, out);
         }
         io.count_to(REJECTED, self.rejected);
@@ -425,5 +494,48 @@ mod tests {
         s.w_body.x = f64::NAN;
         assert_eq!(a.sample(&s, &mut ra), good);
         assert_eq!(a.rejected, 1);
+    }
+
+    #[test]
+    fn faults_change_only_their_window_and_keep_the_noise_stream() {
+        let dt = 0.005;
+        let mk = |faults: &str| {
+            let mut imu = ImuSensor::new(
+                AxisNoise::new(3.39e-4, 3.88e-5, 1000.0, dt, Vector3::new(0.01, 0.01, 0.0)),
+                AxisNoise::new(4e-3, 6e-3, 300.0, dt, Vector3::new(0.2, 0.2, 0.5)),
+                dt,
+            );
+            let specs: Vec<crate::fault::FaultSpec> = ron::from_str(faults).unwrap();
+            imu.faults = Schedule::new(&specs, 200, FAULT_KINDS).unwrap();
+            imu
+        };
+        // ticks = releases at 200 Hz: NaN for k in [10, 15), freeze [30, 40), gyro bias
+        // step from 50 on (default 0.02 rad/s), accel bias [60, 70) of (0, 0, 1) m/s^2
+        let mut f = mk("[(kind: \"nan\", at: 0.05, duration: 0.025), \
+                        (kind: \"freeze\", at: 0.15, duration: 0.05), \
+                        (kind: \"gyro_bias\", at: 0.25), \
+                        (kind: \"accel_bias\", at: 0.3, duration: 0.05, value: (0.0, 0.0, 1.0))]");
+        let mut n = mk("[]");
+        let (mut rf, mut rn) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
+        let mut s = level();
+        s.rotor_speed = [1000.0; 4];
+        let mut frozen = None;
+        for k in 0..100u64 {
+            let clean = n.sample(&s, &mut rn).unwrap();
+            let cf = f.sample(&s, &mut rf).unwrap();
+            assert_eq!(cf, clean, "{k}: the noise model draws the same numbers");
+            let y = f.faulted(cf, k);
+            match k {
+                10..15 => assert!(y.gyro.iter().chain(y.accel.iter()).all(|v| v.is_nan())),
+                29 => frozen = Some(y),
+                30..40 => assert_eq!(Some(y), frozen, "{k}: bit for bit the sample of k = 29"),
+                50.. => {
+                    assert_eq!(y.gyro, clean.gyro + Vector3::repeat(0.02), "{k}");
+                    let a = if (60..70).contains(&k) { 1.0 } else { 0.0 };
+                    assert_eq!(y.accel, clean.accel + Vector3::new(0.0, 0.0, a), "{k}");
+                }
+                _ => assert_eq!(y, clean, "{k}: no fault, no change"),
+            }
+        }
     }
 }

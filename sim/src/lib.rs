@@ -11,6 +11,8 @@
 //! * [`camera_pose`]: a fixed camera pose for vision graphs and demos.
 //! * [`t265`]: the RealSense T265 pose with latency, white noise and drift.
 //! * [`pilot`]: the human pilot: sticks centred, hover throttle, mode switches.
+//! * [`fault`]: fault windows of the simulated devices (`faults` parameters);
+//!   [`link_fault`]: a serial wire with loss and corruption (docs/faults.md).
 //! * [`world`]: the world description (markers and gates) shared by the above.
 //! * [`noise_table`], [`noise_fit`]: the modelled camera's noise table and its fit to
 //!   rendered frames through the real detector (`dart vision-fit`).
@@ -24,8 +26,10 @@ pub mod airframe;
 pub mod camera_pose;
 pub mod camera_render;
 pub mod delay;
+pub mod fault;
 pub mod flight_controller;
 pub mod imu_sensor;
+pub mod link_fault;
 pub mod marker_camera;
 pub mod noise_fit;
 pub mod noise_table;
@@ -42,6 +46,7 @@ pub fn all() -> Vec<BlockSpec> {
         camera_render::SPEC,
         flight_controller::SPEC,
         imu_sensor::SPEC,
+        link_fault::SPEC,
         marker_camera::SPEC,
         pilot::SPEC,
         quadrotor::SPEC,

@@ -60,7 +60,16 @@
 //!
 //! Safe behaviour: a non-finite state skips the capture (counted in `rejected`); tags
 //! beyond [`dart_framework::msg::MAX_MARKERS`] in one frame are dropped (counted in `overflow`).
+//!
+//! Faults (parameter `faults`, [`crate::fault`], docs/faults.md): `stall` publishes no
+//! frame (and no camera pose) whose publication falls in the window (a hung capture or
+//! detector thread; frames resume afterwards without a backlog); `occlusion` empties
+//! every frame captured in the window (count 0: something in front of the tags);
+//! `flips` gives each detection of a frame captured in the window the other solution
+//! of the planar pose ambiguity with probability `value.x` (default 0.5: a storm of
+//! flips, drawn from the block's generator after the frame's own draws).
 
+use super::fault::Schedule;
 use super::noise_table::{
     DEFAULT_NOISE_TABLE, NoiseTable, Row, flip_ambiguity, line_of_sight_axes, view_angle,
 };
@@ -250,6 +259,9 @@ pub const SPEC: BlockSpec = BlockSpec {
             "1",
             "probability that a visible tag is missed in a frame",
         ),
+        super::fault::param(
+            "fault windows (docs/faults.md): stall, occlusion, flips (value.x = flip probability)",
+        ),
     ],
     rates: RateSpec::Range {
         min: 1,
@@ -307,6 +319,24 @@ impl Default for CameraConfig {
     }
 }
 
+/// Fault kinds of the camera (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraFault {
+    Stall,
+    Occlusion,
+    Flips,
+}
+
+const FAULT_KINDS: &[(&str, CameraFault, Vector3<f64>)] = &[
+    ("stall", CameraFault::Stall, Vector3::new(0.0, 0.0, 0.0)),
+    (
+        "occlusion",
+        CameraFault::Occlusion,
+        Vector3::new(0.0, 0.0, 0.0),
+    ),
+    ("flips", CameraFault::Flips, Vector3::new(0.5, 0.0, 0.0)),
+];
+
 /// The simulated camera.
 pub struct MarkerCamera {
     pub cfg: CameraConfig,
@@ -324,6 +354,8 @@ pub struct MarkerCamera {
     pub rejected: u64,
     /// Visible tags dropped because a frame holds at most `MAX_MARKERS`.
     pub overflow: u64,
+    /// Fault windows.
+    pub faults: Schedule<CameraFault>,
 }
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
@@ -372,6 +404,7 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let noise = NoiseTable::new(&rows).map_err(|e| ParamError::new("noise_table", e))?;
     let mut cam = MarkerCamera::new(cfg, &world, u64::from(ctx.rate_hz / fps), n, period_ticks);
     cam.noise = noise;
+    cam.faults = Schedule::from_params(p, ctx, FAULT_KINDS)?;
     Ok(Box::new(cam))
 }
 
@@ -398,7 +431,31 @@ impl MarkerCamera {
             noise: NoiseTable::default(),
             rejected: 0,
             overflow: 0,
+            faults: Schedule::default(),
         }
+    }
+
+    /// A frame captured at `tick` with the occlusion and flip faults applied.
+    fn faulted(
+        &self,
+        mut frame: MarkerDetections,
+        tick: u64,
+        rng: &mut impl Rng,
+    ) -> MarkerDetections {
+        if self.faults.active(CameraFault::Occlusion, tick).is_some() {
+            frame.count = 0;
+            frame.markers = Default::default();
+        }
+        if let Some(w) = self.faults.active(CameraFault::Flips, tick) {
+            let n = (frame.count as usize).min(frame.markers.len());
+            for m in frame.markers.iter_mut().take(n) {
+                if rng.random::<f64>() < w.value.x {
+                    m.q_cam_marker =
+                        flip_ambiguity(&m.p_marker_cam, &m.q_cam_marker) * m.q_cam_marker;
+                }
+            }
+        }
+        frame
     }
 
     /// Camera position and orientation in the fixed frame (without jitter).
@@ -541,6 +598,7 @@ impl MarkerCamera {
                 Some(s) if finite_state(s) => {
                     let pose = self.frame_pose(s, tick, rng);
                     let frame = self.detect(&pose, rng);
+                    let frame = self.faulted(frame, tick, rng);
                     self.ring.push(tick + self.latency_ticks, frame);
                     self.pose_ring.push(tick + self.pose_delay_ticks(), pose);
                 }
@@ -549,10 +607,14 @@ impl MarkerCamera {
             }
         }
         let due = tick + self.period_ticks;
-        (
+        let out = (
             self.ring.pop_due(due).map(|(_, f)| f),
             self.pose_ring.pop_due(due).map(|(_, p)| p),
-        )
+        );
+        if self.faults.active(CameraFault::Stall, due).is_some() {
+            return (None, None);
+        }
+        out
     }
 }
 
@@ -893,6 +955,49 @@ mod tests {
         for i in 0..200 {
             let s = hover_at(Vector3::new(0.01 * f64::from(i), 0.0, 4.0), 0.0);
             assert_eq!(a.capture(&s, 0, &mut ra), b.capture(&s, 0, &mut rb));
+        }
+    }
+
+    #[test]
+    fn faults_stall_occlude_and_flip_in_their_windows() {
+        let specs: Vec<crate::fault::FaultSpec> = ron::from_str(
+            "[(kind: \"occlusion\", at: 0.1, duration: 0.1), \
+              (kind: \"stall\", at: 0.3, duration: 0.1), \
+              (kind: \"flips\", at: 0.5, duration: 0.1, value: (1.0, 0.0, 0.0))]",
+        )
+        .unwrap();
+        // one release per tick at 100 ticks per second, latency one period
+        let mut c = MarkerCamera::new(quiet(), &World::default(), 1, 1, 1);
+        c.faults = Schedule::new(&specs, 100, FAULT_KINDS).unwrap();
+        let mut clean = MarkerCamera::new(quiet(), &World::default(), 1, 1, 1);
+        let (mut r, mut rc) = (ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(2));
+        // at 1.5 m, 0.2 rad off the tag's normal the table has no natural flips, so the
+        // clean camera never flips and the faulted one flips exactly in its window
+        let s = hover_at(Vector3::new(0.3, 0.1, 1.5), 0.2);
+        for k in 0..80u64 {
+            let (f, pose) = c.release(Some(&s), k, k, &mut r);
+            let (g, _) = clean.release(Some(&s), k, k, &mut rc);
+            let g = g.unwrap();
+            assert_eq!(g.count, 1);
+            match k {
+                // captured at k, published at k + 1: occluded captures are empty frames
+                10..20 => assert_eq!(f.unwrap().count, 0, "{k}"),
+                // publication ticks 30..40 are stalled: nothing, not even the camera pose
+                29..39 => assert!(f.is_none() && pose.is_none(), "{k}"),
+                50..60 => {
+                    let (m, n) = (f.unwrap().markers[0], g.markers[0]);
+                    assert_eq!(m.p_marker_cam, n.p_marker_cam);
+                    let expect = flip_ambiguity(&n.p_marker_cam, &n.q_cam_marker) * n.q_cam_marker;
+                    assert!(m.q_cam_marker.angle_to(&expect) < 1e-12, "{k}");
+                    assert!(
+                        m.q_cam_marker.angle_to(&n.q_cam_marker) > 0.01,
+                        "{k}: a real flip"
+                    );
+                }
+                // the flip draws shift the generator: after the storm only the count
+                60.. => assert_eq!(f.unwrap().count, 1, "{k}"),
+                _ => assert_eq!(f.unwrap(), g, "{k}: outside the windows, the clean frame"),
+            }
         }
     }
 }

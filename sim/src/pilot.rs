@@ -12,8 +12,15 @@
 //!
 //! Parameters: `throttle` (−1 = the hover throttle of `preset`), switch times.
 //! No inputs, so nothing to reject.
+//!
+//! Faults (parameter `faults`, [`crate::fault`], docs/faults.md): `takeover` puts the
+//! autonomous switch off during the window (the pilot takes the drone back, sticks
+//! centred at the hover throttle, and hands it back at the end); `rx_failsafe` sets
+//! `failsafe` on every frame of the window, the SBUS receiver's failsafe flag when it
+//! loses the transmitter (channels held at their last values).
 
 use super::airframe::{Airframe, PRESETS};
+use super::fault::Schedule;
 use dart_framework::block::BuildContext;
 use dart_framework::msg::RcChannels;
 use dart_framework::param::ParamError;
@@ -59,6 +66,7 @@ pub const SPEC: BlockSpec = BlockSpec {
         ParamSpec::new("channels", ParamKind::Int { min: 6, max: 16 }, "1")
             .default("8")
             .doc("channel count: 8 (PPM) or 16 (SBUS)"),
+        super::fault::param("fault windows (docs/faults.md): takeover, rx_failsafe"),
     ],
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 44,
@@ -66,11 +74,33 @@ pub const SPEC: BlockSpec = BlockSpec {
     portable: true,
 };
 
+/// Fault kinds of the pilot and its receiver (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PilotFault {
+    Takeover,
+    RxFailsafe,
+}
+
+const FAULT_KINDS: &[(&str, PilotFault, nalgebra::Vector3<f64>)] = &[
+    (
+        "takeover",
+        PilotFault::Takeover,
+        nalgebra::Vector3::new(0.0, 0.0, 0.0),
+    ),
+    (
+        "rx_failsafe",
+        PilotFault::RxFailsafe,
+        nalgebra::Vector3::new(0.0, 0.0, 0.0),
+    ),
+];
+
 /// The pilot.
 pub struct Pilot {
     base: RcChannels,
     autonomous_tick: u64,
     mission_tick: u64,
+    /// Fault windows.
+    pub faults: Schedule<PilotFault>,
 }
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
@@ -85,12 +115,14 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     }
     let throttle = if t < 0.0 { af.hover_throttle() } else { t };
     let ticks = |s: f64| (s * ctx.base_hz as f64).round() as u64;
-    Ok(Box::new(Pilot::new(
+    let mut pilot = Pilot::new(
         throttle,
         ticks(p.f64("autonomous_at")?),
         ticks(p.f64("mission_at")?),
         p.u32("channels")? as u8,
-    )))
+    );
+    pilot.faults = Schedule::from_params(p, ctx, FAULT_KINDS)?;
+    Ok(Box::new(pilot))
 }
 
 impl Pilot {
@@ -104,6 +136,7 @@ impl Pilot {
             base,
             autonomous_tick,
             mission_tick,
+            faults: Schedule::default(),
         }
     }
 
@@ -111,8 +144,10 @@ impl Pilot {
     pub fn channels(&self, tick: u64) -> RcChannels {
         let mut rc = self.base;
         let sw = |on: bool| if on { 2000 } else { 1000 };
-        rc.us[CH_AUTONOMOUS] = sw(tick >= self.autonomous_tick);
+        let takeover = self.faults.active(PilotFault::Takeover, tick).is_some();
+        rc.us[CH_AUTONOMOUS] = sw(tick >= self.autonomous_tick && !takeover);
         rc.us[CH_MISSION] = sw(tick >= self.mission_tick);
+        rc.failsafe = self.faults.active(PilotFault::RxFailsafe, tick).is_some();
         rc
     }
 }
@@ -139,5 +174,22 @@ mod tests {
         assert_eq!(p.channels(33000 * 5).us[CH_MISSION], 2000);
         assert_eq!(rc.count, 8);
         assert!(!rc.failsafe);
+    }
+
+    #[test]
+    fn takeover_and_receiver_failsafe_windows() {
+        let mut p = Pilot::new(DART1.hover_throttle(), 0, 0, 8);
+        let specs: Vec<crate::fault::FaultSpec> = ron::from_str(
+            "[(kind: \"takeover\", at: 1.0, duration: 2.0), (kind: \"rx_failsafe\", at: 5.0, duration: 0.5)]",
+        )
+        .unwrap();
+        p.faults = Schedule::new(&specs, 100, FAULT_KINDS).unwrap();
+        for k in 0..700 {
+            let rc = p.channels(k);
+            let auto = rc.us[CH_AUTONOMOUS] == 2000;
+            assert_eq!(auto, !(100..300).contains(&k), "{k}");
+            assert_eq!(rc.failsafe, (500..550).contains(&k), "{k}");
+            assert_eq!((rc.us[0], rc.us[2], rc.us[CH_MISSION]), (1500, 1439, 2000));
+        }
     }
 }

@@ -23,8 +23,16 @@
 //! `pose.psi`, `pose.valid`).
 //!
 //! Safe behaviour: a non-finite state skips the sample (counted in `rejected`).
+//!
+//! Faults (parameter `faults`, [`crate::fault`], docs/faults.md), on samples captured in
+//! the window: `jump` offsets the reported position by `value` m (default (0.3, 0, 0.3):
+//! a relocalisation jump of the visual-inertial map; a window without `duration` keeps
+//! the offset, as the T265 keeps its new map), `lost` reports `valid = false` (tracking
+//! confidence 0) with the pose frozen at the last valid sample, as the librealsense
+//! pose stream does when tracking is lost.
 
 use super::delay::{DelayLine, latency_periods};
+use super::fault::Schedule;
 use super::{finite_state, gauss, gauss3};
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::frames::{heading_fixed, rot_heading};
@@ -111,6 +119,7 @@ pub const SPEC: BlockSpec = BlockSpec {
             "rad/sqrt(s)",
             "heading random walk",
         ),
+        super::fault::param("fault windows (docs/faults.md): jump (value m, fixed frame), lost"),
     ],
     rates: RateSpec::Range {
         min: 1,
@@ -131,6 +140,18 @@ pub struct T265Config {
     pub drift_psi: f64,
 }
 
+/// Fault kinds of the T265 (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum T265Fault {
+    Jump,
+    Lost,
+}
+
+const FAULT_KINDS: &[(&str, T265Fault, Vector3<f64>)] = &[
+    ("jump", T265Fault::Jump, Vector3::new(0.3, 0.0, 0.3)),
+    ("lost", T265Fault::Lost, Vector3::new(0.0, 0.0, 0.0)),
+];
+
 /// The simulated tracking camera.
 pub struct T265 {
     pub cfg: T265Config,
@@ -143,6 +164,10 @@ pub struct T265 {
     pub drift_psi: f64,
     ring: DelayLine<Pose>,
     pub rejected: u64,
+    /// Fault windows.
+    pub faults: Schedule<T265Fault>,
+    /// The last valid pose reported (frozen while tracking is lost).
+    last_valid: Option<Pose>,
 }
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
@@ -165,13 +190,15 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         noise_att: p.f64("noise_att")?,
         drift_psi: p.f64("drift_psi")?,
     };
-    Ok(Box::new(T265::new(
+    let mut t = T265::new(
         cfg,
         fps,
         u64::from(ctx.rate_hz / fps),
         n,
         ctx.base_hz / u64::from(ctx.rate_hz),
-    )))
+    );
+    t.faults = Schedule::from_params(p, ctx, FAULT_KINDS)?;
+    Ok(Box::new(t))
 }
 
 impl T265 {
@@ -192,7 +219,24 @@ impl T265 {
             drift_psi: 0.0,
             ring: DelayLine::new((latency_periods / decimation.max(1) + 2) as usize),
             rejected: 0,
+            faults: Schedule::default(),
+            last_valid: None,
         }
+    }
+
+    /// A sample captured at `tick` with the jump and tracking-loss faults applied.
+    pub fn faulted(&mut self, mut m: Pose, tick: u64) -> Pose {
+        if let Some(w) = self.faults.active(T265Fault::Jump, tick) {
+            m.p_fixed += w.value;
+        }
+        if self.faults.active(T265Fault::Lost, tick).is_some() {
+            return Pose {
+                valid: false,
+                ..self.last_valid.unwrap_or(m)
+            };
+        }
+        self.last_valid = Some(m);
+        m
     }
 
     /// One measurement of the truth `s` (advances the drifts).
@@ -225,6 +269,7 @@ impl T265 {
             match s {
                 Some(s) if finite_state(s) => {
                     let m = self.measure(s, rng);
+                    let m = self.faulted(m, tick);
                     self.ring.push(tick + self.latency_ticks, m);
                 }
                 Some(_) => self.rejected += 1,
@@ -339,5 +384,34 @@ mod tests {
         bad.v_fixed.z = f64::NAN;
         assert!(a.release(Some(&bad), 0, 0, &mut ra).is_none());
         assert_eq!(a.rejected, 1);
+    }
+
+    #[test]
+    fn jump_and_tracking_loss_in_their_windows() {
+        let specs: Vec<crate::fault::FaultSpec> = ron::from_str(
+            "[(kind: \"jump\", at: 0.1, duration: 0.1), (kind: \"lost\", at: 0.3, duration: 0.05)]",
+        )
+        .unwrap();
+        let cfg = T265Config::default(); // noiseless
+        let mut t = T265::new(cfg, 100, 1, 1, 1);
+        t.faults = Schedule::new(&specs, 100, FAULT_KINDS).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut s = truth();
+        for k in 0..50u64 {
+            s.p_fixed.x = 1.0 + 0.01 * k as f64;
+            let p = t.release(Some(&s), k, k, &mut rng).unwrap();
+            match k {
+                10..20 => assert_eq!(p.p_fixed, s.p_fixed + Vector3::new(0.3, 0.0, 0.3)),
+                30..35 => {
+                    assert!(!p.valid, "{k}");
+                    assert_eq!(
+                        p.p_fixed.x,
+                        1.0 + 0.01 * 29.0,
+                        "frozen at the last valid sample"
+                    );
+                }
+                _ => assert!(p.valid && p.p_fixed == s.p_fixed, "{k}"),
+            }
+        }
     }
 }
