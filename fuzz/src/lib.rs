@@ -69,7 +69,7 @@ impl Choices {
     pub fn new(seed: u64) -> Self {
         Self(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
     }
-    pub fn next(&mut self) -> u64 {
+    pub fn next_u64(&mut self) -> u64 {
         let mut x = self.0;
         x ^= x >> 12;
         x ^= x << 25;
@@ -79,7 +79,7 @@ impl Choices {
     }
     /// A value in `lo..=hi`.
     pub fn range(&mut self, lo: usize, hi: usize) -> usize {
-        lo + (self.next() % (hi - lo + 1) as u64) as usize
+        lo + (self.next_u64() % (hi - lo + 1) as u64) as usize
     }
 }
 
@@ -248,9 +248,19 @@ mod tests {
             &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
         )
         .unwrap();
-        let good = v1.clone();
+        // a changed payload byte: rejected, then accepted once its CRC is rewritten
         v1[7] ^= 1;
+        let decoded = |b: &[u8]| {
+            let mut d = dart_drivers::mav_link::MavDecoder::new();
+            let mut got = Vec::new();
+            d.push(b, 0, |m| got.push(m.msg));
+            got
+        };
+        assert!(decoded(&v1).is_empty());
         fix_mavlink_crcs(&mut v1);
-        assert_eq!(v1, good);
+        match decoded(&v1).as_slice() {
+            [MavMessage::HEARTBEAT(hb)] => assert_eq!(hb.custom_mode, 1 << 8),
+            other => panic!("{other:?}"),
+        }
     }
 }
