@@ -35,7 +35,9 @@
 //! The RC link is part of the loop: the FC reads the latest `rc` sample (44 Hz PPM
 //! or 100 Hz SBUS through the decoder blocks) and holds it between frames. Before the
 //! first frame it holds level with the airframe's hover throttle. A frame with the
-//! failsafe flag set levels the attitude with `failsafe_throttle` (Betaflight's stage 2
+//! failsafe flag set, or a last frame older than `rx_timeout` (0.3 s: Betaflight's
+//! signal-loss detection; a PPM receiver that stops sending is a lost signal), levels
+//! the attitude with `failsafe_throttle` (Betaflight's stage 2
 //! with `failsafe_procedure` DROP when it is 0, the default). With
 //! `failsafe_landing_time` > 0 it is Betaflight's LANDING procedure (4.3+,
 //! `failsafe_landing_time`): level at `failsafe_throttle` (set it below the hover
@@ -177,6 +179,16 @@ pub const SPEC: BlockSpec = BlockSpec {
         .default("0.0")
         .doc("failsafe this long: motors off and disarmed (Betaflight LANDING); 0 = hold failsafe_throttle while it lasts"),
         ParamSpec::new(
+            "rx_timeout",
+            ParamKind::Float {
+                min: 0.0,
+                max: 10.0,
+            },
+            "s",
+        )
+        .default("0.3")
+        .doc("an RC frame older than this is a lost signal: failsafe (Betaflight's 300 ms); 0 = hold the last frame"),
+        ParamSpec::new(
             "gyro_noise",
             ParamKind::Float { min: 0.0, max: 1.0 },
             "rad/s",
@@ -267,6 +279,8 @@ pub struct FlightController {
     pub saturated: u64,
     /// Ticks of continuous failsafe after which the motors stop for good (0: never).
     pub landing_ticks: u64,
+    /// Age in ticks after which the last RC frame counts as a lost signal (0: never).
+    pub rx_timeout_ticks: u64,
     /// Tick at which the current failsafe began.
     failsafe_since: Option<u64>,
     /// Motors stopped for good after a failsafe landing.
@@ -294,9 +308,11 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         attitude_noise: p.f64("attitude_noise")?,
     };
     let landing = p.f64("failsafe_landing_time")?;
+    let rx_timeout = p.f64("rx_timeout")?;
     FlightController::new(af, cfg, ctx.period_s())
         .map(|mut f| {
             f.landing_ticks = (landing * ctx.base_hz as f64).round() as u64;
+            f.rx_timeout_ticks = (rx_timeout * ctx.base_hz as f64).round() as u64;
             Box::new(f) as Box<dyn Block>
         })
         .ok_or_else(|| ParamError::new("preset", "the mixer of this airframe is singular"))
@@ -327,6 +343,7 @@ impl FlightController {
             rejected: 0,
             saturated: 0,
             landing_ticks: 0,
+            rx_timeout_ticks: 0,
             failsafe_since: None,
             disarmed: false,
         })
@@ -427,6 +444,16 @@ impl FlightController {
 }
 
 impl FlightController {
+    /// Betaflight's signal-loss detection: the frame `rc` published at `published`,
+    /// seen at `tick`, counts as failsafe once it is older than `rx_timeout_ticks`
+    /// (a receiver that stops sending, as PPM does, is a lost signal, not held sticks).
+    pub fn signal_loss(&self, mut rc: RcChannels, published: u64, tick: u64) -> RcChannels {
+        if self.rx_timeout_ticks > 0 && tick.saturating_sub(published) > self.rx_timeout_ticks {
+            rc.failsafe = true;
+        }
+        rc
+    }
+
     /// The failsafe landing of the module doc: `m` until the failsafe of `rc` has
     /// lasted `landing_ticks`, then motors off for good.
     pub fn landing(
@@ -463,7 +490,9 @@ impl Block for FlightController {
             return;
         };
         let s = *s;
-        let rc = io.read(RC).copied();
+        let rc = io
+            .read_stamped(RC)
+            .map(|(r, t)| self.signal_loss(*r, t, ctx.tick));
         let m = self.update(rc.as_ref(), &s, ctx.rng);
         let m = self.landing(rc.as_ref(), m, ctx.tick);
         io.write(MOTORS, m);
@@ -725,6 +754,22 @@ mod tests {
             fc.update(Some(&rc(0.5, 0.0, 0.0, 0.0)), &s, &mut rng),
             MotorCommands::default()
         );
+    }
+
+    #[test]
+    fn a_stale_frame_is_a_lost_signal() {
+        let mut fc = FlightController::new(DART2, FcConfig::default(), 0.002).unwrap();
+        let ok = rc(0.1, 0.0, 0.5, 0.0);
+        assert_eq!(fc.signal_loss(ok, 100, 1000), ok, "no timeout: held");
+        fc.rx_timeout_ticks = 300;
+        assert_eq!(
+            fc.signal_loss(ok, 100, 400),
+            ok,
+            "300 ticks old: still the signal"
+        );
+        let lost = fc.signal_loss(ok, 100, 401);
+        assert!(lost.failsafe && lost.us == ok.us, "{lost:?}");
+        assert_eq!(fc.sticks(Some(&lost)).throttle, fc.cfg.failsafe_throttle);
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! `dart sim`: fly a DART variant in the built-in simulator (lockstep, seeded, bit-exact)
 //! and print the thesis-style table of tracking errors.
 
+pub mod faults;
 pub mod metrics;
 pub mod report;
 
@@ -160,6 +161,12 @@ pub struct SimArgs {
     /// With --realtime: SCHED_FIFO priority of the fastest rate class (0 = normal).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
     pub rt_priority: u8,
+    /// Inject a fault: KIND@T[+DURATION], seconds of logical time (no duration: to the
+    /// end), repeatable. Kinds: imu-nan, imu-freeze, imu-bias, imu-accel-bias,
+    /// camera-stall, occlusion, flips, t265-jump, t265-lost, link-loss, link-corrupt,
+    /// rx-failsafe, takeover (docs/faults.md). `--json` reports what the stack did.
+    #[arg(long = "fault", value_name = "KIND@T[+DURATION]")]
+    pub faults: Vec<faults::FaultArg>,
 }
 
 impl SimArgs {
@@ -184,6 +191,9 @@ pub struct Summary {
     pub samples: usize,
     pub graph: String,
     pub seed: u64,
+    /// Per `--fault`: detection, action, largest deviation (absent without faults).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<faults::FaultReport>,
 }
 
 #[derive(serde::Serialize)]
@@ -328,6 +338,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         }
         (false, false, None) => graph,
     };
+    let graph = faults::apply(graph, &a.faults, &a.params)?;
     let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
     let base_hz = graph.time.base_hz;
     let mut rt = Runtime::new(graph, a.seed).map_err(Error::input)?;
@@ -349,6 +360,13 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
     // the display reads the scenario's estimate, set-point and status channels
     let mut video = display::open(&rt.graph, a.video.as_deref(), a.windows, &names)?;
     let mut tracker = Tracker::new(ch, base_hz);
+    let mut watch = (!a.faults.is_empty()).then(|| {
+        faults::FaultWatch::new(
+            faults::WatchChannels::new(&rt, ch.truth, ch.setpoint),
+            base_hz,
+            &a.faults,
+        )
+    });
     let mut rec = match &a.record {
         Some(p) => Some(create_log(p, &rt.graph, a.seed, &[])?),
         None => None,
@@ -367,6 +385,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             .with(&mut tracker)
             .with(rec.as_mut())
             .with(video.as_mut())
+            .with(watch.as_mut())
             .with(&mut mission_end);
         let report = ex.run(end_tick, Some(&mut obs));
         if !a.json {
@@ -381,7 +400,15 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         if let RunEnd::Fault(f) = &end {
             return Err(Error::run(f));
         }
-        return Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall));
+        return Ok(summarize(
+            a,
+            graph_name,
+            &tracker,
+            watch.as_ref(),
+            &end,
+            base_hz,
+            wall,
+        ));
     }
     let bar = progress_bar(a, end_tick, base_hz);
     let chunk = base_hz; // one logical second per chunk
@@ -392,7 +419,8 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         let mut obs = Fanout::new()
             .with(&mut tracker)
             .with(rec.as_mut())
-            .with(video.as_mut());
+            .with(video.as_mut())
+            .with(watch.as_mut());
         end = rt.run_until(until, &mut obs);
         if let Some(b) = &bar {
             b.set_position(rt.now() / base_hz);
@@ -415,7 +443,15 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
     if let RunEnd::Fault(f) = &end {
         return Err(Error::run(f));
     }
-    Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall))
+    Ok(summarize(
+        a,
+        graph_name,
+        &tracker,
+        watch.as_ref(),
+        &end,
+        base_hz,
+        wall,
+    ))
 }
 
 /// The summary and samples of a finished flight.
@@ -423,6 +459,7 @@ fn summarize(
     a: &SimArgs,
     graph_name: String,
     tracker: &Tracker,
+    watch: Option<&faults::FaultWatch>,
     end: &RunEnd,
     base_hz: u64,
     wall: std::time::Instant,
@@ -452,6 +489,7 @@ fn summarize(
         samples: f.samples,
         graph: graph_name,
         seed: a.seed,
+        faults: watch.map(faults::FaultWatch::reports).unwrap_or_default(),
     };
     (summary, tracker.samples.clone())
 }
@@ -531,6 +569,34 @@ fn table(s: &Summary, settle: f64) -> String {
         },
         s.gates_crossed
     ));
+    for f in &s.faults {
+        let window = match f.duration_s {
+            Some(d) => format!("{} s for {} s", f.at_s, d),
+            None => format!("{} s to the end", f.at_s),
+        };
+        let detected = match (f.detected_at_s, &f.detected_by) {
+            (Some(t), Some(by)) => format!("detected at {t:.3} s by {by}"),
+            _ => "not detected".to_string(),
+        };
+        t.push_str(&format!(
+            "fault {} at {window}: {detected}; actions: {}; largest deviation {:.1} cm{}\n",
+            f.kind,
+            if f.actions.is_empty() {
+                "none".to_string()
+            } else {
+                f.actions.join(", ")
+            },
+            f.max_deviation_cm,
+            if f.ground_contact {
+                "; GROUND CONTACT"
+            } else {
+                ""
+            }
+        ));
+    }
+    if !s.faults.is_empty() {
+        t.push('\n');
+    }
     if s.samples < 2 {
         // (4.22) needs two samples; no NaN table
         t.push_str(&format!(
