@@ -465,12 +465,12 @@ impl Observer for FaultWatch {
                 .setpoint
                 .map(|sp| (s.p_fixed - sp.p_fixed).norm() * 100.0);
             for f in &mut self.faults {
-                if t >= f.from && t <= f.to {
-                    if let Some(d) = dev
-                        && d.is_finite()
-                    {
-                        f.report.max_deviation_cm = f.report.max_deviation_cm.max(d);
-                    }
+                if t >= f.from
+                    && t <= f.to
+                    && let Some(d) = dev
+                    && d.is_finite()
+                {
+                    f.report.max_deviation_cm = f.report.max_deviation_cm.max(d);
                 }
                 if t >= f.from
                     && s.on_ground
