@@ -2,6 +2,7 @@
 //! and print the thesis-style table of tracking errors.
 
 pub mod compare;
+pub mod faults;
 pub mod metrics;
 pub mod report;
 
@@ -173,6 +174,12 @@ pub struct SimArgs {
     /// With --realtime: SCHED_FIFO priority of the fastest rate class (0 = normal).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
     pub rt_priority: u8,
+    /// Inject a fault: KIND@T[+DURATION], seconds of logical time (no duration: to the
+    /// end), repeatable. Kinds: imu-nan, imu-freeze, imu-bias, imu-accel-bias,
+    /// camera-stall, occlusion, flips, t265-jump, t265-lost, link-loss, link-corrupt,
+    /// rx-failsafe, takeover (docs/faults.md). `--json` reports what the stack did.
+    #[arg(long = "fault", value_name = "KIND@T[+DURATION]")]
+    pub faults: Vec<faults::FaultArg>,
 }
 
 impl SimArgs {
@@ -197,6 +204,9 @@ pub struct Summary {
     pub samples: usize,
     pub graph: String,
     pub seed: u64,
+    /// Per `--fault`: detection, action, largest deviation (absent without faults).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<faults::FaultReport>,
 }
 
 #[derive(serde::Serialize)]
@@ -341,6 +351,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         }
         (false, false, None) => graph,
     };
+    let graph = faults::apply(graph, &a.faults, &a.params)?;
     let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
     let base_hz = graph.time.base_hz;
     let mut rt = Runtime::new(graph, a.seed).map_err(Error::input)?;
@@ -364,6 +375,13 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
     let mut live =
         crate::cli::foxglove::open(&rt.graph, a.foxglove.as_deref(), &names, !a.realtime)?;
     let mut tracker = Tracker::new(ch, base_hz);
+    let mut watch = (!a.faults.is_empty()).then(|| {
+        faults::FaultWatch::new(
+            faults::WatchChannels::new(&rt, ch.truth, ch.setpoint),
+            base_hz,
+            &a.faults,
+        )
+    });
     let mut rec = match &a.record {
         Some(p) => Some(create_log(p, &rt.graph, a.seed, &[])?),
         None => None,
@@ -382,6 +400,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             .with(&mut tracker)
             .with(rec.as_mut())
             .with(video.as_mut())
+            .with(watch.as_mut())
             .with(live.as_mut())
             .with(&mut mission_end);
         let report = ex.run(end_tick, Some(&mut obs));
@@ -398,7 +417,15 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         if let RunEnd::Fault(f) = &end {
             return Err(Error::run(f));
         }
-        return Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall));
+        return Ok(summarize(
+            a,
+            graph_name,
+            &tracker,
+            watch.as_ref(),
+            &end,
+            base_hz,
+            wall,
+        ));
     }
     let bar = progress_bar(a, end_tick, base_hz);
     let chunk = base_hz; // one logical second per chunk
@@ -410,6 +437,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             .with(&mut tracker)
             .with(rec.as_mut())
             .with(video.as_mut())
+            .with(watch.as_mut())
             .with(live.as_mut());
         end = rt.run_until(until, &mut obs);
         if let Some(b) = &bar {
@@ -434,7 +462,15 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
     if let RunEnd::Fault(f) = &end {
         return Err(Error::run(f));
     }
-    Ok(summarize(a, graph_name, &tracker, &end, base_hz, wall))
+    Ok(summarize(
+        a,
+        graph_name,
+        &tracker,
+        watch.as_ref(),
+        &end,
+        base_hz,
+        wall,
+    ))
 }
 
 /// The summary and samples of a finished flight.
@@ -442,11 +478,12 @@ fn summarize(
     a: &SimArgs,
     graph_name: String,
     tracker: &Tracker,
+    watch: Option<&faults::FaultWatch>,
     end: &RunEnd,
     base_hz: u64,
     wall: std::time::Instant,
 ) -> (Summary, Vec<metrics::Sample>) {
-    summary_of(
+    let (mut summary, samples) = summary_of(
         a.settle_s(),
         a.seed,
         graph_name,
@@ -454,7 +491,9 @@ fn summarize(
         end,
         base_hz,
         wall,
-    )
+    );
+    summary.faults = watch.map(faults::FaultWatch::reports).unwrap_or_default();
+    (summary, samples)
 }
 
 /// [`summarize`] without the arguments of `dart sim` (`dart sim-server` too).
@@ -492,6 +531,7 @@ pub(crate) fn summary_of(
         samples: f.samples,
         graph: graph_name,
         seed,
+        faults: Vec::new(),
     };
     (summary, tracker.samples.clone())
 }
@@ -571,6 +611,34 @@ pub(crate) fn table(s: &Summary, settle: f64) -> String {
         },
         s.gates_crossed
     ));
+    for f in &s.faults {
+        let window = match f.duration_s {
+            Some(d) => format!("{} s for {} s", f.at_s, d),
+            None => format!("{} s to the end", f.at_s),
+        };
+        let detected = match (f.detected_at_s, &f.detected_by) {
+            (Some(t), Some(by)) => format!("detected at {t:.3} s by {by}"),
+            _ => "not detected".to_string(),
+        };
+        t.push_str(&format!(
+            "fault {} at {window}: {detected}; actions: {}; largest deviation {:.1} cm{}\n",
+            f.kind,
+            if f.actions.is_empty() {
+                "none".to_string()
+            } else {
+                f.actions.join(", ")
+            },
+            f.max_deviation_cm,
+            if f.ground_contact {
+                "; GROUND CONTACT"
+            } else {
+                ""
+            }
+        ));
+    }
+    if !s.faults.is_empty() {
+        t.push('\n');
+    }
     if s.samples < 2 {
         // (4.22) needs two samples; no NaN table
         t.push_str(&format!(
