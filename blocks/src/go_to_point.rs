@@ -33,6 +33,17 @@
 //! drone arrives with the gate's heading ψ_d^f of (5.4) and turns smoothly. A segment
 //! of zero length (a pure heading change) gives ψ_to at once; the controller's
 //! yaw-rate limit then sets the turning rate.
+//!
+//! # Turn, then line: the supervisor's segment
+//!
+//! The mission supervisor ([`crate::supervisor`]) flies each segment with
+//! [`straight_line`]: first a turn in place from its current heading to the gate's ψ_d
+//! (the short way, with the same trapezoidal profile at `yaw_rate` and `yaw_accel`),
+//! then a [`GoToPoint`] line at constant heading ψ_d, then hold at the end point.
+//! Turning before moving keeps the camera on the gate and the heading at ψ_d along
+//! E1 → E2 (the crossing); E1 → E2 has no turn. Like [`GoToPoint::at`] it is a pure
+//! function of the seconds elapsed since the segment started ([`Motion`] holds the
+//! limits, [`Reference`] is the result).
 
 use dart_framework::msg::Setpoint;
 use dart_framework::msg::frames::wrap_pi;
@@ -207,6 +218,76 @@ impl GoToPoint {
     }
 }
 
+/// The reference of a straight segment at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reference {
+    /// Position, m, fixed frame.
+    pub p: Vector3<f64>,
+    /// Feed-forward velocity, m/s, fixed frame.
+    pub v: Vector3<f64>,
+    /// Heading, rad, in (−π, π].
+    pub psi: f64,
+    /// The end point and heading are reached.
+    pub done: bool,
+}
+
+/// Speed and acceleration limits of one straight segment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Motion {
+    /// Cruise speed, m/s (> 0).
+    pub speed: f64,
+    /// Acceleration and deceleration, m/s² (> 0).
+    pub accel: f64,
+    /// Turn rate, rad/s (> 0).
+    pub yaw_rate: f64,
+    /// Angular acceleration of the turn, rad/s² (> 0).
+    pub yaw_accel: f64,
+}
+
+/// goToPoint (5.6.1): turn in place from `psi0` to `psi1` (shortest way), then go from
+/// `p0` to `p1` in a straight line, then hold; evaluated `elapsed_s` seconds after the
+/// segment started. Both the turn and the line follow the trapezoidal speed profile of
+/// [`GoToPoint`] (cruise rate, acceleration), so the reference has no velocity
+/// steps that the controller could not follow.
+pub fn straight_line(
+    p0: &Vector3<f64>,
+    p1: &Vector3<f64>,
+    psi0: f64,
+    psi1: f64,
+    m: &Motion,
+    elapsed_s: f64,
+) -> Reference {
+    let dpsi = wrap_pi(psi1 - psi0);
+    let turn = Trapezoid::new(dpsi.abs(), m.yaw_rate, m.yaw_accel);
+    if elapsed_s < turn.duration() {
+        let (a, _) = turn.at(elapsed_s);
+        return Reference {
+            p: *p0,
+            v: Vector3::zeros(),
+            psi: wrap_pi(psi0 + dpsi.signum() * a),
+            done: false,
+        };
+    }
+    let psi = wrap_pi(psi1);
+    let sample = GoToPoint::new(*p0, psi, *p1, psi, m.speed, m.accel)
+        .map(|g| g.at(elapsed_s - turn.duration()));
+    match sample {
+        Ok(s) => Reference {
+            p: s.setpoint.p_fixed,
+            v: s.setpoint.v_fixed,
+            psi,
+            done: s.complete,
+        },
+        // non-finite end points: hold the start
+        Err(_) => Reference {
+            p: *p0,
+            v: Vector3::zeros(),
+            psi: wrap_pi(psi0),
+            done: true,
+        },
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -214,6 +295,10 @@ mod tests {
 
     fn v(x: f64, y: f64, z: f64) -> Vector3<f64> {
         Vector3::new(x, y, z)
+    }
+
+    fn close(a: &Vector3<f64>, b: &Vector3<f64>, tol: f64) -> bool {
+        (a - b).norm() < tol
     }
 
     #[test]
@@ -333,5 +418,46 @@ mod tests {
             GoToPoint::new(o, 0.0, x, 0.0, 1.0, f64::NAN),
             Err(GoToPointError::BadAccel)
         );
+    }
+
+    #[test]
+    fn straight_line_profile() {
+        let p0 = Vector3::new(0.0, 1.0, 0.0);
+        let p1 = Vector3::new(3.0, 1.0, -4.0); // 5 m
+        let m = Motion {
+            speed: 1.0,
+            accel: 1.0,
+            yaw_rate: 0.5,
+            yaw_accel: 1.0,
+        };
+        // turn 1 rad: 0.5 s accelerating to 0.5 rad/s (0.125 rad), 1.5 s cruise, 0.5 s
+        // braking: 2.5 s in place; at 1 s the heading is 0.125 + 0.5 * 0.5 = 0.375
+        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 1.0);
+        assert_eq!(r.p, p0);
+        assert!((r.psi - 0.375).abs() < 1e-15 && !r.done, "{}", r.psi);
+        // then 5 m: 1 s to 1 m/s (0.5 m), 4 s cruise, 1 s braking; at 4.5 s (2 s into
+        // the line) s = 0.5 + 1.0 = 1.5 m along (0.6, 0, -0.8)
+        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 4.5);
+        assert!(
+            close(&r.p, &Vector3::new(0.9, 1.0, -1.2), 1e-12),
+            "{:?}",
+            r.p
+        );
+        assert!(close(&r.v, &Vector3::new(0.6, 0.0, -0.8), 1e-12));
+        assert_eq!(r.psi, 1.0);
+        // braking: 0.5 s before the end (2.5 + 6 s) s = 5 - 0.5 * 0.25
+        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 8.0);
+        assert!(
+            close(&r.p, &(p0 + Vector3::new(0.6, 0.0, -0.8) * 4.875), 1e-12) && !r.done,
+            "{r:?}"
+        );
+        assert!(close(&r.v, &Vector3::new(0.3, 0.0, -0.4), 1e-12));
+        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 8.5);
+        assert!(r.done && r.p == p1 && r.v == Vector3::zeros());
+        // shortest turn across ±π
+        let r = straight_line(&p0, &p0, 3.0, -3.0, &m, 1.0);
+        assert!(wrap_pi(r.psi - 3.0) > 0.0 && !r.done, "{}", r.psi);
+        // zero-length segment without turn is done at once
+        assert!(straight_line(&p0, &p0, 0.2, 0.2, &m, 0.0).done);
     }
 }

@@ -8,7 +8,7 @@
 //! resulting time intervals are finally re-encoded". The buzzer "generates an acoustic
 //! signal if the Raspberry board fails during autonomous flight mode".
 //!
-//! **Mixing** (µs, channel map of `rc_encoding`: 0 roll, 1 pitch, 2 throttle, 3 yaw):
+//! **Mixing** (µs, channel map [`channel`]: 0 roll, 1 pitch, 2 throttle, 3 yaw):
 //! * autonomous (pilot switch ch4 > 1700 µs, cyber-pilot alive):
 //!   `out_k = pilot_k + (auto_k − 1500)` for roll, pitch, yaw: the cyber-pilot's
 //!   signed contribution is added to the pilot's sticks, so the pilot can still
@@ -33,7 +33,7 @@
 //! publication tick of input `auto` changes (`io.read_stamped`) and the frame is
 //! plausible (≥ 4 channels, channels 0..3 within 700..2300 µs, no failsafe flag);
 //! implausible frames are counted as bad and ignored. When the last received frame is
-//! older than `timeout` seconds (`ceil(timeout · base_hz)` ticks, measured with
+//! older than `timeout` seconds (the nearest tick, at least one: `BuildContext::timeout_ticks`; measured with
 //! `ctx.tick`, no clock), the mixer enters failsafe: it passes the pilot's commands
 //! through and raises the buzzer flag while the pilot's autonomous switch is on. It
 //! starts in failsafe (no frame yet). **Hysteresis**: it leaves failsafe only after
@@ -56,10 +56,8 @@
 //! ([`RcChannels`] to the flight controller), `mode` ([`FlightMode`]: ch4 autonomous,
 //! ch5 mission, > 1700 µs = on), `status` ([`MixerStatus`]).
 
-use crate::rc_encoding::{
-    CENTRE_US, CH_AUTO, CH_MISSION, CH_PITCH, CH_ROLL, CH_THROTTLE, CH_YAW, SWITCH_ON_US,
-};
 use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::channel::{self, CENTRE_US, PITCH, ROLL, THROTTLE, YAW};
 use dart_framework::msg::{FlightMode, Health, MixerStatus, RcChannels};
 use dart_framework::param::ParamError;
 use dart_framework::{
@@ -186,11 +184,6 @@ pub struct MixerConfig {
     pub max_us: u16,
 }
 
-/// Seconds to ticks, rounded up (the timeout is never shorter than asked).
-pub fn seconds_to_ticks(s: f64, base_hz: u64) -> Tick {
-    (s * base_hz as f64).ceil().max(1.0) as Tick
-}
-
 /// The hybrid mixer's state.
 #[derive(Clone, Debug)]
 pub struct HybridMixer {
@@ -227,8 +220,8 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let recover_frames = u32::try_from(p.i64("recover_frames")?)
         .map_err(|_| ParamError::new("recover_frames", "must be positive"))?;
     Ok(Box::new(HybridMixer::new(MixerConfig {
-        timeout_ticks: seconds_to_ticks(p.f64("timeout")?, ctx.base_hz),
-        pilot_timeout_ticks: seconds_to_ticks(p.f64("pilot_timeout")?, ctx.base_hz),
+        timeout_ticks: ctx.timeout_ticks("timeout", p.f64("timeout")?)?,
+        pilot_timeout_ticks: ctx.timeout_ticks("pilot_timeout", p.f64("pilot_timeout")?)?,
         recover_frames,
         latch: p.bool("latch")?,
         throttle_mix,
@@ -244,12 +237,9 @@ fn plausible(rc: &RcChannels, min_count: u8) -> bool {
             .all(|v| (PLAUSIBLE_MIN_US..=PLAUSIBLE_MAX_US).contains(v))
 }
 
-/// Flight mode from the pilot's switch channels 4 and 5 (> 1700 µs = on).
+/// Flight mode from the pilot's switch channels 4 and 5 (> 1700 µs = on, [`channel`]).
 pub fn decode_mode(pilot: &RcChannels) -> FlightMode {
-    FlightMode {
-        autonomous: pilot.us[CH_AUTO] > SWITCH_ON_US,
-        mission: pilot.us[CH_MISSION] > SWITCH_ON_US,
-    }
+    channel::flight_mode(pilot)
 }
 
 /// The output of one release.
@@ -355,7 +345,7 @@ impl HybridMixer {
         }
         let active = mode.autonomous && !self.failsafe && !self.latched;
         if active && !self.engaged {
-            self.throttle_ref = pilot.us[CH_THROTTLE];
+            self.throttle_ref = pilot.us[THROTTLE];
         }
         self.engaged = active;
 
@@ -367,17 +357,15 @@ impl HybridMixer {
             let c = i32::from(CENTRE_US);
             let p = |ch: usize| i32::from(pilot.us[ch]);
             let a = |ch: usize| i32::from(self.auto.us[ch]);
-            for ch in [CH_ROLL, CH_PITCH, CH_YAW] {
+            for ch in [ROLL, PITCH, YAW] {
                 out.us[ch] = self.clamp(p(ch) + a(ch) - c);
             }
             let thr = match self.cfg.throttle_mix {
-                ThrottleMix::Offset => {
-                    a(CH_THROTTLE) + p(CH_THROTTLE) - i32::from(self.throttle_ref)
-                }
-                ThrottleMix::Centre => p(CH_THROTTLE) + a(CH_THROTTLE) - c,
-                ThrottleMix::Auto => a(CH_THROTTLE),
+                ThrottleMix::Offset => a(THROTTLE) + p(THROTTLE) - i32::from(self.throttle_ref),
+                ThrottleMix::Centre => p(THROTTLE) + a(THROTTLE) - c,
+                ThrottleMix::Auto => a(THROTTLE),
             };
-            out.us[CH_THROTTLE] = self.clamp(thr);
+            out.us[THROTTLE] = self.clamp(thr);
         }
         self.status.auto_active = active;
         self.status.pilot_failsafe = pilot_failsafe;
@@ -494,10 +482,10 @@ mod tests {
         let auto = rc([1500, 1500, 1600, 1500, 1000, 1000]);
         let mut m = HybridMixer::new(cfg(ThrottleMix::Centre));
         let o = run(&mut m, &pilot, &auto, 0, 3);
-        assert_eq!(o.rc.unwrap().0.us[CH_THROTTLE], 1400);
+        assert_eq!(o.rc.unwrap().0.us[THROTTLE], 1400);
         let mut m = HybridMixer::new(cfg(ThrottleMix::Auto));
         let o = run(&mut m, &pilot, &auto, 0, 3);
-        assert_eq!(o.rc.unwrap().0.us[CH_THROTTLE], 1600);
+        assert_eq!(o.rc.unwrap().0.us[THROTTLE], 1600);
     }
 
     #[test]
@@ -507,7 +495,7 @@ mod tests {
         let auto = rc([1600, 1500, 1500, 1500, 1000, 1000]);
         let o = run(&mut m, &pilot, &auto, 0, 4); // last frame at t = 60
         assert!(o.status.auto_active);
-        assert_eq!(o.rc.unwrap().0.us[CH_ROLL], 1600);
+        assert_eq!(o.rc.unwrap().0.us[ROLL], 1600);
         // the cyber-pilot stops: the same sample (tick 60) stays on the wire
         let o = m.mix(Some((&pilot, 160)), Some((&auto, 60)), 160);
         assert!(
@@ -572,7 +560,7 @@ mod tests {
         let (out, mode) = o.rc.unwrap();
         assert_eq!(mode, FlightMode::default());
         assert!(out.failsafe && o.status.pilot_failsafe && !o.status.auto_active);
-        assert_eq!(out.us[CH_ROLL], 1500);
+        assert_eq!(out.us[ROLL], 1500);
         // stale pilot frames (no new publication for > 500 ticks) -> failsafe too
         pilot.failsafe = false;
         let _ = run(&mut m, &pilot, &auto, 80, 1);
@@ -777,7 +765,7 @@ mod tests {
             a in proptest::array::uniform6(700u16..=2300),
         ) {
             let mut pilot = rc(p);
-            pilot.us[CH_AUTO] = AUTO_ON;
+            pilot.us[channel::AUTONOMOUS] = AUTO_ON;
             let mut m = HybridMixer::new(cfg(ThrottleMix::Offset));
             let o = run(&mut m, &pilot, &rc(a), 0, 4);
             prop_assert!(o.status.auto_active);

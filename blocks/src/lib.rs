@@ -21,12 +21,14 @@ pub mod mixer_link;
 pub mod pid;
 pub mod pid3d;
 pub mod planner_core;
+pub mod pose_ring;
 pub mod position_common;
 pub mod ppm;
 pub mod rc_encoding;
 pub mod sbus;
 pub mod scf_mf_2dof;
 pub mod scf_mf_3dof;
+pub mod supervisor;
 pub mod update_map;
 
 /// Every block kind of this crate.

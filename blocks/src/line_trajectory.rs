@@ -24,8 +24,9 @@
 //!
 //! # Start, pause, end
 //!
-//! The line runs while (a) the release tick is at or after `start_time` (seconds of
-//! logical time, `ctx.seconds()`) and (b) the mission switch `mode.mission` is on, if
+//! The line runs while (a) the release tick is at or after the tick of `start_time`
+//! (seconds of logical time, converted once in `build` by `BuildContext::ticks`: the
+//! nearest tick) and (b) the mission switch `mode.mission` is on, if
 //! `mode` is wired (unwired: always on; wired but not yet published: off). Before it
 //! runs the set-point is `start` at rest (autonomous hovering, 4.6). If the mission
 //! switch goes off mid-line the reference freezes where it is (zero velocity, i.e.
@@ -187,7 +188,7 @@ pub struct LineTrajectory {
     unit: Vector3<f64>,
     psi: f64,
     profile: Triangle,
-    /// First tick at or after `start_time`.
+    /// The tick nearest to `start_time`.
     start_tick: Tick,
     /// Ticks elapsed while running.
     elapsed: Tick,
@@ -196,8 +197,7 @@ pub struct LineTrajectory {
 }
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
-    let start_time = p.f64("start_time")?;
-    let start_tick = (start_time * ctx.base_hz as f64).ceil() as Tick;
+    let start_tick = ctx.ticks("start_time", p.f64("start_time")?)?;
     Ok(Box::new(LineTrajectory::new(
         p.vec3("start")?,
         p.vec3("end")?,

@@ -1,8 +1,11 @@
-//! `planner_core`: the mission supervisor of the gate mission (thesis 5.2, 5.6, 5.6.1,
+//! `planner_core`: the mission planner of the gate mission (thesis 5.2, 5.6, 5.6.1,
 //! Fig. 5.7). It keeps the mission map up to date from the gates the camera sees
-//! (`updateMap()`, 5.6, [`crate::update_map`]), walks the desired sequence of gate ids
-//! and generates straight-line set-points through each gate's endpoints E1 → E2
-//! (5.5, [`crate::gate_endpoints`]), hovering while the next gate is unknown.
+//! (`updateMap()`, 5.6, [`crate::update_map`]), each paired with the pose at its
+//! capture instant ([`crate::pose_ring`]), and runs the supervisor
+//! ([`crate::supervisor`]: phases, gate sequence, straight lines E1 → E2 through each
+//! gate, hover while the next gate is unknown) on it. This file is the block: it
+//! validates its inputs, feeds the map and the supervisor and publishes what the
+//! supervisor says.
 //!
 //! # Frames
 //! Set-points and the map are in the fixed frame (x horizontal, y altitude up, z from
@@ -24,60 +27,39 @@
 //!   `status.crossed`, `status.waiting`, `status.complete`.
 //! * out `target` ([`GateTarget`]): the current gate and its map entry, for the
 //!   display overlay of Fig. 5.8 (5.7): `target.gate_id`, `target.known`,
-//!   `target.phase` (0 off, 1 waiting, 2 approach, 3 cross, 4 complete),
-//!   `target.e1_fixed.*`, `target.e2_fixed.*`, `target.psi_d`, `target.p_gate_fixed.*`.
+//!   `target.phase` (a [`Phase`] code: 0 off, 1 waiting, 2 approach, 3 cross,
+//!   4 complete), `target.e1_fixed.*`, `target.e2_fixed.*`, `target.psi_d`,
+//!   `target.p_gate_fixed.*`.
 //!
 //! # Pairing detections with the pose at capture time (5.4)
-//! (5.4) insists that ψ_b^f and ψ_g^c (and, for 5.11-5.13, the whole body pose) come
-//! from the same instant. A detection carries the `capture_tick` of its frame, and
-//! arrives 100-200 ms later. The block keeps the last [`POSE_HISTORY`] pose samples
-//! with their publication ticks (`io.read_stamped`) in a fixed ring and pairs each
-//! detection with the sample whose tick is closest to `capture_tick` (ties: the later
-//! one). When none is within `pose_match` seconds the detection is dropped and counted.
-//! The publication tick of the T265 pose is its capture tick plus its 5-6 ms latency;
-//! run the planner at the pose rate (200 Hz, the default) so that every pose sample is
-//! kept: the ring then covers 320 ms.
+//! A detection carries the `capture_tick` of its frame, and arrives 100-200 ms later.
+//! The block keeps the last [`POSE_HISTORY`](crate::pose_ring::POSE_HISTORY) valid pose
+//! samples with their publication ticks (`io.read_stamped`) in a [`PoseRing`] and pairs
+//! each detection with the sample whose tick is closest to `capture_tick` (ties: the
+//! later one). When none is within `pose_match` seconds the detection is dropped and
+//! counted. The publication tick of the T265 pose is its capture tick plus its 5-6 ms
+//! latency; run the planner at the pose rate (200 Hz, the default) so that every pose
+//! sample is kept: the ring then covers 320 ms.
 //!
 //! Only gates whose id is in `sequence` enter the map: others cannot affect the
 //! mission, and this guarantees that the map (capacity 16) always has room.
 //!
 //! # Supervisor (5.6.1, Fig. 5.7)
-//! Phases ([`Phase`]):
-//! * `Off`: mission off. The set-point glides (straight line at `speed`, turn first)
-//!   from wherever it is to the `hover` point and `hover_psi`; at start it *is* the
-//!   hover point ("a fixed endpoint").
-//! * `Waiting`: mission on, current gate not in the map (searchGateInMap false): hover
-//!   where the set-point is, `status.waiting = true`.
-//! * `Approach`: fly to E1 of the current gate (updateEndpoint + goToPoint).
-//! * `Cross`: fly E1 → E2.
-//! * `Complete`: past the last gate, hover at its E2, `status.complete = true`;
-//!   `ctx.request_stop("mission complete")` `stop_after` s later (negative: never).
-//!
-//! Switching from one point to the next is "reached": the reference has arrived at the
-//! point **and** the measured body is within `cross_radius` of it. Crossing a gate is
-//! therefore reaching E2 (which lies past the gate plane for O2 = (0, 0, −d)); without a
-//! valid pose the supervisor never advances (it holds). Mission switched off: `Off`
-//! (glide to the hover point); on again: resume at the current gate from where the
-//! set-point is.
-//!
-//! When the map entry of the current gate is replaced (moved ≥ η, 5.15) during
-//! `Approach`/`Cross`, the segment is recomputed from the current set-point to the new
-//! E1/E2 (same phase, no jump).
-//!
-//! # goToPoint and headings
-//! The reference of each segment is a pure function of the ticks elapsed since the
-//! segment started ([`straight_line`]): first turn in place at `yaw_rate` (shortest way)
-//! from the current heading to the gate's ψ_d, then a straight line at constant `speed`
-//! with velocity feed-forward, then hold at the end point. Turning before moving keeps
-//! the camera on the gate and keeps the heading at ψ_d along E1 → E2 (the crossing);
-//! E1 → E2 has no turn. Time comes from ticks, never accumulated.
+//! [`Supervisor`] holds the phases (`Off`, `Waiting`, `Approach`, `Cross`,
+//! `Complete`), when a point counts as reached (the reference there **and** the body
+//! within `cross_radius`), the retargeting when a gate's map entry is replaced, and the
+//! reference of each segment ([`crate::go_to_point::straight_line`]: turn in place at
+//! `yaw_rate`, then a straight line at `speed`, both with trapezoidal profiles). The
+//! block adds one thing: `stop_after` seconds after `Complete` it calls
+//! `ctx.request_stop("mission complete")` (negative: never).
 //!
 //! # Parameters
 //! `sequence` (ids, required), `o1`, `o2` (m, gate heading frame), `q_cb` (m, body
 //! FRD), `eta` (m), `confirm` (frames, [`crate::update_map`]), `eta_norm`
-//! (`euclidean`|`per_axis`), `speed` (m/s), `yaw_rate`
-//! (rad/s), `hover` (m, fixed), `hover_psi` (rad), `cross_radius` (m), `pose_match`
-//! (s), `stop_after` (s). See `docs/mission.md` for defaults and ranges.
+//! (`euclidean`|`per_axis`), `speed` (m/s), `accel` (m/s²), `yaw_rate` (rad/s),
+//! `yaw_accel` (rad/s²), `hover` (m, fixed), `hover_psi` (rad), `cross_radius` (m),
+//! `pose_match` (s), `stop_after` (s); seconds become ticks by `BuildContext::ticks`
+//! (the nearest tick). See `docs/mission.md` for defaults and ranges.
 //!
 //! # Safe behaviour
 //! Non-finite or non-normalisable poses and detections are rejected and counted
@@ -87,13 +69,13 @@
 //! target starts from the current reference.
 
 use crate::gate_endpoints::{BodyPose, CameraMount, gate_endpoints};
-use crate::go_to_point::{GoToPoint, Trapezoid};
+use crate::go_to_point::Motion;
+use crate::pose_ring::PoseRing;
+use crate::supervisor::{Supervisor, SupervisorConfig};
 use crate::update_map::{MAP_CAPACITY, MissionMap, Norm};
 use dart_framework::block::{BuildContext, Counter};
-use dart_framework::msg::frames::wrap_pi;
-use dart_framework::msg::mission::phase;
 use dart_framework::msg::{
-    FlightMode, GateTarget, Health, MarkerDetections, MissionStatus, Pose, Setpoint,
+    FlightMode, GateTarget, Health, MarkerDetections, MissionStatus, Phase, Pose, Setpoint,
 };
 use dart_framework::param::ParamError;
 use dart_framework::{
@@ -153,12 +135,6 @@ const HEALTH: Out<Health> = Out::health(
         MAP_REJECTED.spec(),
     ],
 );
-
-/// Pose samples kept for pairing detections with their capture instant.
-pub const POSE_HISTORY: usize = 64;
-
-/// At most this many phase changes per release (Cross → Waiting → Approach is 2).
-const MAX_TRANSITIONS: usize = 4;
 
 const F: f64 = 100.0;
 
@@ -301,107 +277,6 @@ pub const SPEC: BlockSpec = BlockSpec {
     portable: true,
 };
 
-/// The supervisor's phase.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Phase {
-    Off,
-    Waiting,
-    Approach,
-    Cross,
-    Complete,
-}
-
-/// The reference of a straight segment at one instant.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Reference {
-    /// Position, m, fixed frame.
-    pub p: Vector3<f64>,
-    /// Feed-forward velocity, m/s, fixed frame.
-    pub v: Vector3<f64>,
-    /// Heading, rad, in (−π, π].
-    pub psi: f64,
-    /// The end point and heading are reached.
-    pub done: bool,
-}
-
-/// Speed and acceleration limits of one straight segment.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Motion {
-    /// Cruise speed, m/s (> 0).
-    pub speed: f64,
-    /// Acceleration and deceleration, m/s² (> 0).
-    pub accel: f64,
-    /// Turn rate, rad/s (> 0).
-    pub yaw_rate: f64,
-    /// Angular acceleration of the turn, rad/s² (> 0).
-    pub yaw_accel: f64,
-}
-
-/// goToPoint (5.6.1): turn in place from `psi0` to `psi1` (shortest way), then go from
-/// `p0` to `p1` in a straight line, then hold; evaluated `elapsed_s` seconds after the
-/// segment started. Both the turn and the line follow the trapezoidal speed profile of
-/// [`crate::go_to_point`] (cruise rate, acceleration), so the reference has no velocity
-/// steps that the controller could not follow.
-pub fn straight_line(
-    p0: &Vector3<f64>,
-    p1: &Vector3<f64>,
-    psi0: f64,
-    psi1: f64,
-    m: &Motion,
-    elapsed_s: f64,
-) -> Reference {
-    let dpsi = wrap_pi(psi1 - psi0);
-    let turn = Trapezoid::new(dpsi.abs(), m.yaw_rate, m.yaw_accel);
-    if elapsed_s < turn.duration() {
-        let (a, _) = turn.at(elapsed_s);
-        return Reference {
-            p: *p0,
-            v: Vector3::zeros(),
-            psi: wrap_pi(psi0 + dpsi.signum() * a),
-            done: false,
-        };
-    }
-    let psi = wrap_pi(psi1);
-    let sample = GoToPoint::new(*p0, psi, *p1, psi, m.speed, m.accel)
-        .map(|g| g.at(elapsed_s - turn.duration()));
-    match sample {
-        Ok(s) => Reference {
-            p: s.setpoint.p_fixed,
-            v: s.setpoint.v_fixed,
-            psi,
-            done: s.complete,
-        },
-        // non-finite end points: hold the start
-        Err(_) => Reference {
-            p: *p0,
-            v: Vector3::zeros(),
-            psi: wrap_pi(psi0),
-            done: true,
-        },
-    }
-}
-
-#[derive(Clone, Copy, Debug)]
-struct Segment {
-    p0: Vector3<f64>,
-    p1: Vector3<f64>,
-    psi0: f64,
-    psi1: f64,
-    start: Tick,
-}
-
-impl Segment {
-    fn hold(p: Vector3<f64>, psi: f64, start: Tick) -> Self {
-        Self {
-            p0: p,
-            p1: p,
-            psi0: psi,
-            psi1: psi,
-            start,
-        }
-    }
-}
-
 /// Counters of rejected input.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PlannerStats {
@@ -417,39 +292,23 @@ pub struct PlannerStats {
 
 /// The `planner_core` block.
 pub struct PlannerCore {
-    sequence: Vec<u32>,
     o1: Vector3<f64>,
     o2: Vector3<f64>,
     mount: CameraMount,
-    motion: Motion,
-    hover: Vector3<f64>,
-    hover_psi: f64,
-    cross_radius: f64,
     match_ticks: u64,
     stop_ticks: Option<u64>,
     map: MissionMap,
-    ring: [(Tick, BodyPose); POSE_HISTORY],
-    ring_len: usize,
-    ring_next: usize,
+    ring: PoseRing,
     last_pose_tick: Option<Tick>,
+    /// The measured body position, while the pose is valid.
     body: Option<Vector3<f64>>,
-    phase: Phase,
-    index: usize,
-    crossed: u32,
-    seg: Segment,
-    seg_revision: u32,
-    complete_tick: Option<Tick>,
+    supervisor: Supervisor,
     stop_sent: bool,
     stats: PlannerStats,
 }
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     Ok(Box::new(PlannerCore::from_params(p, ctx)?))
-}
-
-fn seconds_to_ticks(s: f64, base_hz: u64) -> u64 {
-    // s is validated finite and >= 0 by the caller
-    (s * base_hz as f64).round() as u64
 }
 
 fn normalise(q: &UnitQuaternion<f64>) -> Option<UnitQuaternion<f64>> {
@@ -489,65 +348,58 @@ impl PlannerCore {
         let norm = Norm::from_name(&norm_name)
             .ok_or_else(|| ParamError::new("eta_norm", "expected euclidean or per_axis"))?;
         let stop_after = p.f64("stop_after")?;
-        let hover = p.vec3("hover")?;
-        let hover_psi = p.f64("hover_psi")?;
-        Ok(Self {
+        let stop_ticks = if stop_after >= 0.0 {
+            Some(ctx.ticks("stop_after", stop_after)?)
+        } else {
+            None
+        };
+        let supervisor = Supervisor::new(SupervisorConfig {
             sequence,
-            o1: p.vec3("o1")?,
-            o2: p.vec3("o2")?,
-            mount: CameraMount::forward(p.vec3("q_cb")?),
             motion: Motion {
                 speed: p.f64("speed")?,
                 accel: p.f64("accel")?,
                 yaw_rate: p.f64("yaw_rate")?,
                 yaw_accel: p.f64("yaw_accel")?,
             },
-            hover,
-            hover_psi,
+            hover: p.vec3("hover")?,
+            hover_psi: p.f64("hover_psi")?,
             cross_radius: p.f64("cross_radius")?,
-            match_ticks: seconds_to_ticks(p.f64("pose_match")?, ctx.base_hz),
-            stop_ticks: (stop_after >= 0.0).then(|| seconds_to_ticks(stop_after, ctx.base_hz)),
+            base_hz: ctx.base_hz,
+        });
+        Ok(Self {
+            o1: p.vec3("o1")?,
+            o2: p.vec3("o2")?,
+            mount: CameraMount::forward(p.vec3("q_cb")?),
+            match_ticks: ctx.ticks("pose_match", p.f64("pose_match")?)?,
+            stop_ticks,
             map: MissionMap::new(p.f64("eta")?, norm).confirming(p.u32("confirm")?),
-            ring: [(
-                0,
-                BodyPose {
-                    p_fixed: Vector3::zeros(),
-                    q_fixed_body: UnitQuaternion::identity(),
-                },
-            ); POSE_HISTORY],
-            ring_len: 0,
-            ring_next: 0,
+            ring: PoseRing::new(),
             last_pose_tick: None,
             body: None,
-            phase: Phase::Off,
-            index: 0,
-            crossed: 0,
-            seg: Segment::hold(hover, hover_psi, 0),
-            seg_revision: 0,
-            complete_tick: None,
+            supervisor,
             stop_sent: false,
             stats: PlannerStats::default(),
         })
     }
 
     pub fn phase(&self) -> Phase {
-        self.phase
+        self.supervisor.phase()
     }
 
     pub fn map(&self) -> &MissionMap {
         &self.map
     }
 
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
     pub fn stats(&self) -> PlannerStats {
         self.stats
     }
 
-    fn reference(&self, tick: Tick, base_hz: u64) -> Reference {
-        let elapsed = tick.saturating_sub(self.seg.start) as f64 / base_hz.max(1) as f64;
-        let s = &self.seg;
-        straight_line(&s.p0, &s.p1, s.psi0, s.psi1, &self.motion, elapsed)
-    }
-
+    /// A pose sample published at `t`: checked, kept in the ring, and the measured body
+    /// while it is valid. A sample seen before (the same `t`) is ignored.
     fn take_pose(&mut self, pose: &Pose, t: Tick) {
         if self.last_pose_tick == Some(t) {
             return;
@@ -564,47 +416,27 @@ impl PlannerCore {
             return;
         }
         self.body = Some(pose.p_fixed);
-        if let Some(slot) = self.ring.get_mut(self.ring_next) {
-            *slot = (
-                t,
-                BodyPose {
-                    p_fixed: pose.p_fixed,
-                    q_fixed_body,
-                },
-            );
-        }
-        self.ring_next = (self.ring_next + 1) % POSE_HISTORY;
-        self.ring_len = (self.ring_len + 1).min(POSE_HISTORY);
+        self.ring.push(
+            t,
+            BodyPose {
+                p_fixed: pose.p_fixed,
+                q_fixed_body,
+            },
+        );
     }
 
-    /// The kept pose sample closest to `capture` (ties: the later), within `match_ticks`.
-    fn pose_at(&self, capture: Tick) -> Option<BodyPose> {
-        let mut best: Option<(u64, Tick, BodyPose)> = None;
-        for (t, b) in self.ring.iter().take(self.ring_len) {
-            let d = t.abs_diff(capture);
-            let better = match best {
-                None => true,
-                Some((bd, bt, _)) => d < bd || (d == bd && *t > bt),
-            };
-            if better {
-                best = Some((d, *t, *b));
-            }
-        }
-        best.filter(|(d, _, _)| *d <= self.match_ticks)
-            .map(|(_, _, b)| b)
-    }
-
-    /// updateMap (5.6, Fig. 5.6) with the gates of one frame.
+    /// updateMap (5.6, Fig. 5.6) with the gates of one frame, each paired with the pose
+    /// at the frame's capture tick.
     fn ingest(&mut self, det: &MarkerDetections) {
         if det.count == 0 {
             return;
         }
-        let Some(body) = self.pose_at(det.capture_tick) else {
+        let Some(body) = self.ring.nearest(det.capture_tick, self.match_ticks) else {
             self.stats.unmatched_detections += 1;
             return;
         };
         for m in det.iter() {
-            if !self.sequence.contains(&m.id) {
+            if !self.supervisor.sequence().contains(&m.id) {
                 self.stats.ignored_markers += 1;
                 continue;
             }
@@ -620,118 +452,32 @@ impl PlannerCore {
         }
     }
 
-    fn reached(&self, r: &Reference, point: &Vector3<f64>) -> bool {
-        r.done
-            && self
-                .body
-                .is_some_and(|b| (b - point).norm() <= self.cross_radius)
-    }
-
-    fn start(&mut self, r: &Reference, p1: Vector3<f64>, psi1: f64, tick: Tick) {
-        self.seg = Segment {
-            p0: r.p,
-            p1,
-            psi0: r.psi,
-            psi1,
-            start: tick,
+    /// The supervisor's release at `tick` with the mission switch `on`: the set-point,
+    /// the status and the target to publish.
+    fn supervise(&mut self, tick: Tick, on: bool) -> (Setpoint, MissionStatus, GateTarget) {
+        self.supervisor
+            .advance(tick, on, &self.map, self.body.as_ref());
+        let r = self.supervisor.reference(tick);
+        let setpoint = Setpoint {
+            p_fixed: r.p,
+            v_fixed: r.v,
+            psi: r.psi,
         };
+        (
+            setpoint,
+            self.supervisor.status(),
+            self.supervisor.target(&self.map),
+        )
     }
 
-    /// The supervisor (5.6.1, Fig. 5.7).
-    fn advance(&mut self, tick: Tick, base_hz: u64, on: bool) {
-        if !on {
-            if self.phase != Phase::Off {
-                let r = self.reference(tick, base_hz);
-                self.phase = Phase::Off;
-                self.start(&r, self.hover, self.hover_psi, tick);
-            }
-            return;
-        }
-        for _ in 0..MAX_TRANSITIONS {
-            let r = self.reference(tick, base_hz);
-            let target = self.sequence.get(self.index).copied();
-            // searchGateInMap + getElementByMap
-            let entry = target.and_then(|id| self.map.get(id)).copied();
-            match (self.phase, entry) {
-                (Phase::Off, _) => {
-                    self.phase = if target.is_some() {
-                        Phase::Waiting
-                    } else {
-                        Phase::Complete
-                    };
-                    self.seg = Segment::hold(r.p, r.psi, tick);
-                }
-                (Phase::Waiting, Some(e)) => {
-                    // updateEndpoint + goToPoint(E1)
-                    self.phase = Phase::Approach;
-                    self.seg_revision = e.revision;
-                    self.start(&r, e.gate.e1_fixed, e.gate.psi_d, tick);
-                }
-                (Phase::Approach, Some(e)) if e.revision != self.seg_revision => {
-                    self.seg_revision = e.revision;
-                    self.start(&r, e.gate.e1_fixed, e.gate.psi_d, tick);
-                    break;
-                }
-                (Phase::Approach, Some(e)) if self.reached(&r, &e.gate.e1_fixed) => {
-                    self.phase = Phase::Cross;
-                    self.start(&r, e.gate.e2_fixed, e.gate.psi_d, tick);
-                }
-                (Phase::Cross, Some(e)) if e.revision != self.seg_revision => {
-                    self.seg_revision = e.revision;
-                    self.start(&r, e.gate.e2_fixed, e.gate.psi_d, tick);
-                    break;
-                }
-                (Phase::Cross, Some(e)) if self.reached(&r, &e.gate.e2_fixed) => {
-                    self.crossed += 1;
-                    self.index += 1;
-                    self.seg = Segment::hold(r.p, r.psi, tick);
-                    if self.index >= self.sequence.len() {
-                        self.phase = Phase::Complete;
-                        self.complete_tick.get_or_insert(tick);
-                    } else {
-                        self.phase = Phase::Waiting;
-                    }
-                }
-                _ => break,
-            }
-        }
-    }
-
-    fn status(&self) -> MissionStatus {
-        let n = self.sequence.len();
-        MissionStatus {
-            target_index: self.index.min(n) as u32,
-            target_id: self.sequence.get(self.index).copied().unwrap_or(u32::MAX),
-            crossed: self.crossed,
-            waiting: self.phase == Phase::Waiting,
-            complete: self.index >= n,
-        }
-    }
-
-    /// The current gate and its map entry (out `target`).
-    fn target(&self) -> GateTarget {
-        let id = self.sequence.get(self.index).copied();
-        let entry = id.and_then(|id| self.map.get(id));
-        let phase = match self.phase {
-            Phase::Off => phase::OFF,
-            Phase::Waiting => phase::WAITING,
-            Phase::Approach => phase::APPROACH,
-            Phase::Cross => phase::CROSS,
-            Phase::Complete => phase::COMPLETE,
+    /// `stop_after` has passed since the mission became complete, for the first time.
+    fn stop_due(&mut self, tick: Tick) -> bool {
+        let due = match (self.supervisor.complete_tick(), self.stop_ticks) {
+            (Some(done), Some(after)) => !self.stop_sent && tick.saturating_sub(done) >= after,
+            _ => false,
         };
-        let mut t = GateTarget {
-            gate_id: id.unwrap_or(u32::MAX),
-            known: entry.is_some(),
-            phase,
-            ..GateTarget::default()
-        };
-        if let Some(e) = entry {
-            t.e1_fixed = e.gate.e1_fixed;
-            t.e2_fixed = e.gate.e2_fixed;
-            t.psi_d = e.gate.psi_d;
-            t.p_gate_fixed = e.gate.p_gate_fixed;
-        }
-        t
+        self.stop_sent |= due;
+        due
     }
 }
 
@@ -751,18 +497,10 @@ impl Block for PlannerCore {
         } else {
             true
         };
-        self.advance(tick, ctx.base_hz, on);
-        let r = self.reference(tick, ctx.base_hz);
-        io.write(
-            SETPOINT,
-            Setpoint {
-                p_fixed: r.p,
-                v_fixed: r.v,
-                psi: r.psi,
-            },
-        );
-        io.write(STATUS, self.status());
-        io.write(TARGET, self.target());
+        let (setpoint, status, target) = self.supervise(tick, on);
+        io.write(SETPOINT, setpoint);
+        io.write(STATUS, status);
+        io.write(TARGET, target);
         let s = self.stats;
         io.count_to(REJECTED_POSES, s.rejected_poses);
         io.count_to(REJECTED_MARKERS, s.rejected_markers);
@@ -770,11 +508,7 @@ impl Block for PlannerCore {
         io.count_to(IGNORED, s.ignored_markers);
         io.count_to(MAP_FULL, self.map.full_count);
         io.count_to(MAP_REJECTED, self.map.rejected_count);
-        if let (Some(done), Some(after)) = (self.complete_tick, self.stop_ticks)
-            && !self.stop_sent
-            && tick.saturating_sub(done) >= after
-        {
-            self.stop_sent = true;
+        if self.stop_due(tick) {
             ctx.request_stop("mission complete");
         }
     }
@@ -784,6 +518,8 @@ impl Block for PlannerCore {
 mod tests {
     use super::*;
     use crate::gate_endpoints::GateEndpoints;
+    use dart_framework::msg::Phase;
+    use dart_framework::msg::frames::wrap_pi;
     use dart_framework::msg::frames::{q_fixed_body_level, rot_heading};
     use dart_framework::msg::{AnySlot, MarkerPose, Slot};
     use rand::SeedableRng;
@@ -1000,7 +736,10 @@ mod tests {
                         assert!(wrap_pi(sp.psi - g.yaw).abs() < 1e-9);
                         // out `target`: this gate and its true endpoints
                         let tg = h.target();
-                        assert_eq!((tg.gate_id, tg.known, tg.phase), (g.id, true, phase::CROSS));
+                        assert_eq!(
+                            (tg.gate_id, tg.known, tg.phase),
+                            (g.id, true, Phase::Cross.code())
+                        );
                         assert!(close(&tg.e1_fixed, &g.e1(), 1e-9));
                         assert!(close(&tg.e2_fixed, &g.e2(), 1e-9));
                         assert!(close(&tg.p_gate_fixed, &g.p, 1e-9));
@@ -1028,7 +767,10 @@ mod tests {
                 assert_eq!(sp.v_fixed, Vector3::zeros());
                 assert!(!h.block.map().contains(1));
                 let tg = h.target();
-                assert_eq!((tg.gate_id, tg.known, tg.phase), (1, false, phase::WAITING));
+                assert_eq!(
+                    (tg.gate_id, tg.known, tg.phase),
+                    (1, false, Phase::Waiting.code())
+                );
                 assert_eq!(tg.e1_fixed, Vector3::zeros());
                 if t - since >= 200 {
                     gate1_revealed = true;
@@ -1039,7 +781,7 @@ mod tests {
                 let tg = h.target();
                 assert_eq!(
                     (tg.gate_id, tg.known, tg.phase),
-                    (u32::MAX, false, phase::COMPLETE)
+                    (u32::MAX, false, Phase::Complete.code())
                 );
             }
             last_status = st;
@@ -1067,7 +809,7 @@ mod tests {
         assert!(last_status.complete && last_status.crossed == 3);
         assert_eq!(last_status.target_id, u32::MAX);
         assert_eq!(h.stop.as_deref(), Some("mission complete"));
-        let done = h.block.complete_tick.unwrap();
+        let done = h.block.supervisor().complete_tick().unwrap();
         assert_eq!(stop_tick.unwrap() - done, 100, "0.5 s at 200 Hz");
         // the map holds the true gates: detections were paired with the capture pose
         for g in &world {
@@ -1160,47 +902,6 @@ mod tests {
         // the block ended where the moved gate's E2 is, mission complete
         assert_eq!(h.block.phase(), Phase::Complete);
         assert!(close(&sp_prev.unwrap().p_fixed, &moved.e2(), 1e-9));
-    }
-
-    #[test]
-    fn straight_line_profile() {
-        let p0 = Vector3::new(0.0, 1.0, 0.0);
-        let p1 = Vector3::new(3.0, 1.0, -4.0); // 5 m
-        let m = Motion {
-            speed: 1.0,
-            accel: 1.0,
-            yaw_rate: 0.5,
-            yaw_accel: 1.0,
-        };
-        // turn 1 rad: 0.5 s accelerating to 0.5 rad/s (0.125 rad), 1.5 s cruise, 0.5 s
-        // braking: 2.5 s in place; at 1 s the heading is 0.125 + 0.5 * 0.5 = 0.375
-        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 1.0);
-        assert_eq!(r.p, p0);
-        assert!((r.psi - 0.375).abs() < 1e-15 && !r.done, "{}", r.psi);
-        // then 5 m: 1 s to 1 m/s (0.5 m), 4 s cruise, 1 s braking; at 4.5 s (2 s into
-        // the line) s = 0.5 + 1.0 = 1.5 m along (0.6, 0, -0.8)
-        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 4.5);
-        assert!(
-            close(&r.p, &Vector3::new(0.9, 1.0, -1.2), 1e-12),
-            "{:?}",
-            r.p
-        );
-        assert!(close(&r.v, &Vector3::new(0.6, 0.0, -0.8), 1e-12));
-        assert_eq!(r.psi, 1.0);
-        // braking: 0.5 s before the end (2.5 + 6 s) s = 5 - 0.5 * 0.25
-        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 8.0);
-        assert!(
-            close(&r.p, &(p0 + Vector3::new(0.6, 0.0, -0.8) * 4.875), 1e-12) && !r.done,
-            "{r:?}"
-        );
-        assert!(close(&r.v, &Vector3::new(0.3, 0.0, -0.4), 1e-12));
-        let r = straight_line(&p0, &p1, 0.0, 1.0, &m, 8.5);
-        assert!(r.done && r.p == p1 && r.v == Vector3::zeros());
-        // shortest turn across ±π
-        let r = straight_line(&p0, &p0, 3.0, -3.0, &m, 1.0);
-        assert!(wrap_pi(r.psi - 3.0) > 0.0 && !r.done, "{}", r.psi);
-        // zero-length segment without turn is done at once
-        assert!(straight_line(&p0, &p0, 0.2, 0.2, &m, 0.0).done);
     }
 
     #[test]

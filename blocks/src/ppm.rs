@@ -35,7 +35,6 @@
 //!   good channels; when no good frame arrived for `signal_timeout` s it publishes the
 //!   last good channels with `failsafe = true` (nothing before the first good frame).
 
-use crate::hybrid_mixer::seconds_to_ticks;
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::{Health, LinkStats, RcChannels, SerialFrame};
 use dart_framework::param::ParamError;
@@ -378,7 +377,7 @@ pub struct PpmDecode {
 fn build_decode(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     Ok(Box::new(PpmDecode::new(
         usize::try_from(p.i64("channels")?).unwrap_or(PPM_CHANNELS),
-        seconds_to_ticks(p.f64("signal_timeout")?, ctx.base_hz),
+        ctx.timeout_ticks("signal_timeout", p.f64("signal_timeout")?)?,
     )))
 }
 

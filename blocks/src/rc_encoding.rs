@@ -3,33 +3,30 @@
 //! time intervals (see also Section 3.2.4) and then sent to the other boards."
 //!
 //! The cyber-pilot's [`AttitudeCommand`] becomes RC channel time intervals in µs, in
-//! the same form as the pilot's receiver (3.2.4), with the project's channel map
-//! (centre 1500 µs, ±500 µs full scale):
+//! the same form as the pilot's receiver (3.2.4), on the project's channel map
+//! ([`channel`]: 0 roll, 1 pitch, 2 throttle, 3 yaw rate, 4 autonomous and 5 mission
+//! switches; centre 1500 µs, ±500 µs full scale):
 //!
-//! | ch | meaning | interval |
-//! |---|---|---|
-//! | 0 | roll φ (rad, + right side down) | `1500 + 500 φ / max_angle` |
-//! | 1 | pitch θ (rad, + nose up) | `1500 + 500 θ / max_angle` |
-//! | 2 | thrust T (0..1) | `1000 + 1000 T` |
-//! | 3 | yaw rate r (rad/s, + nose right, about body z down) | `1500 + 500 r / max_yaw_rate` |
-//! | 4 | autonomous switch (echo of `mode`) | 2000 on / 1000 off |
-//! | 5 | mission switch (echo of `mode`) | 2000 on / 1000 off |
-//! | 6, 7 | unused | 1500 |
+//! | ch | interval |
+//! |---|---|
+//! | 0 roll φ (rad) | `1500 + 500 φ / max_angle` |
+//! | 1 pitch θ (rad) | `1500 + 500 θ / max_angle` |
+//! | 2 thrust T (0..1) | `1000 + 1000 T` |
+//! | 3 yaw rate r (rad/s) | `1500 + 500 r / max_yaw_rate` |
+//! | 4, 5 switches (echo of `mode`) | 2000 on / 1000 off |
+//! | 6, 7 unused | 1500 |
 //!
 //! Each value is rounded to the nearest µs (`f64::round`, deterministic) and clamped
 //! to `min_us..=max_us`; clamps are counted. Channels 4 and 5 are informative only:
-//! the hybrid mixer decodes the flight mode from the *pilot's* switches.
-//!
-//! Note on the pitch sign: channel 1 grows with *nose up* (the project convention for
-//! the encoder and the simulated FC). Betaflight/LibrePilot with default settings
-//! pitch nose *down* for a higher pitch channel; a real FC needs that channel
-//! reversed in its configuration (or `max_angle` used with the opposite sign there).
+//! the hybrid mixer decodes the flight mode from the *pilot's* switches. Pitch grows
+//! with nose up: a real flight controller needs that channel reversed ([`channel`]).
 //!
 //! Ports: input `command` ([`AttitudeCommand`], required, latest sample read each
 //! release), `mode` ([`FlightMode`], optional); output `rc` ([`RcChannels`], 8
 //! channels). The latest command is re-encoded at every release (the thesis's 44 Hz
 //! thread sends each 22 Hz control sample twice), but only while it is younger than
-//! `command_timeout` (publication tick vs `ctx.tick`): a cyber-pilot that stops (or
+//! `command_timeout` (publication tick vs `ctx.tick`; seconds to ticks by
+//! `BuildContext::timeout_ticks`, the nearest tick): a cyber-pilot that stops (or
 //! never starts) makes this block silent, so that the mixer's cyber-pilot timeout
 //! (3.2.6) sees it instead of receiving the last command for ever.
 //!
@@ -42,34 +39,17 @@
 //! `safe_throttle_us`, which should be set near the hover throttle) until a finite
 //! command arrives.
 
-use crate::hybrid_mixer::seconds_to_ticks;
 use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::channel::{
+    self, AUTONOMOUS, CENTRE_US, HALF_RANGE_US, MISSION, PITCH, ROLL, THROTTLE, THROTTLE_ZERO_US,
+    YAW,
+};
 use dart_framework::msg::{AttitudeCommand, FlightMode, Health, RcChannels};
 use dart_framework::param::ParamError;
 use dart_framework::{
     Block, BlockSpec, Context, In, Io, Out, ParamKind, ParamSpec, Params, RateSpec, Tick,
 };
 
-/// Channel index of roll.
-pub const CH_ROLL: usize = 0;
-/// Channel index of pitch.
-pub const CH_PITCH: usize = 1;
-/// Channel index of throttle.
-pub const CH_THROTTLE: usize = 2;
-/// Channel index of the yaw rate.
-pub const CH_YAW: usize = 3;
-/// Channel index of the autonomous-flight switch.
-pub const CH_AUTO: usize = 4;
-/// Channel index of the mission switch.
-pub const CH_MISSION: usize = 5;
-/// Centre (neutral) interval, µs.
-pub const CENTRE_US: u16 = 1500;
-/// Full-scale deflection either side of the centre, µs.
-pub const HALF_RANGE_US: f64 = 500.0;
-/// Throttle interval for zero thrust, µs (2000 µs = full thrust).
-pub const THROTTLE_ZERO_US: f64 = 1000.0;
-/// A switch channel above this is "on", µs.
-pub const SWITCH_ON_US: u16 = 1700;
 /// Channels sent by the encoder (PPM carries 8).
 pub const ENCODED_CHANNELS: u8 = 8;
 
@@ -203,7 +183,7 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         max_us,
         safe,
     );
-    e.command_timeout_ticks = seconds_to_ticks(p.f64("command_timeout")?, ctx.base_hz);
+    e.command_timeout_ticks = ctx.timeout_ticks("command_timeout", p.f64("command_timeout")?)?;
     Ok(Box::new(e))
 }
 
@@ -250,9 +230,9 @@ impl RcEncoding {
             count: ENCODED_CHANNELS,
             ..RcChannels::default()
         };
-        rc.us[CH_THROTTLE] = self.safe_throttle_us;
-        rc.us[CH_AUTO] = 1000;
-        rc.us[CH_MISSION] = 1000;
+        rc.us[THROTTLE] = self.safe_throttle_us;
+        rc.us[AUTONOMOUS] = channel::switch_us(false);
+        rc.us[MISSION] = channel::switch_us(false);
         rc
     }
 
@@ -267,18 +247,17 @@ impl RcEncoding {
         self.holding_neutral = !finite;
         if finite {
             let c = f64::from(CENTRE_US);
-            rc.us[CH_ROLL] = self.interval_us(c + HALF_RANGE_US * cmd.roll / self.max_angle_rad);
-            rc.us[CH_PITCH] = self.interval_us(c + HALF_RANGE_US * cmd.pitch / self.max_angle_rad);
-            rc.us[CH_THROTTLE] =
-                self.interval_us(THROTTLE_ZERO_US + 2.0 * HALF_RANGE_US * cmd.thrust);
-            rc.us[CH_YAW] =
+            rc.us[ROLL] = self.interval_us(c + HALF_RANGE_US * cmd.roll / self.max_angle_rad);
+            rc.us[PITCH] = self.interval_us(c + HALF_RANGE_US * cmd.pitch / self.max_angle_rad);
+            rc.us[THROTTLE] = self.interval_us(THROTTLE_ZERO_US + 2.0 * HALF_RANGE_US * cmd.thrust);
+            rc.us[YAW] =
                 self.interval_us(c + HALF_RANGE_US * cmd.yaw_rate / self.max_yaw_rate_rad_s);
         } else {
             self.rejected += 1;
         }
         if let Some(m) = mode {
-            rc.us[CH_AUTO] = if m.autonomous { 2000 } else { 1000 };
-            rc.us[CH_MISSION] = if m.mission { 2000 } else { 1000 };
+            rc.us[AUTONOMOUS] = channel::switch_us(m.autonomous);
+            rc.us[MISSION] = channel::switch_us(m.mission);
         }
         rc
     }
@@ -361,7 +340,7 @@ mod tests {
         assert_eq!(&rc.us[..4], &[2000, 1000, 2000, 2000]);
         assert_eq!(e.clamped, 4);
         let rc = e.encode(&cmd(0.0, 0.0, 0.0, -0.2), None);
-        assert_eq!(rc.us[CH_THROTTLE], 1000);
+        assert_eq!(rc.us[THROTTLE], 1000);
         assert_eq!(e.clamped, 5);
     }
 
@@ -384,10 +363,10 @@ mod tests {
         assert_eq!(e.rejected, 1);
         assert!(e.holding_neutral);
         let rc = e.encode(&cmd(0.0, 0.0, f64::INFINITY, 0.5), None);
-        assert_eq!(rc.us[CH_THROTTLE], 1420);
+        assert_eq!(rc.us[THROTTLE], 1420);
         assert_eq!(e.rejected, 2);
         let rc = e.encode(&cmd(0.0, 0.0, 0.0, 0.6), None);
-        assert_eq!(rc.us[CH_THROTTLE], 1600);
+        assert_eq!(rc.us[THROTTLE], 1600);
         assert!(!e.holding_neutral);
     }
 
@@ -418,7 +397,7 @@ mod tests {
             }
             // mirror symmetry about the centre (rounding is symmetric except at .5 ties)
             let b = e.encode(&cmd(-roll, -pitch, -yaw, thrust), None);
-            for ch in [CH_ROLL, CH_PITCH, CH_YAW] {
+            for ch in [ROLL, PITCH, YAW] {
                 let s = i32::from(a.us[ch]) + i32::from(b.us[ch]);
                 prop_assert!((2999..=3001).contains(&s), "ch {} {} {}", ch, a.us[ch], b.us[ch]);
             }

@@ -47,7 +47,6 @@
 //!   good frame for `signal_timeout` s -> last good channels with `failsafe = true`;
 //!   nothing before the first good frame.
 
-use crate::hybrid_mixer::seconds_to_ticks;
 use crate::ppm::Holder;
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::{Health, LinkStats, RcChannels, SerialFrame};
@@ -328,10 +327,10 @@ pub struct SbusDecode {
 }
 
 fn build_decode(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
-    Ok(Box::new(SbusDecode::new(seconds_to_ticks(
+    Ok(Box::new(SbusDecode::new(ctx.timeout_ticks(
+        "signal_timeout",
         p.f64("signal_timeout")?,
-        ctx.base_hz,
-    ))))
+    )?)))
 }
 
 impl SbusDecode {

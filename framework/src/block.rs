@@ -13,7 +13,7 @@
 
 use crate::msg::{AnySlot, Health, Message, MsgType, Slot};
 use crate::param::{ParamError, ParamSpec, Params};
-use crate::time::Tick;
+use crate::time::{Tick, TimeBase};
 use rand_chacha::ChaCha8Rng;
 use std::cell::Cell;
 use std::marker::PhantomData;
@@ -235,6 +235,23 @@ impl BuildContext {
     /// The block's period in seconds.
     pub fn period_s(&self) -> f64 {
         1.0 / f64::from(self.rate_hz)
+    }
+
+    /// `seconds`, the value of parameter `param`, as base ticks: [`TimeBase::ticks`], the
+    /// one conversion of seconds to ticks, whose rule is **the nearest tick** (half a tick
+    /// rounds up). A value without a tick (negative, not finite, above 10^9 s) is an
+    /// error naming `param`.
+    pub fn ticks(&self, param: &str, seconds: f64) -> Result<Tick, ParamError> {
+        TimeBase::new(self.base_hz)
+            .and_then(|t| t.ticks(seconds))
+            .map_err(|e| ParamError::new(param, e.to_string()))
+    }
+
+    /// A timeout: [`BuildContext::ticks`] (the nearest tick), and at least one tick, so
+    /// that a timeout shorter than half a tick does not expire at every release that
+    /// does not coincide with a sample.
+    pub fn timeout_ticks(&self, param: &str, seconds: f64) -> Result<Tick, ParamError> {
+        Ok(self.ticks(param, seconds)?.max(1))
     }
 }
 
@@ -655,5 +672,38 @@ impl<'a> Io<'a> {
             None => totals,
         };
         self.health = totals;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn build_context_converts_seconds_with_the_time_base_rule() {
+        let ctx = BuildContext {
+            name: "b".into(),
+            rate_hz: 44,
+            base_hz: 33_000,
+        };
+        // the nearest tick, as TimeBase::ticks: 0.2 s, 1/44 s, and half a tick rounding up
+        assert_eq!(ctx.ticks("t", 0.2), Ok(6600));
+        assert_eq!(ctx.ticks("t", 1.0 / 44.0), Ok(750));
+        let quarter = BuildContext {
+            name: "q".into(),
+            rate_hz: 4,
+            base_hz: 4,
+        };
+        // exact binary fractions: 1.5 and 0.5 ticks round up, 0.48 down
+        assert_eq!(quarter.ticks("t", 0.375), Ok(2));
+        assert_eq!(quarter.ticks("t", 0.125), Ok(1));
+        assert_eq!(quarter.ticks("t", 0.12), Ok(0));
+        assert_eq!(quarter.timeout_ticks("t", 0.12), Ok(1));
+        let e = ctx.ticks("timeout", -1.0).unwrap_err();
+        assert_eq!(e.param, "timeout");
+        assert!(ctx.ticks("t", f64::NAN).is_err());
+        // a timeout is at least one tick; otherwise the same conversion
+        assert_eq!(ctx.timeout_ticks("t", 0.0), Ok(1));
+        assert_eq!(ctx.timeout_ticks("t", 0.2), Ok(6600));
     }
 }

@@ -2,8 +2,9 @@
 //! LibrePilot of 3.2.3, Betaflight boards on DART-2.x) does in angle mode: it only
 //! stabilises the attitude (thesis 3.2.3-3.2.4, Fig. 4.2 "low-level module").
 //!
-//! RC decoding (the shared channel map, `RcChannels.us`, centre 1500, ±500 µs full
-//! scale, a value above centre = a positive `AttitudeCommand` component):
+//! RC decoding (the shared channel map [`channel`], `RcChannels.us`, centre 1500,
+//! ±500 µs full scale, a value above centre = a positive `AttitudeCommand` component;
+//! [`channel::stick`], [`channel::thrust`]):
 //!
 //! ```text
 //! φ_ref = clamp((us[0] − 1500) / 500, ±1) · max_angle        roll, + right side down
@@ -48,6 +49,7 @@
 use super::airframe::{Airframe, PRESETS, SPIN};
 use super::{finite_state, gauss, gauss3};
 use dart_framework::block::{BuildContext, Counter};
+use dart_framework::msg::channel;
 use dart_framework::msg::frames::r_fixed_ned;
 use dart_framework::msg::{BodyState, Health, MotorCommands, RcChannels};
 use dart_framework::param::ParamError;
@@ -276,10 +278,6 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         .ok_or_else(|| ParamError::new("preset", "the mixer of this airframe is singular"))
 }
 
-fn stick(us: u16) -> f64 {
-    ((f64::from(us) - 1500.0) / 500.0).clamp(-1.0, 1.0)
-}
-
 impl FlightController {
     pub fn new(af: Airframe, cfg: FcConfig, dt: f64) -> Option<Self> {
         let r = af.rotor_positions();
@@ -315,10 +313,10 @@ impl FlightController {
                 ..Default::default()
             },
             Some(rc) => Sticks {
-                roll: stick(rc.us[0]) * self.cfg.max_angle,
-                pitch: stick(rc.us[1]) * self.cfg.max_angle,
-                throttle: ((f64::from(rc.us[2]) - 1000.0) / 1000.0).clamp(0.0, 1.0),
-                yaw_rate: stick(rc.us[3]) * self.cfg.max_yaw_rate,
+                roll: channel::stick(rc.us[channel::ROLL]) * self.cfg.max_angle,
+                pitch: channel::stick(rc.us[channel::PITCH]) * self.cfg.max_angle,
+                throttle: channel::thrust(rc.us[channel::THROTTLE]),
+                yaw_rate: channel::stick(rc.us[channel::YAW]) * self.cfg.max_yaw_rate,
             },
         }
     }
@@ -442,7 +440,9 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut state = plant.body_state();
         let mut pending: Option<(u64, [f64; 4])> = None;
-        let n = (seconds * 1000.0).round() as u64;
+        // 1 tick = 1 ms: seconds to ticks by the one conversion (the nearest tick)
+        let time = dart_framework::time::TimeBase::new(1000).unwrap();
+        let n = time.ticks(seconds).unwrap();
         for k in 0..n {
             if let Some((due, c)) = pending
                 && due == k
@@ -451,12 +451,12 @@ mod tests {
                 pending = None;
             }
             if k % 2 == 0 {
-                let r = rc_of_t(k as f64 / 1000.0);
+                let r = rc_of_t(time.seconds(k));
                 pending = Some((k + 2, fc.update(Some(&r), &state, &mut rng).throttle));
             }
             plant.advance();
             state = plant.body_state();
-            log((k + 1) as f64 / 1000.0, &state);
+            log(time.seconds(k + 1), &state);
         }
         (plant, fc)
     }

@@ -5,10 +5,11 @@
 //! autonomous mode on at `autonomous_at` and the mission at `mission_at`.
 //!
 //! Output `rc` ([`RcChannels`], columns `rc.us.0`..`rc.us.15`, `rc.count`,
-//! `rc.failsafe`), shared channel map: 0 roll, 1 pitch (1500 µs), 2 throttle
-//! (1000 + 1000 u µs), 3 yaw rate (1500 µs), 4 autonomous switch, 5 mission switch
-//! (2000 µs on, 1000 µs off), other channels 1500 µs. Switch times are converted to
-//! ticks in `build` (t >= at ⇔ tick >= round(at · base_hz)).
+//! `rc.failsafe`), on the channel map [`channel`]: 0 roll, 1 pitch (1500 µs),
+//! 2 throttle (1000 + 1000 u µs), 3 yaw rate (1500 µs), 4 autonomous switch, 5 mission
+//! switch (2000 µs on, 1000 µs off), other channels 1500 µs. Switch times are converted
+//! to ticks in `build` by `BuildContext::ticks`, the nearest tick (t >= at ⇔ tick >=
+//! round(at · base_hz)).
 //!
 //! Parameters: `throttle` (−1 = the hover throttle of `preset`), switch times.
 //! No inputs, so nothing to reject.
@@ -16,15 +17,11 @@
 use super::airframe::{Airframe, PRESETS};
 use dart_framework::block::BuildContext;
 use dart_framework::msg::RcChannels;
+use dart_framework::msg::channel::{self, AUTONOMOUS, MISSION, THROTTLE, THROTTLE_ZERO_US};
 use dart_framework::param::ParamError;
 use dart_framework::{Block, BlockSpec, Context, Io, Out, ParamKind, ParamSpec, Params, RateSpec};
 
 const RC: Out<RcChannels> = Out::new(0, "rc", "The pilot's RC channels (µs)");
-
-/// Channel index of the autonomous switch.
-pub const CH_AUTONOMOUS: usize = 4;
-/// Channel index of the mission switch.
-pub const CH_MISSION: usize = 5;
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "pilot",
@@ -84,11 +81,10 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         ));
     }
     let throttle = if t < 0.0 { af.hover_throttle() } else { t };
-    let ticks = |s: f64| (s * ctx.base_hz as f64).round() as u64;
     Ok(Box::new(Pilot::new(
         throttle,
-        ticks(p.f64("autonomous_at")?),
-        ticks(p.f64("mission_at")?),
+        ctx.ticks("autonomous_at", p.f64("autonomous_at")?)?,
+        ctx.ticks("mission_at", p.f64("mission_at")?)?,
         p.u32("channels")? as u8,
     )))
 }
@@ -99,7 +95,9 @@ impl Pilot {
             count: channels.min(16),
             ..Default::default()
         };
-        base.us[2] = (1000.0 + 1000.0 * throttle.clamp(0.0, 1.0)).round() as u16;
+        base.us[THROTTLE] = (THROTTLE_ZERO_US
+            + 2.0 * channel::HALF_RANGE_US * throttle.clamp(0.0, 1.0))
+        .round() as u16;
         Self {
             base,
             autonomous_tick,
@@ -110,9 +108,8 @@ impl Pilot {
     /// The channels at `tick`.
     pub fn channels(&self, tick: u64) -> RcChannels {
         let mut rc = self.base;
-        let sw = |on: bool| if on { 2000 } else { 1000 };
-        rc.us[CH_AUTONOMOUS] = sw(tick >= self.autonomous_tick);
-        rc.us[CH_MISSION] = sw(tick >= self.mission_tick);
+        rc.us[AUTONOMOUS] = channel::switch_us(tick >= self.autonomous_tick);
+        rc.us[MISSION] = channel::switch_us(tick >= self.mission_tick);
         rc
     }
 }
@@ -134,9 +131,9 @@ mod tests {
         let rc = p.channels(0);
         assert_eq!((rc.us[0], rc.us[1], rc.us[3]), (1500, 1500, 1500));
         assert_eq!(rc.us[2], 1439); // 0.4386 of the throttle range
-        assert_eq!((rc.us[CH_AUTONOMOUS], rc.us[CH_MISSION]), (2000, 1000));
-        assert_eq!(p.channels(33000 * 5 - 1).us[CH_MISSION], 1000);
-        assert_eq!(p.channels(33000 * 5).us[CH_MISSION], 2000);
+        assert_eq!((rc.us[AUTONOMOUS], rc.us[MISSION]), (2000, 1000));
+        assert_eq!(p.channels(33000 * 5 - 1).us[MISSION], 1000);
+        assert_eq!(p.channels(33000 * 5).us[MISSION], 2000);
         assert_eq!(rc.count, 8);
         assert!(!rc.failsafe);
     }

@@ -45,7 +45,7 @@ use dart_blocks::camera_model::CameraModel;
 use dart_framework::Graph;
 use dart_framework::exec::{Observer, Wiring};
 use dart_framework::msg::frames::wrap_pi;
-use dart_framework::msg::mission::phase;
+use dart_framework::msg::mission::Phase;
 use dart_framework::msg::{
     AnySlot, CameraPose, FRAME_SIZE, FlightMode, GateTarget, GrayFrame, MarkerDetections, Message,
     MissionStatus, MsgType, Pose, Setpoint, Slot, TagDetections,
@@ -112,7 +112,11 @@ pub fn overlay_text(t: &Telemetry) -> OverlayText {
     // top left: gate, position, endpoints, time
     let gate = match (t.target, t.status) {
         (Some(g), _) if g.gate_id == u32::MAX => "gate - (mission complete)".to_string(),
-        (Some(g), _) => format!("gate {} {}", g.gate_id, phase::name(g.phase)),
+        (Some(g), _) => format!(
+            "gate {} {}",
+            g.gate_id,
+            Phase::from_code(g.phase).map_or("?", Phase::name)
+        ),
         (None, Some(s)) if s.complete => "gate - (mission complete)".to_string(),
         (None, Some(s)) => format!(
             "gate {}{}",
@@ -687,7 +691,7 @@ mod tests {
             target: Some(GateTarget {
                 gate_id: 0,
                 known: true,
-                phase: phase::APPROACH,
+                phase: Phase::Approach.code(),
                 e1_fixed: Vector3::new(0.0, 1.0, -4.0),
                 e2_fixed: Vector3::new(0.0, 1.0, -6.0),
                 ..Default::default()
@@ -753,7 +757,7 @@ mod tests {
         let mut t = flying();
         t.target = t.target.map(|g| GateTarget {
             known: false,
-            phase: phase::WAITING,
+            phase: Phase::Waiting.code(),
             ..g
         });
         t.mode = Some(FlightMode::default());
@@ -763,7 +767,7 @@ mod tests {
         assert_eq!(o.bottom_left.last().unwrap(), "mode MANUAL");
         t.target = Some(GateTarget {
             gate_id: u32::MAX,
-            phase: phase::COMPLETE,
+            phase: Phase::Complete.code(),
             ..Default::default()
         });
         assert_eq!(overlay_text(&t).top_left[0], "gate - (mission complete)");

@@ -6,23 +6,52 @@
 use super::Message;
 use nalgebra::Vector3;
 
-/// Supervisor phase codes of [`GateTarget::phase`] (`planner_core::Phase`).
-pub mod phase {
-    pub const OFF: u8 = 0;
-    pub const WAITING: u8 = 1;
-    pub const APPROACH: u8 = 2;
-    pub const CROSS: u8 = 3;
-    pub const COMPLETE: u8 = 4;
+/// The phase of the gate mission's supervisor (5.6.1, Fig. 5.7): the one definition.
+/// `planner_core`'s supervisor runs on it; [`GateTarget::phase`] carries its
+/// [`Phase::code`] (a message field is plain data, so a `u8`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Phase {
+    /// Mission off: glide to the hover point and hold there.
+    Off = 0,
+    /// Mission on, the current gate not in the map: hover (5.6.1).
+    Waiting = 1,
+    /// Flying to E1 of the current gate.
+    Approach = 2,
+    /// Flying E1 → E2 through the gate.
+    Cross = 3,
+    /// Past the last gate: hover at its E2.
+    Complete = 4,
+}
 
-    /// Short name of a phase code (`?` for an unknown code).
-    pub fn name(code: u8) -> &'static str {
-        match code {
-            OFF => "off",
-            WAITING => "waiting",
-            APPROACH => "approach",
-            CROSS => "cross",
-            COMPLETE => "complete",
-            _ => "?",
+impl Phase {
+    /// Every phase, in code order.
+    pub const ALL: [Phase; 5] = [
+        Phase::Off,
+        Phase::Waiting,
+        Phase::Approach,
+        Phase::Cross,
+        Phase::Complete,
+    ];
+
+    /// The code written to [`GateTarget::phase`].
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The phase of a code (`None` for a code no phase has).
+    pub fn from_code(code: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|p| p.code() == code)
+    }
+
+    /// Short name (`off`, `waiting`, `approach`, `cross`, `complete`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Phase::Off => "off",
+            Phase::Waiting => "waiting",
+            Phase::Approach => "approach",
+            Phase::Cross => "cross",
+            Phase::Complete => "complete",
         }
     }
 }
@@ -36,7 +65,8 @@ pub struct GateTarget {
     pub gate_id: u32,
     /// The current gate is in the mission map: the fields below are meaningful.
     pub known: bool,
-    /// Supervisor phase, one of [`phase`].
+    /// Supervisor phase: a [`Phase::code`] (0 off, 1 waiting, 2 approach, 3 cross,
+    /// 4 complete).
     pub phase: u8,
     /// E1^f: first endpoint of the gate (5.5), m, fixed frame.
     pub e1_fixed: Vector3<f64>,
@@ -58,7 +88,12 @@ mod tests {
         let c = MsgType::of::<GateTarget>().columns();
         assert_eq!(&c[..4], ["gate_id", "known", "phase", "e1_fixed.x"]);
         assert_eq!(c.last().map(String::as_str), Some("p_gate_fixed.z"));
-        assert_eq!(phase::name(phase::CROSS), "cross");
-        assert_eq!(phase::name(9), "?");
+        // codes are 0..5 in order, and each names its phase
+        for (i, p) in Phase::ALL.into_iter().enumerate() {
+            assert_eq!(usize::from(p.code()), i);
+            assert_eq!(Phase::from_code(p.code()), Some(p));
+        }
+        assert_eq!(Phase::from_code(3).map(Phase::name), Some("cross"));
+        assert_eq!(Phase::from_code(5), None);
     }
 }

@@ -34,7 +34,7 @@ pub use health::{Health, MAX_COUNTERS};
 /// (`iceoryx2::prelude::ZeroCopySend` is this trait, re-exported). Derived messages
 /// implement it with `type_name()` = their [`Message::NAME`].
 pub use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
-pub use mission::GateTarget;
+pub use mission::{GateTarget, Phase};
 pub use rc::*;
 pub use slot::{AnySlot, Slot};
 pub use vision::*;
