@@ -105,7 +105,10 @@
 //! `kp_x ki_x kd_x`, `kp_z ki_z kd_z` (rad/m, rad/(m·s), rad/(m/s)), `kp_y ki_y kd_y`
 //! (1/m, 1/(m·s), 1/(m/s) of normalised thrust), `kp_psi ki_psi kd_psi` ((rad/s)/rad,
 //! 1/s², 1), `tau_d` (s, derivative filter), `max_angle` (rad), `max_yaw_rate` (rad/s),
-//! `thrust_min`, `thrust_max`, `hover_thrust` (0..1). Default gains suit a 1-1.4 kg
+//! `thrust_min`, `thrust_max`, `hover_thrust` (0..1), `kff_v` (rad/(m/s)), `kff_a`
+//! (rad/(m/s²)), `kff_psi` (1). They are written once, in [`FIELDS`] (name, range, unit,
+//! default, doc and the [`ControlConfig`] field each sets): the schema, the build and
+//! the defaults are derived from it. Default gains suit a 1-1.4 kg
 //! quadrotor on an angle-mode FC: horizontally a ≈ g θ, so kp 0.3 rad/m and kd
 //! 0.25 rad/(m/s) give ω_n = √(g·0.3) ≈ 1.7 rad/s, ζ ≈ 0.7; vertically, with a thrust to
 //! weight ratio near 3, a ≈ 3 g Δthrust, so kp_y 0.1 /m, kd_y 0.08 /(m/s) give the same
@@ -144,102 +147,86 @@ const GAIN: ParamKind = ParamKind::Float {
     max: 20.0,
 };
 const UNIT: ParamKind = ParamKind::Float { min: 0.0, max: 1.0 };
+const FF: ParamKind = ParamKind::Float { min: 0.0, max: 1.0 };
+
+/// One parameter of the routine: its schema and the field of [`ControlConfig`] it sets.
+pub struct Field {
+    pub spec: ParamSpec,
+    pub field: fn(&mut ControlConfig) -> &mut f64,
+}
+
+const fn field(
+    name: &'static str,
+    kind: ParamKind,
+    unit: &'static str,
+    default: &'static str,
+    doc: &'static str,
+    field: fn(&mut ControlConfig) -> &mut f64,
+) -> Field {
+    Field {
+        spec: ParamSpec::new(name, kind, unit).default(default).doc(doc),
+        field,
+    }
+}
+
+/// The parameters, written once: name, range, unit, default, doc and the field each
+/// sets. The parameter schema ([`SPEC`]`.params`), [`ControlConfig::from_params`] and
+/// [`ControlConfig::default`] are derived from this table.
+#[rustfmt::skip]
+pub const FIELDS: [Field; 21] = [
+    field("kp_x", GAIN, "rad/m", "0.3", "C_x proportional gain (roll per metre of error to the right)", |c| &mut c.x.kp),
+    field("ki_x", GAIN, "rad/(m s)", "0.05", "C_x integral gain", |c| &mut c.x.ki),
+    field("kd_x", GAIN, "rad/(m/s)", "0.25", "C_x derivative gain", |c| &mut c.x.kd),
+    field("kp_y", GAIN, "1/m", "0.1", "C_y proportional gain (normalised thrust per metre of altitude error)", |c| &mut c.y.kp),
+    field("ki_y", GAIN, "1/(m s)", "0.03", "C_y integral gain", |c| &mut c.y.ki),
+    field("kd_y", GAIN, "1/(m/s)", "0.08", "C_y derivative gain", |c| &mut c.y.kd),
+    field("kp_z", GAIN, "rad/m", "0.3", "C_z proportional gain (pitch per metre of error behind the body)", |c| &mut c.z.kp),
+    field("ki_z", GAIN, "rad/(m s)", "0.05", "C_z integral gain", |c| &mut c.z.ki),
+    field("kd_z", GAIN, "rad/(m/s)", "0.25", "C_z derivative gain", |c| &mut c.z.kd),
+    field("kp_psi", GAIN, "1/s", "1.0", "C_psi proportional gain (yaw rate per radian of heading error)", |c| &mut c.psi.kp),
+    field("ki_psi", GAIN, "1/s^2", "0.0", "C_psi integral gain", |c| &mut c.psi.ki),
+    field("kd_psi", GAIN, "1", "0.0", "C_psi derivative gain", |c| &mut c.psi.kd),
+    field("tau_d", ParamKind::Float { min: 0.0, max: 2.0 }, "s", "0.05", "time constant of the first-order filter on every derivative", |c| &mut c.tau_d),
+    field("max_angle", ParamKind::Float { min: 0.0, max: 1.2 }, "rad", "0.5235987755982988", "roll and pitch limit (30 deg)", |c| &mut c.max_angle),
+    field("max_yaw_rate", ParamKind::Float { min: 0.0, max: 10.0 }, "rad/s", "1.0", "yaw-rate limit", |c| &mut c.max_yaw_rate),
+    field("thrust_min", UNIT, "1", "0.1", "lowest thrust command", |c| &mut c.thrust_min),
+    field("thrust_max", UNIT, "1", "0.9", "highest thrust command", |c| &mut c.thrust_max),
+    field("hover_thrust", UNIT, "1", "0.4", "thrust that holds the drone's weight; C_y acts around it", |c| &mut c.hover_thrust),
+    field("kff_v", ParamKind::Float { min: 0.0, max: 2.0 }, "rad/(m/s)", "0.0", "tilt feed-forward of the set-point velocity (drag / (m g)); 0 = thesis PID only", |c| &mut c.kff_v),
+    field("kff_psi", FF, "1", "0.0", "fraction of the set-point's heading rate fed forward to the yaw rate", |c| &mut c.kff_psi),
+    field("kff_a", FF, "rad/(m/s^2)", "0.0", "tilt feed-forward of the set-point acceleration (1/g = 0.102); 0 = thesis PID only", |c| &mut c.kff_a),
+];
+
+/// The schema of [`FIELDS`], in its order.
+const PARAMS: [ParamSpec; FIELDS.len()] = {
+    let mut out = [FIELDS[0].spec; FIELDS.len()];
+    let mut i = 0;
+    while i < FIELDS.len() {
+        out[i] = FIELDS[i].spec;
+        i += 1;
+    }
+    out
+};
 
 pub const SPEC: BlockSpec = BlockSpec {
     kind: "control_routine",
     doc: "Position/heading controller (4.3, 5.4, Fig. 4.2, 5.3): four decoupled PIDs on the \
           heading-mixed error e^b = R_y(psi)^-1 e^f (5.1; (5.3) as printed has the sign of psi \
-          reversed) give roll, pitch, thrust and yaw rate for an angle-mode FC; integrals only \
-          in autonomous mode, reset at switch-on; holds level at hover thrust on an invalid pose.",
+          reversed) give roll, pitch, thrust and yaw rate for an angle-mode FC, plus optional \
+          feed-forward of the set-point's velocity, acceleration and heading rate; integrals \
+          only in autonomous mode, reset at switch-on; holds level at hover thrust on an \
+          invalid pose.",
     inputs: &[POSE.spec(), SETPOINT.spec(), MODE.spec()],
     outputs: &[COMMAND.spec(), HEALTH.spec()],
-    params: &[
-        ParamSpec::new("kp_x", GAIN, "rad/m")
-            .default("0.3")
-            .doc("C_x proportional gain (roll per metre of error to the right)"),
-        ParamSpec::new("ki_x", GAIN, "rad/(m s)")
-            .default("0.05")
-            .doc("C_x integral gain"),
-        ParamSpec::new("kd_x", GAIN, "rad/(m/s)")
-            .default("0.25")
-            .doc("C_x derivative gain"),
-        ParamSpec::new("kp_y", GAIN, "1/m")
-            .default("0.1")
-            .doc("C_y proportional gain (normalised thrust per metre of altitude error)"),
-        ParamSpec::new("ki_y", GAIN, "1/(m s)")
-            .default("0.03")
-            .doc("C_y integral gain"),
-        ParamSpec::new("kd_y", GAIN, "1/(m/s)")
-            .default("0.08")
-            .doc("C_y derivative gain"),
-        ParamSpec::new("kp_z", GAIN, "rad/m")
-            .default("0.3")
-            .doc("C_z proportional gain (pitch per metre of error behind the body)"),
-        ParamSpec::new("ki_z", GAIN, "rad/(m s)")
-            .default("0.05")
-            .doc("C_z integral gain"),
-        ParamSpec::new("kd_z", GAIN, "rad/(m/s)")
-            .default("0.25")
-            .doc("C_z derivative gain"),
-        ParamSpec::new("kp_psi", GAIN, "1/s")
-            .default("1.0")
-            .doc("C_psi proportional gain (yaw rate per radian of heading error)"),
-        ParamSpec::new("ki_psi", GAIN, "1/s^2")
-            .default("0.0")
-            .doc("C_psi integral gain"),
-        ParamSpec::new("kd_psi", GAIN, "1")
-            .default("0.0")
-            .doc("C_psi derivative gain"),
-        ParamSpec::new("tau_d", ParamKind::Float { min: 0.0, max: 2.0 }, "s")
-            .default("0.05")
-            .doc("time constant of the first-order filter on every derivative"),
-        ParamSpec::new("max_angle", ParamKind::Float { min: 0.0, max: 1.2 }, "rad")
-            .default("0.5235987755982988")
-            .doc("roll and pitch limit (30 deg)"),
-        ParamSpec::new(
-            "max_yaw_rate",
-            ParamKind::Float {
-                min: 0.0,
-                max: 10.0,
-            },
-            "rad/s",
-        )
-        .default("1.0")
-        .doc("yaw-rate limit"),
-        ParamSpec::new("thrust_min", UNIT, "1")
-            .default("0.1")
-            .doc("lowest thrust command"),
-        ParamSpec::new("thrust_max", UNIT, "1")
-            .default("0.9")
-            .doc("highest thrust command"),
-        ParamSpec::new("hover_thrust", UNIT, "1")
-            .default("0.4")
-            .doc("thrust that holds the drone's weight; C_y acts around it"),
-        ParamSpec::new(
-            "kff_v",
-            ParamKind::Float { min: 0.0, max: 2.0 },
-            "rad/(m/s)",
-        )
-        .default("0.0")
-        .doc("tilt feed-forward of the set-point velocity (drag / (m g)); 0 = thesis PID only"),
-        ParamSpec::new("kff_psi", ParamKind::Float { min: 0.0, max: 1.0 }, "1")
-            .default("0.0")
-            .doc("fraction of the set-point's heading rate fed forward to the yaw rate"),
-        ParamSpec::new(
-            "kff_a",
-            ParamKind::Float { min: 0.0, max: 1.0 },
-            "rad/(m/s^2)",
-        )
-        .default("0.0")
-        .doc("tilt feed-forward of the set-point acceleration (1/g = 0.102); 0 = thesis PID only"),
-    ],
+    params: &PARAMS,
     rates: RateSpec::Range { min: 1, max: 1000 },
     default_rate: 22,
     build,
     portable: true,
 };
 
-/// Limits and trims of the control routine (SI units, see the module doc).
+/// Gains, limits and trims of the control routine (SI units, see the module doc), one
+/// field per entry of [`FIELDS`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ControlConfig {
     pub x: PidGains,
@@ -262,23 +249,63 @@ pub struct ControlConfig {
 }
 
 impl Default for ControlConfig {
-    /// The parameter defaults.
+    /// The parameter defaults (the `default` column of [`FIELDS`]).
     fn default() -> Self {
-        Self {
-            x: PidGains::new(0.3, 0.05, 0.25),
-            y: PidGains::new(0.1, 0.03, 0.08),
-            z: PidGains::new(0.3, 0.05, 0.25),
-            psi: PidGains::new(1.0, 0.0, 0.0),
-            tau_d: 0.05,
-            max_angle: 30f64.to_radians(),
-            max_yaw_rate: 1.0,
-            thrust_min: 0.1,
-            thrust_max: 0.9,
-            hover_thrust: 0.4,
-            kff_v: 0.0,
-            kff_psi: 0.0,
-            kff_a: 0.0,
+        let mut c = Self::ZERO;
+        for f in &FIELDS {
+            // every default is a plain number (test `fields_cover_the_config`)
+            if let Some(v) = f.spec.default.and_then(|t| t.parse::<f64>().ok()) {
+                *(f.field)(&mut c) = v;
+            }
         }
+        c
+    }
+}
+
+impl ControlConfig {
+    /// Everything zero: the start that [`FIELDS`] fills in.
+    const ZERO: Self = Self {
+        x: PidGains::new(0.0, 0.0, 0.0),
+        y: PidGains::new(0.0, 0.0, 0.0),
+        z: PidGains::new(0.0, 0.0, 0.0),
+        psi: PidGains::new(0.0, 0.0, 0.0),
+        tau_d: 0.0,
+        max_angle: 0.0,
+        max_yaw_rate: 0.0,
+        thrust_min: 0.0,
+        thrust_max: 0.0,
+        hover_thrust: 0.0,
+        kff_v: 0.0,
+        kff_psi: 0.0,
+        kff_a: 0.0,
+    };
+
+    /// The configuration from validated parameters: each entry of [`FIELDS`], then the
+    /// checks that involve two of them (thrust limits, hover thrust inside them).
+    pub fn from_params(p: &Params) -> Result<Self, ParamError> {
+        let mut cfg = Self::ZERO;
+        for f in &FIELDS {
+            *(f.field)(&mut cfg) = p.f64(f.spec.name)?;
+        }
+        if cfg.thrust_min > cfg.thrust_max {
+            return Err(ParamError::new(
+                "thrust_min",
+                format!(
+                    "thrust_min {} is above thrust_max {}",
+                    cfg.thrust_min, cfg.thrust_max
+                ),
+            ));
+        }
+        if !(cfg.thrust_min..=cfg.thrust_max).contains(&cfg.hover_thrust) {
+            return Err(ParamError::new(
+                "hover_thrust",
+                format!(
+                    "hover_thrust {} is outside [thrust_min, thrust_max] = [{}, {}]",
+                    cfg.hover_thrust, cfg.thrust_min, cfg.thrust_max
+                ),
+            ));
+        }
+        Ok(cfg)
     }
 }
 
@@ -301,17 +328,10 @@ pub fn neutral(hover_thrust: f64) -> AttitudeCommand {
 /// The control routine (level 1).
 pub struct ControlRoutine {
     pids: Pid3d,
-    max_angle: f64,
-    max_yaw_rate: f64,
-    kff_v: f64,
-    kff_psi: f64,
-    kff_a: f64,
+    cfg: ControlConfig,
     /// Heading and velocity of the previous set-point, for the rate feed-forwards.
     prev_psi_d: Option<f64>,
     prev_v_d: Option<Vector3<f64>>,
-    hover_thrust: f64,
-    thrust_min: f64,
-    thrust_max: f64,
     was_autonomous: bool,
     held_steps: u64,
     nonfinite_inputs: u64,
@@ -319,46 +339,7 @@ pub struct ControlRoutine {
 }
 
 fn build(p: &Params, _: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
-    let g = |axis: &str| -> Result<PidGains, ParamError> {
-        Ok(PidGains::new(
-            p.f64(&format!("kp_{axis}"))?,
-            p.f64(&format!("ki_{axis}"))?,
-            p.f64(&format!("kd_{axis}"))?,
-        ))
-    };
-    let cfg = ControlConfig {
-        x: g("x")?,
-        y: g("y")?,
-        z: g("z")?,
-        psi: g("psi")?,
-        tau_d: p.f64("tau_d")?,
-        max_angle: p.f64("max_angle")?,
-        max_yaw_rate: p.f64("max_yaw_rate")?,
-        thrust_min: p.f64("thrust_min")?,
-        thrust_max: p.f64("thrust_max")?,
-        hover_thrust: p.f64("hover_thrust")?,
-        kff_v: p.f64("kff_v")?,
-        kff_psi: p.f64("kff_psi")?,
-        kff_a: p.f64("kff_a")?,
-    };
-    if cfg.thrust_min > cfg.thrust_max {
-        return Err(ParamError::new(
-            "thrust_min",
-            format!(
-                "thrust_min {} is above thrust_max {}",
-                cfg.thrust_min, cfg.thrust_max
-            ),
-        ));
-    }
-    if !(cfg.thrust_min..=cfg.thrust_max).contains(&cfg.hover_thrust) {
-        return Err(ParamError::new(
-            "hover_thrust",
-            format!(
-                "hover_thrust {} is outside [thrust_min, thrust_max] = [{}, {}]",
-                cfg.hover_thrust, cfg.thrust_min, cfg.thrust_max
-            ),
-        ));
-    }
+    let cfg = ControlConfig::from_params(p)?;
     ControlRoutine::new(&cfg)
         .map(|c| Box::new(c) as Box<dyn Block>)
         .map_err(|e| ParamError::new("tau_d", e.to_string()))
@@ -378,16 +359,9 @@ impl ControlRoutine {
         );
         Ok(Self {
             pids,
-            max_angle: a,
-            max_yaw_rate: r,
-            kff_v: cfg.kff_v,
-            kff_psi: cfg.kff_psi,
-            kff_a: cfg.kff_a,
+            cfg: *cfg,
             prev_psi_d: None,
             prev_v_d: None,
-            hover_thrust: h,
-            thrust_min: cfg.thrust_min,
-            thrust_max: cfg.thrust_max,
             was_autonomous: false,
             held_steps: 0,
             nonfinite_inputs: 0,
@@ -417,8 +391,8 @@ impl ControlRoutine {
 
     /// The hold command: level, hover thrust including the learned C_y trim.
     fn hold(&self) -> AttitudeCommand {
-        let thrust =
-            (self.hover_thrust + self.pids.y.integral()).clamp(self.thrust_min, self.thrust_max);
+        let thrust = (self.cfg.hover_thrust + self.pids.y.integral())
+            .clamp(self.cfg.thrust_min, self.cfg.thrust_max);
         neutral(thrust)
     }
 
@@ -436,7 +410,7 @@ impl ControlRoutine {
             self.prev_v_d = None;
             self.was_autonomous = false;
             self.pids.set_integral_enabled(false);
-            return neutral(self.hover_thrust);
+            return neutral(self.cfg.hover_thrust);
         }
         if !self.was_autonomous {
             // switch-on (4.4.2): clear and enable the integrals
@@ -478,17 +452,17 @@ impl ControlRoutine {
             _ => Vector3::zeros(),
         };
         let a_b = error_heading_from_fixed(&acc_d, pose.psi);
-        let (a, r) = (self.max_angle, self.max_yaw_rate);
+        let (a, r) = (self.cfg.max_angle, self.cfg.max_yaw_rate);
         let ff = |x: f64| if x.is_finite() { x } else { 0.0 };
-        let tilt_x = self.kff_v * v_b.x + self.kff_a * a_b.x;
-        let tilt_z = self.kff_v * v_b.z + self.kff_a * a_b.z;
-        let thrust_ff = self.hover_thrust * self.kff_a * a_b.y;
+        let tilt_x = self.cfg.kff_v * v_b.x + self.cfg.kff_a * a_b.x;
+        let tilt_z = self.cfg.kff_v * v_b.z + self.cfg.kff_a * a_b.z;
+        let thrust_ff = self.cfg.hover_thrust * self.cfg.kff_a * a_b.y;
         AttitudeCommand {
             roll: (u.x + ff(tilt_x)).clamp(-a, a),
             pitch: (u.z + ff(tilt_z)).clamp(-a, a),
-            yaw_rate: (-u_psi - ff(self.kff_psi * psi_rate_d)).clamp(-r, r),
-            thrust: (self.hover_thrust + u.y + ff(thrust_ff))
-                .clamp(self.thrust_min, self.thrust_max),
+            yaw_rate: (-u_psi - ff(self.cfg.kff_psi * psi_rate_d)).clamp(-r, r),
+            thrust: (self.cfg.hover_thrust + u.y + ff(thrust_ff))
+                .clamp(self.cfg.thrust_min, self.cfg.thrust_max),
         }
     }
 }
@@ -864,14 +838,56 @@ mod tests {
     }
 
     #[test]
-    fn defaults_match_the_spec() {
+    fn fields_cover_the_config() {
+        // every entry of FIELDS sets its own f64 of ControlConfig, and together they set
+        // all of them: the offsets are exactly 0, 8, 16, ... (no field forgotten, none
+        // set twice)
+        assert_eq!(
+            std::mem::size_of::<ControlConfig>(),
+            FIELDS.len() * std::mem::size_of::<f64>()
+        );
+        let mut c = ControlConfig::ZERO;
+        let base = &c as *const ControlConfig as usize;
+        let mut offsets: Vec<usize> = FIELDS
+            .iter()
+            .map(|f| (f.field)(&mut c) as *mut f64 as usize - base)
+            .collect();
+        offsets.sort_unstable();
+        let expected: Vec<usize> = (0..FIELDS.len()).map(|i| i * 8).collect();
+        assert_eq!(offsets, expected);
+        // the schema is the table, and the defaults read from it agree with the
+        // parameter parser's
+        assert_eq!(SPEC.params.len(), FIELDS.len());
+        for (p, f) in SPEC.params.iter().zip(&FIELDS) {
+            assert_eq!(p.name, f.spec.name);
+            assert!(p.default.unwrap().parse::<f64>().is_ok(), "{}", p.name);
+        }
         let p = Params::resolve(SPEC.params, &[]).unwrap();
         let d = ControlConfig::default();
-        assert_eq!(p.f64("kp_x").unwrap(), d.x.kp);
-        assert_eq!(p.f64("kd_z").unwrap(), d.z.kd);
-        assert_eq!(p.f64("ki_y").unwrap(), d.y.ki);
-        assert_eq!(p.f64("max_angle").unwrap(), d.max_angle);
-        assert_eq!(p.f64("hover_thrust").unwrap(), d.hover_thrust);
+        assert_eq!(ControlConfig::from_params(&p).unwrap(), d);
+        assert_eq!((d.x.kp, d.z.kd, d.y.ki), (0.3, 0.25, 0.03));
+        assert_eq!(d.max_angle, 30f64.to_radians());
+        // each parameter reaches its own field: entry i set to 0.01 (i + 1), except the
+        // thrusts (thrust_min <= hover_thrust <= thrust_max must hold)
+        let thrust = |n: &str| n.starts_with("thrust_") || n == "hover_thrust";
+        let value = |i: usize| 0.01 * (i + 1) as f64;
+        let given: Vec<(&str, String)> = FIELDS
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| !thrust(f.spec.name))
+            .map(|(i, f)| (f.spec.name, value(i).to_string()))
+            .collect();
+        let pairs: Vec<(&str, &str)> = given.iter().map(|(n, v)| (*n, v.as_str())).collect();
+        let p = Params::resolve(SPEC.params, &pairs).unwrap();
+        let mut cfg = ControlConfig::from_params(&p).unwrap();
+        for (i, f) in FIELDS
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| !thrust(f.spec.name))
+        {
+            assert_eq!(*(f.field)(&mut cfg), value(i), "{}", f.spec.name);
+        }
+        assert_eq!((cfg.x.kp, cfg.psi.kd, cfg.kff_a), (0.01, 0.12, 0.21));
     }
 
     fn any_f64() -> impl proptest::strategy::Strategy<Value = f64> {
