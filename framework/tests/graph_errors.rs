@@ -189,6 +189,47 @@ fn merged_text_checks_and_runs_identically() {
 }
 
 #[test]
+fn named_values_are_written_out_in_the_merged_text() {
+    let base = r#"(
+    values: {"k": 2.0, "noise": 0.5},
+    blocks: {
+        "src": (kind: "counter", params: (noise: "$noise")),
+        "amp": (kind: "gain", params: (k: "$k")),
+    },
+    wires: ["src.y -> amp.x"],
+)"#;
+    // the top file gives `k` again: every use follows, the base's too
+    let top = r#"(
+    include: ["base.ron"],
+    values: {"k": -3.0, "other": 7.0},
+    blocks: {"amp2": (kind: "gain", params: (k: "$k"))},
+    wires: ["amp.y -> amp2.x"],
+)"#;
+    let files = [("top.ron", top), ("base.ron", base)];
+    let g = with_overrides(&files, &[]).unwrap();
+    let k = |g: &Graph, b: &str| g.blocks[g.block(b).unwrap()].params.f64("k").unwrap();
+    assert_eq!((k(&g, "amp"), k(&g, "amp2")), (-3.0, -3.0));
+    assert_eq!(g.blocks[0].params.f64("noise").unwrap(), 0.5);
+    // the merged text is self-contained: values written out, no references left
+    assert!(
+        !g.text.contains('$') && !g.text.contains("values"),
+        "{}",
+        g.text
+    );
+    let g2 = load(&[("merged.ron", &g.text)]).unwrap();
+    assert_eq!(g2.text, g.text);
+    assert!(trace(g, 1.0, 3).0 == trace(g2, 1.0, 3).0);
+    // a command-line value may refer to a named value as well
+    let g3 = with_overrides(&files, &["amp2.k=\"$other\""]).unwrap();
+    assert_eq!((k(&g3, "amp"), k(&g3, "amp2")), (-3.0, 7.0));
+    let Err(e) = with_overrides(&files, &["amp2.k=\"$nope\""]) else {
+        panic!("an unknown value is an error")
+    };
+    assert_eq!(e.len(), 1);
+    assert_at(&e[0], "<command line>:1:1", "no value named `nope`");
+}
+
+#[test]
 fn a_comment_in_a_command_line_value_does_not_break_the_merged_text() {
     let g = with_overrides(&[("g.ron", BASE)], &["amp.k=4.0 // four", "src.noise=0.5"]).unwrap();
     let g2 = load(&[("m.ron", &g.text)]).unwrap();

@@ -11,7 +11,7 @@
 
 use super::file::Item;
 use super::limits::{MAX_FILE_BYTES, mib};
-use super::merge::{Decl, Merged, WireDecl};
+use super::merge::{Decl, Merged, WireDecl, reference};
 use super::{Graph, GraphBlock, GraphError, GraphWire, Loc, placement};
 use crate::block::{BlockSpec, BuildContext, PortSpec};
 use crate::param::{self, ParamError, Params};
@@ -39,7 +39,7 @@ impl Merged {
         let mut checked: Vec<Option<Checked>> = self
             .decls
             .iter()
-            .map(|d| check_decl(d, registry, &mut errors))
+            .map(|d| check_decl(d, self, registry, &mut errors))
             .collect();
         let time = time_base(&self.decls, &mut checked, &mut errors);
         let mut blocks = Vec::new();
@@ -82,7 +82,7 @@ impl Merged {
         placement::check_wires(&blocks, &wires, &wire_decls, &mut errors);
         for ((b, d), ok) in blocks.iter().zip(decl_of).zip(buildable) {
             if ok {
-                build(b, d, &time, &mut errors);
+                build(b, d, self, &time, &mut errors);
             }
         }
         let text = self.to_ron();
@@ -116,6 +116,7 @@ fn hint(found: Option<&str>) -> String {
 
 fn check_decl<'r>(
     d: &Decl,
+    m: &Merged,
     registry: &'r Registry,
     errors: &mut Vec<GraphError>,
 ) -> Option<Checked<'r>> {
@@ -188,7 +189,7 @@ fn check_decl<'r>(
             }
         });
     let after_fields = errors.len();
-    let params = check_params(d, spec, errors);
+    let (params, resolved) = check_params(d, m, spec, errors);
     Some(Checked {
         spec,
         rate_hz,
@@ -196,7 +197,7 @@ fn check_decl<'r>(
         deadline,
         wcet_s,
         params,
-        params_ok: errors.len() == after_fields,
+        params_ok: resolved && errors.len() == after_fields,
     })
 }
 
@@ -269,7 +270,15 @@ fn deadline(
     }
 }
 
-fn check_params(d: &Decl, spec: &BlockSpec, errors: &mut Vec<GraphError>) -> Params {
+/// The block's parameters, each checked against its schema (a reference `"$name"`
+/// replaced by its value), and whether every given one could be looked up.
+fn check_params(
+    d: &Decl,
+    m: &Merged,
+    spec: &BlockSpec,
+    errors: &mut Vec<GraphError>,
+) -> (Params, bool) {
+    let mut unresolved = false;
     for (k, _) in &d.params {
         if !spec.params.iter().any(|p| p.name == k.text) {
             errors.push(GraphError::at(
@@ -287,7 +296,25 @@ fn check_params(d: &Decl, spec: &BlockSpec, errors: &mut Vec<GraphError>) -> Par
     for p in spec.params {
         let given = d.params.iter().find(|(k, _)| k.text == p.name);
         let text = match (given, p.default) {
-            (Some((_, v)), _) => v,
+            (Some((_, v)), _) => match m.resolve(v) {
+                Ok(text) => text,
+                Err(name) if m.incomplete || m.refused_values.contains(name) => {
+                    // a file could not be read (it may have declared the value), or the
+                    // value was refused and reported
+                    unresolved = true;
+                    continue;
+                }
+                Err(name) => {
+                    errors.push(GraphError::at(
+                        &v.loc,
+                        format!(
+                            "no value named `{name}`{} (values are declared in `values: {{...}}`)",
+                            hint(closest(name, m.value_names()))
+                        ),
+                    ));
+                    continue;
+                }
+            },
             (None, Some(def)) => {
                 values.push((p.name.to_string(), def.to_string()));
                 continue;
@@ -308,11 +335,16 @@ fn check_params(d: &Decl, spec: &BlockSpec, errors: &mut Vec<GraphError>) -> Par
                 Some(off) if text.loc != Loc::command_line() => advance(&text.loc, &text.text, off),
                 _ => text.loc.clone(),
             };
-            errors.push(GraphError::at(&loc, format!("{e}")));
+            // a named value: reported where it is written, saying which use failed
+            let used = match given.map(|(_, v)| reference(&v.text)) {
+                Some(Some(name)) => format!(" (value `{name}`, used by block `{}`)", d.name.text),
+                _ => String::new(),
+            };
+            errors.push(GraphError::at(&loc, format!("{e}{used}")));
         }
         values.push((p.name.to_string(), text.text.clone()));
     }
-    Params::from_pairs(values)
+    (Params::from_pairs(values), !unresolved)
 }
 
 /// The location `off` bytes into `text`, which starts at `loc`.
@@ -466,7 +498,7 @@ fn port_error(b: &GraphBlock, it: &Item, dir: &str, ports: &[PortSpec]) -> Graph
 
 /// Builds the block as the executors will, and reports a refusal at the parameter it
 /// names (its value in the file, or the block when the value is the default).
-fn build(b: &GraphBlock, d: &Decl, time: &TimeBase, errors: &mut Vec<GraphError>) {
+fn build(b: &GraphBlock, d: &Decl, m: &Merged, time: &TimeBase, errors: &mut Vec<GraphError>) {
     let ctx = BuildContext {
         name: b.name.clone(),
         rate_hz: b.rate_hz,
@@ -475,13 +507,18 @@ fn build(b: &GraphBlock, d: &Decl, time: &TimeBase, errors: &mut Vec<GraphError>
     let Err(e) = (b.spec.build)(&b.params, &ctx).map(drop) else {
         return;
     };
-    errors.push(build_error(b, d, &e));
+    errors.push(build_error(b, d, m, &e));
 }
 
-fn build_error(b: &GraphBlock, d: &Decl, e: &ParamError) -> GraphError {
+fn build_error(b: &GraphBlock, d: &Decl, m: &Merged, e: &ParamError) -> GraphError {
     let what = format!("block `{}` ({}): {e}", b.name, b.kind);
     if let Some((_, v)) = d.params.iter().find(|(k, _)| k.text == e.param) {
-        return GraphError::at(&v.loc, what);
+        // a named value: at the reference, saying where the value is written
+        let from = match (reference(&v.text), m.resolve(v)) {
+            (Some(name), Ok(value)) => format!(" (value `{name}`, written at {})", value.loc),
+            _ => String::new(),
+        };
+        return GraphError::at(&v.loc, format!("{what}{from}"));
     }
     let default = b.spec.params.iter().any(|p| p.name == e.param);
     GraphError::at(

@@ -1,5 +1,6 @@
 //! The merged graph written back as one self-contained RON file: no includes, no
-//! removals, every override applied, each block's process written on the block.
+//! removals, no named values (each reference replaced by its value), every override
+//! applied, each block's process written on the block.
 //! `dart graph expand` prints it and logs store it; loading it gives the same graph
 //! (same blocks in the same order, parameters, rates, deadlines, placement), so it
 //! checks and runs identically.
@@ -36,7 +37,10 @@ impl Merged {
                 let ps: Vec<String> = d
                     .params
                     .iter()
-                    .map(|(k, v)| format!("{}: {}", k.text, value(&v.text)))
+                    .map(|(k, v)| {
+                        let v = self.resolve(v).unwrap_or(v);
+                        format!("{}: {}", k.text, value(&v.text))
+                    })
                     .collect();
                 s.push_str(&ps.join(", "));
                 s.push(')');

@@ -12,6 +12,7 @@
 //!     },
 //!     wires: ["imu.sample -> fusion.imu"],
 //!     remove: ["logger"],
+//!     values: {"beta": 0.05},
 //! )
 //! ```
 
@@ -39,6 +40,9 @@ pub struct RawFile<'a> {
     /// Default process of the blocks this file declares.
     #[serde(default, borrow)]
     pub process: Option<&'a RawValue>,
+    /// Named values, which a parameter refers to by writing `"$name"` as its value.
+    #[serde(default, borrow)]
+    pub values: Entries<'a, &'a RawValue, &'a RawValue, true>,
 }
 
 #[derive(Deserialize)]

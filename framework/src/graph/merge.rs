@@ -8,6 +8,11 @@
 //! * `remove: ["name"]` deletes an earlier block and every wire touching it.
 //! * a wire into an input that an earlier file already feeds replaces that wire; two
 //!   wires into one input in the same file are an error.
+//! * a named value (`values: {"name": VALUE}`) given again in a later file replaces
+//!   the earlier one; the same name twice in one file is an error. A parameter whose
+//!   value is the string `"$name"` stands for the value, as the last file gave it
+//!   ([`Merged::resolve`]): references are resolved after every file is merged (and
+//!   after `--param`), by the checker and by the merged text.
 //!
 //! Errors do not stop the merge: the faulty entry is left out, the rest goes on, and
 //! what was left out is remembered so that the checker does not report its
@@ -51,6 +56,13 @@ pub(super) struct WireDecl {
     pub file: usize,
 }
 
+/// A named value after merging.
+#[derive(Clone, Debug)]
+pub(super) struct ValueDecl {
+    pub name: Item,
+    pub value: Item,
+}
+
 /// A file of the graph, in load order (the top-level file is the last).
 #[derive(Clone, Debug)]
 pub(super) struct FileInfo {
@@ -68,6 +80,7 @@ pub(super) struct FileInfo {
 pub struct Merged {
     pub(super) decls: Vec<Decl>,
     pub(super) wires: Vec<WireDecl>,
+    pub(super) values: Vec<ValueDecl>,
     pub(super) files: Vec<FileInfo>,
     /// The top-level file declared `partial: true` (a base for includes).
     pub partial: bool,
@@ -78,6 +91,8 @@ pub struct Merged {
     /// Names of blocks whose declaration was refused (reported once, not again by
     /// the wires that name them).
     pub(super) refused: HashSet<String>,
+    /// Names of values whose declaration was refused (not reported again by their uses).
+    pub(super) refused_values: HashSet<String>,
     /// Inputs named by a wire that was refused (not reported as unconnected).
     pub(super) attempted: HashSet<(String, String)>,
 }
@@ -114,6 +129,25 @@ impl Merged {
         }
     }
 
+    /// What a parameter's value stands for: the value itself, or, for a reference
+    /// `"$name"`, the named value (`Err(name)` when there is none).
+    pub(super) fn resolve<'a>(&'a self, v: &'a Item) -> Result<&'a Item, &'a str> {
+        match reference(&v.text) {
+            None => Ok(v),
+            Some(name) => self
+                .values
+                .iter()
+                .find(|d| d.name.text == name)
+                .map(|d| &d.value)
+                .ok_or(name),
+        }
+    }
+
+    /// The names of the values, for "did you mean".
+    pub(super) fn value_names(&self) -> impl Iterator<Item = &str> {
+        self.values.iter().map(|d| d.name.text.as_str())
+    }
+
     /// The process a block was placed in: its own `process:`, else the default of the
     /// file that first declared it; `None` when neither says.
     pub(super) fn process_of<'a>(&'a self, d: &'a Decl) -> Option<&'a Item> {
@@ -123,6 +157,7 @@ impl Merged {
 
 /// Merges one parsed file (index `file`) into `m`.
 pub(super) fn merge_file(ctx: &FileCtx<'_>, raw: &RawFile<'_>, file: usize, m: &mut Merged) {
+    merge_values(ctx, raw, m);
     remove_blocks(ctx, raw, m);
     let mut here: HashMap<String, Loc> = HashMap::new();
     for (key, b) in &raw.blocks.0 {
@@ -207,6 +242,59 @@ pub(super) fn merge_file(ctx: &FileCtx<'_>, raw: &RawFile<'_>, file: usize, m: &
         }
     }
     merge_wires(ctx, raw, file, m);
+}
+
+/// The name a parameter value refers to, when it is a reference: the RON string
+/// `"$name"`, `name` letters, digits and `_`.
+pub(super) fn reference(text: &str) -> Option<&str> {
+    let name = text.trim().strip_prefix("\"$")?.strip_suffix('"')?;
+    is_ident(name).then_some(name)
+}
+
+fn merge_values(ctx: &FileCtx<'_>, raw: &RawFile<'_>, m: &mut Merged) {
+    let mut here: HashMap<String, Loc> = HashMap::new();
+    for (key, v) in &raw.values.0 {
+        let name = match ctx.string(key, "a value name") {
+            Ok(n) => n,
+            Err(e) => {
+                m.errors.push(e);
+                continue;
+            }
+        };
+        if !is_ident(&name.text) {
+            m.errors.push(GraphError::at(
+                &name.loc,
+                format!("value name `{}` must be letters, digits and `_`", name.text),
+            ));
+            m.refused_values.insert(name.text);
+            continue;
+        }
+        if let Some(first) = here.get(&name.text) {
+            m.errors.push(GraphError::at(
+                &name.loc,
+                format!("value `{}` given twice (first at {first})", name.text),
+            ));
+            continue;
+        }
+        here.insert(name.text.clone(), name.loc.clone());
+        let value = ctx.item(v);
+        if let Some(other) = reference(&value.text) {
+            m.errors.push(GraphError::at(
+                &value.loc,
+                format!(
+                    "value `{}` refers to the value `{other}`: a value must be written out",
+                    name.text
+                ),
+            ));
+            m.refused_values.insert(name.text);
+            continue;
+        }
+        let new = ValueDecl { name, value };
+        match m.values.iter_mut().find(|d| d.name.text == new.name.text) {
+            Some(old) => *old = new,
+            None => m.values.push(new),
+        }
+    }
 }
 
 fn remove_blocks(ctx: &FileCtx<'_>, raw: &RawFile<'_>, m: &mut Merged) {
