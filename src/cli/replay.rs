@@ -1,10 +1,10 @@
 //! `dart replay`.
 
-use super::{platform, registry};
 use clap::Args;
+use dart::load::{platform, read_log, registry};
+use dart::{Error, Exit};
 use dart_framework::graph::Override;
 use dart_framework::record::{Log, ReplayReport, replay_on};
-use std::process::ExitCode;
 
 #[derive(Args)]
 pub struct ReplayArgs {
@@ -23,13 +23,16 @@ pub struct ReplayArgs {
 /// (printed as `tick T block B port P` with expected and actual values). On a platform
 /// that differs from the log's, the non-portable blocks are fed from the log, and the
 /// replay says which (docs/determinism.md).
-pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
-    let log = Log::read_file(&a.log).map_err(|e| e.to_string())?;
-    let reg = registry().map_err(|e| e.to_string())?;
+pub fn replay(a: ReplayArgs) -> Result<Exit, Error> {
+    let log = read_log(&a.log)?;
+    let reg = registry()?;
     let here = platform();
-    let report = replay_on(&log, &reg, &a.params, &a.sources, &here).map_err(|e| e.to_string())?;
+    let report = replay_on(&log, &reg, &a.params, &a.sources, &here).map_err(|e| match e {
+        dart_framework::record::LogError::Graph(lines) => Error::GraphText(lines),
+        e => Error::input(e),
+    })?;
     if let dart_framework::exec::RunEnd::Fault(f) = &report.end {
-        return Err(f.to_string());
+        return Err(Error::run(f));
     }
     print_platform(&log, &report);
     match report.divergence {
@@ -38,11 +41,11 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode, String> {
                 "replay ok: {} publications compared bit for bit, {} source samples fed, up to tick {}",
                 report.compared, report.fed, log.end_tick
             );
-            Ok(ExitCode::SUCCESS)
+            Ok(Exit::Ok)
         }
         Some(d) => {
             print!("divergence at {d}");
-            Ok(ExitCode::from(1))
+            Ok(Exit::Negative)
         }
     }
 }
