@@ -115,8 +115,18 @@ fn iox_echo<T: Payload>() {
 
 /// A zeroed payload on the heap (a frame is too large for a test thread's stack).
 fn zeroed<T: Payload>() -> &'static T {
-    // SAFETY: the payloads here are byte arrays, for which all-zero is a valid value.
-    Box::leak(unsafe { Box::<T>::new_zeroed().assume_init() })
+    // (Box::new_zeroed is newer than the workspace's rust-version 1.89)
+    let layout = std::alloc::Layout::new::<T>();
+    assert!(layout.size() > 0);
+    // SAFETY: the layout is not zero-sized; the payloads here are byte arrays, for which
+    // all-zero is a valid value; the allocation is leaked, so the reference is 'static.
+    unsafe {
+        let p = std::alloc::alloc_zeroed(layout).cast::<T>();
+        if p.is_null() {
+            std::alloc::handle_alloc_error(layout);
+        }
+        &*p
+    }
 }
 
 struct IoxPeer<T: Payload> {

@@ -142,6 +142,17 @@ fn log_content_bytes(buf: &[u8]) -> u64 {
     total
 }
 
+/// This machine as the logs record it and replay compares it (docs/determinism.md):
+/// architecture and CPU features, plus the libraries of the non-portable
+/// `marker_detector` and how their math is computed.
+pub fn platform() -> dart_framework::record::Platform {
+    dart_vision::platform_libraries()
+        .into_iter()
+        .fold(dart_framework::record::Platform::current(), |p, (k, v)| {
+            p.with(k, v)
+        })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -167,15 +178,4 @@ mod tests {
         assert_eq!(log_content_bytes(&f), 3 + (5 << 30));
         assert_eq!(log_content_bytes(b"not mcap"), 0);
     }
-}
-
-/// This machine as the logs record it and replay compares it (docs/determinism.md):
-/// architecture and CPU features, plus the libraries of the non-portable
-/// `marker_detector` and how their math is computed.
-pub fn platform() -> dart_framework::record::Platform {
-    dart_vision::platform_libraries()
-        .into_iter()
-        .fold(dart_framework::record::Platform::current(), |p, (k, v)| {
-            p.with(k, v)
-        })
 }

@@ -253,6 +253,11 @@ fn every_built_in_graph_checks() {
         out.lines().filter(|l| l.contains(": ok (")).count(),
         files.len()
     );
+    // the file of shared values (graphs/files/shared.ron) says what it holds
+    assert!(
+        out.contains("shared.ron: ok (named values only: camera, marker_world, gate_world)"),
+        "{out}"
+    );
 }
 
 #[test]

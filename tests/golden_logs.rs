@@ -38,3 +38,35 @@ fn line_missions_of_every_chapter_4_variant_replay_bit_for_bit() {
         replays(g);
     }
 }
+
+/// Each golden log replayed with the graph that the built-in file of its mission
+/// merges to today (instead of the graph stored in the log): the graph files as
+/// written now (shared values, includes) still make every recorded publication.
+#[test]
+fn built_in_graphs_as_written_now_reproduce_the_golden_logs() {
+    let reg = dart::registry().unwrap();
+    for name in [
+        "dart2_gates",
+        "dart2_gates_rendered",
+        "dart10_fcf_cf",
+        "dart10_fcf_mf",
+        "dart11_scf_mf_2dof",
+        "dart12_scf_mf_3dof",
+    ] {
+        let path = format!(
+            "{}/tests/data/golden/{name}.mcap",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let mut log = dart::load::read_log(&path).unwrap();
+        let now = dart::load::load_graph(name, &[]).unwrap();
+        log.graph_text = now.text;
+        let r = dart_framework::record::replay_on(&log, &reg, &[], &[], &dart::platform()).unwrap();
+        assert!(
+            !matches!(r.end, dart_framework::exec::RunEnd::Fault(_)),
+            "{name}: {:?}",
+            r.end
+        );
+        assert!(r.divergence.is_none(), "{name}: {}", r.divergence.unwrap());
+        assert!(r.compared > 1000, "{name}: {} compared", r.compared);
+    }
+}

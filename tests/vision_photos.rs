@@ -384,7 +384,8 @@ fn saddle(img: &(usize, usize, Vec<u8>), p: [f64; 2], r: i64) -> Option<[f64; 2]
                 let gx = (at(x + 1, y)? - at(x - 1, y)?) / 2.0;
                 let gy = (at(x, y + 1)? - at(x, y - 1)?) / 2.0;
                 let d2 = ((x - cx).pow(2) + (y - cy).pow(2)) as f64;
-                let wt = (-d2 / (2.0 * (r as f64 / 2.0).powi(2))).exp();
+                let half = r as f64 / 2.0;
+                let wt = libm::exp(-d2 / (2.0 * half * half));
                 let g = nalgebra::Vector2::new(gx, gy);
                 let gg = g * g.transpose() * wt;
                 a += gg;
@@ -392,9 +393,9 @@ fn saddle(img: &(usize, usize, Vec<u8>), p: [f64; 2], r: i64) -> Option<[f64; 2]
             }
         }
         let n = a.try_inverse()? * b;
-        let moved = (n.x - q[0]).hypot(n.y - q[1]);
+        let moved = libm::hypot(n.x - q[0], n.y - q[1]);
         q = [n.x, n.y];
-        if (q[0] - p[0]).hypot(q[1] - p[1]) > r as f64 {
+        if libm::hypot(q[0] - p[0], q[1] - p[1]) > r as f64 {
             return None;
         }
         if moved < 1e-3 {
@@ -494,7 +495,7 @@ fn charuco_errors(found: &[Vec<(u32, Quad)>], refs: &[Vec<(u32, Quad)>]) -> Vec<
         .flat_map(|(f, r)| {
             r.iter().filter_map(move |(id, rq)| {
                 let (_, q) = f.iter().find(|(i, _)| i == id)?;
-                Some((0..4).map(move |k| (q[k][0] - rq[k][0]).hypot(q[k][1] - rq[k][1])))
+                Some((0..4).map(move |k| libm::hypot(q[k][0] - rq[k][0], q[k][1] - rq[k][1])))
             })
         })
         .flatten()

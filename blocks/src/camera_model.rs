@@ -135,7 +135,7 @@ impl CameraModel {
             ("rho_y", self.rho_y, self.height, "vertical"),
         ] {
             // the pinhole field of view of (4.1): 2 atan(side / 2 rho)
-            let fov = 2.0 * (f64::from(side) / (2.0 * rho)).atan().to_degrees();
+            let fov = 2.0 * libm::atan(f64::from(side) / (2.0 * rho)).to_degrees();
             if !(MIN_FOV_DEG..=MAX_FOV_DEG).contains(&fov) {
                 return Err(format!(
                     "{name} {rho:?} px gives a {axis} field of view of {fov:.3} degrees over \

@@ -247,6 +247,38 @@ fn partial_base_merged_text_stays_partial() {
 }
 
 #[test]
+fn a_partial_base_keeps_its_named_values_in_the_merged_text() {
+    // a base whose block refers to a value, and a file of values only that it includes
+    let values = "(partial: true, values: {\"k\": 2.0, \"unused\": [1, 2]})";
+    let base = r#"(
+    partial: true,
+    include: ["values.ron"],
+    blocks: {"amp": (kind: "gain", params: (k: "$k"))},
+)"#;
+    let g = load(&[("base.ron", base), ("values.ron", values)]).unwrap();
+    assert_eq!(g.blocks[0].params.f64("k").unwrap(), 2.0);
+    // the merged base still declares the values and still refers to them ...
+    assert!(g.text.contains(r#""k": 2.0"#), "{}", g.text);
+    assert!(g.text.contains(r#"k: "$k""#), "{}", g.text);
+    // ... so that a graph including the merged base can give `k` again
+    let top = r#"(
+    include: ["merged.ron"],
+    values: {"k": -4.0},
+    blocks: {"src": (kind: "counter")},
+    wires: ["src.y -> amp.x"],
+)"#;
+    let g2 = load(&[("top.ron", top), ("merged.ron", &g.text)]).unwrap();
+    assert_eq!(g2.blocks[0].params.f64("k").unwrap(), -4.0);
+    assert!(!g2.text.contains('$'), "{}", g2.text);
+    // a file of values alone checks as a base; alone and not partial, it has no blocks
+    assert!(load(&[("values.ron", values)]).unwrap().blocks.is_empty());
+    let Err(e) = with_overrides(&[("v.ron", "(values: {\"k\": 1.0})")], &[]) else {
+        panic!("a graph of values only that is not partial has no blocks")
+    };
+    assert_eq!(e, ["error: the graph has no blocks"]);
+}
+
+#[test]
 fn wcet_is_kept_and_survives_the_merged_text() {
     let text = "(\n  blocks: {\n    \"a\": (kind: \"counter\"),\n    \"b\": (kind: \"gain\", wcet: 0.0005, params: (k: 1)),\n  },\n  wires: [\"a.y -> b.x\"],\n)";
     let g = load(&[("g.ron", text)]).unwrap();

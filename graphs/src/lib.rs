@@ -38,4 +38,24 @@ mod tests {
         assert_eq!(compiled, disk);
         assert!(FILES.iter().any(|(n, _)| *n == "dart2_gates.ron"));
     }
+
+    /// The camera model and the worlds are written once, in `shared.ron`, and the
+    /// other graphs refer to them by name (`"$camera"`, ...), so that the camera that
+    /// draws and the one that measures, or the world of the modelled and of the
+    /// rendered camera, cannot drift apart.
+    #[test]
+    fn cameras_and_worlds_are_written_once() {
+        for fact in ["rho_x:", "gates:", "markers:"] {
+            let files: Vec<&str> = FILES
+                .iter()
+                .filter(|(_, t)| t.contains(fact))
+                .map(|(n, _)| *n)
+                .collect();
+            assert_eq!(files, ["shared.ron"], "{fact}");
+        }
+        for name in ["$camera", "$gate_world", "$marker_world"] {
+            let users = FILES.iter().filter(|(_, t)| t.contains(name)).count();
+            assert!(users >= 2, "{name} is used by {users} files");
+        }
+    }
 }

@@ -78,7 +78,13 @@ pub fn graph(cmd: GraphCmd) -> Result<Exit, Error> {
                 let merged = graph::load(&src, f);
                 match merged.check(&reg) {
                     Ok(g) => {
-                        println!("{f}: ok ({})", summary(&g, merged.partial));
+                        let names: Vec<&str> = merged.value_names().collect();
+                        if g.blocks.is_empty() {
+                            // a file of named values only (graphs/files/shared.ron)
+                            println!("{f}: ok (named values only: {})", names.join(", "));
+                        } else {
+                            println!("{f}: ok ({})", summary(&g, merged.partial));
+                        }
                         if rta {
                             ok &= check_rta(g, calibrate, margin, seed)?;
                         }

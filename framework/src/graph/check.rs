@@ -69,7 +69,10 @@ impl Merged {
                 loc: d.name.loc.clone(),
             });
         }
-        if self.decls.is_empty() && errors.is_empty() {
+        // a partial file of named values only (a file that graphs include for them) is
+        // fine; any other graph without blocks is a mistake
+        let values_only = self.partial && !self.values.is_empty();
+        if self.decls.is_empty() && errors.is_empty() && !values_only {
             errors.push(GraphError {
                 loc: None,
                 message: "the graph has no blocks".into(),
@@ -297,6 +300,11 @@ fn check_params(
         let given = d.params.iter().find(|(k, _)| k.text == p.name);
         let text = match (given, p.default) {
             (Some((_, v)), _) => match m.resolve(v) {
+                // `"$camera model"`: meant for a value whose name was refused, reported
+                Ok(_) if m.refers_to_refused(v) => {
+                    unresolved = true;
+                    continue;
+                }
                 Ok(text) => text,
                 Err(name) if m.incomplete || m.refused_values.contains(name) => {
                     // a file could not be read (it may have declared the value), or the
@@ -349,7 +357,13 @@ fn check_params(
 
 /// The location `off` bytes into `text`, which starts at `loc`.
 fn advance(loc: &Loc, text: &str, off: usize) -> Loc {
-    let before = &text[..text.floor_char_boundary(off.min(text.len()))];
+    // the char boundary at or before `off` (str::floor_char_boundary is newer than the
+    // workspace's rust-version 1.89); index 0 is one, so the loop ends
+    let mut end = off.min(text.len());
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    let before = &text[..end];
     let lines = before.matches('\n').count();
     let last = before.rsplit('\n').next().map_or(0, |l| l.chars().count());
     Loc {

@@ -1,6 +1,8 @@
 //! The merged graph written back as one self-contained RON file: no includes, no
-//! removals, no named values (each reference replaced by its value), every override
-//! applied, each block's process written on the block.
+//! removals, every override applied, each block's process written on the block, and
+//! no named values (each reference replaced by its value), except in a partial base:
+//! there the values and the references stay, so that a file including the merged base
+//! can still give a value again and have every use follow.
 //! `dart graph expand` prints it and logs store it; loading it gives the same graph
 //! (same blocks in the same order, parameters, rates, deadlines, placement), so it
 //! checks and runs identically.
@@ -13,6 +15,17 @@ impl Merged {
         let mut s = String::from("// merged by dart: includes and overrides applied\n(\n");
         if self.partial {
             s.push_str("    partial: true,\n");
+            if !self.values.is_empty() {
+                s.push_str("    values: {\n");
+                for v in &self.values {
+                    s.push_str(&format!(
+                        "        {:?}: {},\n",
+                        v.name.text,
+                        value(&v.value.text)
+                    ));
+                }
+                s.push_str("    },\n");
+            }
         }
         s.push_str("    blocks: {\n");
         for d in &self.decls {
@@ -38,7 +51,10 @@ impl Merged {
                     .params
                     .iter()
                     .map(|(k, v)| {
-                        let v = self.resolve(v).unwrap_or(v);
+                        let v = match self.partial {
+                            true => v,
+                            false => self.resolve(v).unwrap_or(v),
+                        };
                         format!("{}: {}", k.text, value(&v.text))
                     })
                     .collect();

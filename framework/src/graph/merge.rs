@@ -143,8 +143,18 @@ impl Merged {
         }
     }
 
-    /// The names of the values, for "did you mean".
-    pub(super) fn value_names(&self) -> impl Iterator<Item = &str> {
+    /// Whether `v` is `"$NAME"` for a value whose declaration was refused (a name
+    /// that is not letters, digits and `_`, or a value referring to a value).
+    pub(super) fn refers_to_refused(&self, v: &Item) -> bool {
+        v.text
+            .trim()
+            .strip_prefix("\"$")
+            .and_then(|t| t.strip_suffix('"'))
+            .is_some_and(|name| self.refused_values.contains(name))
+    }
+
+    /// The names of the named values (`values: {...}`), in the order first given.
+    pub fn value_names(&self) -> impl Iterator<Item = &str> {
         self.values.iter().map(|d| d.name.text.as_str())
     }
 
