@@ -97,32 +97,51 @@ fn parse_int(cell: &str) -> Option<i128> {
     })
 }
 
-fn hex_bytes(cell: &str, out: &mut [u8]) -> Result<(), String> {
+/// Why a cell does not hold a value of its column's leaf (the syntax of the module doc).
+#[derive(Debug, PartialEq, thiserror::Error)]
+enum CellError {
+    #[error("{digits} hexadecimal digits for {bytes} bytes, expected {}", 2 * bytes)]
+    HexLength { digits: usize, bytes: usize },
+    #[error("not hexadecimal digits")]
+    NotHexDigits,
+    #[error("`{0}` is not a hex byte")]
+    NotHexByte(String),
+    #[error("`{0}` is not an integer")]
+    NotInteger(String),
+    #[error("{value} does not fit {ty}")]
+    DoesNotFit { value: i128, ty: &'static str },
+    #[error("`{0}` is not a number")]
+    NotNumber(String),
+    #[error("{0} is beyond the range of f32")]
+    BeyondF32(f64),
+    #[error("`{0}` is not a boolean (0, 1, false, true)")]
+    NotBoolean(String),
+}
+
+fn hex_bytes(cell: &str, out: &mut [u8]) -> Result<(), CellError> {
     if cell.len() != 2 * out.len() {
-        return Err(format!(
-            "{} hexadecimal digits for {} bytes, expected {}",
-            cell.len(),
-            out.len(),
-            2 * out.len()
-        ));
+        return Err(CellError::HexLength {
+            digits: cell.len(),
+            bytes: out.len(),
+        });
     }
     for (i, o) in out.iter_mut().enumerate() {
-        let pair = cell.get(2 * i..2 * i + 2).ok_or("not hexadecimal digits")?;
-        *o = u8::from_str_radix(pair, 16).map_err(|_| format!("`{pair}` is not a hex byte"))?;
+        let pair = cell.get(2 * i..2 * i + 2).ok_or(CellError::NotHexDigits)?;
+        *o = u8::from_str_radix(pair, 16).map_err(|_| CellError::NotHexByte(pair.into()))?;
     }
     Ok(())
 }
 
 impl SetFromRow<'_> {
-    fn set(&mut self, cell: &str, leaf: LeafMut<'_>) -> Result<(), String> {
-        fn int<T: TryFrom<i128>>(cell: &str, x: &mut T, ty: &str) -> Result<(), String> {
-            let v = parse_int(cell).ok_or_else(|| format!("`{cell}` is not an integer"))?;
-            *x = T::try_from(v).map_err(|_| format!("{v} does not fit {ty}"))?;
+    fn set(&mut self, cell: &str, leaf: LeafMut<'_>) -> Result<(), CellError> {
+        fn int<T: TryFrom<i128>>(cell: &str, x: &mut T, ty: &'static str) -> Result<(), CellError> {
+            let v = parse_int(cell).ok_or_else(|| CellError::NotInteger(cell.into()))?;
+            *x = T::try_from(v).map_err(|_| CellError::DoesNotFit { value: v, ty })?;
             Ok(())
         }
         let float = |cell: &str| {
             cell.parse::<f64>()
-                .map_err(|_| format!("`{cell}` is not a number"))
+                .map_err(|_| CellError::NotNumber(cell.into()))
         };
         match leaf {
             LeafMut::F64(x) => *x = float(cell)?,
@@ -130,7 +149,7 @@ impl SetFromRow<'_> {
                 let v = float(cell)?;
                 let v32 = v as f32;
                 if v.is_finite() && !v32.is_finite() {
-                    return Err(format!("{v} is beyond the range of f32"));
+                    return Err(CellError::BeyondF32(v));
                 }
                 *x = v32;
             }
@@ -144,7 +163,7 @@ impl SetFromRow<'_> {
                 *x = match cell {
                     "1" | "true" => true,
                     "0" | "false" => false,
-                    _ => return Err(format!("`{cell}` is not a boolean (0, 1, false, true)")),
+                    _ => return Err(CellError::NotBoolean(cell.into())),
                 }
             }
             LeafMut::Bytes(b) => hex_bytes(cell, b)?,
@@ -400,12 +419,22 @@ mod tests {
         let mut b = [0u8; 3];
         hex_bytes("0FA000", &mut b).unwrap();
         assert_eq!(b, [0x0f, 0xa0, 0x00]);
-        assert!(
-            hex_bytes("0fa0", &mut b)
-                .unwrap_err()
-                .contains("expected 6")
+        let e = hex_bytes("0fa0", &mut b).unwrap_err();
+        assert_eq!(
+            e,
+            CellError::HexLength {
+                digits: 4,
+                bytes: 3
+            }
         );
-        assert!(hex_bytes("0fa0zz", &mut b).unwrap_err().contains("`zz`"));
+        assert_eq!(
+            e.to_string(),
+            "4 hexadecimal digits for 3 bytes, expected 6"
+        );
+        let e = hex_bytes("0fa0zz", &mut b).unwrap_err();
+        assert_eq!(e.to_string(), "`zz` is not a hex byte");
+        // a multi-byte character is not split: no digits there
+        assert_eq!(hex_bytes("0éfa0", &mut b), Err(CellError::NotHexDigits));
         // u64 beyond 2^53 is exact
         assert_eq!(
             cell(&LeafValue::Int(u64::MAX.into())),

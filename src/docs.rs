@@ -34,10 +34,32 @@ pub fn markdown(s: &BlockSpec) -> String {
     )
 }
 
+/// Why a section cannot be generated.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum GroupError {
+    #[error("no block kind named")]
+    NoKind,
+    #[error(
+        "`{first}` and `{other}` differ in ports, counters, parameters or rates: give each its own section"
+    )]
+    Differ { first: String, other: String },
+}
+
+/// Why a document's generated sections cannot be synchronised; `line` is 1-based.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum DocsError {
+    #[error("line {line}: unknown block kind `{kind}`")]
+    UnknownKind { line: usize, kind: String },
+    #[error("line {line}: {source}")]
+    Group { line: usize, source: GroupError },
+    #[error("line {line}: `{BEGIN}{kinds} -->` without `{END}`")]
+    Unterminated { line: usize, kinds: String },
+}
+
 /// One table for kinds with identical ports, counters, parameters and rates.
-pub fn markdown_group(specs: &[&BlockSpec]) -> Result<String, String> {
+pub fn markdown_group(specs: &[&BlockSpec]) -> Result<String, GroupError> {
     let [first, rest @ ..] = specs else {
-        return Err("no block kind named".into());
+        return Err(GroupError::NoKind);
     };
     if rest.is_empty() {
         return Ok(markdown(first));
@@ -45,10 +67,10 @@ pub fn markdown_group(specs: &[&BlockSpec]) -> Result<String, String> {
     let head = |s: &BlockSpec| format!("{} Hz, allowed {}", s.default_rate, s.rates);
     for s in rest {
         if tables(s) != tables(first) || head(s) != head(first) {
-            return Err(format!(
-                "`{}` and `{}` differ in ports, counters, parameters or rates: give each its own section",
-                first.kind, s.kind
-            ));
+            return Err(GroupError::Differ {
+                first: first.kind.to_string(),
+                other: s.kind.to_string(),
+            });
         }
     }
     let names: Vec<String> = specs.iter().map(|s| format!("`{}`", s.kind)).collect();
@@ -168,7 +190,7 @@ fn columns(p: &PortSpec) -> String {
 
 /// `text` with every generated section replaced by the registry's tables; an error
 /// names the line of an unknown kind or an unterminated section.
-pub fn sync(text: &str, reg: &Registry) -> Result<String, String> {
+pub fn sync(text: &str, reg: &Registry) -> Result<String, DocsError> {
     let mut out = String::new();
     let mut lines = text.split_inclusive('\n').enumerate();
     while let Some((n, line)) = lines.next() {
@@ -180,11 +202,16 @@ pub fn sync(text: &str, reg: &Registry) -> Result<String, String> {
         let specs = kind
             .split_whitespace()
             .map(|k| {
-                reg.get(k)
-                    .ok_or_else(|| format!("line {}: unknown block kind `{k}`", n + 1))
+                reg.get(k).ok_or_else(|| DocsError::UnknownKind {
+                    line: n + 1,
+                    kind: k.to_string(),
+                })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let body = markdown_group(&specs).map_err(|e| format!("line {}: {e}", n + 1))?;
+        let body = markdown_group(&specs).map_err(|source| DocsError::Group {
+            line: n + 1,
+            source,
+        })?;
         loop {
             match lines.next() {
                 Some((_, l)) if l.trim_end() == END => {
@@ -196,10 +223,10 @@ pub fn sync(text: &str, reg: &Registry) -> Result<String, String> {
                 }
                 Some(_) => {}
                 None => {
-                    return Err(format!(
-                        "line {}: `{BEGIN}{kind} -->` without `{END}`",
-                        n + 1
-                    ));
+                    return Err(DocsError::Unterminated {
+                        line: n + 1,
+                        kinds: kind.to_string(),
+                    });
                 }
             }
         }

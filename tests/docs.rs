@@ -87,10 +87,10 @@ fn sync_rewrites_a_section_and_reports_mistakes() {
         assert!(synced.contains(&format!("| `{name}` |")), "{name}");
     }
     let e = dart::docs::sync("a\n<!-- generated: hovr -->\n", &reg).unwrap_err();
-    assert_eq!(e, "line 2: unknown block kind `hovr`");
+    assert_eq!(e.to_string(), "line 2: unknown block kind `hovr`");
     let e = dart::docs::sync("<!-- generated: hover -->\nx\n", &reg).unwrap_err();
     assert_eq!(
-        e,
+        e.to_string(),
         "line 1: `<!-- generated: hover -->` without `<!-- end generated -->`"
     );
     // one table for kinds that are identical, an error for kinds that are not
@@ -106,7 +106,21 @@ fn sync_rewrites_a_section_and_reports_mistakes() {
         &reg,
     )
     .unwrap_err();
-    assert!(e.starts_with("line 1: `fcf_cf` and `hover` differ"), "{e}");
+    assert_eq!(
+        e,
+        dart::docs::DocsError::Group {
+            line: 1,
+            source: dart::docs::GroupError::Differ {
+                first: "fcf_cf".into(),
+                other: "hover".into()
+            }
+        }
+    );
+    assert!(
+        e.to_string()
+            .starts_with("line 1: `fcf_cf` and `hover` differ"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -570,7 +570,8 @@ pub fn sim(a: SimArgs) -> Result<Exit, Error> {
     let (summary, samples) = simulate(&a)?;
     if let Some(dir) = &a.report {
         let failed = |e: String| Error::Run(format!("--report {}: {e}", dir.display()));
-        report::write_csv(&dir.join("samples.csv"), &samples).map_err(failed)?;
+        let csv = dir.join("samples.csv");
+        report::write_csv(&csv, &samples).map_err(|e| failed(format!("{}: {e}", csv.display())))?;
         report::plot_3d(&dir.join("trajectory_3d.png"), &samples, &summary.graph)
             .map_err(|e| failed(e.to_string()))?;
         report::plot_axes(&dir.join("axes.png"), &samples).map_err(|e| failed(e.to_string()))?;

@@ -18,8 +18,10 @@ fn fonts() {
     });
 }
 
-pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), String> {
-    let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+/// Writes the samples as CSV, one row per sample; the error is the csv crate's (its
+/// I/O errors included).
+pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), csv::Error> {
+    let mut w = csv::Writer::from_path(path)?;
     w.write_record([
         "t",
         "truth_x",
@@ -35,8 +37,7 @@ pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), String> {
         "setpoint_z",
         "setpoint_psi",
         "estimate_valid",
-    ])
-    .map_err(|e| e.to_string())?;
+    ])?;
     for s in samples {
         let v = [
             s.t,
@@ -54,10 +55,9 @@ pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), String> {
             s.setpoint_psi,
             f64::from(u8::from(s.estimate_valid)),
         ];
-        w.write_record(v.iter().map(|x| format!("{x}")))
-            .map_err(|e| e.to_string())?;
+        w.write_record(v.iter().map(|x| format!("{x}")))?;
     }
-    w.flush().map_err(|e| e.to_string())
+    Ok(w.flush()?)
 }
 
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
