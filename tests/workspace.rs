@@ -87,3 +87,159 @@ fn rust_version_is_the_highest_of_the_dependencies() {
         );
     }
 }
+
+/// The modules a source file names through `crate::NAME` (and, at the top of a crate,
+/// `super::NAME` from a sub-module file); comments (doc links) and test code (from
+/// `#[cfg(test)]` on) left out.
+fn names_used(text: &str, prefixes: &[&str]) -> Vec<String> {
+    let code: String = text
+        .split("#[cfg(test)]")
+        .next()
+        .unwrap_or("")
+        .lines()
+        .map(|l| format!("{}\n", l.split("//").next().unwrap_or("")))
+        .collect();
+    let mut out = Vec::new();
+    for prefix in prefixes {
+        for (at, _) in code.match_indices(prefix) {
+            let rest = &code[at + prefix.len()..];
+            // `crate::a::b`, `crate::{a, b::c}`
+            let inner = match rest.strip_prefix('{') {
+                Some(r) => &r[..r.find('}').unwrap_or(r.len())],
+                None => rest,
+            };
+            let items: Vec<&str> = if rest.starts_with('{') {
+                inner.split(',').collect()
+            } else {
+                vec![inner]
+            };
+            for item in items {
+                let name: String = item
+                    .trim_start()
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
+                if !name.is_empty() {
+                    out.push(name);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The top-level modules of the crate rooted at `src` and the modules each one names:
+/// `src/a.rs` and `src/a/*.rs` are module `a`.
+fn module_graph(src: &std::path::Path) -> std::collections::BTreeMap<String, Vec<String>> {
+    let mut graph = std::collections::BTreeMap::<String, Vec<String>>::new();
+    let mut add = |module: String, text: &str, prefixes: &[&str]| {
+        graph.entry(module.clone()).or_default().extend(
+            names_used(text, prefixes)
+                .into_iter()
+                .filter(|n| *n != module),
+        );
+    };
+    for e in std::fs::read_dir(src).unwrap() {
+        let p = e.unwrap().path();
+        let stem = p.file_stem().unwrap().to_string_lossy().into_owned();
+        if p.is_dir() {
+            for f in std::fs::read_dir(&p).unwrap() {
+                let f = f.unwrap().path();
+                if f.extension().is_some_and(|x| x == "rs") {
+                    let text = std::fs::read_to_string(&f).unwrap();
+                    // in src/a/mod.rs, `super::b` is the sibling b
+                    let prefixes: &[&str] = if f.ends_with("mod.rs") {
+                        &["crate::", "super::"]
+                    } else {
+                        &["crate::"]
+                    };
+                    add(stem.clone(), &text, prefixes);
+                }
+            }
+        } else if p.extension().is_some_and(|x| x == "rs")
+            && !["lib", "main"].contains(&stem.as_str())
+        {
+            add(
+                stem,
+                &std::fs::read_to_string(&p).unwrap(),
+                &["crate::", "super::"],
+            );
+        }
+    }
+    let modules: Vec<String> = graph.keys().cloned().collect();
+    for uses in graph.values_mut() {
+        uses.retain(|u| modules.contains(u));
+        uses.sort();
+        uses.dedup();
+    }
+    graph
+}
+
+/// A cycle of module imports, if any (depth-first search).
+fn cycle(graph: &std::collections::BTreeMap<String, Vec<String>>) -> Option<Vec<String>> {
+    fn visit(
+        m: &str,
+        graph: &std::collections::BTreeMap<String, Vec<String>>,
+        path: &mut Vec<String>,
+        done: &mut std::collections::BTreeSet<String>,
+    ) -> Option<Vec<String>> {
+        if let Some(i) = path.iter().position(|p| p == m) {
+            let mut c = path[i..].to_vec();
+            c.push(m.to_string());
+            return Some(c);
+        }
+        if done.contains(m) {
+            return None;
+        }
+        path.push(m.to_string());
+        for u in graph.get(m).into_iter().flatten() {
+            if let Some(c) = visit(u, graph, path, done) {
+                return Some(c);
+            }
+        }
+        path.pop();
+        done.insert(m.to_string());
+        None
+    }
+    let mut done = std::collections::BTreeSet::new();
+    graph
+        .keys()
+        .find_map(|m| visit(m, graph, &mut Vec::new(), &mut done))
+}
+
+/// No two modules of a crate import each other, directly or through others (issue 10:
+/// `hybrid_mixer` <-> `rc_encoding`, `src/cli` <-> `src/sim` were such circles): a
+/// shared fact lives below both, in the framework or a module of its own.
+#[test]
+fn no_module_imports_itself_through_others() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for krate in [
+        "src",
+        "blocks/src",
+        "sim/src",
+        "vision/src",
+        "drivers/src",
+        "framework/src",
+    ] {
+        let g = module_graph(&root.join(krate));
+        assert!(g.len() >= 3, "{krate}: {g:?}");
+        assert_eq!(cycle(&g), None, "{krate}");
+    }
+    // the scan sees imports: a circle made on purpose is found
+    let mut g = module_graph(&root.join("blocks/src"));
+    assert!(g["hybrid_mixer"].is_empty() || !g["hybrid_mixer"].contains(&"rc_encoding".into()));
+    g.get_mut("rc_encoding")
+        .unwrap()
+        .push("hybrid_mixer".into());
+    g.get_mut("hybrid_mixer")
+        .unwrap()
+        .push("rc_encoding".into());
+    assert!(cycle(&g).is_some());
+    assert_eq!(
+        names_used(
+            "use crate::{pid::Pid, camera_model as cm};\nx = crate::ppm::f();",
+            &["crate::"]
+        ),
+        ["pid", "camera_model", "ppm"]
+    );
+}
