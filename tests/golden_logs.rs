@@ -59,6 +59,27 @@ fn built_in_graphs_as_written_now_reproduce_the_golden_logs() {
         );
         let mut log = dart::load::read_log(&path).unwrap();
         let now = dart::load::load_graph(name, &[]).unwrap();
+        // the same blocks with the same values, whatever the layout of the text: every
+        // gate of the world, not only those this log's 8 s reach
+        let then = dart_framework::graph::load_checked(
+            &dart_framework::graph::MemSource {
+                files: vec![("log.ron".into(), log.graph_text.clone())],
+            },
+            "log.ron",
+            &reg,
+            &[],
+        )
+        .unwrap();
+        assert_eq!(then.blocks.len(), now.blocks.len(), "{name}");
+        for (a, b) in then.blocks.iter().zip(&now.blocks) {
+            assert_eq!((&a.name, &a.kind, a.rate_hz), (&b.name, &b.kind, b.rate_hz));
+            for p in a.spec.params {
+                let v = |g: &dart_framework::graph::GraphBlock| {
+                    g.params.parse::<ron::Value>(p.name).unwrap()
+                };
+                assert_eq!(v(a), v(b), "{name}: {}.{}", a.name, p.name);
+            }
+        }
         log.graph_text = now.text;
         let r = dart_framework::record::replay_on(&log, &reg, &[], &[], &dart::platform()).unwrap();
         assert!(
