@@ -115,11 +115,11 @@ fn iox_echo<T: Payload>() {
 
 /// A zeroed payload on the heap (a frame is too large for a test thread's stack).
 fn zeroed<T: Payload>() -> &'static T {
-    // (Box::new_zeroed is newer than the workspace's rust-version 1.89)
+    // (Box::new_zeroed needs Rust 1.92)
     let layout = std::alloc::Layout::new::<T>();
     assert!(layout.size() > 0);
-    // SAFETY: the layout is not zero-sized; the payloads here are byte arrays, for which
-    // all-zero is a valid value; the allocation is leaked, so the reference is 'static.
+    // SAFETY: a non-zero-sized layout; the payloads here are byte arrays, for which
+    // all-zero is a valid value; the allocation is leaked, never freed.
     unsafe {
         let p = std::alloc::alloc_zeroed(layout).cast::<T>();
         if p.is_null() {

@@ -1,6 +1,8 @@
 //! `dart`: the command line of the DART navigation stack.
 
 mod cli;
+mod foxglove;
+mod plot_fonts;
 mod sim;
 
 use clap::Parser;

@@ -384,8 +384,8 @@ fn saddle(img: &(usize, usize, Vec<u8>), p: [f64; 2], r: i64) -> Option<[f64; 2]
                 let gx = (at(x + 1, y)? - at(x - 1, y)?) / 2.0;
                 let gy = (at(x, y + 1)? - at(x, y - 1)?) / 2.0;
                 let d2 = ((x - cx).pow(2) + (y - cy).pow(2)) as f64;
-                let half = r as f64 / 2.0;
-                let wt = libm::exp(-d2 / (2.0 * half * half));
+                let s = r as f64 / 2.0;
+                let wt = libm::exp(-d2 / (2.0 * s * s));
                 let g = nalgebra::Vector2::new(gx, gy);
                 let gg = g * g.transpose() * wt;
                 a += gg;

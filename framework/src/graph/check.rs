@@ -357,8 +357,7 @@ fn check_params(
 
 /// The location `off` bytes into `text`, which starts at `loc`.
 fn advance(loc: &Loc, text: &str, off: usize) -> Loc {
-    // the char boundary at or before `off` (str::floor_char_boundary is newer than the
-    // workspace's rust-version 1.89); index 0 is one, so the loop ends
+    // the char boundary at or before `off` (str::floor_char_boundary needs Rust 1.91)
     let mut end = off.min(text.len());
     while !text.is_char_boundary(end) {
         end -= 1;
