@@ -213,18 +213,25 @@ fn cycle(graph: &std::collections::BTreeMap<String, Vec<String>>) -> Option<Vec<
 #[test]
 fn no_module_imports_itself_through_others() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    for krate in [
-        "src",
-        "blocks/src",
-        "sim/src",
-        "vision/src",
-        "drivers/src",
-        "framework/src",
-    ] {
+    for krate in ["src", "blocks/src", "sim/src", "vision/src", "drivers/src"] {
         let g = module_graph(&root.join(krate));
         assert!(g.len() >= 3, "{krate}: {g:?}");
         assert_eq!(cycle(&g), None, "{krate}");
     }
+    // the one circle left, brought by the drivers in graph files (issue 12): the graph
+    // checker knows driver specs, a driver runs through the executors, the executors take
+    // a graph. Pinned so that it is not forgotten and no other one joins it: breaking it
+    // (driver specs below graph, or the executors not naming drivers) fails this line.
+    let g = module_graph(&root.join("framework/src"));
+    assert_eq!(
+        cycle(&g),
+        Some(
+            ["driver", "exec", "graph", "driver"]
+                .map(String::from)
+                .to_vec()
+        ),
+        "framework/src"
+    );
     // the scan sees imports: a circle made on purpose is found
     let mut g = module_graph(&root.join("blocks/src"));
     assert!(g["hybrid_mixer"].is_empty() || !g["hybrid_mixer"].contains(&"rc_encoding".into()));

@@ -713,6 +713,7 @@ mod tests {
                         process: None,
                         wcet_s: None,
                         loc: Loc::command_line(),
+                        driver: None,
                     }
                 })
                 .collect();

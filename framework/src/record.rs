@@ -274,7 +274,8 @@ impl Log {
                 Record::Metadata(m) if m.name == "dart" => meta = Some(m.metadata),
                 Record::Metadata(m) if m.name == "dart.end" => end = Some(m.metadata),
                 Record::Metadata(m) if m.name == "dart.platform" => platform = Some(m.metadata),
-                Record::Channel(c) => {
+                // a channel is written twice (data section and summary): once is a topic
+                Record::Channel(c) if !ids.contains_key(&c.id) => {
                     ids.insert(c.id, topics.len());
                     topics.push(c.topic.clone());
                 }

@@ -2,6 +2,8 @@
 
 mod block_csv;
 mod blocks;
+mod devices;
+mod drivers;
 mod graph;
 mod log;
 mod replay;
@@ -22,9 +24,10 @@ use dart::{Error, Exit};
 /// `dart replay run.mcap`.
 ///
 /// Exit status: 0 success; 1 a negative verdict (graph check errors or a missed
-/// deadline, a replay divergence, a simulated mission not completed); 2 a usage or
-/// input error (nothing ran); 3 `run --strict` and the run was not reproducible; 4 the
-/// run started and failed (a fault, an output that could not be written).
+/// deadline, a replay divergence, a simulated mission not completed, a device not ok);
+/// 2 a usage or input error, or a device a driver cannot open (nothing ran); 3 `run
+/// --strict` and the run was not reproducible; 4 the run started and failed (a fault,
+/// an output that could not be written).
 #[derive(Parser)]
 #[command(name = "dart", version, about, long_about, max_term_width = 100)]
 pub struct Cli {
@@ -49,6 +52,12 @@ enum Cmd {
     Blocks(blocks::BlocksArgs),
     /// Run one block over a CSV file, one row per release (columns `port.field`).
     Block(block_csv::BlockArgs),
+    /// List the driver kinds compiled into this binary (devices a graph's `drivers:`
+    /// section can bind), with ports, health counters and parameters.
+    Drivers(drivers::DriversArgs),
+    /// Probe every device of a graph for bring-up (present, permissions, identity or
+    /// first frame): a table, exit 0 when all are ok.
+    Devices(devices::DevicesArgs),
     /// Fly a simulated mission (default: the DART-2 three-gate mission at 0.8 m/s) and
     /// print the thesis-style table of tracking errors.
     Sim(crate::sim::SimArgs),
@@ -69,6 +78,8 @@ pub fn dispatch(cli: Cli) -> Result<Exit, Error> {
         Cmd::Graph(g) => graph::graph(g),
         Cmd::Blocks(a) => blocks::blocks(a),
         Cmd::Block(a) => block_csv::block(a),
+        Cmd::Drivers(a) => drivers::drivers(a),
+        Cmd::Devices(a) => devices::devices(a),
         Cmd::Sim(a) => crate::sim::sim(a),
         Cmd::Detect(a) => vision::detect(a),
         Cmd::Calibrate(a) => vision::calibrate(a),

@@ -81,6 +81,7 @@ pub fn run(a: RunArgs) -> Result<Exit, Error> {
         crate::foxglove::close(live);
         return r;
     }
+    super::drivers::refuse_lockstep(&a.graph, &graph)?;
     let mut rt = Runtime::new(graph, a.seed).map_err(Error::input)?;
     let started = std::time::Instant::now();
     let end = match &a.record {
@@ -131,14 +132,23 @@ fn run_realtime(
         display: a.display_sample_time,
         ..RtConfig::default()
     };
-    let mut rec = match &a.record {
-        Some(path) => Some(create_log(path, &graph, a.seed, &a.wires)?),
-        None => None,
-    };
     let mut ex = RtExecutor::new(graph, a.seed, cfg).map_err(Error::input)?;
     for w in ex.warnings() {
         eprintln!("warning: {w}");
     }
+    // the devices of every driver node first: an error names the device and the graph
+    // line, and no log is created (nor an old one overwritten) for a run that cannot start
+    let drivers = dart_framework::driver::start(&mut ex, None)?;
+    let mut rec = match &a.record {
+        Some(path) => match create_log(path, &ex.graph, a.seed, &a.wires) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                drivers.stop();
+                return Err(e);
+            }
+        },
+        None => None,
+    };
     dart::on_interrupt(ex.stop_handle());
     eprintln!(
         "running {} in real time for {} s (Ctrl-C to stop)",
@@ -151,6 +161,9 @@ fn run_realtime(
     } else {
         ex.run(end_tick, Some(&mut obs))
     };
+    for w in drivers.stop() {
+        eprintln!("warning: {w}");
+    }
     if let (Some(r), Some(path)) = (rec.as_mut(), &a.record) {
         r.finish(&report.end)
             .map_err(|e| Error::Run(format!("--record {e}")))?;

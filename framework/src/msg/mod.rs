@@ -8,6 +8,7 @@
 //! columns (`port.field.sub`) and dumps, and iceoryx2's [`ZeroCopySend`] so that it can
 //! cross processes.
 
+pub mod autopilot;
 pub mod cdr;
 pub mod core;
 pub mod estimators;
@@ -22,6 +23,7 @@ pub mod vision;
 
 pub use self::core::*;
 pub use self::sim::*;
+pub use autopilot::AutopilotStatus;
 pub use cdr::DecodeError;
 pub use dart_derive::{Fields, Message};
 pub use estimators::*;

@@ -60,11 +60,19 @@ impl Shared {
     pub(super) fn nanos(&self, tick: Tick) -> u64 {
         (u128::from(tick) * 1_000_000_000 / u128::from(self.base_hz)) as u64
     }
-    /// The tick of the current wall time, rounded down (0 before the start).
+    /// The tick of the current wall time, rounded down (0 before tick 0; meaningless
+    /// before `run` has set the start time: see [`Shared::now_tick_or_zero`]).
     pub(super) fn now_tick(&self) -> Tick {
         let start = self.start_ns.load(Ordering::Acquire);
         let el = sys::now_ns().saturating_sub(start);
         (u128::from(el) * u128::from(self.base_hz) / 1_000_000_000) as Tick
+    }
+    /// [`Shared::now_tick`], but 0 before the run has a start time (drivers ask early).
+    pub(super) fn now_tick_or_zero(&self) -> Tick {
+        if self.start_ns.load(Ordering::Acquire) == 0 {
+            return 0;
+        }
+        self.now_tick()
     }
     pub(super) fn violation(&self, tick: Tick) {
         if tick <= self.stop.load(Ordering::Acquire) {
@@ -104,10 +112,61 @@ pub struct SourceHandle {
 }
 
 impl SourceHandle {
+    /// The run has started (tick 0 is in the past) and is not over: a publication now
+    /// would be accepted.
+    pub fn accepting(&self) -> bool {
+        let s = &*self.shared;
+        let start = s.start_ns.load(Ordering::Acquire);
+        start != 0 && sys::now_ns() >= start && !s.finished.load(Ordering::Acquire)
+    }
+
+    /// The run is over: publications are refused from now on.
+    pub fn finished(&self) -> bool {
+        self.shared.finished.load(Ordering::Acquire)
+    }
+
+    /// The current tick (0 before the run starts).
+    pub fn now_tick(&self) -> Tick {
+        self.shared.now_tick_or_zero()
+    }
+
+    /// The tick of `CLOCK_MONOTONIC` time `ns` (rounded down; 0 for a time before tick 0
+    /// or before the run starts): a device's capture time as a tick.
+    pub fn tick_of_ns(&self, ns: u64) -> Tick {
+        let s = &*self.shared;
+        let start = s.start_ns.load(Ordering::Acquire);
+        if start == 0 {
+            return 0;
+        }
+        (u128::from(ns.saturating_sub(start)) * u128::from(s.base_hz) / 1_000_000_000) as Tick
+    }
+
+    /// The stamp of the last sample published on output `port`.
+    pub fn last_stamp(&self, port: usize) -> Option<Tick> {
+        *self.last.get(port)?
+    }
+
+    /// The stamp a publication on `port` would get now (see [`SourceHandle::publish`]).
+    pub fn stamp_now(&self, port: usize) -> Tick {
+        let floor = self.last_stamp(port).map_or(0, |l| l + 1);
+        (self.shared.now_tick_or_zero() + 1).max(floor)
+    }
+
     /// Publishes `value` on output `port`; returns its stamp, or `None` when the run has
     /// not started or is over, or the port or type is wrong. Two samples of one port
     /// never share a tick: a second one within a tick is stamped one tick later.
     pub fn publish<T: Message>(&mut self, port: usize, value: T) -> Option<Tick> {
+        self.publish_with(port, |v: &mut T| *v = value)
+    }
+
+    /// Like [`SourceHandle::publish`], the value written in place by `fill` into the
+    /// handle's own slot (which holds the port's previous value): large messages (a
+    /// camera frame) are not moved through the stack.
+    pub fn publish_with<T: Message>(
+        &mut self,
+        port: usize,
+        fill: impl FnOnce(&mut T),
+    ) -> Option<Tick> {
         let s = &*self.shared;
         let start = s.start_ns.load(Ordering::Acquire);
         if start == 0 || sys::now_ns() < start || s.finished.load(Ordering::Acquire) {
@@ -115,7 +174,7 @@ impl SourceHandle {
         }
         let ch = *self.outputs.get(port)?;
         let scratch = self.scratch.get_mut(port)?;
-        scratch.as_any_mut().downcast_mut::<Slot<T>>()?.value = value;
+        fill(&mut scratch.as_any_mut().downcast_mut::<Slot<T>>()?.value);
         let last = self.last.get_mut(port)?;
         let floor = last.map_or(0, |l| l + 1);
         let stamp = s.rings[ch].publish_with(&**scratch, || (s.now_tick() + 1).max(floor))?;
