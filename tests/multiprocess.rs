@@ -325,7 +325,7 @@ fn a_killed_sim_process_makes_the_controller_hold() {
 
 #[test]
 fn a_killed_vision_process_suspends_the_mission() {
-    use dart_framework::msg::{GateTarget, MarkerDetections, mission::phase};
+    use dart_framework::msg::{GateTarget, MarkerDetections, Phase};
     let (code, err, log) = launch_and_fail("vision", Fault::Kill);
     assert_eq!(code, 4, "{err}");
     let t = loss_time(&err, "vision");
@@ -337,14 +337,14 @@ fn a_killed_vision_process_suspends_the_mission() {
     assert!(
         target
             .iter()
-            .any(|(t, g)| *t < last && g.phase != phase::OFF),
+            .any(|(t, g)| *t < last && g.phase != Phase::Off.code()),
         "the mission ran before"
     );
     let bound = last + 2 * period(&log, 30) + 2 * period(&log, 200);
     let late: Vec<_> = target.iter().filter(|(t, _)| *t > bound).collect();
     assert!(late.len() > 10, "the planner went on: {}", late.len());
     assert!(
-        late.iter().all(|(_, g)| g.phase == phase::OFF),
+        late.iter().all(|(_, g)| g.phase == Phase::Off.code()),
         "suspended after {bound}"
     );
 }

@@ -18,7 +18,6 @@
 //! Each loss of a fresh status counts once in `status_timeouts`; each hand-back by the
 //! pilot (autonomous on → off while the status is fresh) in `hand_backs`.
 
-use crate::hybrid_mixer::seconds_to_ticks;
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::{AutopilotStatus, FlightMode, Health};
 use dart_framework::param::ParamError;
@@ -100,9 +99,9 @@ pub struct AutopilotMode {
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
     let delay = p.f64("mission_delay")?;
     Ok(Box::new(AutopilotMode::new(
-        seconds_to_ticks(p.f64("timeout")?, ctx.base_hz),
+        ctx.timeout_ticks("timeout", p.f64("timeout")?)?,
         if delay > 0.0 {
-            seconds_to_ticks(delay, ctx.base_hz)
+            ctx.timeout_ticks("mission_delay", delay)?
         } else {
             0
         },

@@ -19,7 +19,6 @@
 //! telemetry the mode is manual. Each loss of fresh telemetry counts once in
 //! `link_timeouts`.
 
-use crate::hybrid_mixer::seconds_to_ticks;
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::{FlightMode, Health, MixerTelemetry};
 use dart_framework::param::ParamError;
@@ -75,10 +74,9 @@ pub struct LinkMode {
 }
 
 fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
-    Ok(Box::new(LinkMode::new(seconds_to_ticks(
-        p.f64("timeout")?,
-        ctx.base_hz,
-    ))))
+    Ok(Box::new(LinkMode::new(
+        ctx.timeout_ticks("timeout", p.f64("timeout")?)?,
+    )))
 }
 
 impl LinkMode {
@@ -157,8 +155,9 @@ mod tests {
             h.written::<FlightMode>(0).copied().map(|m| m.autonomous),
             Some(true)
         );
-        // 0.05 s at 44 Hz rounds up to 3 ticks: tick 3 is fresh, tick 4 stale
-        for _ in 0..3 {
+        // 0.05 s at 44 Hz is 2.2 ticks, the nearest 2 (BuildContext::timeout_ticks, the
+        // project's one seconds-to-ticks rule): tick 2 is fresh, tick 3 stale
+        for _ in 0..2 {
             h.step();
         }
         assert_eq!(

@@ -189,6 +189,47 @@ fn merged_text_checks_and_runs_identically() {
 }
 
 #[test]
+fn named_values_are_written_out_in_the_merged_text() {
+    let base = r#"(
+    values: {"k": 2.0, "noise": 0.5},
+    blocks: {
+        "src": (kind: "counter", params: (noise: "$noise")),
+        "amp": (kind: "gain", params: (k: "$k")),
+    },
+    wires: ["src.y -> amp.x"],
+)"#;
+    // the top file gives `k` again: every use follows, the base's too
+    let top = r#"(
+    include: ["base.ron"],
+    values: {"k": -3.0, "other": 7.0},
+    blocks: {"amp2": (kind: "gain", params: (k: "$k"))},
+    wires: ["amp.y -> amp2.x"],
+)"#;
+    let files = [("top.ron", top), ("base.ron", base)];
+    let g = with_overrides(&files, &[]).unwrap();
+    let k = |g: &Graph, b: &str| g.blocks[g.block(b).unwrap()].params.f64("k").unwrap();
+    assert_eq!((k(&g, "amp"), k(&g, "amp2")), (-3.0, -3.0));
+    assert_eq!(g.blocks[0].params.f64("noise").unwrap(), 0.5);
+    // the merged text is self-contained: values written out, no references left
+    assert!(
+        !g.text.contains('$') && !g.text.contains("values"),
+        "{}",
+        g.text
+    );
+    let g2 = load(&[("merged.ron", &g.text)]).unwrap();
+    assert_eq!(g2.text, g.text);
+    assert!(trace(g, 1.0, 3).0 == trace(g2, 1.0, 3).0);
+    // a command-line value may refer to a named value as well
+    let g3 = with_overrides(&files, &["amp2.k=\"$other\""]).unwrap();
+    assert_eq!((k(&g3, "amp"), k(&g3, "amp2")), (-3.0, 7.0));
+    let Err(e) = with_overrides(&files, &["amp2.k=\"$nope\""]) else {
+        panic!("an unknown value is an error")
+    };
+    assert_eq!(e.len(), 1);
+    assert_at(&e[0], "<command line>:1:1", "no value named `nope`");
+}
+
+#[test]
 fn a_comment_in_a_command_line_value_does_not_break_the_merged_text() {
     let g = with_overrides(&[("g.ron", BASE)], &["amp.k=4.0 // four", "src.noise=0.5"]).unwrap();
     let g2 = load(&[("m.ron", &g.text)]).unwrap();
@@ -203,6 +244,38 @@ fn partial_base_merged_text_stays_partial() {
     let g = load(&[("base.ron", base)]).unwrap();
     assert!(g.text.contains("partial: true"), "{}", g.text);
     assert!(load(&[("m.ron", &g.text)]).is_ok());
+}
+
+#[test]
+fn a_partial_base_keeps_its_named_values_in_the_merged_text() {
+    // a base whose block refers to a value, and a file of values only that it includes
+    let values = "(partial: true, values: {\"k\": 2.0, \"unused\": [1, 2]})";
+    let base = r#"(
+    partial: true,
+    include: ["values.ron"],
+    blocks: {"amp": (kind: "gain", params: (k: "$k"))},
+)"#;
+    let g = load(&[("base.ron", base), ("values.ron", values)]).unwrap();
+    assert_eq!(g.blocks[0].params.f64("k").unwrap(), 2.0);
+    // the merged base still declares the values and still refers to them ...
+    assert!(g.text.contains(r#""k": 2.0"#), "{}", g.text);
+    assert!(g.text.contains(r#"k: "$k""#), "{}", g.text);
+    // ... so that a graph including the merged base can give `k` again
+    let top = r#"(
+    include: ["merged.ron"],
+    values: {"k": -4.0},
+    blocks: {"src": (kind: "counter")},
+    wires: ["src.y -> amp.x"],
+)"#;
+    let g2 = load(&[("top.ron", top), ("merged.ron", &g.text)]).unwrap();
+    assert_eq!(g2.blocks[0].params.f64("k").unwrap(), -4.0);
+    assert!(!g2.text.contains('$'), "{}", g2.text);
+    // a file of values alone checks as a base; alone and not partial, it has no blocks
+    assert!(load(&[("values.ron", values)]).unwrap().blocks.is_empty());
+    let Err(e) = with_overrides(&[("v.ron", "(values: {\"k\": 1.0})")], &[]) else {
+        panic!("a graph of values only that is not partial has no blocks")
+    };
+    assert_eq!(e, ["error: the graph has no blocks"]);
 }
 
 #[test]

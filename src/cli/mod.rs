@@ -4,7 +4,6 @@ mod block_csv;
 mod blocks;
 mod devices;
 mod drivers;
-pub mod foxglove;
 mod graph;
 mod hil_rt;
 mod hil_run;

@@ -57,7 +57,7 @@ pub struct RunArgs {
     /// /camera/overlay; open it in Foxglove (Open connection). A lockstep run is paced to
     /// the wall clock. Never blocks the run: what a slow client cannot take is dropped
     /// and counted.
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = super::foxglove::DEFAULT_ADDR)]
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::foxglove::DEFAULT_ADDR)]
     pub foxglove: Option<String>,
     /// Override a parameter: BLOCK.NAME=VALUE (VALUE in RON syntax), repeatable.
     #[arg(long = "param", value_name = "BLOCK.NAME=VALUE")]
@@ -100,11 +100,11 @@ pub fn run(a: RunArgs) -> Result<Exit, Error> {
         return super::hil_run::run(&a.graph, graph, a.seed, a.duration, &link);
     }
     let mut video = display::open(&graph, a.video.as_deref(), a.windows, &[])?;
-    let mut live = super::foxglove::open(&graph, a.foxglove.as_deref(), &[], a.lockstep)?;
+    let mut live = crate::foxglove::open(&graph, a.foxglove.as_deref(), &[], a.lockstep)?;
     if !a.lockstep {
         let r = run_realtime(&a, graph, end_tick, video.as_mut(), live.as_mut());
         display::close(video, a.video.as_deref())?;
-        super::foxglove::close(live);
+        crate::foxglove::close(live);
         return r;
     }
     super::drivers::refuse_lockstep(&a.graph, &graph)?;
@@ -131,7 +131,7 @@ pub fn run(a: RunArgs) -> Result<Exit, Error> {
         ),
     };
     display::close(video, a.video.as_deref())?;
-    super::foxglove::close(live);
+    crate::foxglove::close(live);
     let wall = started.elapsed().as_secs_f64();
     let sim = rt.graph.time.seconds(end.tick());
     match &end {
@@ -149,7 +149,7 @@ fn run_realtime(
     graph: dart_framework::Graph,
     end_tick: dart_framework::Tick,
     video: Option<&mut dart_vision::display::Display>,
-    live: Option<&mut super::foxglove::LiveView>,
+    live: Option<&mut crate::foxglove::LiveView>,
 ) -> Result<Exit, Error> {
     let cfg = RtConfig {
         priority: (a.rt_priority > 0).then_some(i32::from(a.rt_priority)),

@@ -7,7 +7,7 @@
 //! FCF-MF and SCF-MF-2DOF).
 
 use super::metrics::Sample;
-use super::{Scenario, SimArgs, Summary, graph_and_scenario, report, simulate};
+use super::{Scenario, SimArgs, Summary, graph_and_scenario, simulate};
 use dart::{Error, Exit};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -83,7 +83,7 @@ pub fn plot(
     runs: &[(Summary, Vec<Sample>)],
     title: &str,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    report::fonts();
+    crate::plot_fonts::register();
     let root = BitMapBackend::new(path, (1200, 900)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;

@@ -133,7 +133,7 @@ pub struct SimArgs {
     /// 127.0.0.1:8765), with the log's schemas, plus the overlay video as
     /// /camera/overlay; open it in Foxglove (Open connection). The lockstep flight is
     /// paced to the wall clock (same bits); a slow client loses messages, counted.
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::cli::foxglove::DEFAULT_ADDR)]
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::foxglove::DEFAULT_ADDR)]
     pub foxglove: Option<String>,
     /// Fly each of these graphs on the same scenario and seed and print one table of
     /// their tracking errors (thesis 4.6.2) and one plot of their altitude and distance
@@ -372,8 +372,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
     };
     // the display reads the scenario's estimate, set-point and status channels
     let mut video = display::open(&rt.graph, a.video.as_deref(), a.windows, &names)?;
-    let mut live =
-        crate::cli::foxglove::open(&rt.graph, a.foxglove.as_deref(), &names, !a.realtime)?;
+    let mut live = crate::foxglove::open(&rt.graph, a.foxglove.as_deref(), &names, !a.realtime)?;
     let mut tracker = Tracker::new(ch, base_hz);
     let mut watch = (!a.faults.is_empty()).then(|| {
         faults::FaultWatch::new(
@@ -413,7 +412,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
                 .map_err(|e| Error::Run(format!("--record {e}")))?;
         }
         display::close(video, a.video.as_deref())?;
-        crate::cli::foxglove::close(live);
+        crate::foxglove::close(live);
         if let RunEnd::Fault(f) = &end {
             return Err(Error::run(f));
         }
@@ -458,7 +457,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             .map_err(|e| Error::Run(format!("--record {e}")))?;
     }
     display::close(video, a.video.as_deref())?;
-    crate::cli::foxglove::close(live);
+    crate::foxglove::close(live);
     if let RunEnd::Fault(f) = &end {
         return Err(Error::run(f));
     }
@@ -681,7 +680,11 @@ pub fn sim(a: SimArgs) -> Result<Exit, Error> {
     let (summary, samples) = simulate(&a)?;
     if let Some(dir) = &a.report {
         let failed = |e: String| Error::Run(format!("--report {}: {e}", dir.display()));
-        report::write_csv(&dir.join("samples.csv"), &samples).map_err(failed)?;
+        let at = |path: std::path::PathBuf| {
+            move |e: csv::Error| failed(format!("{}: {e}", path.display()))
+        };
+        let csv = dir.join("samples.csv");
+        report::write_csv(&csv, &samples).map_err(at(csv))?;
         let gates = report::gates_of(&load_runnable(&summary.graph, &a.params)?);
         report::plot_3d(
             &dir.join("trajectory_3d.png"),
@@ -691,7 +694,8 @@ pub fn sim(a: SimArgs) -> Result<Exit, Error> {
         )
         .map_err(|e| failed(e.to_string()))?;
         let crossed = report::crossings(&samples, &gates);
-        report::write_crossings(&dir.join("crossings.csv"), &crossed).map_err(failed)?;
+        let csv = dir.join("crossings.csv");
+        report::write_crossings(&csv, &crossed).map_err(at(csv))?;
         report::plot_axes(&dir.join("axes.png"), &samples, &crossed)
             .map_err(|e| failed(e.to_string()))?;
         let json = serde_json::to_string_pretty(&summary).map_err(Error::run)?;

@@ -76,32 +76,21 @@ pub fn crossings(samples: &[Sample], gates: &[GateShape]) -> Vec<(f64, u32)> {
     out
 }
 
-/// Registers the embedded DejaVu font once (no system fonts needed).
-pub fn fonts() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
-    });
-}
-
 /// `crossings.csv`: `t_s,gate`, one row per crossing of [`crossings`] (the marks of the
 /// axes plot), in time order.
-pub fn write_crossings(path: &Path, crossed: &[(f64, u32)]) -> Result<(), String> {
-    let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    w.write_record(["t_s", "gate"]).map_err(|e| e.to_string())?;
+pub fn write_crossings(path: &Path, crossed: &[(f64, u32)]) -> Result<(), csv::Error> {
+    let mut w = csv::Writer::from_path(path)?;
+    w.write_record(["t_s", "gate"])?;
     for (t, id) in crossed {
-        w.write_record([format!("{t:?}"), id.to_string()])
-            .map_err(|e| e.to_string())?;
+        w.write_record([format!("{t:?}"), id.to_string()])?;
     }
-    w.flush().map_err(|e| e.to_string())
+    Ok(w.flush()?)
 }
 
-pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), String> {
-    let mut w = csv::Writer::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+/// Writes the samples as CSV, one row per sample; the error is the csv crate's (its
+/// I/O errors included).
+pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), csv::Error> {
+    let mut w = csv::Writer::from_path(path)?;
     w.write_record([
         "t",
         "truth_x",
@@ -117,8 +106,7 @@ pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), String> {
         "setpoint_z",
         "setpoint_psi",
         "estimate_valid",
-    ])
-    .map_err(|e| e.to_string())?;
+    ])?;
     for s in samples {
         let v = [
             s.t,
@@ -136,10 +124,9 @@ pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<(), String> {
             s.setpoint_psi,
             f64::from(u8::from(s.estimate_valid)),
         ];
-        w.write_record(v.iter().map(|x| format!("{x}")))
-            .map_err(|e| e.to_string())?;
+        w.write_record(v.iter().map(|x| format!("{x}")))?;
     }
-    w.flush().map_err(|e| e.to_string())
+    Ok(w.flush()?)
 }
 
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -158,7 +145,7 @@ type PlotResult = Result<(), Box<dyn std::error::Error>>;
 /// Fig. 5.10: truth, estimate and set-point in the fixed frame (x, z on the ground, y up),
 /// with the openings of the gates.
 pub fn plot_3d(path: &Path, samples: &[Sample], title: &str, gates: &[GateShape]) -> PlotResult {
-    fonts();
+    crate::plot_fonts::register();
     let root = BitMapBackend::new(path, (1000, 800)).into_drawing_area();
     root.fill(&WHITE)?;
     let corners: Vec<Vector3<f64>> = gates.iter().flat_map(|g| g.corners()).collect();
@@ -244,7 +231,7 @@ pub fn plot_3d(path: &Path, samples: &[Sample], title: &str, gates: &[GateShape]
 /// Fig. 5.11: x, y, z (m) and yaw (deg) against time, truth, estimate and set-point,
 /// with a legend and a vertical line at each gate crossing.
 pub fn plot_axes(path: &Path, samples: &[Sample], crossed: &[(f64, u32)]) -> PlotResult {
-    fonts();
+    crate::plot_fonts::register();
     let root = BitMapBackend::new(path, (1200, 1200)).into_drawing_area();
     root.fill(&WHITE)?;
     let panels = root.split_evenly((4, 1));

@@ -1,6 +1,9 @@
 //! The merged graph written back as one self-contained RON file: no includes, no
 //! removals, every override applied, each block's process written on the block, the
-//! driver nodes in a `drivers:` section.
+//! driver nodes in a `drivers:` section, and no named values (each reference replaced
+//! by its value), except in a partial base: there the values and the references stay,
+//! so that a file including the merged base can still give a value again and have
+//! every use follow.
 //! `dart graph expand` prints it and logs store it; loading it gives the same graph
 //! (same blocks in the same order, parameters, rates, deadlines, placement), so it
 //! checks and runs identically.
@@ -13,6 +16,17 @@ impl Merged {
         let mut s = String::from("// merged by dart: includes and overrides applied\n(\n");
         if self.partial {
             s.push_str("    partial: true,\n");
+            if !self.values.is_empty() {
+                s.push_str("    values: {\n");
+                for v in &self.values {
+                    s.push_str(&format!(
+                        "        {:?}: {},\n",
+                        v.name.text,
+                        value(&v.value.text)
+                    ));
+                }
+                s.push_str("    },\n");
+            }
         }
         if let Some(r) = &self.recorder {
             s.push_str(&format!("    recorder: {:?},\n", r.text));
@@ -58,7 +72,13 @@ impl Merged {
                 let ps: Vec<String> = d
                     .params
                     .iter()
-                    .map(|(k, v)| format!("{}: {}", k.text, value(&v.text)))
+                    .map(|(k, v)| {
+                        let v = match self.partial {
+                            true => v,
+                            false => self.resolve(v).unwrap_or(v),
+                        };
+                        format!("{}: {}", k.text, value(&v.text))
+                    })
                     .collect();
                 s.push_str(&ps.join(", "));
                 s.push(')');

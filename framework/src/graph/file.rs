@@ -16,6 +16,7 @@
 //!     },
 //!     wires: ["imu.sample -> fusion.imu"],
 //!     remove: ["logger"],
+//!     values: {"beta": 0.05},
 //! )
 //! ```
 
@@ -51,6 +52,9 @@ pub struct RawFile<'a> {
     /// without blocks of its own.
     #[serde(default, borrow)]
     pub recorder: Option<&'a RawValue>,
+    /// Named values, which a parameter refers to by writing `"$name"` as its value.
+    #[serde(default, borrow)]
+    pub values: Entries<'a, &'a RawValue, &'a RawValue, true>,
 }
 
 #[derive(Deserialize)]

@@ -125,7 +125,7 @@ fn draw(
     title: &str,
     series: &[Series],
 ) -> Result<(), Box<dyn std::error::Error>> {
-    crate::sim::report::fonts();
+    crate::plot_fonts::register();
     let finite = || {
         series
             .iter()
