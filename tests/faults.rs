@@ -166,8 +166,11 @@ fn marker_occlusion_holds_after_the_estimators_timeout() {
 fn camera_stall_holds() {
     let (s, r) = line("camera-stall@8+1");
     let (t, by) = detected(&r);
-    // the last frame published before 8 s, plus hold_timeout 0.5 s
-    assert!(t > 7.95 + 0.5 && t < 8.0 + 0.5 + 0.1, "{r}");
+    // no frame after 8 s: the camera's wire goes stale two frame periods (30 Hz) after
+    // its last sample (`Io::is_stale`, the same rule that catches a dead vision process,
+    // docs/multiprocess.md), which is sooner than the estimator's hold_timeout (0.5 s);
+    // the control routine holds at one of the next two control releases (22 Hz)
+    assert!(t > 8.0 && t <= 8.0 + 2.0 / 30.0 + 2.0 / 22.0 + 1e-9, "{r}");
     assert_eq!(by, "control.held_steps", "{r}");
     assert!(actions(&r).contains(&"hold".to_string()), "{r}");
     assert!(f(&r, &["max_deviation_cm"]) < 10.0, "{r}");
