@@ -218,20 +218,23 @@ fn no_module_imports_itself_through_others() {
         assert!(g.len() >= 3, "{krate}: {g:?}");
         assert_eq!(cycle(&g), None, "{krate}");
     }
-    // the one circle left, brought by the drivers in graph files (issue 12): the graph
-    // checker knows driver specs, a driver runs through the executors, the executors take
-    // a graph. Pinned so that it is not forgotten and no other one joins it: breaking it
-    // (driver specs below graph, or the executors not naming drivers) fails this line.
-    let g = module_graph(&root.join("framework/src"));
-    assert_eq!(
-        cycle(&g),
-        Some(
-            ["driver", "exec", "graph", "driver"]
-                .map(String::from)
-                .to_vec()
-        ),
-        "framework/src"
-    );
+    // the circles left in the framework, pinned by the one edge that closes each, so that
+    // they are not forgotten and no other one joins them: a driver names graphs and runs through the
+    // executors, which take a graph, whose checker and registry know driver specs (issue
+    // 12's drivers); a message type names the iceoryx2 wire opener of `exec::ipc` (issue
+    // 11), and the executors step blocks that name messages. Breaking one (driver specs
+    // below graph, the wire opener below msg) fails its line; with both edges cut no
+    // circle may remain.
+    let mut g = module_graph(&root.join("framework/src"));
+    for (from, to) in [("driver", "exec"), ("driver", "graph"), ("msg", "exec")] {
+        let edges = g.get_mut(from).unwrap();
+        assert!(
+            edges.contains(&to.to_string()),
+            "{from} -> {to} is gone: unpin it"
+        );
+        edges.retain(|m| m != to);
+    }
+    assert_eq!(cycle(&g), None, "framework/src");
     // the scan sees imports: a circle made on purpose is found
     let mut g = module_graph(&root.join("blocks/src"));
     assert!(g["hybrid_mixer"].is_empty() || !g["hybrid_mixer"].contains(&"rc_encoding".into()));
