@@ -255,7 +255,9 @@ fn every_built_in_graph_checks() {
     );
     // the file of shared values (graphs/files/shared.ron) says what it holds
     assert!(
-        out.contains("shared.ron: ok (named values only: camera, marker_world, gate_world)"),
+        out.contains(
+            "shared.ron: ok (named values only: camera, drone_camera, marker_world, gate_world)"
+        ),
         "{out}"
     );
 }
