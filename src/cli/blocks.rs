@@ -104,16 +104,36 @@ pub fn blocks(a: BlocksArgs) -> Result<Exit, Error> {
         })?],
         None => reg.iter().collect(),
     };
-    if a.markdown {
+    print_specs(
+        &specs,
+        a.markdown,
+        a.json,
+        |s| dart::docs::markdown(s),
+        |s| spec_json(s),
+        |s| spec_text(s),
+    )
+}
+
+/// Prints the specs of `dart blocks` / `dart drivers`: as Markdown (the docs' generated
+/// sections), one JSON array, or the text listing.
+pub(super) fn print_specs<S>(
+    specs: &[S],
+    markdown: bool,
+    json: bool,
+    as_markdown: impl Fn(&S) -> String,
+    as_json: impl Fn(&S) -> Value,
+    as_text: impl Fn(&S) -> String,
+) -> Result<Exit, Error> {
+    if markdown {
         for s in specs {
-            println!("{}", dart::docs::markdown(s));
+            println!("{}", as_markdown(s));
         }
-    } else if a.json {
-        let v: Vec<Value> = specs.iter().map(|s| spec_json(s)).collect();
+    } else if json {
+        let v: Vec<Value> = specs.iter().map(as_json).collect();
         println!("{}", serde_json::to_string_pretty(&v).map_err(Error::run)?);
     } else {
         for s in specs {
-            println!("{}", spec_text(s));
+            println!("{}", as_text(s));
         }
     }
     Ok(Exit::Ok)

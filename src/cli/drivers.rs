@@ -103,19 +103,14 @@ pub fn drivers(a: DriversArgs) -> Result<Exit, Error> {
         })?],
         None => reg.drivers().collect(),
     };
-    if a.markdown {
-        for d in specs {
-            println!("{}", dart::docs::driver_markdown(d));
-        }
-    } else if a.json {
-        let v: Vec<Value> = specs.iter().map(|d| spec_json(d)).collect();
-        println!("{}", serde_json::to_string_pretty(&v).map_err(Error::run)?);
-    } else {
-        for d in specs {
-            println!("{}", spec_text(d));
-        }
-    }
-    Ok(Exit::Ok)
+    super::blocks::print_specs(
+        &specs,
+        a.markdown,
+        a.json,
+        |d| dart::docs::driver_markdown(d),
+        |d| spec_json(d),
+        |d| spec_text(d),
+    )
 }
 
 /// A graph with driver nodes does not run in lockstep: there, their outputs come from a

@@ -125,6 +125,32 @@ impl Peers {
         Ok(())
     }
 
+    /// Waits for worker `w`'s next window: `Some(limit)` once the others' progress lets
+    /// it run its ticks up to `limit` (beyond what it has done), `None` when the run has ended (its end
+    /// tick or a peer's stop reached). Reads the coordinator meanwhile ([`check_down`]).
+    fn next_window(
+        &mut self,
+        worker: &mut Worker,
+        plan: &Plan,
+        w: usize,
+        end: Tick,
+    ) -> Result<Option<Tick>, IpcError> {
+        loop {
+            self.read(worker)?;
+            check_down(worker)?;
+            let e = self.end(end);
+            let d = self.done[w];
+            if d >= e {
+                return Ok(None);
+            }
+            let x = plan.limit(w, &self.done, e);
+            if x > d {
+                return Ok(Some(x));
+            }
+            worker.wait(NAP)?;
+        }
+    }
+
     fn end(&self, end: Tick) -> Tick {
         self.stop
             .as_ref()
@@ -227,19 +253,7 @@ pub fn run_worker(
         stop: None,
     };
     let mut windows = 0u64;
-    loop {
-        peers.read(worker)?;
-        check_down(worker)?;
-        let e = peers.end(end);
-        let d = peers.done[w];
-        if d >= e {
-            break;
-        }
-        let x = plan.limit(w, &peers.done, e);
-        if x <= d {
-            worker.wait(NAP)?;
-            continue;
-        }
+    while let Some(x) = peers.next_window(worker, plan, w, end)? {
         for (ch, sub) in &mut subs {
             loop {
                 let Some(mut slot) = rt.feed_slot(*ch) else {
@@ -340,19 +354,7 @@ pub fn run_recorder(
     };
     let mut written = 0u64;
     let mut windows = 0u64;
-    loop {
-        peers.read(worker)?;
-        check_down(worker)?;
-        let e = peers.end(end);
-        let d = peers.done[w];
-        if d >= e {
-            break;
-        }
-        let x = plan.limit(w, &peers.done, e);
-        if x <= d {
-            worker.wait(NAP)?;
-            continue;
-        }
+    while let Some(x) = peers.next_window(worker, plan, w, end)? {
         for (ch, sub) in &mut subs {
             loop {
                 let mut slot = pool[*ch]
