@@ -4,6 +4,7 @@
 pub mod compare;
 pub mod faults;
 pub mod metrics;
+pub mod monte_carlo;
 pub mod report;
 
 use clap::{Args, ValueEnum};
@@ -180,6 +181,14 @@ pub struct SimArgs {
     /// rx-failsafe, takeover (docs/faults.md). `--json` reports what the stack did.
     #[arg(long = "fault", value_name = "KIND@T[+DURATION]")]
     pub faults: Vec<faults::FaultArg>,
+    /// Fly N missions with the seeds --seed, --seed+1, ..., each with every other option
+    /// of this command, and print per axis the p50, p95 and max of their σ and the
+    /// completion rate (docs/monte_carlo.md).
+    #[arg(long, value_name = "N")]
+    pub monte_carlo: Option<u64>,
+    /// With --monte-carlo: missions flown at once [default: the available parallelism].
+    #[arg(long, value_name = "J", requires = "monte_carlo")]
+    pub jobs: Option<usize>,
 }
 
 impl SimArgs {
@@ -207,6 +216,9 @@ pub struct Summary {
     /// Per `--fault`: detection, action, largest deviation (absent without faults).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<faults::FaultReport>,
+    /// How the flight ended (`--monte-carlo` names it for a mission not completed).
+    #[serde(skip)]
+    pub end: monte_carlo::End,
 }
 
 #[derive(serde::Serialize)]
@@ -531,6 +543,7 @@ pub(crate) fn summary_of(
         graph: graph_name,
         seed,
         faults: Vec::new(),
+        end: monte_carlo::End::of(tracker, end),
     };
     (summary, tracker.samples.clone())
 }
@@ -669,6 +682,9 @@ pub(crate) fn table(s: &Summary, settle: f64) -> String {
 }
 
 pub fn sim(a: SimArgs) -> Result<Exit, Error> {
+    if let Some(n) = a.monte_carlo {
+        return monte_carlo::monte_carlo(&a, n);
+    }
     if !a.compare.is_empty() {
         return compare::compare(&a);
     }
