@@ -578,22 +578,22 @@ mod tests {
             // n 14: h50 = 6.5, h95 = 12.35
             (
                 &[
-                    2.718281828,
-                    0.577215664,
-                    1.414213562,
-                    3.141592653,
+                    2.71,
+                    0.5772,
+                    1.41,
+                    3.25,
                     1.618033988,
-                    0.693147180,
-                    2.302585093,
+                    0.61,
+                    2.35,
                     1.202056903,
                     0.915965594,
                     4.669201609,
                     2.502907875,
-                    1.732050807,
-                    0.301029995,
+                    1.732,
+                    0.37,
                     9.869604401,
                 ],
-                1.6750423975,
+                1.675016994,
                 6.489342586199998,
             ),
             // n 22: h50 = 10.5, h95 = 19.95
@@ -619,6 +619,131 @@ mod tests {
             );
             assert_eq!(s.max, v.iter().copied().fold(f64::MIN, f64::max));
         }
+    }
+
+    /// A summary with truth x σ `x` (the other σ 1), `samples` samples.
+    fn summary(seed: u64, completed: bool, x: f64, samples: usize, end: End) -> Summary {
+        let xyz = |x| super::super::Xyz { x, y: 1.0, z: 1.0 };
+        Summary {
+            completed,
+            gates_crossed: vec![0],
+            sigma_truth_cm: xyz(x),
+            sigma_truth_yaw_deg: 1.0,
+            sigma_estimate_cm: xyz(2.0 * x),
+            sigma_estimate_yaw_deg: 1.0,
+            estimator_rms_error_cm: 1.0,
+            sim_seconds: 30.0,
+            wall_seconds: 0.1,
+            samples,
+            graph: "g.ron".into(),
+            seed,
+            faults: Vec::new(),
+            end,
+        }
+    }
+
+    fn run(s: Summary) -> Run {
+        Run {
+            seed: s.seed,
+            completed: s.completed,
+            end: end_reason(&s),
+            summary: Some(s),
+        }
+    }
+
+    #[test]
+    fn a_study_counts_completions_names_failures_and_skips_runs_without_statistics() {
+        let done = End {
+            mission_complete: true,
+            stopped: None,
+            final_distance_m: Some(0.1),
+        };
+        let runs = vec![
+            run(summary(10, true, 1.0, 100, done.clone())),
+            // did not finish: no statistics either (one sample), so not in the spread
+            run(summary(11, false, f64::NAN, 1, End::default())),
+            run(summary(12, true, 3.0, 100, done)),
+            // "complete", but 0.8 m away at the end
+            run(summary(
+                13,
+                false,
+                2.0,
+                100,
+                End {
+                    mission_complete: true,
+                    stopped: None,
+                    final_distance_m: Some(0.8),
+                },
+            )),
+            run(summary(
+                14,
+                false,
+                5.0,
+                100,
+                End {
+                    stopped: Some("planner: done".into()),
+                    ..End::default()
+                },
+            )),
+            Run {
+                seed: 15,
+                completed: false,
+                end: "run failed: a fault".into(),
+                summary: None,
+            },
+        ];
+        let s = Study::of(runs, 10, 2, 1.0);
+        assert_eq!((s.missions, s.completed, s.last_seed), (6, 2, 15));
+        assert_eq!(s.completion_rate, 2.0 / 6.0);
+        assert_eq!(s.missions_with_statistics, 4);
+        // truth x over {1, 3, 2, 5}: sorted 1 2 3 5, p50 at h 1.5 = 2.5,
+        // p95 at h 2.85 = 3 + 0.85 * 2 = 4.7; the estimate row is twice that
+        assert_eq!(s.sigma_truth_cm.x.p50, 2.5);
+        assert!((s.sigma_truth_cm.x.p95 - 4.7).abs() < 1e-12);
+        assert_eq!(s.sigma_truth_cm.x.max, 5.0);
+        assert_eq!(s.sigma_estimate_cm.x.p50, 5.0);
+        assert_eq!(s.sigma_truth_cm.y.max, 1.0);
+        let failed: Vec<(u64, &str)> = s
+            .not_completed
+            .iter()
+            .map(|f| (f.seed, f.reason.as_str()))
+            .collect();
+        assert_eq!(
+            failed,
+            [
+                (
+                    11,
+                    "mission not complete when the run ended at 30.0 s; gates crossed [0]"
+                ),
+                (
+                    13,
+                    "mission reported complete but the drone ended 0.80 m from its set-point \
+                     (more than 0.5 m)"
+                ),
+                (14, "stopped at 30.0 s: planner: done"),
+                (15, "run failed: a fault"),
+            ]
+        );
+        let t = s.table();
+        assert!(t.contains("completed: 2/6 (33.3 %)"), "{t}");
+        assert!(t.contains("over the 4 missions with statistics"), "{t}");
+        assert!(
+            t.contains("\nnot completed (4):\n  seed 11: mission not complete"),
+            "{t}"
+        );
+        // no statistics at all: said, not NaN
+        let s = Study::of(
+            vec![run(summary(1, false, f64::NAN, 0, End::default()))],
+            1,
+            1,
+            0.0,
+        );
+        assert!(s.sigma_truth_cm.x.p50.is_nan());
+        let t = s.table();
+        assert!(
+            t.contains("no tracking statistics") && !t.contains("NaN"),
+            "{t}"
+        );
     }
 
     #[test]
