@@ -39,6 +39,7 @@
 //! `value` m/s² to the accelerometer (default (0.3, 0.3, 0.3)).
 
 use super::fault::Schedule;
+use super::rotor_vibration::RotorVibration;
 use super::{finite_state, gauss3};
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::{BodyState, Health, ImuSample};
@@ -159,6 +160,15 @@ pub const SPEC: BlockSpec = BlockSpec {
         )
         .default("1.0")
         .doc("vibration frequency / mean rotor frequency"),
+        ParamSpec::new(
+            "vibration_model",
+            ParamKind::Str {
+                choices: &["mean", "rotors"],
+            },
+            "1",
+        )
+        .default("\"mean\"")
+        .doc("mean: one sinusoid at the mean rotor speed; rotors: one per rotor, amplitude ~ speed^2, random phases per flight (sim/rotor_vibration.rs)"),
         super::fault::param(
             "fault windows (docs/faults.md): nan, freeze, gyro_bias (value rad/s), accel_bias (value m/s^2)",
         ),
@@ -234,6 +244,8 @@ pub struct ImuSensor {
     dt: f64,
     /// Vibration phase, rad, in [0, 2π).
     pub phase: f64,
+    /// Per-rotor vibration (`vibration_model: "rotors"`): Some(None) until the first sample.
+    pub rotors: Option<Option<RotorVibration>>,
     last: Option<ImuSample>,
     /// Non-finite states rejected.
     pub rejected: u64,
@@ -263,6 +275,7 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         gyro_bias0: p.f64("gyro_bias0")?,
         accel_bias0: p.f64("accel_bias0")?,
         harmonic: p.f64("vibration_harmonic")?,
+        rotors: (p.string("vibration_model")? == "rotors").then_some(None),
         faults: Schedule::from_params(p, ctx, FAULT_KINDS)?,
         ..ImuSensor::new(
             AxisNoise::new(0.0, 0.0, 1.0, dt, Vector3::zeros()),
@@ -287,6 +300,7 @@ impl ImuSensor {
             harmonic: 1.0,
             dt,
             phase: 0.0,
+            rotors: None,
             last: None,
             rejected: 0,
             faults: Schedule::default(),
@@ -341,6 +355,9 @@ impl ImuSensor {
         }
         self.gyro_bias = self.gyro_bias * self.gyro.phi + gauss3(rng) * self.gyro.sigma_bias;
         self.accel_bias = self.accel_bias * self.accel.phi + gauss3(rng) * self.accel.sigma_bias;
+        if let Some(r) = self.rotors {
+            return Some(self.sample_rotors(s, r.is_none(), rng));
+        }
         let out = ImuSample {
             gyro: s.w_body
                 + self.gyro_bias
@@ -355,6 +372,30 @@ impl ImuSensor {
         self.phase = (self.phase + mean_rotor * self.harmonic * self.dt).rem_euclid(TAU);
         self.last = Some(out);
         Some(out)
+    }
+}
+
+impl ImuSensor {
+    /// [`Self::sample`] with the per-rotor vibration (after the bias update).
+    fn sample_rotors(&mut self, s: &BodyState, first: bool, rng: &mut impl rand::Rng) -> ImuSample {
+        let mut v = match self.rotors {
+            Some(Some(v)) if !first => v,
+            _ => RotorVibration::start(&s.rotor_speed, self.harmonic, self.dt, rng),
+        };
+        let out = ImuSample {
+            gyro: s.w_body
+                + self.gyro_bias
+                + gauss3(rng) * self.gyro.sigma
+                + v.at(&s.rotor_speed, &self.gyro.vibration),
+            accel: s.f_body
+                + self.accel_bias
+                + gauss3(rng) * self.accel.sigma
+                + v.at(&s.rotor_speed, &self.accel.vibration),
+        };
+        v.advance(&s.rotor_speed);
+        self.rotors = Some(Some(v));
+        self.last = Some(out);
+        out
     }
 }
 

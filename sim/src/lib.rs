@@ -13,6 +13,9 @@
 //! * [`pilot`]: the human pilot: sticks centred, hover throttle, mode switches.
 //! * [`fault`]: fault windows of the simulated devices (`faults` parameters);
 //!   [`link_fault`]: a serial wire with loss and corruption (docs/faults.md).
+//! * Weather and realism of the plant (docs/simulator.md): [`wind`] (steady wind,
+//!   [`dryden`] turbulence, [`discrete_gust`]s), [`battery`] sag, [`thrust_spread`],
+//!   [`ground_effect`]; [`rotor_vibration`] of the IMU.
 //! * [`world`]: the world description (markers and gates) shared by the above.
 //! * [`noise_table`], [`noise_fit`]: the modelled camera's noise table and its fit to
 //!   rendered frames through the real detector (`dart vision-fit`).
@@ -23,11 +26,15 @@
 use dart_framework::BlockSpec;
 
 pub mod airframe;
+pub mod battery;
 pub mod camera_pose;
 pub mod camera_render;
 pub mod delay;
+pub mod discrete_gust;
+pub mod dryden;
 pub mod fault;
 pub mod flight_controller;
+pub mod ground_effect;
 pub mod imu_sensor;
 pub mod link_fault;
 pub mod marker_camera;
@@ -35,8 +42,11 @@ pub mod noise_fit;
 pub mod noise_table;
 pub mod pilot;
 pub mod quadrotor;
+pub mod rotor_vibration;
 pub mod scene;
 pub mod t265;
+pub mod thrust_spread;
+pub mod wind;
 pub mod world;
 
 /// Every block kind of the simulator.

@@ -42,6 +42,10 @@
 //! clamped (counted in `clamped`).
 
 use super::airframe::{Airframe, G, PRESETS, SPIN};
+use super::battery::{Battery, MotorTable};
+use super::thrust_spread::Spread;
+use super::wind::{Wind, WindParams};
+use super::{ground_effect, thrust_spread};
 use dart_framework::block::{BuildContext, Counter};
 use dart_framework::msg::{BodyState, Health, MotorCommands};
 use dart_framework::param::ParamError;
@@ -109,6 +113,40 @@ pub const SPEC: BlockSpec = BlockSpec {
         ParamSpec::new("ground_y", ParamKind::Float { min: -1000.0, max: 1000.0 }, "m")
             .default("-1.5")
             .doc("altitude of the ground plane (the marker centre is at y = 0)"),
+        // weather and realism (docs/simulator.md "Weather and realism"): all off by default
+        pos("wind_speed", 50.0, "m/s", "steady wind speed (sim/wind.rs)"),
+        ParamSpec::new("wind_direction", ParamKind::Float { min: -std::f64::consts::PI, max: std::f64::consts::PI }, "rad")
+            .default("0.0")
+            .doc("direction the wind blows to, about +y_fixed (0: +z_fixed, away from the marker)"),
+        ParamSpec::new("wind_direction_spread", ParamKind::Float { min: 0.0, max: std::f64::consts::PI }, "rad")
+            .default("0.0")
+            .doc("the flight's direction is drawn uniformly within +-spread of wind_direction (pi: any)"),
+        pos("turbulence_w20", 50.0, "m/s", "Dryden low-altitude turbulence: wind 20 ft up that sets the intensities (MIL-F-8785C; 0 = none)"),
+        pos("turbulence_height", 1000.0, "m", "height for the Dryden scale lengths (0 = p0 above ground_y; clamped to 10..1000 ft)"),
+        ParamSpec::new("turbulence_speed", ParamKind::Float { min: 0.01, max: 100.0 }, "m/s")
+            .default("1.0")
+            .doc("lowest speed at which the frozen turbulence is carried past the drone"),
+        pos("gust_amplitude", 50.0, "m/s", "1-cosine discrete gust amplitude V_m (MIL-F-8785C; 0 = none)"),
+        ParamSpec::new("gust_length", ParamKind::Float { min: 0.01, max: 1000.0 }, "m")
+            .default("5.0")
+            .doc("gust length d_m (rise over d_m, fall over the next d_m)"),
+        pos("gust_rate", 10.0, "1/s", "mean gusts per second (Poisson; random horizontal direction each)"),
+        pos("battery_capacity", 100.0, "Ah", "LiPo capacity; 0 = no battery model (thrust independent of the voltage)"),
+        ParamSpec::new("battery_resistance", ParamKind::Float { min: 0.0, max: 10.0 }, "ohm")
+            .default("0.08")
+            .doc("internal resistance of the pack"),
+        ParamSpec::new("battery_soc", ParamKind::Float { min: 0.0, max: 1.0 }, "1")
+            .default("1.0")
+            .doc("state of charge at the start (highest of the draw)"),
+        ParamSpec::new("battery_soc_spread", ParamKind::Float { min: 0.0, max: 1.0 }, "1")
+            .default("0.0")
+            .doc("the start state is drawn uniformly in [battery_soc - spread, battery_soc]"),
+        pos("thrust_spread", 0.5, "1", "std of the per-rotor thrust gain, drawn per flight"),
+        pos("moment_spread", 0.5, "1", "std of the per-rotor yaw-moment gain, drawn per flight"),
+        ParamSpec::new("ground_effect", ParamKind::Bool, "1")
+            .default("false")
+            .doc("Cheeseman-Bennett ground effect, bounded at z = R/2"),
+        pos("rotor_radius", 1.0, "m", "rotor radius for the ground effect (0 = preset: 5 or 7 inch props)"),
     ],
     rates: RateSpec::Range { min: 50, max: 10_000 },
     default_rate: 1000,
@@ -157,6 +195,8 @@ pub struct Quadrotor {
     k_f: f64,
     r: [Vector3<f64>; 4],
     on_ground: bool,
+    /// Wind, battery, rotor spread, ground effect (None: the ideal plant, bit for bit).
+    pub weather: Option<Weather>,
     /// Touch-downs on the ground plane.
     pub contacts: u64,
     /// Commands rejected as non-finite.
@@ -228,6 +268,7 @@ fn build(p: &Params, ctx: &BuildContext) -> Result<Box<dyn Block>, ParamError> {
         return Err(ParamError::new("p0", "starts below ground_y"));
     }
     q.x.p = p0;
+    q.weather = Weather::from_params(p, &preset, p0.y - q.ground_y, ctx.period_s())?;
     q.x.v = p.vec3("v0")?;
     q.x.q = dart_framework::msg::frames::q_fixed_body_level(p.f64("psi0")?).into_inner();
     Ok(Box::new(q))
@@ -254,6 +295,7 @@ impl Quadrotor {
             k_f: af.k_f(),
             r: af.rotor_positions(),
             on_ground: false,
+            weather: None,
             contacts: 0,
             rejected: 0,
             clamped: 0,
@@ -286,18 +328,31 @@ impl Quadrotor {
     }
 
     fn thrusts(&self, x: &RigidState) -> [f64; 4] {
-        x.rotor.map(|o| self.k_f * o * o)
+        let t = x.rotor.map(|o| self.k_f * o * o);
+        match &self.weather {
+            None => t,
+            Some(w) => w.thrusts(t, x.p.y - self.ground_y),
+        }
     }
 
     /// Force (fixed frame, without gravity) and torque (body) acting on the body.
     fn wrench(&self, x: &RigidState, rot: &UnitQuaternion<f64>) -> (Vector3<f64>, Vector3<f64>) {
         let t = self.thrusts(x);
         let total: f64 = t.iter().sum();
-        let f_fixed = rot * Vector3::new(0.0, 0.0, -total) - x.v * self.af.drag;
+        // drag acts on the air-relative velocity (sim/wind.rs)
+        let v_air = match &self.weather {
+            None => x.v,
+            Some(w) => x.v - w.wind_now(),
+        };
+        let f_fixed = rot * Vector3::new(0.0, 0.0, -total) - v_air * self.af.drag;
         let mut tau = -x.w * self.af.angular_damping;
-        for ((ri, ti), si) in self.r.iter().zip(t).zip(SPIN) {
+        let moment = self
+            .weather
+            .as_ref()
+            .map_or(Spread::NONE.moment, |w| w.spread.moment);
+        for (((ri, ti), si), gi) in self.r.iter().zip(t).zip(SPIN).zip(moment) {
             tau += ri.cross(&Vector3::new(0.0, 0.0, -ti));
-            tau.z += si * self.af.moment_constant * ti;
+            tau.z += si * self.af.moment_constant * ti * gi;
         }
         (f_fixed, tau)
     }
@@ -377,18 +432,182 @@ impl Quadrotor {
     }
 }
 
+impl Quadrotor {
+    /// The weather of this release (wind sample, battery), drawn from `rng`; the
+    /// per-flight draws at the first release. Nothing is drawn without weather.
+    pub fn update_weather(&mut self, rng: &mut impl rand::Rng) {
+        let raw = self.x.rotor.map(|o| self.k_f * o * o);
+        if let Some(w) = self.weather.as_mut() {
+            w.release(&raw, rng);
+        }
+    }
+}
+
 impl Block for Quadrotor {
-    fn step(&mut self, io: &mut Io<'_>, _: &mut Context<'_>) {
+    fn step(&mut self, io: &mut Io<'_>, ctx: &mut Context<'_>) {
         // each command sample is applied (or rejected and counted) once; between
         // samples the rotor-speed commands hold
         if let Some(m) = io.fresh(MOTORS) {
             let u = m.throttle;
             self.set_throttle(&u);
         }
+        self.update_weather(ctx.rng);
         self.advance();
         io.write(STATE, self.body_state());
         io.count_to(REJECTED, self.rejected);
         io.count_to(CLAMPED, self.clamped);
+    }
+}
+
+/// The plant's disturbances (docs/simulator.md "Weather and realism"): wind through
+/// the drag of the air-relative velocity, battery sag (thrust ∝ V²), rotor-to-rotor
+/// spread and ground effect. Per-flight draws come from the plant's generator at the
+/// first release, in this order: rotor gains (8 normal draws, when a spread is set),
+/// battery start state (1 uniform, when battery_soc_spread > 0), then the wind's
+/// direction and turbulence state, then the wind's per-release draws.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Weather {
+    pub wind: Option<Wind>,
+    pub battery: Option<Battery>,
+    soc_spread: f64,
+    spread_sigma: (f64, f64),
+    pub spread: Spread,
+    /// Rotor radius of the ground effect, m (None: no ground effect).
+    pub ground_radius: Option<f64>,
+    /// Thrust factor of the battery for this release.
+    pub battery_gain: f64,
+    drawn: bool,
+    period: f64,
+    /// Time of the next release, s.
+    t: f64,
+}
+
+impl Weather {
+    fn from_params(
+        p: &Params,
+        preset: &str,
+        height0: f64,
+        period: f64,
+    ) -> Result<Option<Self>, ParamError> {
+        let wind = WindParams {
+            speed: p.f64("wind_speed")?,
+            direction: p.f64("wind_direction")?,
+            direction_spread: p.f64("wind_direction_spread")?,
+            turbulence_w20: p.f64("turbulence_w20")?,
+            turbulence_height: match p.f64("turbulence_height")? {
+                h if h > 0.0 => h,
+                _ => height0,
+            },
+            turbulence_speed: p.f64("turbulence_speed")?,
+            gust_amplitude: p.f64("gust_amplitude")?,
+            gust_length: p.f64("gust_length")?,
+            gust_rate: p.f64("gust_rate")?,
+        };
+        let capacity = p.f64("battery_capacity")?;
+        let battery = if capacity > 0.0 {
+            let motor = MotorTable::preset(preset)
+                .ok_or_else(|| ParamError::new("preset", "unknown preset"))?;
+            Some(Battery::new(
+                motor,
+                capacity,
+                p.f64("battery_resistance")?,
+                p.f64("battery_soc")?,
+            ))
+        } else {
+            None
+        };
+        let spread_sigma = (p.f64("thrust_spread")?, p.f64("moment_spread")?);
+        let ground_radius = if p.bool("ground_effect")? {
+            Some(match p.f64("rotor_radius")? {
+                r if r > 0.0 => r,
+                _ => ground_effect::preset_radius(preset),
+            })
+        } else {
+            None
+        };
+        Ok(Self::new(
+            wind,
+            battery,
+            p.f64("battery_soc_spread")?,
+            spread_sigma,
+            ground_radius,
+            period,
+        ))
+    }
+
+    /// The disturbances of a plant released every `period` seconds; None when all are
+    /// off (the ideal plant).
+    pub fn new(
+        wind: WindParams,
+        battery: Option<Battery>,
+        soc_spread: f64,
+        spread_sigma: (f64, f64),
+        ground_radius: Option<f64>,
+        period: f64,
+    ) -> Option<Self> {
+        let any = wind.any()
+            || battery.is_some()
+            || spread_sigma.0 > 0.0
+            || spread_sigma.1 > 0.0
+            || ground_radius.is_some();
+        any.then(|| Self {
+            wind: wind.any().then(|| Wind::new(wind, period)),
+            battery,
+            soc_spread,
+            spread_sigma,
+            spread: Spread::NONE,
+            ground_radius,
+            battery_gain: 1.0,
+            drawn: false,
+            period,
+            t: 0.0,
+        })
+    }
+
+    /// The wind of this release, fixed frame.
+    pub fn wind_now(&self) -> Vector3<f64> {
+        self.wind.as_ref().map_or_else(Vector3::zeros, |w| w.now)
+    }
+
+    /// Thrusts with the rotor gains, the battery factor and the ground effect at
+    /// `height` (m above the ground plane).
+    pub fn thrusts(&self, t: [f64; 4], height: f64) -> [f64; 4] {
+        let ge = self
+            .ground_radius
+            .map_or(1.0, |r| ground_effect::thrust_ratio(r, height));
+        let k = self.battery_gain * ge;
+        let mut out = t;
+        for (o, g) in out.iter_mut().zip(self.spread.thrust) {
+            *o *= g * k;
+        }
+        out
+    }
+
+    /// Per release: the first time the per-flight draws, then the wind sample and the
+    /// battery's discharge by the thrusts `raw` (before the battery factor).
+    pub fn release(&mut self, raw: &[f64; 4], rng: &mut impl rand::Rng) {
+        if !self.drawn {
+            let (st, sq) = self.spread_sigma;
+            if st > 0.0 || sq > 0.0 {
+                self.spread = thrust_spread::Spread::draw(st, sq, rng);
+            }
+            if let Some(b) = self.battery.as_mut()
+                && self.soc_spread > 0.0
+            {
+                let u: f64 = rng.random();
+                b.soc = (b.soc - self.soc_spread * u).max(0.0);
+            }
+            self.drawn = true;
+        }
+        if let Some(w) = self.wind.as_mut() {
+            w.sample(self.t, rng);
+        }
+        if let Some(b) = self.battery.as_mut() {
+            let with_spread: [f64; 4] =
+                std::array::from_fn(|i| raw[i] * self.spread.thrust[i] * self.battery_gain);
+            self.battery_gain = b.step(&with_spread, self.period);
+        }
+        self.t += self.period;
     }
 }
 
@@ -600,5 +819,143 @@ mod tests {
         x.rotor[1] *= 1.1;
         let d = q.derivative(&x);
         assert!(d.w.z > 0.0 && d.w.x.abs() < 1e-9 && d.w.y.abs() < 1e-9);
+    }
+
+    /// Steps the plant with its weather as the block does (minus the ports).
+    fn run(q: &mut Quadrotor, n: usize, rng: &mut rand_chacha::ChaCha8Rng) {
+        for _ in 0..n {
+            q.update_weather(rng);
+            q.advance();
+        }
+    }
+
+    #[test]
+    fn steady_wind_carries_the_body_along_through_the_drag() {
+        use rand::SeedableRng;
+        // hover thrust, level, a 2 m/s wind towards +x: the drag of the air-relative
+        // velocity, -c_d (v - w), accelerates the body to the wind's speed with the time
+        // constant m / c_d = 1 s: v(t) = W (1 - e^{-t})
+        let mut q = plant(DART2, 1000, 1000);
+        let wind = WindParams {
+            speed: 2.0,
+            direction: std::f64::consts::FRAC_PI_2,
+            ..Default::default()
+        };
+        q.weather = Weather::new(wind, None, 0.0, (0.0, 0.0), None, 0.001);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        run(&mut q, 1000, &mut rng);
+        let want = 2.0 * (1.0 - libm::exp(-1.0));
+        assert!((q.x.v.x - want).abs() < 1e-6, "{} vs {want}", q.x.v.x);
+        assert!(q.x.v.z.abs() < 1e-12 && q.x.v.y.abs() < 1e-6);
+        run(&mut q, 9000, &mut rng);
+        assert!((q.x.v.x - 2.0).abs() < 2.0 * libm::exp(-10.0) + 1e-6);
+    }
+
+    #[test]
+    fn ground_effect_lifts_a_hover_near_the_floor() {
+        use rand::SeedableRng;
+        // one rotor radius above the floor: thrust x 16/15, so the hover command
+        // accelerates upwards at g (16/15 - 1) = g/15 at first
+        let mut q = plant(DART2, 1000, 1000);
+        q.ground_y = -0.0889;
+        q.af.drag = 0.0;
+        q.weather = Weather::new(
+            WindParams::default(),
+            None,
+            0.0,
+            (0.0, 0.0),
+            Some(0.0889),
+            0.001,
+        );
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let d = q.derivative(&q.x);
+        assert!((d.v.y - G / 15.0).abs() < 1e-9, "{}", d.v.y);
+        // far from it: none
+        q.x.p.y = 10.0;
+        assert!(q.derivative(&q.x).v.y.abs() < 1e-3);
+        run(&mut q, 10, &mut rng);
+    }
+
+    #[test]
+    fn battery_sag_lowers_the_thrust_with_the_square_of_the_voltage() {
+        use rand::SeedableRng;
+        let mut q = plant(DART2, 1000, 1000);
+        let b = Battery::new(super::super::battery::DART2_MOTOR, 2.2, 0.08, 0.5);
+        q.weather = Weather::new(WindParams::default(), Some(b), 0.0, (0.0, 0.0), None, 0.001);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        q.update_weather(&mut rng);
+        let w = q.weather.as_ref().unwrap();
+        let bat = w.battery.unwrap();
+        let _ = &mut rng;
+        // half charged 4S at the hover current: 4 x 3.84 V - I R = V0, factor 1
+        let t_hover = q.k_f * q.x.rotor[0] * q.x.rotor[0];
+        let i = 4.0 * super::super::battery::DART2_MOTOR.current_at(t_hover);
+        let v = 4.0 * 3.84 - i * 0.08;
+        assert!((bat.voltage - v).abs() < 1e-9, "{}", bat.voltage);
+        assert_eq!(w.battery_gain, 1.0);
+        // the thrust scales with (V / V0)^2: a hover with a pack 2 V lower
+        let mut q2 = plant(DART2, 1000, 1000);
+        let mut low = bat;
+        low.voltage = v - 2.0;
+        let gain = ((v - 2.0) / v) * ((v - 2.0) / v);
+        assert!((low.gain() - gain).abs() < 1e-12);
+        q2.weather = Weather::new(
+            WindParams::default(),
+            Some(low),
+            0.0,
+            (0.0, 0.0),
+            None,
+            0.001,
+        );
+        q2.weather.as_mut().unwrap().battery_gain = low.gain();
+        let d = q2.derivative(&q2.x);
+        assert!((d.v.y - G * (gain - 1.0)).abs() < 1e-9, "{}", d.v.y);
+    }
+
+    #[test]
+    fn rotor_spread_makes_a_torque_imbalance_drawn_per_seed() {
+        use rand::SeedableRng;
+        let spread = |seed| {
+            let mut q = plant(DART2, 1000, 1000);
+            q.weather = Weather::new(WindParams::default(), None, 0.0, (0.03, 0.05), None, 0.001);
+            q.update_weather(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+            let w = q.weather.clone().unwrap();
+            (w.spread, q.derivative(&q.x).w)
+        };
+        let (s1, w1) = spread(1);
+        assert_eq!(spread(1).0, s1);
+        assert_ne!(spread(2).0, s1);
+        // the torque follows from the drawn gains: roll = sum r_y (-T_i g_i) ...
+        let q = plant(DART2, 1000, 1000);
+        let t0 = q.k_f * q.x.rotor[0] * q.x.rotor[0];
+        let mut tau = Vector3::zeros();
+        for i in 0..4 {
+            let ti = t0 * s1.thrust[i];
+            tau += q.r[i].cross(&Vector3::new(0.0, 0.0, -ti));
+            tau.z += SPIN[i] * q.af.moment_constant * ti * s1.moment[i];
+        }
+        let want = tau.component_mul(&q.j_inv);
+        assert!((w1 - want).norm() < 1e-9, "{w1} vs {want}");
+        assert!(w1.norm() > 0.0);
+    }
+
+    #[test]
+    fn no_weather_is_the_ideal_plant_bit_for_bit() {
+        use rand::SeedableRng;
+        // weather parameters all off: no Weather, no draw from the generator
+        let mut a = plant(DART2, 1000, 1000);
+        a.weather = Weather::new(WindParams::default(), None, 0.0, (0.0, 0.0), None, 0.001);
+        assert!(a.weather.is_none());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let before = rng.clone();
+        a.set_throttle(&[0.3, 0.29, 0.31, 0.28]);
+        run(&mut a, 500, &mut rng);
+        assert_eq!(rng, before);
+        let mut b = plant(DART2, 1000, 1000);
+        b.set_throttle(&[0.3, 0.29, 0.31, 0.28]);
+        for _ in 0..500 {
+            b.advance();
+        }
+        assert_eq!(a.x, b.x);
     }
 }

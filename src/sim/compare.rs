@@ -15,11 +15,16 @@ use std::path::{Path, PathBuf};
 /// The comparison table.
 pub fn table(runs: &[(Summary, Vec<Sample>)], scenario: Scenario, a: &SimArgs) -> String {
     let mut t = format!(
-        "comparison of {} variants, {} scenario, seed {} (thesis 4.6.2): corrected sample \
+        "comparison of {} variants, {} scenario, seed {}{} (thesis 4.6.2): corrected sample \
          standard deviation (4.22) of the error\n",
         runs.len(),
         scenario.name(),
-        a.seed
+        a.seed,
+        if a.realism == "ideal" {
+            String::new()
+        } else {
+            format!(", realism {}", a.realism)
+        }
     );
     t.push_str(
         "                           estimate - set-point                     truth - set-point\n",

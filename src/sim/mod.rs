@@ -113,6 +113,13 @@ pub struct SimArgs {
     /// Seed of every random generator (sensor noise, dropouts).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Disturbances: `ideal` (still air, perfect motors and batteries, the default),
+    /// `thesis` (the wind, battery, rotor spread, vibration and real-image vision noise
+    /// of the thesis's flights: graphs/files/realism_thesis_ch4.ron for the line,
+    /// realism_thesis_ch5.ron for the gates), or a profile FILE.ron of your own
+    /// (docs/simulator.md, "Weather and realism").
+    #[arg(long, default_value = "ideal", value_name = "ideal|thesis|FILE.ron")]
+    pub realism: String,
     /// Maximum logical duration in seconds; the run ends earlier when the mission completes.
     #[arg(long, default_value_t = 600.0)]
     pub duration: f64,
@@ -265,14 +272,93 @@ fn graph_and_scenario(a: &SimArgs) -> Result<(String, Scenario, dart_framework::
     Ok((name, s, graph))
 }
 
-/// Loads a graph to fly; with rendered vision, an error says which graphs have a
-/// `_rendered` variant.
+/// The realism profile of `--realism` for a graph that flies `scenario`: None for
+/// `ideal`, the built-in file of the chapter for `thesis`, else the file given.
+fn realism_profile(realism: &str, scenario: Scenario) -> Option<String> {
+    match (realism, scenario) {
+        ("ideal", _) => None,
+        ("thesis", Scenario::Line) => Some("realism_thesis_ch4.ron".into()),
+        ("thesis", Scenario::Gates) => Some("realism_thesis_ch5.ron".into()),
+        (file, _) => Some(file.to_string()),
+    }
+}
+
+/// A graph source whose top file includes the graph and then the realism profile, so
+/// that the profile's parameters override the graph's (docs/graphs.md: a later file
+/// wins) and every error names the file it is in.
+struct WithProfile<'a> {
+    inner: dart_framework::graph::FsSource<'a>,
+    top: String,
+}
+
+/// The name of the generated top file (`<graph> + <profile>`).
+const PROFILE_TOP: &str = "<--realism>";
+
+impl dart_framework::graph::GraphSource for WithProfile<'_> {
+    fn load(&self, name: &str, from: Option<&str>) -> Result<(String, String), String> {
+        if name == PROFILE_TOP && from.is_none() {
+            return Ok((PROFILE_TOP.into(), self.top.clone()));
+        }
+        self.inner.load(name, from)
+    }
+}
+
+/// Loads `name` with the realism profile `profile` merged after it.
+fn load_with_profile(
+    name: &str,
+    profile: &str,
+    overrides: &[Override],
+) -> Result<dart_framework::Graph, Error> {
+    let builtin = dart::load::builtin_graphs();
+    let src = WithProfile {
+        inner: dart_framework::graph::FsSource {
+            builtin: Some(&builtin),
+        },
+        top: format!("(include: [{name:?}, {profile:?}])"),
+    };
+    Ok(dart_framework::graph::load_runnable(
+        &src,
+        PROFILE_TOP,
+        &dart::load::registry()?,
+        overrides,
+    )?)
+}
+
+/// Loads a graph to fly, with the `--realism` profile; with rendered vision, an error
+/// says which graphs have a `_rendered` variant.
 fn load_for_sim(
     a: &SimArgs,
     name: &str,
     overrides: &[Override],
 ) -> Result<dart_framework::Graph, Error> {
-    load_runnable(name, overrides).map_err(|e| match (a.vision, e) {
+    let loaded = load_runnable(name, overrides).and_then(|g| {
+        if a.realism == "ideal" {
+            return Ok(g);
+        }
+        let has = |b: &str| g.blocks.iter().any(|x| x.name == b);
+        let scenario = a.scenario.unwrap_or(if has("planner") {
+            Scenario::Gates
+        } else {
+            Scenario::Line
+        });
+        match realism_profile(&a.realism, scenario) {
+            Some(p) => load_with_profile(name, &p, overrides).map_err(|e| match e {
+                Error::Graph(mut es) => {
+                    es.push(dart_framework::GraphError {
+                        loc: None,
+                        message: format!(
+                            "--realism {}: the profile `{p}` is merged after `{name}`",
+                            a.realism
+                        ),
+                    });
+                    Error::Graph(es)
+                }
+                e => e,
+            }),
+            None => Ok(g),
+        }
+    });
+    loaded.map_err(|e| match (a.vision, e) {
         (Vision::Rendered, Error::Graph(mut es)) => {
             es.push(dart_framework::GraphError {
                 loc: None,
