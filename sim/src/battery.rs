@@ -24,10 +24,12 @@
 //! table printed with most LiPo chargers and tutorials (4.20 V full, 3.85 V at 50 %,
 //! 3.27 V empty at rest), linear in between.
 //!
-//! Tables (per motor): DART-1.0 (3S, 5045, Fig. 3.9): 200 g at 2.8 A, 570 g at 13.2 A,
-//! 11.1 V: b = ln(13.2/2.8)/ln(570/200) = 1.48. DART-1.1/2.x (4S, GF7042, Fig. 3.10):
-//! 330.7 g at 3.26 A (50 %), 1182.52 g at 17.89 A (100 %), 15.68 V: b = 1.34. Both close
-//! to momentum theory's T^1.5.
+//! Tables (per motor), the law through the rows where the drone hovers: DART-1.0 (3S,
+//! 5045, Fig. 3.9; hover 250 g): 200 g at 2.8 A, 400 g at 5.8 A, 11.1 V: b =
+//! ln(5.8/2.8)/ln 2 = 1.05 (its 570 g full-throttle row draws 13.2 A, more than the law's
+//! 8.3 A: the motor is past its efficient range there). DART-1.1/2.x (4S, GF7042, Fig.
+//! 3.10; hover 343 g): 330.7 g at 3.26 A (50 %), 1182.52 g at 17.89 A (100 %), 15.68 V:
+//! b = 1.34, within 5 % of the 70 % row (620 g, 7.23 A).
 
 /// LiPo open-circuit voltage per cell against the state of charge (0 → 1).
 pub const OCV: [(f64, f64); 11] = [
@@ -75,9 +77,9 @@ const G0: f64 = super::airframe::G0;
 
 /// DART-1.0, thesis Fig. 3.9 (LiPo×3 / 5045).
 pub const DART1_MOTOR: MotorTable = MotorTable {
-    thrust: 0.570 * G0,
-    current: 13.2,
-    exponent: 1.480_593, // ln(13.2/2.8) / ln(570/200)
+    thrust: 0.400 * G0,
+    current: 5.8,
+    exponent: 1.050_626_073_4, // ln(5.8/2.8) / ln 2
     v_ref: 11.1,
     cells: 3,
 };
@@ -86,7 +88,7 @@ pub const DART1_MOTOR: MotorTable = MotorTable {
 pub const DART2_MOTOR: MotorTable = MotorTable {
     thrust: 1.18252 * G0,
     current: 17.89,
-    exponent: 1.336_125, // ln(17.89/3.26) / ln(1182.52/330.70)
+    exponent: 1.336_153_017_5, // ln(17.89/3.26) / ln(1182.52/330.70)
     v_ref: 15.68,
     cells: 4,
 };
@@ -192,13 +194,17 @@ mod tests {
     fn current_law_through_the_manufacturer_rows() {
         // Fig. 3.10: 330.70 g -> 3.26 A, 620.45 g -> 7.23 A (the law's middle row, within 5 %)
         let m = DART2_MOTOR;
-        assert!((m.current_at(0.33070 * G0) - 3.26).abs() < 1e-3);
+        assert!((m.current_at(0.33070 * G0) - 3.26).abs() < 1e-6);
         assert!((m.current_at(m.thrust) - 17.89).abs() < 1e-12);
         assert!((m.current_at(0.62045 * G0) / 7.23 - 1.0).abs() < 0.05);
-        // Fig. 3.9: 200 g -> 2.8 A, 400 g -> 5.8 A within 10 %
+        // Fig. 3.9: 200 g -> 2.8 A, 400 g -> 5.8 A
         let m = DART1_MOTOR;
-        assert!((m.current_at(0.2 * G0) - 2.8).abs() < 1e-3);
-        assert!((m.current_at(0.4 * G0) / 5.8 - 1.0).abs() < 0.1);
+        assert!((m.current_at(0.2 * G0) - 2.8).abs() < 1e-6);
+        assert!((m.current_at(0.4 * G0) - 5.8).abs() < 1e-12);
+        // the exponents are the logarithmic slopes between the rows
+        let b2 = libm::log(17.89 / 3.26) / libm::log(1182.52 / 330.70);
+        assert!((DART2_MOTOR.exponent - b2).abs() < 1e-9);
+        assert!((m.exponent - libm::log(5.8 / 2.8) / libm::log(2.0)).abs() < 1e-9);
     }
 
     #[test]
@@ -219,7 +225,8 @@ mod tests {
         let drawn = i * 60.0 / 3600.0;
         assert!((b.soc - (1.0 - drawn / 1.5)).abs() < 1e-9, "{}", b.soc);
         assert!(b.voltage < 16.8 - 0.1 * i);
-        assert!((b.voltage - (4.0 * ocv(b.soc) - 0.1 * i)).abs() < 1e-9);
+        // (the voltage of the last step is that of the charge before its draw)
+        assert!((b.voltage - (4.0 * ocv(b.soc) - 0.1 * i)).abs() < 1e-5);
         assert!((b.gain() - (b.voltage / v0) * (b.voltage / v0)).abs() < 1e-12);
         assert!(b.gain() < 1.0);
     }

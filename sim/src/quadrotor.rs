@@ -37,6 +37,13 @@
 //! Parameters: `preset` (`dart1` | `dart2`, see [`super::airframe`]) and per-field
 //! overrides (0, or −1 for the two damping terms, = take the preset's value).
 //!
+//! Weather and realism ([`Weather`], docs/simulator.md; all off by default, and then
+//! nothing is drawn from the generator and the plant is the one above bit for bit):
+//! the drag acts on the air-relative velocity, −(c_d/m)(v − w) with the wind w of
+//! [`super::wind`]; each thrust is T_i = g_T,i (V/V₀)² η_GE(z) k_f Ω_i² with the rotor
+//! gains of [`super::thrust_spread`], the battery factor of [`super::battery`] and the
+//! ground effect of [`super::ground_effect`]; each yaw moment g_Q,i c_m T_i.
+//!
 //! Safe behaviour: a command with a non-finite throttle is rejected (counted in
 //! `rejected`) and the last good command is held; finite throttles outside [0, 1] are
 //! clamped (counted in `clamped`).
