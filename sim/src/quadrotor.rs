@@ -936,10 +936,10 @@ mod tests {
         let q = plant(DART2, 1000, 1000);
         let t0 = q.k_f * q.x.rotor[0] * q.x.rotor[0];
         let mut tau = Vector3::zeros();
-        for i in 0..4 {
-            let ti = t0 * s1.thrust[i];
-            tau += q.r[i].cross(&Vector3::new(0.0, 0.0, -ti));
-            tau.z += SPIN[i] * q.af.moment_constant * ti * s1.moment[i];
+        for (((ri, si), gt), gq) in q.r.iter().zip(SPIN).zip(s1.thrust).zip(s1.moment) {
+            let ti = t0 * gt;
+            tau += ri.cross(&Vector3::new(0.0, 0.0, -ti));
+            tau.z += si * q.af.moment_constant * ti * gq;
         }
         let want = tau.component_mul(&q.j_inv);
         assert!((w1 - want).norm() < 1e-9, "{w1} vs {want}");

@@ -115,8 +115,8 @@ pub struct SimArgs {
     pub seed: u64,
     /// Disturbances: `ideal` (still air, perfect motors and batteries, the default),
     /// `thesis` (the wind, battery, rotor spread, vibration and real-image vision noise
-    /// of the thesis's flights: graphs/files/realism_thesis_ch4.ron for the line,
-    /// realism_thesis_ch5.ron for the gates), or a profile FILE.ron of your own
+    /// of the thesis's flights: graphs/files/realism/thesis_ch4.ron for the line,
+    /// realism/thesis_ch5.ron for the gates), or a profile FILE.ron of your own
     /// (docs/simulator.md, "Weather and realism").
     #[arg(long, default_value = "ideal", value_name = "ideal|thesis|FILE.ron")]
     pub realism: String,
@@ -277,8 +277,8 @@ fn graph_and_scenario(a: &SimArgs) -> Result<(String, Scenario, dart_framework::
 fn realism_profile(realism: &str, scenario: Scenario) -> Option<String> {
     match (realism, scenario) {
         ("ideal", _) => None,
-        ("thesis", Scenario::Line) => Some("realism_thesis_ch4.ron".into()),
-        ("thesis", Scenario::Gates) => Some("realism_thesis_ch5.ron".into()),
+        ("thesis", Scenario::Line) => Some("realism/thesis_ch4.ron".into()),
+        ("thesis", Scenario::Gates) => Some("realism/thesis_ch5.ron".into()),
         (file, _) => Some(file.to_string()),
     }
 }
