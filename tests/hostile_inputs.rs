@@ -776,3 +776,317 @@ fn drivers_refuse_what_is_not_their_device() {
     refused(&["devices", s(&graph), "--wait", "1e308"], "--wait 1e308");
     refused(&["devices", s(&tmp("no_such.ron"))], "no_such.ron");
 }
+
+/// Errors that named the wrong cause: `--report` onto a device said "File exists", a
+/// Vec3 of two numbers "Expected opening `[`", a NaN component "outside [a, b]".
+#[test]
+fn errors_name_the_file_and_the_real_cause() {
+    refused(
+        &["sim", "--duration", "1", "--report", "/dev/full"],
+        "--report /dev/full: is a device, not a directory (--report writes a directory of files)",
+    );
+    let file = tmp("report-is-a-file");
+    std::fs::write(&file, "x").unwrap();
+    refused(
+        &["sim", "--duration", "1", "--report", s(&file)],
+        &format!("--report {}: is a file, not a directory", file.display()),
+    );
+    // --compare refuses it before flying (it used to fly every variant first)
+    let (code, _, err) = dart_bounded(
+        &[
+            "sim",
+            "--compare",
+            "dart10_fcf_cf",
+            "dart10_fcf_mf",
+            "--duration",
+            "600",
+            "--report",
+            "/dev/full",
+        ],
+        HOSTILE_MEM,
+        20,
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--report /dev/full: is a device"), "{err}");
+
+    // a Vec3 takes three numbers: said so at the value's file:line:col
+    let two = graph_with(
+        "vec3-two.ron",
+        "example_hover.ron",
+        "target",
+        "p_fixed: (1.0, 2.0)",
+    );
+    let (code, out, _) = dart(&["graph", "check", s(&two)]);
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out.contains(&format!("{}:4:", two.display()))
+            && out.contains(
+                "parameter `p_fixed`: a Vec3 takes three numbers, (x, y, z) or [x, y, z]; got 2"
+            ),
+        "{out}"
+    );
+    assert!(!out.contains("Expected opening"), "{out}");
+    refused(
+        &[
+            "run",
+            "example_hover",
+            "--param",
+            "target.p_fixed=[1, 2, 3, 4]",
+            "--duration",
+            "0.1",
+        ],
+        "a Vec3 takes three numbers, (x, y, z) or [x, y, z]; got 4",
+    );
+    // NaN is not outside a range: it is not a number
+    for v in ["(0.0, NaN, 4.0)", "(inf, 0, 4)"] {
+        let (code, _, err) = dart(&[
+            "run",
+            "example_hover",
+            "--lockstep",
+            "--duration",
+            "0.1",
+            "--param",
+            &format!("target.p_fixed={v}"),
+        ]);
+        assert_eq!(code, 2, "{v}: {err}");
+        assert!(
+            err.contains("parameter `p_fixed`") && err.contains("must be finite"),
+            "{v}: {err}"
+        );
+        assert!(!err.contains("outside"), "{v}: {err}");
+    }
+    let nan = graph_with("psi-nan.ron", "example_hover.ron", "target", "psi: NaN");
+    let (code, out, _) = dart(&["graph", "check", s(&nan)]);
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out.contains("parameter `psi`: value NaN must be finite"),
+        "{out}"
+    );
+}
+
+/// A replay that compares nothing is not "ok": a log of a graph whose every block is a
+/// source (fed from the log, never re-executed).
+#[test]
+fn a_replay_that_compares_nothing_is_not_ok() {
+    let log = tmp("all-sources.mcap");
+    let (code, _, err) = dart(&[
+        "run",
+        "example_hover",
+        "--lockstep",
+        "--duration",
+        "0.5",
+        "--record",
+        s(&log),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = dart(&["replay", s(&log)]);
+    assert_eq!(code, 2, "{out}{err}");
+    assert!(!out.contains("ok"), "{out}");
+    assert!(
+        err.contains("nothing to compare") && err.contains("so nothing was checked"),
+        "{err}"
+    );
+    assert!(err.contains(s(&log)), "{err}");
+    let _ = std::fs::remove_file(&log);
+}
+
+/// The HIL handshake's numbers come from the network: a `Welcome` with a zero scale,
+/// step or window (a division by zero, a window loop that never advances) or numbers
+/// that overflow, and a `Hello` whose deadlines overflow on the mission's time base,
+/// are refused with the reason, not a panic or a hang.
+#[test]
+fn a_hostile_hil_handshake_is_refused_not_a_crash() {
+    use dart::hil::{self, Welcome};
+    use dart_framework::exec::Runtime;
+    let src = dart::builtin_graphs();
+    let reg = dart::registry().unwrap();
+    let load = |n: &str| dart_framework::graph::load_runnable(&src, n, &reg, &[]).unwrap();
+    let drone = load("dart2_drone.ron");
+    let server = Runtime::new(load("hil_dart2.ron"), 1).unwrap();
+    let hello = hil::hello(
+        &Runtime::new(drone.clone(), 1).unwrap(),
+        "dart2_drone",
+        1,
+        10.0,
+    );
+    let w = hil::plan(&server, &hello, &[]).unwrap().welcome;
+    let g = hil::rebase(drone.clone(), &w).unwrap();
+    assert_eq!(g.time.base_hz, w.base_hz);
+    let base = drone.time.base_hz;
+    let cases = [
+        (
+            Welcome {
+                scale: 0,
+                ..w.clone()
+            },
+            "is not 0 times the drone's",
+        ),
+        (
+            Welcome {
+                base_hz: w.base_hz + 1,
+                ..w.clone()
+            },
+            "times the drone's",
+        ),
+        (
+            Welcome {
+                scale: u64::MAX / base + 1,
+                base_hz: 0,
+                ..w.clone()
+            },
+            "times the drone's",
+        ),
+        (
+            Welcome {
+                window: 0,
+                ..w.clone()
+            },
+            "window of 0 ticks",
+        ),
+        (
+            Welcome {
+                chunk: 0,
+                ..w.clone()
+            },
+            "within its 0-tick step",
+        ),
+        (
+            Welcome {
+                window: w.scale * 3 + 1,
+                chunk: u64::MAX,
+                scale: 3,
+                base_hz: base * 3,
+                ..w.clone()
+            },
+            "not a whole number of drone ticks",
+        ),
+    ];
+    for (bad, says) in &cases {
+        let e = hil::rebase(drone.clone(), bad).err().expect("refused");
+        assert!(e.contains(says), "{bad:?}: {e}");
+    }
+    // a huge scale that the time base allows no more: refused by the time base or the
+    // deadlines, never an overflow
+    let huge = Welcome {
+        scale: 1 << 40,
+        base_hz: base << 40,
+        window: 1 << 40,
+        chunk: 1 << 41,
+        ..w.clone()
+    };
+    assert!(hil::rebase(drone.clone(), &huge).is_err());
+    // a drone block whose deadline overflows on the mission's time base differs from
+    // the mission's block: refused by name
+    let mut h = hello.clone();
+    let b = h
+        .blocks
+        .iter_mut()
+        .find(|b| !b.device && server.graph.block(&b.name).is_some())
+        .unwrap();
+    b.deadline_ticks = u64::MAX;
+    let name = b.name.clone();
+    let e = hil::plan(&server, &h, &[]).err().unwrap();
+    assert!(e.contains(&format!("block `{name}`")), "{e}");
+}
+
+/// A peer (or anyone who can send from its address with its session number) that sends
+/// the first chunks of ever more samples, each claiming the largest size, cannot make
+/// a HIL side hold more than its bounds per window: the excess is dropped and counted
+/// (`over_limit`), and the window that never completes ends in the link's timeout.
+#[test]
+fn a_peer_cannot_grow_a_hil_link_without_bound() {
+    use dart::hil::link::{Link, LinkError, MAX_WINDOW_BYTES, MAX_WINDOW_SAMPLES, NetFaults};
+    use dart::hil::proto::{self, Data, Header, Kind};
+    use std::net::UdpSocket;
+    use std::time::Duration;
+    let a = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let b = UdpSocket::bind("127.0.0.1:0").unwrap();
+    dart::hil::link::size_buffers(&a, 8 << 20);
+    let session = 77;
+    let mut link = Link::new(
+        a.try_clone().unwrap(),
+        b.local_addr().unwrap(),
+        session,
+        Duration::from_millis(500),
+        NetFaults::default(),
+        1,
+    );
+    // each datagram: chunk 0 of a sample of the largest size, a new index each time
+    let per_window = MAX_WINDOW_BYTES / proto::MAX_SAMPLE;
+    assert!(per_window < MAX_WINDOW_SAMPLES);
+    let sent = 40u32;
+    let first = vec![0xAB; proto::MAX_CHUNK];
+    for i in 0..sent {
+        let mut p = Vec::new();
+        Data {
+            channel: 0,
+            chunk: 0,
+            chunks: u16::MAX,
+            index: i,
+            len: proto::MAX_SAMPLE as u32,
+            tick: 0,
+            bytes: &first,
+        }
+        .encode(&mut p);
+        let mut dg = Vec::new();
+        let h = Header {
+            kind: Kind::Data,
+            session,
+            seq: i,
+            window: 0,
+        };
+        proto::encode(&h, &p, &mut dg);
+        b.send_to(&dg, a.local_addr().unwrap()).unwrap();
+    }
+    let r = link.exchange(0, &[], false, 1);
+    assert!(matches!(r, Err(LinkError::Timeout { .. })), "{r:?}");
+    let c = &link.counters;
+    assert_eq!(c.over_limit, u64::from(sent) - per_window as u64, "{c:?}");
+    assert!(c.dropped_bad() >= c.over_limit);
+}
+
+/// `dart log merge` holds every input in memory and writes one log that must be read
+/// again: inputs larger than a log may be together are refused before any is read.
+#[test]
+fn log_merge_bounds_its_inputs_together() {
+    let (a, b) = (tmp("merge-a.mcap"), tmp("merge-b.mcap"));
+    for p in [&a, &b] {
+        // sparse: no disk used, no byte read
+        std::fs::File::create(p)
+            .unwrap()
+            .set_len(600 << 20)
+            .unwrap();
+    }
+    let out = tmp("merged.mcap");
+    refused(
+        &["log", "merge", s(&a), s(&b), "-o", s(&out)],
+        &format!(
+            "dart log merge: the logs up to {} hold 1200 MiB together, more than the 1 GiB a log may have",
+            b.display()
+        ),
+    );
+    assert!(!out.exists(), "nothing written");
+    let _ = (std::fs::remove_file(&a), std::fs::remove_file(&b));
+}
+
+/// `dart sim --fault` at or after the end of the run would be reported "not detected"
+/// for a fault that never happened: refused.
+#[test]
+fn a_fault_after_the_end_of_the_run_is_refused() {
+    refused(
+        &["sim", "--duration", "5", "--fault", "imu-nan@100"],
+        "--fault imu-nan@100: starts after the run ends (--duration 5): it would never happen",
+    );
+    refused(
+        &[
+            "sim",
+            "--duration",
+            "5",
+            "--fault",
+            "takeover@1+2",
+            "--fault",
+            "occlusion@5",
+        ],
+        "--fault occlusion@5: starts after the run ends",
+    );
+}

@@ -215,6 +215,34 @@ impl Shown for i64 {
     }
 }
 
+/// A NaN or infinite component is not "outside" a range: it is not a number to compare.
+fn finite_in_range(name: &str, v: f64, min: f64, max: f64) -> Result<(), ParamError> {
+    if v.is_finite() {
+        in_range(name, v, min, max)
+    } else {
+        Err(ParamError::new(
+            name,
+            format!(
+                "value {v} must be finite (in [{}, {}])",
+                min.shown(),
+                max.shown()
+            ),
+        ))
+    }
+}
+
+/// How many numbers a tuple or list of numbers of any length holds (None: not one).
+fn count_numbers(text: &str) -> Option<usize> {
+    match ron::from_str::<ron::Value>(text).ok()? {
+        ron::Value::Seq(items) => items
+            .iter()
+            .all(|v| matches!(v, ron::Value::Number(_)))
+            .then_some(items.len()),
+        ron::Value::Number(_) => Some(1),
+        _ => None,
+    }
+}
+
 fn parse_vec(name: &str, text: &str) -> Result<Vec<f64>, ParamError> {
     if let Ok(v) = ron::from_str::<Vec<f64>>(text) {
         return Ok(v);
@@ -231,13 +259,7 @@ fn parse_vec(name: &str, text: &str) -> Result<Vec<f64>, ParamError> {
 pub fn validate(spec: &ParamSpec, text: &str) -> Result<(), ParamError> {
     let n = spec.name;
     match spec.kind {
-        ParamKind::Float { min, max } => {
-            let v = parse_f64(n, text)?;
-            if !v.is_finite() {
-                return Err(ParamError::new(n, "value must be finite"));
-            }
-            in_range(n, v, min, max)
-        }
+        ParamKind::Float { min, max } => finite_in_range(n, parse_f64(n, text)?, min, max),
         ParamKind::Int { min, max } => in_range(n, parse::<i64>(n, text, "an integer")?, min, max),
         ParamKind::Bool => parse::<bool>(n, text, "true or false").map(|_| ()),
         ParamKind::Str { choices } => {
@@ -252,14 +274,18 @@ pub fn validate(spec: &ParamSpec, text: &str) -> Result<(), ParamError> {
             }
         }
         ParamKind::Vec3 { min, max } => {
-            let v = parse_vec(n, text)?;
+            const THREE: &str = "a Vec3 takes three numbers, (x, y, z) or [x, y, z]";
+            let v = parse_vec(n, text).map_err(|e| match count_numbers(text) {
+                Some(k) => ParamError::new(n, format!("{THREE}; got {k}")),
+                None => ParamError {
+                    message: format!("{THREE}: {}", e.message),
+                    ..e
+                },
+            })?;
             if v.len() != 3 {
-                return Err(ParamError::new(
-                    n,
-                    format!("expected 3 components, got {}", v.len()),
-                ));
+                return Err(ParamError::new(n, format!("{THREE}; got {}", v.len())));
             }
-            v.iter().try_for_each(|c| in_range(n, *c, min, max))
+            v.iter().try_for_each(|c| finite_in_range(n, *c, min, max))
         }
         ParamKind::FloatList { len, min, max } => {
             let v = parse_vec(n, text)?;
@@ -269,7 +295,7 @@ pub fn validate(spec: &ParamSpec, text: &str) -> Result<(), ParamError> {
                     format!("expected {len} values, got {}", v.len()),
                 ));
             }
-            v.iter().try_for_each(|c| in_range(n, *c, min, max))
+            v.iter().try_for_each(|c| finite_in_range(n, *c, min, max))
         }
         ParamKind::IntList { min, max } => parse::<Vec<i64>>(n, text, "a list of integers")?
             .iter()
@@ -354,7 +380,10 @@ impl Params {
         let v = parse_vec(name, self.text(name)?)?;
         match v.as_slice() {
             [x, y, z] => Ok(Vector3::new(*x, *y, *z)),
-            _ => Err(ParamError::new(name, "expected 3 components")),
+            _ => Err(ParamError::new(
+                name,
+                "a Vec3 takes three numbers, (x, y, z) or [x, y, z]",
+            )),
         }
     }
 
@@ -412,6 +441,30 @@ mod tests {
         assert_eq!(e.message, "value 3e20 is outside [-1, 1]");
         let e = Params::resolve(SPECS, &[("n", "2"), ("beta", "-0.25")]).unwrap_err();
         assert_eq!(e.message, "value -0.25 is outside [0, 1]");
+        // a Vec3 of two numbers says what it takes and how many it got
+        for two in ["(1, 2)", "[1, 2]", "(0.5, -1.0)"] {
+            let e = Params::resolve(SPECS, &[("n", "2"), ("q_cb", two)]).unwrap_err();
+            assert_eq!(
+                e.message, "a Vec3 takes three numbers, (x, y, z) or [x, y, z]; got 2",
+                "{two}"
+            );
+        }
+        let e = Params::resolve(SPECS, &[("n", "2"), ("q_cb", "(1, \"a\", 2)")]).unwrap_err();
+        assert!(
+            e.message
+                .starts_with("a Vec3 takes three numbers, (x, y, z) or [x, y, z]: "),
+            "{e}"
+        );
+        // NaN and infinities are not "outside" a range
+        for (p, v) in [
+            ("beta", "NaN"),
+            ("q_cb", "(0, NaN, 0)"),
+            ("q_cb", "[inf, 0, 0]"),
+        ] {
+            let e = Params::resolve(SPECS, &[("n", "2"), (p, v)]).unwrap_err();
+            assert!(e.message.contains("must be finite"), "{v}: {e}");
+            assert!(!e.message.contains("outside"), "{v}: {e}");
+        }
         let e = Params::resolve(SPECS, &[("n", "2"), ("beta", "\"x\"")]).unwrap_err();
         assert!(e.message.contains("expected a number"), "{e}");
         assert!(Params::resolve(SPECS, &[("n", "2"), ("b", "1")]).is_err());

@@ -274,11 +274,28 @@ impl Log {
                 Record::Metadata(m) if m.name == "dart" => meta = Some(m.metadata),
                 Record::Metadata(m) if m.name == "dart.end" => end = Some(m.metadata),
                 Record::Metadata(m) if m.name == "dart.platform" => platform = Some(m.metadata),
-                // a channel is written twice (data section and summary): once is a topic
-                Record::Channel(c) if !ids.contains_key(&c.id) => {
-                    ids.insert(c.id, topics.len());
-                    topics.push(c.topic.clone());
-                }
+                // a channel is written twice (data section and summary), and a log
+                // merged from several may declare one topic under two ids: each topic
+                // once; one id for two topics is damage
+                Record::Channel(c) => match ids.get(&c.id) {
+                    Some(&t) if topics[t] == c.topic => {}
+                    Some(&t) => {
+                        return Err(format!(
+                            "channel id {} is declared as `{}` and as `{}` (damaged log)",
+                            c.id, topics[t], c.topic
+                        ));
+                    }
+                    None => {
+                        let t = topics
+                            .iter()
+                            .position(|t| *t == c.topic)
+                            .unwrap_or_else(|| {
+                                topics.push(c.topic.clone());
+                                topics.len() - 1
+                            });
+                        ids.insert(c.id, t);
+                    }
+                },
                 Record::Message { header, data } => raw.push((header, data.into_owned())),
                 Record::Footer(_) => footer = true,
                 _ => {}

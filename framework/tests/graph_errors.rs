@@ -555,3 +555,30 @@ fn every_graph_that_checks_builds_and_runs() {
     }
     assert!(ran >= 5, "{ran} graphs ran");
 }
+
+#[test]
+fn a_named_value_used_past_the_merged_graphs_size_is_refused_once() {
+    // a 600 kB value used by ten blocks: written out, 6 MB, more than a graph file may
+    // be; refused at the use that passes 1 MiB, once, before it is copied ten times
+    let big = format!("1.{}", "0".repeat(600_000));
+    let blocks: String = (0..10)
+        .map(|i| format!("        \"g{i}\": (kind: \"gain\", params: (k: \"$big\")),\n"))
+        .collect();
+    let text = format!(
+        "(\n    partial: true,\n    values: {{ \"big\": {big} }},\n    blocks: {{\n{blocks}    }},\n)\n"
+    );
+    let es = load(&[("big.ron", &text)]).err().expect("refused");
+    assert_eq!(es.len(), 1, "{es:#?}");
+    let e = es[0].to_string();
+    assert_at(
+        &e,
+        "big.ron:6:42",
+        "parameter `k` of block `g1`: the graph's parameters written out pass the 1 MiB a \
+         merged graph may have (value `big` written out here)",
+    );
+    // within the bound, the value is used as any other
+    let one = format!(
+        "(\n    partial: true,\n    values: {{ \"big\": {big} }},\n    blocks: {{\n        \"g0\": (kind: \"gain\", params: (k: \"$big\")),\n    }},\n)\n"
+    );
+    assert!(load(&[("one.ron", &one)]).is_ok());
+}

@@ -138,3 +138,107 @@ fn garbage_is_not_a_log() {
     assert!(Log::parse(b"").is_err());
     assert!(Log::parse(b"not an mcap file at all").is_err());
 }
+
+/// `bytes` rewritten by `f`, which sees every record (chunks flattened) and writes
+/// what it wants in its place.
+fn rewrite(
+    bytes: &[u8],
+    mut f: impl FnMut(&mut mcap::Writer<Cursor<Vec<u8>>>, mcap::records::Record<'_>),
+) -> Vec<u8> {
+    let mut w = mcap::WriteOptions::new()
+        .profile("dart")
+        .create(Cursor::new(Vec::new()))
+        .unwrap();
+    for rec in mcap::read::ChunkFlattener::new(bytes).unwrap() {
+        f(&mut w, rec.unwrap());
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+#[test]
+fn every_topic_is_listed_once() {
+    use mcap::records::Record;
+    let bytes = record(GRAPH, 3, 0.5);
+    // the recorder declares each channel in its chunk and again in the summary
+    let declared = mcap::read::ChunkFlattener::new(&bytes)
+        .unwrap()
+        .filter(|r| matches!(r, Ok(Record::Channel(_))))
+        .count();
+    let log = Log::parse(&bytes).unwrap();
+    let mut topics = log.topics.clone();
+    topics.sort();
+    assert_eq!(topics, ["amp.y", "src.y"]);
+    assert_eq!(
+        declared,
+        2 * topics.len(),
+        "the case of two declarations is tested"
+    );
+
+    // a log that declares one topic under two channel ids (as a merge of logs may):
+    // one topic, every message on it, and the replay compares them all
+    let mut n = 0;
+    let twice = rewrite(&bytes, |w, rec| match rec {
+        Record::Schema { header, data } => {
+            w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)
+                .unwrap();
+        }
+        Record::Channel(c) => {
+            for id in [c.id, c.id + 100] {
+                w.add_channel_with_id(id, c.schema_id, &c.topic, &c.message_encoding, &c.metadata)
+                    .unwrap();
+            }
+        }
+        Record::Message { mut header, data } => {
+            n += 1;
+            if n % 2 == 0 {
+                header.channel_id += 100;
+            }
+            w.write_to_known_channel(&header, &data).unwrap();
+        }
+        Record::Metadata(m) => w.write_metadata(&m).unwrap(),
+        _ => {}
+    });
+    let log2 = Log::parse(&twice).unwrap();
+    assert_eq!(log2.topics, log.topics);
+    assert_eq!(messages(&twice), messages(&bytes));
+    let r = replay(&log2, &registry(), &[], &[]).unwrap();
+    assert!(r.divergence.is_none(), "{:?}", r.divergence);
+    assert_eq!(
+        r.compared,
+        replay(&log, &registry(), &[], &[]).unwrap().compared
+    );
+    assert!(r.compared > 0);
+
+    // one channel id declared as two topics is damage, named as such
+    let mut first = true;
+    let clash = rewrite(&bytes, |w, rec| match rec {
+        Record::Schema { header, data } => {
+            w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)
+                .unwrap();
+        }
+        Record::Channel(c) if first => {
+            first = false;
+            w.add_channel_with_id(
+                c.id,
+                c.schema_id,
+                &c.topic,
+                &c.message_encoding,
+                &c.metadata,
+            )
+            .unwrap();
+            w.add_channel_with_id(
+                c.id,
+                c.schema_id,
+                "other.y",
+                &c.message_encoding,
+                &c.metadata,
+            )
+            .unwrap();
+        }
+        Record::Metadata(m) => w.write_metadata(&m).unwrap(),
+        _ => {}
+    });
+    let e = Log::parse(&clash).err().expect("refused");
+    assert!(e.contains("is declared as") && e.contains("other.y"), "{e}");
+}

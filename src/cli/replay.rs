@@ -36,6 +36,21 @@ pub fn replay(a: ReplayArgs) -> Result<Exit, Error> {
     }
     print_platform(&log, &report);
     match report.divergence {
+        // nothing re-executed was recorded (every block fed from the log, or no
+        // publication before the end): nothing was checked, which is not "ok"
+        None if report.compared == 0 => Err(Error::Input(format!(
+            "{}: nothing to compare: no block that the replay re-executes has a recorded \
+             publication up to tick {} ({} source samples fed; the sources are the blocks \
+             without inputs{}), so nothing was checked",
+            a.log,
+            log.end_tick,
+            report.fed,
+            if a.sources.is_empty() {
+                String::new()
+            } else {
+                format!(" and --sources {}", a.sources.join(","))
+            }
+        ))),
         None => {
             println!(
                 "replay ok: {} publications compared bit for bit, {} source samples fed, up to tick {}",

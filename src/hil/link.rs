@@ -36,6 +36,9 @@ pub struct Counters {
     pub duplicates: u64,
     /// Dropped: of a window already complete or too far ahead.
     pub stale: u64,
+    /// Dropped: a new sample past a window's bounds ([`MAX_WINDOW_SAMPLES`],
+    /// [`MAX_WINDOW_BYTES`]): what a peer can make this side hold is bounded.
+    pub over_limit: u64,
     pub nacks_sent: u64,
     pub nacks_received: u64,
     pub retransmitted: u64,
@@ -61,6 +64,7 @@ impl Counters {
             + self.unknown_channel
             + self.foreign_peer
             + self.wrong_session
+            + self.over_limit
     }
 
     pub fn count_bad(&mut self, b: Bad) {
@@ -165,10 +169,17 @@ struct Partial {
     have: usize,
 }
 
+/// Most samples one window may hold (a peer's datagrams cannot grow memory past it).
+pub const MAX_WINDOW_SAMPLES: usize = 1 << 16;
+/// Most bytes the samples of one window may declare (two of the largest samples).
+pub const MAX_WINDOW_BYTES: usize = 2 * proto::MAX_SAMPLE;
+
 #[derive(Default)]
 struct Incoming {
     end: Option<End>,
     samples: BTreeMap<u32, Partial>,
+    /// Sum of the samples' declared lengths.
+    declared: usize,
 }
 
 impl Incoming {
@@ -506,6 +517,15 @@ impl Link {
                     return Ok(());
                 }
                 let w = self.incoming.entry(h.window).or_default();
+                if !w.samples.contains_key(&d.index) {
+                    if w.samples.len() >= MAX_WINDOW_SAMPLES
+                        || w.declared + d.len as usize > MAX_WINDOW_BYTES
+                    {
+                        self.counters.over_limit += 1;
+                        return Ok(());
+                    }
+                    w.declared += d.len as usize;
+                }
                 let part = w.samples.entry(d.index).or_insert_with(|| Partial {
                     channel: d.channel,
                     tick: d.tick,

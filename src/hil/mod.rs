@@ -151,10 +151,29 @@ pub fn hello(rt: &Runtime, graph: &str, seed: u64, duration_s: f64) -> Hello {
 /// drone's: the server checked): ticks inside messages (a detection's capture tick)
 /// mean the same on both sides; LET deadlines keep their length in seconds.
 pub fn rebase(mut g: dart_framework::Graph, w: &Welcome) -> Result<dart_framework::Graph, String> {
+    // a Welcome comes from the network: its numbers are checked before they are used
+    if w.scale == 0 || g.time.base_hz.checked_mul(w.scale) != Some(w.base_hz) {
+        return Err(format!(
+            "the server's time base ({} Hz) is not {} times the drone's ({} Hz)",
+            w.base_hz, w.scale, g.time.base_hz
+        ));
+    }
+    if w.window == 0 || w.window % w.scale != 0 || w.chunk < w.window || w.chunk > w.base_hz {
+        return Err(format!(
+            "the server's window of {} ticks is not a whole number of drone ticks \
+             within its {}-tick step of at most a second ({} ticks)",
+            w.window, w.chunk, w.base_hz
+        ));
+    }
     g.time = dart_framework::TimeBase::new(w.base_hz)
         .map_err(|e| format!("the server's time base: {e}"))?;
     for b in &mut g.blocks {
-        b.deadline_ticks *= w.scale;
+        b.deadline_ticks = b.deadline_ticks.checked_mul(w.scale).ok_or_else(|| {
+            format!(
+                "the deadline of `{}` overflows on the server's time base",
+                b.name
+            )
+        })?;
     }
     Ok(g)
 }
@@ -226,7 +245,7 @@ pub fn plan(rt: &Runtime, h: &Hello, mirror: &[&str]) -> Result<ServerPlan, Stri
                 let theirs = (
                     b.kind.as_str(),
                     b.rate_hz,
-                    b.deadline_ticks * scale,
+                    b.deadline_ticks.saturating_mul(scale),
                     b.params.clone(),
                 );
                 if mine != theirs {

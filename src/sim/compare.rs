@@ -195,6 +195,10 @@ pub fn compare(a: &SimArgs) -> Result<Exit, Error> {
             s.name()
         )));
     }
+    // the report directory must exist before the flights, not fail after them
+    if let Some(dir) = &a.report {
+        dart::output::create_dir("--report", dir)?;
+    }
     let mut runs = Vec::new();
     for g in &a.compare {
         let mut one = a.clone();
@@ -210,8 +214,7 @@ pub fn compare(a: &SimArgs) -> Result<Exit, Error> {
     }
     let png: PathBuf = match &a.report {
         Some(dir) => {
-            std::fs::create_dir_all(dir)
-                .map_err(|e| Error::Input(format!("--report {}: {e}", dir.display())))?;
+            dart::output::create_dir("--report", dir)?;
             dir.join("compare.png")
         }
         None => PathBuf::from("compare.png"),

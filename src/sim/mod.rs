@@ -301,6 +301,15 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             dart::error::num(a.duration)
         )));
     }
+    // a fault that starts after the run would be reported "not detected"
+    if let Some(f) = a.faults.iter().find(|f| f.at >= a.duration) {
+        return Err(Error::Input(format!(
+            "--fault {}@{}: starts after the run ends (--duration {}): it would never happen",
+            f.kind.name,
+            dart::error::num(f.at),
+            dart::error::num(a.duration)
+        )));
+    }
     if let Some(v) = a.speed
         && !(v.is_finite() && v > 0.0)
     {
@@ -674,8 +683,7 @@ pub fn sim(a: SimArgs) -> Result<Exit, Error> {
     }
     // the report directory must exist before the flight, not fail after it
     if let Some(dir) = &a.report {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| Error::Input(format!("--report {}: {e}", dir.display())))?;
+        dart::output::create_dir("--report", dir)?;
     }
     let (summary, samples) = simulate(&a)?;
     if let Some(dir) = &a.report {

@@ -39,10 +39,12 @@ impl Merged {
     /// (loading and merging errors first).
     pub fn check(&self, registry: &Registry) -> Result<Graph, Vec<GraphError>> {
         let mut errors = self.errors.clone();
+        // the parameters as the merged graph writes them out (named values expanded)
+        let mut written = 0u64;
         let mut checked: Vec<Option<Checked>> = self
             .decls
             .iter()
-            .map(|d| check_decl(d, self, registry, &mut errors))
+            .map(|d| check_decl(d, self, registry, &mut errors, &mut written))
             .collect();
         let time = time_base(&self.decls, &mut checked, &mut errors);
         let mut blocks = Vec::new();
@@ -135,6 +137,7 @@ fn check_decl<'r>(
     m: &Merged,
     registry: &'r Registry,
     errors: &mut Vec<GraphError>,
+    written: &mut u64,
 ) -> Option<Checked<'r>> {
     let kind = d.kind.text.as_str();
     let found = if d.driver {
@@ -239,7 +242,7 @@ fn check_decl<'r>(
                 }
             });
     let after_fields = errors.len();
-    let (params, resolved) = check_params(d, m, spec, errors);
+    let (params, resolved) = check_params(d, m, spec, errors, written);
     Some(Checked {
         spec,
         driver,
@@ -323,11 +326,16 @@ fn deadline(
 
 /// The block's parameters, each checked against its schema (a reference `"$name"`
 /// replaced by its value), and whether every given one could be looked up.
+/// `written`: bytes of parameter text of the graph so far. The merged graph writes every
+/// use of a named value out, and must fit a graph file: a value used past that bound is
+/// refused at its use, before it is copied (a 1 MiB value used by a thousand blocks
+/// would otherwise take a gigabyte, and its checks minutes).
 fn check_params(
     d: &Decl,
     m: &Merged,
     spec: &BlockSpec,
     errors: &mut Vec<GraphError>,
+    written: &mut u64,
 ) -> (Params, bool) {
     let mut unresolved = false;
     for (k, _) in &d.params {
@@ -386,6 +394,30 @@ fn check_params(
                 continue;
             }
         };
+        let before = *written;
+        *written += text.text.len() as u64;
+        if *written > MAX_FILE_BYTES {
+            unresolved = true;
+            if before > MAX_FILE_BYTES {
+                continue; // reported once, at the use that passed the bound
+            }
+            let v = given.map_or(&text.loc, |(_, v)| &v.loc);
+            let used = match given.map(|(_, v)| reference(&v.text)) {
+                Some(Some(name)) => format!(" (value `{name}` written out here)"),
+                _ => String::new(),
+            };
+            errors.push(GraphError::at(
+                v,
+                format!(
+                    "parameter `{}` of block `{}`: the graph's parameters written out pass \
+                     the {} a merged graph may have{used}",
+                    p.name,
+                    d.name.text,
+                    mib(MAX_FILE_BYTES)
+                ),
+            ));
+            continue;
+        }
         if let Err(e) = param::validate(p, &text.text) {
             let loc = match e.offset {
                 Some(off) if text.loc != Loc::command_line() => advance(&text.loc, &text.text, off),

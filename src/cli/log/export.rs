@@ -35,7 +35,7 @@ pub fn export_csv(
     let meta = f.dart()?;
     let (graph, wiring) = meta.load(&f.path)?;
     let time = TimeBase::new(meta.base_hz).map_err(|e| format!("{}: base rate: {e}", f.path))?;
-    std::fs::create_dir_all(dir).map_err(|e| format!("--csv {}: {e}", dir.display()))?;
+    dart::output::create_dir("--csv", dir).map_err(|e| e.to_string())?;
     let mut decoders = Decoders::new();
     let mut outs: BTreeMap<u16, Out> = BTreeMap::new();
     let mut seen = Vec::new();

@@ -61,6 +61,21 @@ pub fn merge(a: &MergeArgs) -> Result<Exit, Error> {
             a.output
         )));
     }
+    // the merged log must be readable again (`dart replay` and these tools read at most
+    // MAX_LOG_BYTES), and the inputs are held in memory together: bound their sum
+    let limit = dart::load::MAX_LOG_BYTES;
+    let mut total = 0u64;
+    for p in &a.logs {
+        total += std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+        if total > limit {
+            return Err(Error::Input(format!(
+                "dart log merge: the logs up to {p} hold {} together, more than the {} a log \
+                 may have (the merged log could not be read back); merge fewer",
+                dart_framework::files::size_text(total),
+                dart_framework::files::size_text(limit)
+            )));
+        }
+    }
     let files: Vec<LogFile> = a
         .logs
         .iter()
