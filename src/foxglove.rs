@@ -14,9 +14,13 @@
 //!   subscribed to a wire, encodes it and hands it to a bounded queue (8192 messages,
 //!   64 MB, at most 2 overlay frames in flight); the server thread drains the queue into
 //!   the SDK, whose per-client queues are lossy too (each client's backlog keeps the
-//!   newest 1024 messages, the SDK drops the oldest). What the queue had to drop is
-//!   counted and reported at the end of the run. In real time the observer already runs
-//!   on the caller's thread, not on the rate threads.
+//!   newest [`CLIENT_BACKLOG`] messages, the SDK drops the oldest). What the queue had to
+//!   drop is counted and reported at the end of the run. The SDK does not count what it
+//!   drops for a client that falls behind (a slow network, a client that stopped
+//!   reading); it only logs "outbox for client ... full" (at most every 30 s), which
+//!   [`OutboxWatch`] notices, so the end of the run says that a client fell behind
+//!   instead of "none dropped". In real time the observer already runs on the caller's
+//!   thread, not on the rate threads.
 //! * **Pacing.** A lockstep run with `--foxglove` is paced to the wall clock (logical
 //!   time never runs ahead of real time), so that the flight is watched at its speed;
 //!   the bits are those of any lockstep run.
@@ -42,6 +46,47 @@ pub const IMAGE_TOPIC: &str = "/camera/overlay";
 const QUEUE_MESSAGES: usize = 8192;
 const QUEUE_BYTES: usize = 64 << 20;
 const FRAMES_IN_FLIGHT: usize = 2;
+/// How long the end of a run waits for the clients to take the close.
+const STOP_WAIT: Duration = Duration::from_secs(2);
+/// Messages the SDK queues per client (the newest; it drops the oldest beyond).
+pub const CLIENT_BACKLOG: usize = 1024;
+
+/// "outbox for client ... full" events of the SDK seen in this process.
+static OUTBOX_FULL: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// A `tracing` subscriber that sees only the foxglove SDK's events and counts the one
+/// it logs when a client's queue overflows (`send_lossy`: the oldest messages dropped).
+/// The SDK throttles that event to one per 30 s, so the count says that, and about when,
+/// a client fell behind, not how many messages it lost.
+pub struct OutboxWatch;
+
+impl tracing::Subscriber for OutboxWatch {
+    fn enabled(&self, m: &tracing::Metadata<'_>) -> bool {
+        m.is_event() && m.target().starts_with("foxglove") && *m.level() <= tracing::Level::INFO
+    }
+    fn new_span(&self, _: &tracing::span::Attributes<'_>) -> tracing::span::Id {
+        tracing::span::Id::from_u64(1)
+    }
+    fn record(&self, _: &tracing::span::Id, _: &tracing::span::Record<'_>) {}
+    fn record_follows_from(&self, _: &tracing::span::Id, _: &tracing::span::Id) {}
+    fn event(&self, e: &tracing::Event<'_>) {
+        struct Message(String);
+        impl tracing::field::Visit for Message {
+            fn record_debug(&mut self, f: &tracing::field::Field, v: &dyn std::fmt::Debug) {
+                if f.name() == "message" {
+                    self.0 = format!("{v:?}");
+                }
+            }
+        }
+        let mut m = Message(String::new());
+        e.record(&mut m);
+        if m.0.starts_with("outbox for client") && m.0.ends_with("full") {
+            OUTBOX_FULL.fetch_add(1, Ordering::AcqRel);
+        }
+    }
+    fn enter(&self, _: &tracing::span::Id) {}
+    fn exit(&self, _: &tracing::span::Id) {}
+}
 
 enum Item {
     Msg {
@@ -65,6 +110,11 @@ pub struct LiveReport {
     pub dropped_messages: u64,
     pub dropped_frames: u64,
     pub jpeg_errors: u64,
+    /// The SDK's "a client's queue is full" events ([`OutboxWatch`]): a client fell
+    /// behind and lost messages that nobody counted.
+    pub client_overflows: u64,
+    /// A client did not take the end of the stream within [`STOP_WAIT`].
+    pub stuck_clients: bool,
 }
 
 struct Shared {
@@ -81,6 +131,7 @@ pub struct LiveView {
     display: Option<Display>,
     dropped_frames: Rc<Cell<u64>>,
     report: LiveReport,
+    overflows_before: u64,
     time: TimeBase,
     pace: Option<Instant>,
     server: Option<std::thread::JoinHandle<(u64, u64, u64)>>,
@@ -115,6 +166,9 @@ impl LiveView {
     /// to the wall clock (lockstep).
     pub fn start(graph: &Graph, addr: &str, prefer: &[&str], pace: bool) -> Result<Self, String> {
         let (host, port) = parse_addr(addr)?;
+        // (a subscriber set before, by a program that embeds this, is kept)
+        let _ = tracing::subscriber::set_global_default(OutboxWatch);
+        let overflows_before = OUTBOX_FULL.load(Ordering::Acquire);
         let ctx = Context::new();
         let wiring = Wiring::new(graph);
         let mut channels = Vec::new();
@@ -144,6 +198,7 @@ impl LiveView {
         let handle = ctx
             .websocket_server()
             .name("dart")
+            .message_backlog_size(CLIENT_BACKLOG)
             .bind(host.clone(), port)
             .start_blocking()
             .map_err(|e| format!("--foxglove {addr}: cannot serve: {e}"))?;
@@ -197,6 +252,7 @@ impl LiveView {
             display,
             dropped_frames,
             report: LiveReport::default(),
+            overflows_before,
             time: graph.time,
             pace: pace.then(Instant::now),
             server: Some(server),
@@ -225,9 +281,23 @@ impl LiveView {
             self.report.jpeg_errors = j;
         }
         if let Some(h) = self.handle.take() {
-            h.stop().wait_blocking();
+            // a graceful stop waits for every client to take the close; one that stopped
+            // reading never does (its socket is full): wait a bounded time, then leave it
+            // (its task ends with the process)
+            let shutdown = h.stop();
+            let (tx, rx) = std::sync::mpsc::channel();
+            let waiter = std::thread::Builder::new()
+                .name("foxglove-stop".into())
+                .spawn(move || {
+                    shutdown.wait_blocking();
+                    let _ = tx.send(());
+                });
+            if waiter.is_ok() && rx.recv_timeout(STOP_WAIT).is_err() {
+                self.report.stuck_clients = true;
+            }
         }
         self.report.dropped_frames = self.dropped_frames.get();
+        self.report.client_overflows = OUTBOX_FULL.load(Ordering::Acquire) - self.overflows_before;
         self.report
     }
 
@@ -365,8 +435,20 @@ pub fn summary(r: &LiveReport, url: &str) -> String {
              client or server thread)",
             r.dropped_messages, r.dropped_frames
         ));
-    } else {
+    } else if r.client_overflows == 0 {
         s.push_str("; none dropped");
+    }
+    if r.client_overflows > 0 {
+        s.push_str(&format!(
+            "; A CLIENT FELL BEHIND: its queue of {CLIENT_BACKLOG} messages overflowed and \
+             the SDK dropped the oldest (it does not count them; the client missed messages)"
+        ));
+    }
+    if r.stuck_clients {
+        s.push_str(&format!(
+            "; a client did not take the close within {} s (not reading): left behind",
+            STOP_WAIT.as_secs()
+        ));
     }
     if r.jpeg_errors > 0 {
         s.push_str(&format!("; {} frames failed to encode", r.jpeg_errors));

@@ -338,3 +338,189 @@ fn a_live_client_receives_every_wire_of_a_real_time_run() {
     assert!(served(&w.summary) >= received, "{}", w.summary);
     let _ = std::fs::remove_file(&log);
 }
+
+/// A TCP connection to `url` (`ws://HOST:PORT`) whose receive buffer is 4 kB (set before
+/// connecting, so that the window the server sees stays small): a client on a slow link.
+fn slow_socket(url: &str) -> std::net::TcpStream {
+    use std::os::fd::FromRawFd;
+    let addr: std::net::SocketAddrV4 = url.trim_start_matches("ws://").parse().unwrap();
+    // SAFETY: plain socket calls on a descriptor owned here; the sockaddr is initialised
+    unsafe {
+        let fd = libc::socket(libc::AF_INET, libc::SOCK_STREAM, 0);
+        assert!(fd >= 0);
+        let size: libc::c_int = 4096;
+        let r = libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&size as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        );
+        assert_eq!(r, 0);
+        let sa = libc::sockaddr_in {
+            sin_family: libc::AF_INET as libc::sa_family_t,
+            sin_port: addr.port().to_be(),
+            sin_addr: libc::in_addr {
+                s_addr: u32::from(*addr.ip()).to_be(),
+            },
+            sin_zero: [0; 8],
+        };
+        let r = libc::connect(
+            fd,
+            (&sa as *const libc::sockaddr_in).cast(),
+            std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t,
+        );
+        assert_eq!(r, 0, "connect {url}");
+        std::net::TcpStream::from_raw_fd(fd)
+    }
+}
+
+/// Peak resident memory of process `pid` so far (VmHWM), bytes.
+fn peak_rss(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let l = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = l.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// A client that subscribes to everything and then stops reading, on a 4 kB receive
+/// buffer, during a real-time mission with the overlay video: its queue overflows and
+/// it misses messages. The run does not wait for it (its own verdict: nothing lost
+/// between the real-time threads and the observers, the log replays as the run says
+/// it should), memory stays bounded, and the end of the run says that a client fell
+/// behind instead of "none dropped".
+#[test]
+fn a_client_that_stops_reading_loses_messages_the_run_says_so_and_does_not_wait() {
+    let log = tmp("foxglove", "slow.mcap");
+    let log = log.to_str().unwrap().to_string();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args([
+            "sim",
+            "--realtime",
+            "--duration",
+            "6",
+            "--seed",
+            "3",
+            "--rt-priority",
+            "0",
+            "--foxglove",
+            "127.0.0.1:0",
+            "--record",
+            &log,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let (lines_tx, lines) = std::sync::mpsc::channel::<String>();
+    let stderr = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        for l in BufReader::new(stderr).lines() {
+            let Ok(l) = l else { break };
+            if lines_tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    let mut said = Vec::new();
+    let url = loop {
+        let l = lines
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|e| panic!("no `foxglove: serving` line ({e}): {said:?}"));
+        said.push(l.clone());
+        if l.starts_with("foxglove: serving") {
+            let at = l.find("ws://").unwrap();
+            break l[at..].split_whitespace().next().unwrap().to_string();
+        }
+    };
+    let mut req = url.as_str().into_client_request().unwrap();
+    req.headers_mut()
+        .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, _) = tungstenite::client(req, slow_socket(&url)).unwrap();
+    ws.get_ref()
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let mut channels = Vec::new();
+    while channels.is_empty() {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                channels.extend(
+                    v["channels"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|c| c["id"].clone()),
+                );
+            }
+        }
+    }
+    let subs: Vec<serde_json::Value> = channels
+        .iter()
+        .enumerate()
+        .map(|(i, id)| serde_json::json!({"id": i, "channelId": id}))
+        .collect();
+    ws.send(Message::text(
+        serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+    ))
+    .unwrap();
+    // read nothing while the mission flies; watch the process's memory. The run must
+    // end by itself (it once waited for this client forever at its end); the bound only
+    // turns such a hang into a failure
+    let mut peak = 0;
+    let started = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if started.elapsed() > Duration::from_secs(300) {
+            let _ = child.kill();
+            panic!("the run did not end with a client that does not read: {said:?}");
+        }
+        peak = peak.max(peak_rss(pid).unwrap_or(0));
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // then what is left in the buffers, until the server closes
+    let mut received = 0u64;
+    loop {
+        match ws.read() {
+            Ok(Message::Binary(_)) => received += 1,
+            Ok(Message::Close(_)) | Err(_) => break,
+            Ok(_) => {}
+        }
+    }
+    reader.join().unwrap();
+    said.extend(lines.try_iter());
+    let all = said.join("\n");
+    assert!(matches!(status.code(), Some(0 | 1)), "{status}: {all}");
+    let summary = said
+        .iter()
+        .find(|l| l.starts_with("foxglove: served"))
+        .unwrap_or_else(|| panic!("{all}"));
+    // the client missed messages, and the run says so
+    assert!(received < served(summary), "received {received}: {summary}");
+    assert!(summary.contains("A CLIENT FELL BEHIND"), "{summary}");
+    assert!(!summary.contains("none dropped"), "{summary}");
+    // and it did not wait for the client at the end
+    assert!(summary.contains("not reading): left behind"), "{summary}");
+    // the real-time side did not wait for it: nothing was lost on the way from the
+    // rate threads to the observers, and the log is complete (it replays, and bit for
+    // bit when the run says it is reproducible)
+    assert!(!all.contains("RECORDING INCOMPLETE"), "{all}");
+    let (code, out, err) = common::dart(&["replay", &log]);
+    if all.contains("reproducible: every deadline met") {
+        assert_eq!(code, 0, "{out}{err}");
+        assert!(out.contains("replay ok"), "{out}");
+    } else {
+        assert!(matches!(code, 0 | 1), "{out}{err}");
+    }
+    // bounded: the live view's queue (64 MB), the SDK's 1024 messages for the client,
+    // the rest of the run
+    assert!(peak > 0 && peak < 768 << 20, "peak RSS {} MB", peak >> 20);
+    eprintln!(
+        "{summary}; the slow client received {received}; peak RSS {} MB",
+        peak >> 20
+    );
+    let _ = std::fs::remove_file(&log);
+}
