@@ -336,9 +336,7 @@ fn a_flight_recorded_through_the_drivers_replays_bit_for_bit() {
         let f = fly(attempt);
         (f.code, f.stderr, f.log, (f.down, f.corrupted))
     });
-    let Some(((down, corrupted), log)) = flown else {
-        return;
-    };
+    let ((down, corrupted), log) = flown;
     let per_s = log.base_hz;
 
     // serial up: the chunks were recorded; the decoder saw the corruption and garbage
@@ -441,28 +439,44 @@ fn the_drone_graphs_check_and_fail_to_start_without_their_devices() {
 /// Flies until a run's replay matches (a run whose reads were all lockstep's must match;
 /// one the loaded machine disturbed is flown again, three times at most). `fly` starts
 /// the stand-ins, runs `dart run`, and returns (exit code, stderr, log, what it saw).
-fn until_replayed<R>(
-    mut fly: impl FnMut(u32) -> (i32, String, std::path::PathBuf, R),
-) -> Option<(R, Log)> {
-    for attempt in 0..3 {
+///
+/// The replay is always checked: when all three runs were disturbed, the last one is
+/// kept and its replay must agree with the run's own verdict (its reads were not all
+/// lockstep's, and the replay reports a divergence rather than an error or "ok"); the
+/// caller's other assertions run on it as on an exact run. Nothing is skipped.
+fn until_replayed<R>(mut fly: impl FnMut(u32) -> (i32, String, std::path::PathBuf, R)) -> (R, Log) {
+    const ATTEMPTS: u32 = 3;
+    for attempt in 0..ATTEMPTS {
         let (code, stderr, log, seen) = fly(attempt);
         assert_eq!(code, 0, "{stderr}");
-        let (code, out, err) = dart(&["replay", log.to_str().unwrap()]);
+        let path = log.to_str().unwrap();
+        let (code, out, err) = dart(&["replay", path]);
+        let l = Log::read_file(path).unwrap();
+        let _ = std::fs::remove_file(&log);
         if code == 0 {
             assert!(out.contains("replay ok"), "{out}");
-            let l = Log::read_file(log.to_str().unwrap()).unwrap();
-            let _ = std::fs::remove_file(&log);
-            return Some((seen, l));
+            return (seen, l);
         }
-        let _ = std::fs::remove_file(&log);
         assert!(
             !outputs_exact(&stderr),
             "a run whose reads were all lockstep's diverged on replay:\n{out}{err}\n{stderr}"
         );
+        assert_eq!(
+            code, 1,
+            "a disturbed run's replay must report a divergence, not fail:\n{out}{err}"
+        );
+        assert!(out.contains("divergence at"), "{out}{err}");
+        if attempt + 1 == ATTEMPTS {
+            eprintln!(
+                "REPLAY NOT BIT-EXACT: the machine disturbed the reads of all {ATTEMPTS} runs \
+                 (each run said so, each replay found the divergence); the last run's log is \
+                 checked below"
+            );
+            return (seen, l);
+        }
         eprintln!("attempt {attempt}: reads affected, flying again\n{stderr}");
     }
-    eprintln!("machine too loaded for an exact run three times: replay not asserted");
-    None
+    unreachable!("the last attempt returns")
 }
 
 fn sbus_frame(ch0: u16, auto_switch: u16) -> [u8; 25] {
@@ -595,9 +609,7 @@ fn the_linux_mixer_mixes_hands_back_and_replays() {
         drop((rx_slave, fc_slave, co_slave));
         (code, stderr, log, (fc_frames, up))
     });
-    let Some(((fc_frames, up), log)) = flown else {
-        return;
-    };
+    let ((fc_frames, up), log) = flown;
     // the flight controller got the pilot plus the cyber-pilot's +100 µs, the pilot
     // alone in the silence, and the mix again (what went out on the wire)
     assert!(fc_frames.len() > 100, "{} SBUS frames", fc_frames.len());
@@ -794,9 +806,7 @@ fn the_autopilot_follows_until_the_pilot_switches_and_the_flight_replays() {
         let _ = t_vio.join();
         (code, stderr, log, t_fc.join().unwrap())
     });
-    let Some((commands, log)) = flown else {
-        return;
-    };
+    let (commands, log) = flown;
     assert!(commands.len() > 20, "{} commands", commands.len());
     let tilted = |s: &SET_ATTITUDE_TARGET_DATA| s.q[1].abs() > 1e-4 || s.q[2].abs() > 1e-4;
     // on the wire: following us, the controller tilts towards the set-point 0.5 m to the
@@ -992,9 +1002,7 @@ fn the_dart2_drone_graph_flies_on_stand_ins_and_replays() {
         let down = got.lock().unwrap().clone();
         (code, stderr, log, down)
     });
-    let Some((down, log)) = flown else {
-        return;
-    };
+    let (down, log) = flown;
     // the graph that flies: every block of dart2_nav.ron and the drone's additions ran
     for topic in [
         "planner.setpoint",
