@@ -119,6 +119,8 @@ const TESTED: &[&str] = &[
     "ppm",
     "mixer_link",
     "mavlink",
+    "hil",
+    "specs",
 ];
 
 #[test]
@@ -159,4 +161,14 @@ fn mixer_link() {
 #[test]
 fn mavlink() {
     replay("mavlink");
+}
+
+#[test]
+fn hil() {
+    replay("hil");
+}
+
+#[test]
+fn specs() {
+    replay("specs");
 }

@@ -107,6 +107,10 @@ fn graph_seeds(root: &Path) {
         "NaN",
         "inf",
         "18446744073709551615",
+        "values",
+        "drivers",
+        "recorder",
+        "\"$",
     ]
     .iter()
     .map(|s| s.to_string())
@@ -494,6 +498,105 @@ fn mavlink_seeds(root: &Path) {
     );
 }
 
+fn hil_seeds(root: &Path) {
+    use dart::hil::proto::{self, Data, End, Header, Kind, Nack};
+    use dart_fuzz::targets::hil::join;
+    let src = dart::builtin_graphs();
+    let load = |n: &str| graph::load_runnable(&src, n, registry(), &[]).expect("built-in graph");
+    let drone = Runtime::new(load("dart2_drone.ron"), 1).expect("builds");
+    let server = Runtime::new(load("hil_dart2.ron"), 1).expect("builds");
+    let hello = dart::hil::hello(&drone, "dart2_drone", 1, 30.0);
+    let plan =
+        dart::hil::plan(&server, &hello, &["planner.setpoint", "planner.status"]).expect("plan");
+    let dg = |kind: Kind, seq: u32, window: u64, payload: &[u8]| {
+        let mut out = Vec::new();
+        let h = Header {
+            kind,
+            session: 0x5eed_0001,
+            seq,
+            window,
+        };
+        proto::encode(&h, payload, &mut out);
+        out
+    };
+    let hello_json = serde_json::to_vec(&hello).expect("json");
+    let welcome_json = serde_json::to_vec(&plan.welcome).expect("json");
+    put(
+        root,
+        "hil",
+        "handshake",
+        &with_ctl(
+            &[0x00],
+            &join(&[
+                dg(Kind::Hello, 0, 0, &hello_json),
+                dg(Kind::Welcome, 0, 0, &welcome_json),
+            ]),
+        ),
+    );
+    // a window: a small sample, one of three chunks, the End; a Nack, a Bye
+    let mut dgs = Vec::new();
+    let big: Vec<u8> = (0..2500u32).map(|i| (i * 7) as u8).collect();
+    let samples: [(u16, u64, &[u8]); 2] = [(0, 40, &[1, 2, 3, 4, 5, 6, 7, 8]), (1, 40, &big)];
+    for (i, (channel, tick, bytes)) in samples.iter().enumerate() {
+        let n = proto::chunk_count(bytes.len());
+        for c in 0..n {
+            let from = c * proto::MAX_CHUNK;
+            let to = (from + proto::MAX_CHUNK).min(bytes.len());
+            let mut p = Vec::new();
+            Data {
+                channel: *channel,
+                chunk: c as u16,
+                chunks: n as u16,
+                index: i as u32,
+                len: bytes.len() as u32,
+                tick: *tick,
+                bytes: &bytes[from..to],
+            }
+            .encode(&mut p);
+            dgs.push(dg(Kind::Data, dgs.len() as u32, 3, &p));
+        }
+    }
+    let mut p = Vec::new();
+    End {
+        samples: 2,
+        stop: false,
+    }
+    .encode(&mut p);
+    dgs.push(dg(Kind::End, 9, 3, &p));
+    let mut p = Vec::new();
+    Nack {
+        all: false,
+        missing: vec![(0, 0), (1, 2)],
+    }
+    .encode(&mut p);
+    dgs.push(dg(Kind::Nack, 10, 3, &p));
+    dgs.push(dg(Kind::Bye, 11, 4, &[]));
+    dgs.push(dg(Kind::Refuse, 0, 0, b"the drone's time base does not divide"));
+    put(root, "hil", "window", &with_ctl(&[0x00], &join(&dgs)));
+    // the same with broken CRCs and magic: the fix-up bits repair them
+    let mut broken = dgs.clone();
+    for d in &mut broken {
+        d[0] = b'X';
+        let n = d.len();
+        d[n - 1] ^= 0xA5;
+    }
+    put(root, "hil", "window-fix", &with_ctl(&[0x03], &join(&broken)));
+}
+
+fn specs_seeds(root: &Path) {
+    let faults = "imu-nan@12.5+0.5\nimu-freeze@3\nimu-bias@1+2\nimu-accel-bias@0\n\
+                  camera-stall@4+1\nocclusion@5+0.25\nflips@6+3\nt265-jump@7\n\
+                  t265-lost@8+1\nlink-loss@20\nlink-corrupt@2+1e-3\nrx-failsafe@9+2\n\
+                  takeover@10+5\nimu-nan@1e6\n";
+    put(root, "specs", "faults", &with_ctl(&[0], faults.as_bytes()));
+    let net = "loss=0.1,reorder=0.05,dup=0.02,delay=5ms\nloss=1\n,delay=0ms,\n\
+               dup=0.5,delay=10000ms\n";
+    put(root, "specs", "net-faults", &with_ctl(&[1], net.as_bytes()));
+    let params = "planner.sequence=[3, 1, 2]\nh.thrust=0.5\ncamera.world=\"$marker_world\"\n\
+                  imu.faults=[(kind: \"nan\", at: 1.0, duration: -1.0)]\n";
+    put(root, "specs", "params", &with_ctl(&[2], params.as_bytes()));
+}
+
 fuzz_target!(
     init: {
         let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -505,6 +608,8 @@ fuzz_target!(
         ppm_seeds(&root);
         mixer_seeds(&root);
         mavlink_seeds(&root);
+        hil_seeds(&root);
+        specs_seeds(&root);
         eprintln!("seeds written under {}", root.display());
     },
     |_data: &[u8]| {}

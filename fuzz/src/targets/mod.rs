@@ -10,11 +10,13 @@
 pub mod block_csv;
 pub mod camera_file;
 pub mod graph;
+pub mod hil;
 pub mod mavlink;
 pub mod mcap;
 pub mod mixer_link;
 pub mod ppm;
 pub mod sbus;
+pub mod specs;
 
 /// A target: feeds one input to the code under test, panics on a finding.
 pub type Target = fn(&[u8]);
@@ -30,4 +32,6 @@ pub const ALL: &[(&str, Target)] = &[
     ("ppm", ppm::run),
     ("mixer_link", mixer_link::run),
     ("mavlink", mavlink::run),
+    ("hil", hil::run),
+    ("specs", specs::run),
 ];
