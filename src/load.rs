@@ -82,6 +82,19 @@ pub fn positive_seconds(flag: &str, seconds: f64) -> Result<f64, Error> {
     }
 }
 
+/// A timeout flag: a positive number of seconds, at most a day (a `Duration` of 1e300 s
+/// does not exist: it panicked).
+pub fn timeout_seconds(flag: &str, seconds: f64) -> Result<std::time::Duration, Error> {
+    positive_seconds(flag, seconds)?;
+    if seconds > 86_400.0 {
+        return Err(Error::Input(format!(
+            "--{flag} {}: at most 86400 s (a day)",
+            crate::error::num(seconds)
+        )));
+    }
+    Ok(std::time::Duration::from_secs_f64(seconds))
+}
+
 /// Largest log file `dart replay` reads (1 GiB; a 47 s gate mission with every wire
 /// recorded is 14 MB, a rendered mission adds about 0.2 MB of compressed frames a second).
 pub const MAX_LOG_BYTES: u64 = 1 << 30;

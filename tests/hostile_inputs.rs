@@ -1090,3 +1090,31 @@ fn a_fault_after_the_end_of_the_run_is_refused() {
         "--fault occlusion@5: starts after the run ends",
     );
 }
+
+/// A timeout of 1e300 s is no `Duration`: `dart run --sim --sim-timeout 1e300`
+/// panicked, `dart sim-server --timeout 1e300` would have when a drone came.
+#[test]
+fn huge_hil_timeouts_are_refused_not_a_panic() {
+    refused(
+        &[
+            "run",
+            "dart2_drone",
+            "--lockstep",
+            "--duration",
+            "1",
+            "--sim",
+            "127.0.0.1:1",
+            "--sim-timeout",
+            "1e300",
+        ],
+        "--sim-timeout 1e300: at most 86400 s (a day)",
+    );
+    refused(
+        &["sim-server", "--timeout", "1e300"],
+        "--timeout 1e300: at most 86400 s",
+    );
+    refused(
+        &["sim-server", "--timeout", "NaN"],
+        "--timeout NaN: must be a positive number of seconds",
+    );
+}

@@ -88,10 +88,9 @@ pub fn run(a: RunArgs) -> Result<Exit, Error> {
     let graph = load_runnable(&a.graph, &a.params)?;
     let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
     if let Some(addr) = &a.sim {
-        positive_seconds("sim-timeout", a.sim_timeout)?;
         let link = super::hil_run::SimLink {
             addr,
-            timeout: std::time::Duration::from_secs_f64(a.sim_timeout),
+            timeout: dart::load::timeout_seconds("sim-timeout", a.sim_timeout)?,
             faults: a.net_faults.unwrap_or_default(),
             record: a.record.as_deref(),
             wires: &a.wires,

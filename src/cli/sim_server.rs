@@ -8,7 +8,7 @@ use clap::Args;
 use dart::hil::link::{Counters, Link, NetFaults, size_buffers};
 use dart::hil::proto::{self, Kind};
 use dart::hil::{self, Hello, Side};
-use dart::load::{load_runnable, positive_seconds};
+use dart::load::load_runnable;
 use dart::output::create_log;
 use dart::{Error, Exit};
 use dart_framework::exec::{Fanout, Observer, RunEnd, Runtime};
@@ -80,7 +80,7 @@ struct SessionSummary {
 }
 
 pub fn sim_server(a: SimServerArgs) -> Result<Exit, Error> {
-    positive_seconds("timeout", a.timeout)?;
+    dart::load::timeout_seconds("timeout", a.timeout)?;
     let name = mission_graph(a.scenario, a.vision)?;
     // the mission must load before anyone is served
     load_runnable(name, &a.params)?;

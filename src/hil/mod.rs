@@ -158,7 +158,11 @@ pub fn rebase(mut g: dart_framework::Graph, w: &Welcome) -> Result<dart_framewor
             w.base_hz, w.scale, g.time.base_hz
         ));
     }
-    if w.window == 0 || w.window % w.scale != 0 || w.chunk < w.window || w.chunk > w.base_hz {
+    if w.window == 0
+        || !w.window.is_multiple_of(w.scale)
+        || w.chunk < w.window
+        || w.chunk > w.base_hz
+    {
         return Err(format!(
             "the server's window of {} ticks is not a whole number of drone ticks \
              within its {}-tick step of at most a second ({} ticks)",

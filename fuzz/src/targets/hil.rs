@@ -162,7 +162,10 @@ fn check_plan(rt: &Runtime, h: &Hello) {
     let channels = rt.wiring().channels.len();
     assert_eq!(w.base_hz, rt.graph.time.base_hz);
     assert_eq!(Some(w.base_hz), h.base_hz.checked_mul(w.scale), "{w:?}");
-    assert!(w.window >= w.scale && w.window % w.scale == 0, "{w:?}");
+    assert!(
+        w.window >= w.scale && w.window.is_multiple_of(w.scale),
+        "{w:?}"
+    );
     assert!(w.window <= w.chunk && w.chunk == w.base_hz, "{w:?}");
     assert_eq!(w.receive.len(), plan.feeds.len());
     assert_eq!(w.send.len(), plan.fed.len());
