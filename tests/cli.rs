@@ -140,9 +140,11 @@ fn block_runs_madgwick_over_a_csv() {
 #[test]
 fn run_record_and_replay_round_trip() {
     let log = tmp("hover.mcap");
+    // sim_hover: blocks with inputs, re-executed and compared (example_hover's one
+    // block is a source: its replay compares nothing, which is not "ok")
     let (code, _, err) = dart(&[
         "run",
-        "example_hover",
+        "sim_hover",
         "--lockstep",
         "--duration",
         "2",
@@ -190,9 +192,13 @@ fn real_time_run_records_a_log_that_replays_bit_for_bit() {
     assert!(err.contains("release jitter"), "{err}");
     // 22 Hz over 0.5 s (11 ticks): releases at ticks 0..=10, published at 1..=11, and
     // the one at tick 11 is past the end
-    let (code, out, _) = dart(&["replay", log.to_str().unwrap()]);
-    assert_eq!(code, 0, "{out}");
-    assert!(out.contains("10 source samples fed"), "{out}");
+    // its one block is a source: fed, nothing re-executed, so nothing to compare
+    let (code, out, err) = dart(&["replay", log.to_str().unwrap()]);
+    assert_eq!(code, 2, "{out}{err}");
+    assert!(
+        err.contains("nothing to compare") && err.contains("(10 source samples fed"),
+        "{err}"
+    );
 }
 
 #[test]
