@@ -1,8 +1,9 @@
-//! Lockstep hardware in the loop over UDP loopback (issue 13, target >= 50x real time
-//! for the gate mission with modelled vision): the server's `hil_dart2` and the drone's
-//! `dart2_drone` each on its own thread with its own socket, exchanging windows as
-//! `dart sim-server` and `dart run --lockstep --sim` do. One element = one simulated
-//! millisecond: elements/s / 1000 is the speed as a multiple of real time.
+//! Lockstep hardware in the loop over UDP loopback (issue 13, targets: >= 50x real time
+//! for the gate mission with modelled vision, >= 1x with rendered frames): the server's
+//! `hil_dart2` (`hil_dart2_rendered`) and the drone's `dart2_drone` each on its own
+//! thread with its own socket, exchanging windows as `dart sim-server` and `dart run
+//! --lockstep --sim` do. One element = one simulated millisecond: elements/s / 1000 is
+//! the speed as a multiple of real time.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dart::hil::link::{Link, NetFaults};
@@ -11,8 +12,8 @@ use dart_framework::exec::Runtime;
 use std::net::UdpSocket;
 use std::time::Duration;
 
-fn session(seconds: f64) {
-    let server_graph = dart::load::load_runnable("hil_dart2.ron", &[]).unwrap();
+fn session(mission: &str, seconds: f64) {
+    let server_graph = dart::load::load_runnable(mission, &[]).unwrap();
     let drone_graph = dart::load::load_runnable("dart2_drone.ron", &[]).unwrap();
     let mut server = Runtime::new(server_graph, 1).unwrap();
     let probe = Runtime::new(drone_graph.clone(), 1).unwrap();
@@ -50,6 +51,9 @@ fn session(seconds: f64) {
         UdpSocket::bind("127.0.0.1:0").unwrap(),
         UdpSocket::bind("127.0.0.1:0").unwrap(),
     );
+    // as both commands do (a rendered frame is a burst of 380 datagrams)
+    dart::hil::link::size_buffers(&a, 8 << 20);
+    dart::hil::link::size_buffers(&b, 8 << 20);
     let (aa, ba) = (a.local_addr().unwrap(), b.local_addr().unwrap());
     let t = Duration::from_secs(5);
     let mut server_link = Link::new(a, ba, 1, t, NetFaults::default(), 1);
@@ -82,12 +86,17 @@ fn session(seconds: f64) {
 }
 
 fn bench(c: &mut Criterion) {
-    let seconds = 10.0;
     let mut group = c.benchmark_group("hil");
     group.sample_size(10);
+    let seconds = 10.0;
     group.throughput(Throughput::Elements((seconds * 1000.0) as u64));
     group.bench_function("lockstep_udp_dart2_gates_modelled_10s", |b| {
-        b.iter(|| session(seconds))
+        b.iter(|| session("hil_dart2.ron", seconds))
+    });
+    let seconds = 2.0;
+    group.throughput(Throughput::Elements((seconds * 1000.0) as u64));
+    group.bench_function("lockstep_udp_dart2_gates_rendered_2s", |b| {
+        b.iter(|| session("hil_dart2_rendered.ron", seconds))
     });
     group.finish();
 }

@@ -104,6 +104,7 @@ fn by_topic(log: &Log, ref_base: u64) -> BTreeMap<String, Vec<(u64, Vec<u8>)>> {
 fn drone_topic(t: &str, rendered: bool) -> &str {
     match t {
         "vio.pose" => "t265.pose",
+        "imu.imu" => "imu_model.imu",
         "link.rx" => "mixer_tx.frame",
         "detector.detections" if !rendered => "camera_model.markers",
         "camera.frame" => "render.frame",
@@ -158,8 +159,24 @@ fn assert_equal(
     covered
 }
 
+/// The gate mission (`dart sim-server --scenario gates`, `dart2_drone`).
+const GATES: (&str, &str) = ("gates", "dart2_drone");
+/// The line mission (`dart sim-server --scenario line`, `dart12_drone`).
+const LINE: (&str, &str) = ("line", "dart12_drone");
+
 fn hil_run(
     dir: &std::path::Path,
+    tag: &str,
+    faults: Option<&str>,
+    vision: &str,
+    seconds: &str,
+) -> (Log, Log, serde_json::Value) {
+    hil_mission(dir, GATES, tag, faults, vision, seconds)
+}
+
+fn hil_mission(
+    dir: &std::path::Path,
+    (scenario, drone): (&str, &str),
     tag: &str,
     faults: Option<&str>,
     vision: &str,
@@ -168,7 +185,14 @@ fn hil_run(
     let port = free_port();
     let s_log = dir.join(format!("{tag}_server.mcap"));
     let d_log = dir.join(format!("{tag}_drone.mcap"));
-    let mut extra = vec!["--record", s_log.to_str().unwrap(), "--vision", vision];
+    let mut extra = vec![
+        "--record",
+        s_log.to_str().unwrap(),
+        "--vision",
+        vision,
+        "--scenario",
+        scenario,
+    ];
     if let Some(f) = faults {
         extra.extend(["--net-faults", f]);
     }
@@ -176,7 +200,7 @@ fn hil_run(
     let addr = format!("127.0.0.1:{port}");
     let mut args = vec![
         "run",
-        "dart2_drone",
+        drone,
         "--lockstep",
         "--seed",
         "1",
@@ -285,6 +309,58 @@ fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
         ]);
         assert_eq!(code, 0, "server replay: {out}{err}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The DART-1.2 line mission of chapter 4: `dart sim-server --scenario line` against
+/// `dart run dart12_drone --lockstep --sim`; through 10 % loss both logs equal the
+/// in-process `dart sim hil_dart12` run (the line: the graph has a `trajectory` block).
+#[test]
+fn lockstep_line_mission_logs_equal_the_in_process_run_through_loss() {
+    let dir = common::tmp("hil-line", "x").parent().unwrap().to_path_buf();
+    let ref_log = dir.join("ref_line.mcap");
+    let (code, out, err) = common::dart(&[
+        "sim",
+        "hil_dart12",
+        "--scenario",
+        "line",
+        "--seed",
+        "1",
+        "--duration",
+        SECONDS,
+        "--record",
+        ref_log.to_str().unwrap(),
+    ]);
+    assert!(code == 0 || code == 1, "dart sim: {out}{err}");
+    let reference = Log::read_file(ref_log.to_str().unwrap()).unwrap();
+    let base = reference.base_hz;
+    let r = by_topic(&reference, base);
+    let faults = "loss=0.1,reorder=0.05,dup=0.02";
+    let (server, drone, summary) =
+        hil_mission(&dir, LINE, "line", Some(faults), "modelled", SECONDS);
+    let mut covered = assert_equal(&r, &by_topic(&drone, base), "line drone");
+    covered.extend(assert_equal(&r, &by_topic(&server, base), "line server"));
+    for t in r.keys() {
+        assert!(covered.contains(t), "line: `{t}` is in neither side's log");
+    }
+    // the IMU (200 Hz), the detections (30 Hz) and the mixer's telemetry crossed; the
+    // estimate came back for the mission table
+    let d = by_topic(&drone, base);
+    assert_eq!(d["imu.imu"], r["imu_model.imu"]);
+    assert!(
+        d["imu.imu"].len() > 6 * 190,
+        "{} IMU samples",
+        d["imu.imu"].len()
+    );
+    assert!(d["detector.detections"].len() > 100);
+    assert!(!d["link.rx"].is_empty() && !d["link_tx.frame"].is_empty());
+    let s = by_topic(&server, base);
+    assert_eq!(s["estimator.pose"], r["estimator.pose"]);
+    let link = &summary["link"];
+    assert!(link["fault_lost"].as_u64().unwrap() > 0);
+    assert!(link["retransmitted"].as_u64().unwrap() > 0);
+    assert_eq!(summary["windows"].as_u64().unwrap(), 6 * 200 + 1);
+    assert_eq!(summary["mission"]["graph"], "hil_dart12.ron");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -594,6 +670,265 @@ fn lockstep_across_two_network_namespaces_equals_the_in_process_run() {
         &by_topic(&reference, base),
         &by_topic(&drone, base),
         "netns drone",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The publications of `topic` in a log, decoded: (publication tick, value).
+fn series<T: dart_framework::msg::Fields + Default>(log: &Log, topic: &str) -> Vec<(u64, T)> {
+    let ids: Vec<usize> = (0..log.topics.len())
+        .filter(|&i| log.topics[i] == topic)
+        .collect();
+    assert!(!ids.is_empty(), "no topic {topic} in {:?}", log.topics);
+    log.messages
+        .iter()
+        .filter(|m| ids.contains(&m.topic))
+        .map(|m| {
+            let mut v = T::default();
+            dart_framework::msg::cdr::decode(&m.bytes, &mut v).unwrap();
+            (m.tick, v)
+        })
+        .collect()
+}
+
+/// The ticks of `topic`'s publications.
+fn ticks(log: &Log, topic: &str) -> Vec<u64> {
+    by_topic(log, log.base_hz)
+        .get(topic)
+        .map(|v| v.iter().map(|m| m.0).collect())
+        .unwrap_or_default()
+}
+
+/// Sends a signal to a child we started (SIGSTOP, SIGCONT).
+fn signal(c: &Child, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &c.id().to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig} {}", c.id());
+}
+
+/// A number in a summary line: the word after `before`.
+fn number_after(line: &str, before: &str) -> u64 {
+    line.split(before)
+        .nth(1)
+        .and_then(|s| s.split([' ', ',']).next())
+        .unwrap_or_else(|| panic!("no `{before}` in {line}"))
+        .parse()
+        .unwrap_or_else(|_| panic!("`{before}` in {line}"))
+}
+
+/// Rendered frames in real time: 380 datagrams a frame, no retransmission; with 0.2 %
+/// of the server's datagrams dropped about half of the frames miss a chunk. Those are
+/// dropped and counted, never published in part: every frame the drone's camera node
+/// published equals, byte for byte, a frame the server rendered.
+#[test]
+fn real_time_frames_cross_in_chunks_and_a_frame_missing_one_is_dropped_and_counted() {
+    let dir = common::tmp("hil-rt-rendered", "x")
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    let (s_log, d_log) = (dir.join("rt_server.mcap"), dir.join("rt_drone.mcap"));
+    let port = free_port();
+    let srv = server(
+        port,
+        &[
+            "--vision",
+            "rendered",
+            "--net-faults",
+            "loss=0.002",
+            "--record",
+            s_log.to_str().unwrap(),
+        ],
+    );
+    let addr = format!("127.0.0.1:{port}");
+    let (code, _, err) = common::dart(&[
+        "run",
+        "dart2_drone",
+        "--seed",
+        "1",
+        "--duration",
+        "3",
+        "--sim",
+        &addr,
+        "--record",
+        d_log.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("HIL real time over UDP"))
+        .unwrap_or_else(|| panic!("no HIL summary: {err}"));
+    let (code, _, serr) = wait(srv, 60);
+    assert!(code == 0 || code == 1, "{serr}");
+    let server = Log::read_file(s_log.to_str().unwrap()).unwrap();
+    let drone = Log::read_file(d_log.to_str().unwrap()).unwrap();
+    let rendered: Vec<Vec<u8>> = by_topic(&server, server.base_hz)["render.frame"]
+        .iter()
+        .map(|m| m.1.clone())
+        .collect();
+    let got = by_topic(&drone, drone.base_hz);
+    let frames = got.get("camera.frame").map_or(&[][..], |v| &v[..]);
+    // whole frames only, each one the server rendered, in the order it rendered them
+    let mut at = 0;
+    for (i, f) in frames.iter().enumerate() {
+        assert!(f.1.len() > 660 * 660, "frame {i}: {} bytes", f.1.len());
+        let k = rendered[at..]
+            .iter()
+            .position(|r| *r == f.1)
+            .unwrap_or_else(|| panic!("frame {i} of the drone is no frame of the server"));
+        at += k + 1;
+    }
+    let incomplete = number_after(line, "incomplete ");
+    // P(a frame whole) = 0.998^380 = 0.47 of about 90 frames: both happen
+    assert!(
+        !frames.is_empty() && incomplete > 0,
+        "{} frames; {line}",
+        frames.len()
+    );
+    assert!(
+        frames.len() as u64 + incomplete <= rendered.len() as u64,
+        "{} whole + {incomplete} incomplete of {} rendered",
+        frames.len(),
+        rendered.len()
+    );
+    assert!(line.contains("NOT reproducible"), "{line}");
+    // the drone's own detector looked at the whole frames
+    assert!(!got.get("detector.detections").is_none_or(Vec::is_empty));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The server stopped (SIGSTOP) in the middle of a real-time flight: the drone's pose
+/// goes stale and the controller holds (level: roll = pitch = yaw rate = 0) within a
+/// few control periods of the last pose; the telemetry goes stale and the mode turns
+/// manual after link_mode's 0.3 s; after `--sim-timeout` the run ends with exit status
+/// 4 and a message saying when the simulator went quiet and which safe behaviours
+/// acted. The other way round, a stopped drone: the server's mixer hands back to the
+/// pilot (cyber-pilot failsafe after its 0.2 s) and the session ends with a message.
+#[test]
+fn a_server_gone_quiet_in_real_time_is_detected_and_the_safe_behaviours_act() {
+    use dart_framework::msg::{AttitudeCommand, FlightMode, MixerStatus};
+    let dir = common::tmp("hil-quiet", "x")
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    let d_log = dir.join("quiet_drone.mcap");
+    let port = free_port();
+    let (srv, srv_err) = server(port, &[]);
+    let addr = format!("127.0.0.1:{port}");
+    let mut drone = Command::new(BIN)
+        .args(["run", "dart2_drone", "--seed", "1", "--duration", "60"])
+        .args(["--sim-timeout", "1", "--sim", &addr, "--record"])
+        .arg(&d_log)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let drone_err = wait_line(&mut drone, "against the simulator");
+    // autonomous from 1 s, the mission from 3 s (the pilot of hil_dart2.ron)
+    std::thread::sleep(Duration::from_millis(4000));
+    signal(&srv, "-STOP");
+    let (code, _, err) = wait((drone, drone_err), 60);
+    signal(&srv, "-CONT");
+    assert_eq!(code, 4, "{err}");
+    assert!(err.contains("the simulator went silent at"), "{err}");
+    assert!(
+        err.contains("safe behaviours on the stale inputs")
+            && err.contains("control.held_steps")
+            && err.contains("mode.link_timeouts"),
+        "{err}"
+    );
+    assert!(err.contains("NOT reproducible"), "{err}");
+    // the drone says goodbye: the resumed server ends its session
+    let (code, _, serr) = wait((srv, srv_err), 60);
+    assert!(code == 0 || code == 1, "{serr}");
+    let log = Log::read_file(d_log.to_str().unwrap()).unwrap();
+    let hz = log.base_hz as f64;
+    let last_pose = *ticks(&log, "vio.pose").last().unwrap();
+    let last_rx = *ticks(&log, "link.rx").last().unwrap();
+    // the controller holds: level from at most 0.1 s after the last pose (stale after
+    // two 5 ms periods, the next 100 Hz release, its deadline)
+    let cmds: Vec<(u64, AttitudeCommand)> = series(&log, "control.command");
+    let after: Vec<&(u64, AttitudeCommand)> = cmds
+        .iter()
+        .filter(|(t, _)| *t as f64 > last_pose as f64 + 0.1 * hz)
+        .collect();
+    assert!(
+        after.len() > 10,
+        "{} commands after the pose stopped",
+        after.len()
+    );
+    for (t, c) in &after {
+        assert!(
+            c.roll == 0.0 && c.pitch == 0.0 && c.yaw_rate == 0.0,
+            "at {:.3} s (pose stopped at {:.3} s): {c:?}",
+            *t as f64 / hz,
+            last_pose as f64 / hz
+        );
+    }
+    // the mode: autonomous while the telemetry came, manual 0.3 s after it stopped
+    // (and no later than 0.4 s: the next 44 Hz release, on a loaded machine)
+    let modes: Vec<(u64, FlightMode)> = series(&log, "mode.mode");
+    let before = modes.iter().rev().find(|(t, _)| *t <= last_rx).unwrap();
+    assert!(
+        before.1.autonomous,
+        "not autonomous before the stop: {before:?}"
+    );
+    let manual = modes
+        .iter()
+        .find(|(t, m)| *t > last_rx && !m.autonomous)
+        .expect("the mode never turned manual");
+    let dt = (manual.0 - last_rx) as f64 / hz;
+    assert!(
+        (0.29..=0.4).contains(&dt),
+        "manual {dt:.3} s after the telemetry"
+    );
+    assert!(modes.iter().all(|(t, m)| *t < manual.0 || !m.autonomous));
+
+    // the other way round: the drone stopped, the server's mixer hands back
+    let s_log = dir.join("quiet_server.mcap");
+    let port = free_port();
+    let srv = server(
+        port,
+        &["--timeout", "1", "--record", s_log.to_str().unwrap()],
+    );
+    let addr = format!("127.0.0.1:{port}");
+    let mut drone = Command::new(BIN)
+        .args(["run", "dart2_drone", "--seed", "1", "--duration", "60"])
+        .args(["--sim", &addr])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(4000));
+    signal(&drone, "-STOP");
+    let (code, _, serr) = wait(srv, 60);
+    let _ = drone.kill();
+    let _ = drone.wait();
+    assert_eq!(code, 4, "{serr}");
+    assert!(
+        serr.contains("stopped answering") && serr.contains("failsafe_events"),
+        "{serr}"
+    );
+    let log = Log::read_file(s_log.to_str().unwrap()).unwrap();
+    let hz = log.base_hz as f64;
+    let last_frame = *ticks(&log, "link_tx.frame").last().unwrap();
+    let status: Vec<(u64, MixerStatus)> = series(&log, "mixer.status");
+    let before = status.iter().rev().find(|(t, _)| *t <= last_frame).unwrap();
+    assert!(
+        !before.1.failsafe,
+        "in failsafe before the stop: {before:?}"
+    );
+    let fs = status
+        .iter()
+        .find(|(t, s)| *t > last_frame && s.failsafe)
+        .expect("the mixer never handed back");
+    let dt = (fs.0 - last_frame) as f64 / hz;
+    // the mixer's 0.2 s timeout, at 100 Hz
+    assert!(
+        (0.19..=0.3).contains(&dt),
+        "failsafe {dt:.3} s after the last frame"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

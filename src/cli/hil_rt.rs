@@ -2,14 +2,19 @@
 //! executor against `dart sim-server`, which paces on the wall clock (docs/hil.md).
 //! Each sample from the server is published on its device node's output when it
 //! arrives (stamped with the arrival tick, as a device's would be); what the drone's
-//! device nodes drain is sent when its producer publishes it. Samples later than one
-//! window after their tick, and samples lost (a gap in a channel's sample numbers),
+//! device nodes drain is sent when its producer publishes it. A sample larger than one
+//! datagram (a rendered frame) crosses in chunks and is published only whole
+//! ([`dart::hil::rt::Reassembly`]). Samples later than one window after their tick,
+//! samples lost (a gap in a channel's sample numbers) and samples dropped incomplete
 //! are counted and make the run not reproducible; the graph's own safe behaviours act
-//! on the stale inputs (the link's mode turns manual when the telemetry stops).
+//! on the stale inputs (a stale pose holds the controller, the link's mode turns manual
+//! when the telemetry stops). A server silent for `--sim-timeout` ends the run with
+//! an error that says when it went quiet and which safe behaviours acted.
 
 use super::hil_run::SimLink;
 use dart::hil::link::Link;
 use dart::hil::proto::{self, Data, Header, Kind};
+use dart::hil::rt::{Reassembly, SafeWatch, describe, split, total};
 use dart::hil::{self, Welcome};
 use dart::output::create_log;
 use dart::{Error, Exit};
@@ -18,21 +23,27 @@ use dart_framework::exec::{Fanout, Observer, RtConfig, RtExecutor, SinkHandle, S
 use dart_framework::msg::AnySlot;
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// What the real-time link counted.
 #[derive(Default, Debug, Clone, serde::Serialize)]
 pub struct RtCounters {
+    /// Samples received whole (and published).
     pub received: u64,
     pub sent: u64,
     /// Published more than one window after their tick.
     pub late: u64,
     /// Gaps in a channel's sample numbers.
     pub lost: u64,
-    /// Older than a sample already published on the channel (reordered, duplicated).
+    /// Samples of several chunks that missed one: dropped, never published in part.
+    pub incomplete: u64,
+    /// Chunks older than a sample already published or dropped (reordered,
+    /// duplicated).
     pub stale: u64,
+    /// Datagrams that did not decode, of an unknown channel, or whose chunk contradicts
+    /// its sample.
     pub bad: u64,
     /// Longest time without a datagram from the server, s.
     pub longest_silence_s: f64,
@@ -53,35 +64,25 @@ struct Sender {
 }
 
 impl Sender {
+    /// Sends one sample, in as many chunks as it needs (a rendered frame: 380).
     fn send(&self, wire: u16, tick: Tick, bytes: &[u8]) {
-        if bytes.len() > proto::MAX_CHUNK {
-            return;
-        }
         let Some(n) = self.next.get(usize::from(wire)) else {
             return;
         };
-        let mut p = Vec::with_capacity(proto::DATA_HEADER + bytes.len());
-        Data {
-            channel: wire,
-            chunk: 0,
-            chunks: 1,
-            index: n.fetch_add(1, Ordering::Relaxed),
-            len: bytes.len() as u32,
-            tick,
-            bytes,
-        }
-        .encode(&mut p);
-        let h = Header {
-            kind: Kind::Data,
-            session: self.session,
-            seq: self.seq.fetch_add(1, Ordering::Relaxed),
-            window: 0,
-        };
-        let mut dg = Vec::new();
-        proto::encode(&h, &p, &mut dg);
-        if self.sock.send_to(&dg, self.peer).is_ok() {
-            self.sent.fetch_add(1, Ordering::Relaxed);
-        }
+        let index = n.fetch_add(1, Ordering::Relaxed);
+        let mut dg = Vec::with_capacity(proto::MAX_DATAGRAM);
+        split(wire, index, tick, bytes, |p| {
+            let h = Header {
+                kind: Kind::Data,
+                session: self.session,
+                seq: self.seq.fetch_add(1, Ordering::Relaxed),
+                window: 0,
+            };
+            dg.clear();
+            proto::encode(&h, p, &mut dg);
+            let _ = dart::hil::link::send_to(&self.sock, &dg, self.peer);
+        });
+        self.sent.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -172,43 +173,43 @@ pub fn run(
         next: (0..welcome.send.len()).map(|_| AtomicU32::new(0)).collect(),
         sent: AtomicU64::new(0),
     });
-    let counters = Arc::new(Mutex::new(RtCounters::default()));
     let stop = Arc::new(AtomicBool::new(false));
     let mut rec = match s.record {
         Some(p) => Some(create_log(p, &ex.graph, seed, s.wires)?),
         None => None,
     };
+    let mut safe = SafeWatch::new(&ex.graph, &wiring);
+    let last_heard = safe.last_heard.clone();
     dart::on_interrupt(ex.stop_handle());
     let window = welcome.window;
     let timeout = s.timeout;
-    let report = std::thread::scope(|scope| {
-        // receiver: publish what arrives on the device nodes' outputs
+    let (report, (mut c, silent)) = std::thread::scope(|scope| {
+        // receiver: publish what arrives, whole, on the device nodes' outputs
         let rx_stop = stop.clone();
-        let rx_counters = counters.clone();
         let exec_stop = ex.stop_handle();
         let mut link = link;
-        scope.spawn(move || {
-            let mut last: Vec<Option<u32>> = vec![None; recv.len()];
+        let rx = scope.spawn(move || {
+            let mut c = RtCounters::default();
+            let mut re: Vec<Reassembly> = recv.iter().map(|_| Reassembly::default()).collect();
             let mut heard = Instant::now();
+            let mut silent = None;
             while !rx_stop.load(Ordering::Acquire) {
                 let got = link.recv(Duration::from_millis(20));
-                let silent = heard.elapsed().as_secs_f64();
+                let quiet = heard.elapsed().as_secs_f64();
                 let Ok(Some((h, p))) = got else {
-                    let mut c = rx_counters.lock().unwrap_or_else(|e| e.into_inner());
-                    c.longest_silence_s = c.longest_silence_s.max(silent);
-                    if silent > timeout.as_secs_f64() {
-                        eprintln!(
-                            "warning: the simulator at {peer} is silent for {silent:.1} s: \
-                             ending the run"
-                        );
+                    c.longest_silence_s = c.longest_silence_s.max(quiet);
+                    if quiet > timeout.as_secs_f64() {
+                        silent = Some(quiet);
                         exec_stop.interrupt();
                         break;
                     }
                     continue;
                 };
                 heard = Instant::now();
-                let mut c = rx_counters.lock().unwrap_or_else(|e| e.into_inner());
-                c.longest_silence_s = c.longest_silence_s.max(silent);
+                c.longest_silence_s = c.longest_silence_s.max(quiet);
+                if let Some((_, src)) = sources.first() {
+                    last_heard.store(src.now_tick(), Ordering::Release);
+                }
                 match h.kind {
                     Kind::Data => {}
                     Kind::Bye => {
@@ -222,26 +223,27 @@ pub fn run(
                     continue;
                 };
                 let w = usize::from(d.channel);
-                let (Some(&(hi, port)), true) = (recv.get(w), d.chunks == 1) else {
+                let Some(&(hi, port)) = recv.get(w) else {
                     c.bad += 1;
                     continue;
                 };
-                match last[w] {
-                    Some(l) if d.index <= l => {
-                        c.stale += 1;
-                        continue;
-                    }
-                    Some(l) => c.lost += u64::from(d.index - l - 1),
-                    None => c.lost += u64::from(d.index),
-                }
-                last[w] = Some(d.index);
-                c.received += 1;
-                if let Some(stamp) = sources[hi].1.publish_bytes(port, d.bytes)
-                    && stamp > d.tick + window
+                if let Some((tick, bytes)) = re[w].push(&d)
+                    && let Some(stamp) = sources[hi].1.publish_bytes(port, &bytes)
+                    && stamp > tick + window
                 {
                     c.late += 1;
                 }
             }
+            for r in &mut re {
+                r.finish();
+            }
+            let t = total(re.iter().map(|r| r.counts));
+            c.received = t.delivered;
+            c.lost = t.lost;
+            c.incomplete = t.incomplete;
+            c.stale = t.stale;
+            c.bad += t.inconsistent;
+            (c, silent)
         });
         // senders: the device nodes' inputs, when their producers publish
         for (_, mut sink, ports) in sinks {
@@ -278,10 +280,14 @@ pub fn run(
             welcome.send.len(),
             welcome.receive.len()
         );
-        let mut obs = Fanout::new().with(rec.as_mut()).with(&mut mirror);
+        let mut obs = Fanout::new()
+            .with(rec.as_mut())
+            .with(&mut mirror)
+            .with(&mut safe);
         let report = ex.run(welcome.end_tick, Some(&mut obs));
         stop.store(true, Ordering::Release);
-        report
+        let counts = rx.join().unwrap_or_default();
+        (report, counts)
     });
     // tell the server, a few times (datagrams may be lost)
     let mut bye = Vec::new();
@@ -296,37 +302,57 @@ pub fn run(
         &mut bye,
     );
     for _ in 0..3 {
-        let _ = sock.send_to(&bye, peer);
+        let _ = dart::hil::link::send_to(&sock, &bye, peer);
     }
     if let Some(r) = rec.as_mut() {
         r.finish(&report.end)
             .map_err(|e| Error::Run(format!("--record {e}")))?;
     }
-    let mut c = counters.lock().unwrap_or_else(|e| e.into_inner()).clone();
     c.sent = tx.sent.load(Ordering::Relaxed);
     eprint!("{}", report.summary());
-    let reproducible = report.reproducible() && c.late == 0 && c.lost == 0;
+    let reproducible = report.reproducible()
+        && c.late == 0
+        && c.lost == 0
+        && c.incomplete == 0
+        && silent.is_none();
+    let secs = |t: Tick| t as f64 / base_hz as f64;
     eprintln!(
         "HIL real time over UDP with {peer}: {:.3} s; samples {} received, {} sent; late {} \
-         (more than {:.1} ms after their tick), lost {}, stale {}, bad {}; longest silence \
-         {:.3} s; {}",
-        report.end.tick() as f64 / base_hz as f64,
+         (more than {:.1} ms after their tick), lost {}, incomplete {} (dropped: a chunk \
+         missing), stale {}, bad {}; longest silence {:.3} s; {}",
+        secs(report.end.tick()),
         c.received,
         c.sent,
         c.late,
         window as f64 * 1e3 / base_hz as f64,
         c.lost,
+        c.incomplete,
         c.stale,
         c.bad,
         c.longest_silence_s,
         if reproducible {
             "reproducible"
         } else {
-            "NOT reproducible: late or lost samples, or a missed deadline"
+            "NOT reproducible: late, lost or incomplete samples, a missed deadline, or a \
+             silent simulator"
         }
     );
     if let dart_framework::exec::RunEnd::Fault(f) = &report.end {
         return Err(Error::run(f));
+    }
+    if let Some(quiet) = silent {
+        let heard = safe.heard();
+        return Err(Error::Run(format!(
+            "--sim {}: the simulator went silent at {:.3} s of the run (its last datagram) \
+             and sent nothing for {quiet:.1} s (--sim-timeout {:.1}): the run was ended at \
+             {:.3} s; safe behaviours on the stale inputs after {:.3} s: {}",
+            s.addr,
+            secs(heard),
+            timeout.as_secs_f64(),
+            secs(report.end.tick()),
+            secs(heard),
+            describe(&safe.after(heard), base_hz)
+        )));
     }
     Ok(Exit::Ok)
 }

@@ -7,6 +7,7 @@ use crate::sim::{Scenario, Vision};
 use clap::Args;
 use dart::hil::link::{Counters, Link, NetFaults, size_buffers};
 use dart::hil::proto::{self, Kind};
+use dart::hil::rt::{Reassembly, SafeWatch, describe, split, total};
 use dart::hil::{self, Hello, Side};
 use dart::load::{load_runnable, positive_seconds};
 use dart::output::create_log;
@@ -21,8 +22,9 @@ use std::time::{Duration, Instant};
 
 #[derive(Args)]
 pub struct SimServerArgs {
-    /// Mission to serve (the gate mission of chapter 5 is built in: hil_dart2.ron, for
-    /// dart2_drone.ron).
+    /// Mission to serve: the gate mission of chapter 5 (hil_dart2.ron, for
+    /// dart2_drone.ron) or the line mission of chapter 4 (hil_dart12.ron, for
+    /// dart12_drone.ron).
     #[arg(long, value_enum, default_value = "gates")]
     pub scenario: Scenario,
     /// Camera data for the drone: modelled detections (the drone's detector is fed from
@@ -53,14 +55,39 @@ pub struct SimServerArgs {
     pub params: Vec<Override>,
 }
 
+/// A mission the server serves: its graph, the drone graph it is for, and the channels
+/// of its mission table (those of `dart sim --scenario`).
+struct Mission {
+    graph: &'static str,
+    drone: &'static str,
+    /// (estimate, set-point, status) channels, as `dart sim` reads them.
+    table: [&'static str; 3],
+    /// Drone channels the drone sends besides what the simulator reads: the table's.
+    mirror: &'static [&'static str],
+}
+
 /// The mission graph of a scenario served over UDP.
-fn mission_graph(s: Scenario, v: Vision) -> Result<&'static str, Error> {
+fn mission(s: Scenario, v: Vision) -> Result<Mission, Error> {
     match (s, v) {
-        (Scenario::Gates, Vision::Modelled) => Ok("hil_dart2.ron"),
-        (Scenario::Gates, Vision::Rendered) => Ok("hil_dart2_rendered.ron"),
-        (Scenario::Line, _) => Err(Error::Input(
-            "dart sim-server serves --scenario gates (hil_dart2.ron, for dart2_drone.ron); \
-             the line mission of dart12_drone.ron is not built in yet (docs/hil.md)"
+        (Scenario::Gates, v) => Ok(Mission {
+            graph: match v {
+                Vision::Modelled => "hil_dart2.ron",
+                Vision::Rendered => "hil_dart2_rendered.ron",
+            },
+            drone: "dart2_drone",
+            table: ["t265.pose", "planner.setpoint", "planner.status"],
+            mirror: &["planner.setpoint", "planner.status"],
+        }),
+        (Scenario::Line, Vision::Modelled) => Ok(Mission {
+            graph: "hil_dart12.ron",
+            drone: "dart12_drone",
+            table: ["estimator.pose", "trajectory.setpoint", "trajectory.status"],
+            mirror: &["estimator.pose", "trajectory.setpoint", "trajectory.status"],
+        }),
+        (Scenario::Line, Vision::Rendered) => Err(Error::Input(
+            "dart sim-server --scenario line serves modelled detections (hil_dart12.ron, for \
+             dart12_drone.ron); rendered frames are served for --scenario gates \
+             (hil_dart2_rendered.ron)"
                 .into(),
         )),
     }
@@ -81,7 +108,8 @@ struct SessionSummary {
 
 pub fn sim_server(a: SimServerArgs) -> Result<Exit, Error> {
     positive_seconds("timeout", a.timeout)?;
-    let name = mission_graph(a.scenario, a.vision)?;
+    let m = mission(a.scenario, a.vision)?;
+    let name = m.graph;
     // the mission must load before anyone is served
     load_runnable(name, &a.params)?;
     let sock =
@@ -90,7 +118,8 @@ pub fn sim_server(a: SimServerArgs) -> Result<Exit, Error> {
     let addr = sock.local_addr().map_err(Error::run)?;
     eprintln!(
         "dart sim-server: {name} on udp {addr} (receive buffer {rcv} B, send {snd} B); \
-         drone: dart run dart2_drone --lockstep --sim {addr}"
+         drone: dart run {} --lockstep --sim {addr}",
+        m.drone
     );
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     {
@@ -118,7 +147,7 @@ pub fn sim_server(a: SimServerArgs) -> Result<Exit, Error> {
                 before.unknown_kind
             );
         }
-        match serve(&a, name, &sock, hello, peer, session, before) {
+        match serve(&a, &m, &sock, hello, peer, session, before) {
             Ok(exit) if a.once => return Ok(exit),
             Err(e) if a.once => return Err(e),
             Ok(_) => {}
@@ -134,6 +163,8 @@ fn wait_hello(
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<Option<(Hello, SocketAddr, u32)>, Error> {
     let mut buf = vec![0u8; 65_536];
+    // a session's link made the socket (shared with this handle) non-blocking
+    sock.set_nonblocking(false).map_err(Error::run)?;
     sock.set_read_timeout(Some(Duration::from_millis(100)))
         .map_err(Error::run)?;
     loop {
@@ -166,13 +197,14 @@ fn wait_hello(
 
 fn serve(
     a: &SimServerArgs,
-    name: &str,
+    m: &Mission,
     sock: &UdpSocket,
     hello: Hello,
     peer: SocketAddr,
     session: u32,
     before: Counters,
 ) -> Result<Exit, Error> {
+    let name = m.graph;
     let graph = load_runnable(name, &a.params)?;
     let base_hz = graph.time.base_hz;
     let mut rt = Runtime::new(graph, hello.seed).map_err(Error::input)?;
@@ -186,8 +218,7 @@ fn serve(
         faults,
         hello.seed,
     );
-    let mirror = ["planner.setpoint", "planner.status"];
-    let plan = match hil::plan(&rt, &hello, &mirror) {
+    let plan = match hil::plan(&rt, &hello, m.mirror) {
         Ok(p) => p,
         Err(why) => {
             let dg = link.datagram(Kind::Refuse, 0, why.as_bytes());
@@ -220,9 +251,9 @@ fn serve(
     };
     let channels = Channels {
         truth: ch("plant.state")?,
-        estimate: ch("t265.pose")?,
-        setpoint: ch("planner.setpoint")?,
-        status: rt.channel("planner.status"),
+        estimate: ch(m.table[0])?,
+        setpoint: ch(m.table[1])?,
+        status: rt.channel(m.table[2]),
     };
     let mut tracker = Tracker::new(channels, base_hz);
     let mut rec = match &a.record {
@@ -244,11 +275,14 @@ fn serve(
         base_hz,
         at: complete.clone(),
     };
+    let mut safe = SafeWatch::new(&rt.graph, rt.wiring());
+    let last_heard = safe.last_heard.clone();
     let result = {
         let mut obs = Fanout::new()
             .with(&mut tracker)
             .with(rec.as_mut())
-            .with(&mut watch);
+            .with(&mut watch)
+            .with(&mut safe);
         let mut stopper = |t: u64| {
             t.is_multiple_of(base_hz)
                 && complete
@@ -256,7 +290,14 @@ fn serve(
                     .is_some_and(|c| t as f64 / base_hz as f64 >= c + linger)
         };
         if hello.realtime {
-            run_realtime(&mut rt, &mut link, &plan, &mut obs, &mut stopper)
+            run_realtime(
+                &mut rt,
+                &mut link,
+                &plan,
+                &mut obs,
+                &mut stopper,
+                &last_heard,
+            )
         } else {
             hil::run_lockstep(
                 &mut rt,
@@ -278,7 +319,17 @@ fn serve(
                 };
                 let _ = r.finish(&end);
             }
-            return Err(Error::Run(format!("session with {peer}: {e}")));
+            let mut msg = format!("session with {peer}: {e}");
+            if hello.realtime {
+                // what the mission's safe behaviours did once the drone went quiet
+                let heard = safe.heard();
+                msg.push_str(&format!(
+                    "; the drone's last datagram at {:.3} s; safe behaviours since: {}",
+                    heard as f64 / base_hz as f64,
+                    describe(&safe.after(heard), base_hz)
+                ));
+            }
+            return Err(Error::Run(msg));
         }
     };
     if let RunEnd::Stopped { tick, reason } = &session.end {
@@ -387,15 +438,31 @@ impl<O: Observer + ?Sized> Observer for Both<'_, O> {
     }
 }
 
+/// Real time: what the reassembly counted, into the link's counters.
+fn tally(link: &mut Link, re: &mut [Reassembly]) {
+    for r in re.iter_mut() {
+        r.finish();
+    }
+    let t = total(re.iter().map(|r| r.counts));
+    let c = &mut link.counters;
+    c.samples_received += t.delivered;
+    c.lost += t.lost;
+    c.incomplete += t.incomplete;
+    c.stale += t.stale;
+    c.truncated += t.inconsistent;
+}
+
 /// Real time: the mission paced on the wall clock in 1 ms steps; what the drone sends
 /// is published when it arrives (a sample more than one window late is counted), what
-/// the drone is fed is sent when it is published, one datagram per sample.
+/// the drone is fed is sent when it is published, in as many chunks as it needs (a
+/// rendered frame: 380); what arrives is injected only whole.
 fn run_realtime<O: Observer + ?Sized>(
     rt: &mut Runtime,
     link: &mut Link,
     plan: &hil::ServerPlan,
     obs: &mut O,
     stopper: &mut dyn hil::Stopper,
+    last_heard: &std::sync::atomic::AtomicU64,
 ) -> Result<hil::SessionEnd, dart::hil::link::LinkError> {
     use dart::hil::proto::Data;
     use dart_framework::exec::Injection;
@@ -412,7 +479,7 @@ fn run_realtime<O: Observer + ?Sized>(
         out: Vec::new(),
     };
     let mut index = vec![0u32; plan.feeds.len()];
-    let mut last: Vec<Option<u32>> = vec![None; plan.fed.len()];
+    let mut re: Vec<Reassembly> = plan.fed.iter().map(|_| Reassembly::default()).collect();
     let start = Instant::now();
     let mut heard = Instant::now();
     let timeout = link.timeout();
@@ -437,6 +504,7 @@ fn run_realtime<O: Observer + ?Sized>(
             heard = Instant::now();
             match h.kind {
                 Kind::Bye => {
+                    tally(link, &mut re);
                     return Ok(hil::SessionEnd {
                         end: RunEnd::Duration { tick: rt.now() },
                         windows: 0,
@@ -453,31 +521,26 @@ fn run_realtime<O: Observer + ?Sized>(
                 continue;
             };
             let wi = usize::from(d.channel);
-            if wi >= plan.fed.len() || d.chunks != 1 {
+            if wi >= plan.fed.len() {
                 link.counters.unknown_channel += 1;
                 continue;
             }
-            match last[wi] {
-                Some(l) if d.index <= l => {
-                    link.counters.stale += 1;
-                    continue;
-                }
-                Some(l) => link.counters.lost += u64::from(d.index - l - 1),
-                None => link.counters.lost += u64::from(d.index),
-            }
-            last[wi] = Some(d.index);
-            link.counters.samples_received += 1;
+            last_heard.store(rt.now(), std::sync::atomic::Ordering::Release);
+            let Some((tick, bytes)) = re[wi].push(&d) else {
+                continue;
+            };
             let now_tick = rt.now();
-            if d.tick + w.window < now_tick {
+            if tick + w.window < now_tick {
                 link.counters.late += 1;
             }
             rt.inject([Injection {
                 tick: now_tick,
                 channel: plan.fed[wi],
-                bytes: d.bytes.to_vec(),
+                bytes,
             }]);
         }
         if heard.elapsed() > timeout {
+            tally(link, &mut re);
             return Err(dart::hil::link::LinkError::Timeout {
                 peer: link.peer(),
                 timeout,
@@ -489,29 +552,22 @@ fn run_realtime<O: Observer + ?Sized>(
         }
         let r = rt.run_until(b, &mut Both(obs, &mut collect));
         if !matches!(r, RunEnd::Duration { .. }) {
+            tally(link, &mut re);
             return Ok(hil::SessionEnd { end: r, windows: 0 });
         }
         for (wi, tick, bytes) in std::mem::take(&mut collect.out) {
-            if bytes.len() > dart::hil::proto::MAX_CHUNK {
-                continue;
-            }
-            let mut p = Vec::new();
-            Data {
-                channel: wi,
-                chunk: 0,
-                chunks: 1,
-                index: index[usize::from(wi)],
-                len: bytes.len() as u32,
-                tick,
-                bytes: &bytes,
-            }
-            .encode(&mut p);
+            let mut dgs = Vec::new();
+            split(wi, index[usize::from(wi)], tick, &bytes, |p| {
+                dgs.push(link.datagram(Kind::Data, 0, p));
+            });
             index[usize::from(wi)] += 1;
-            let dg = link.datagram(Kind::Data, 0, &p);
-            link.send(&dg)?;
+            for dg in &dgs {
+                link.send(dg)?;
+            }
             link.counters.samples_sent += 1;
         }
     }
+    tally(link, &mut re);
     let bye = link.datagram(Kind::Bye, 0, &[]);
     for _ in 0..3 {
         link.send(&bye)?;

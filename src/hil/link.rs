@@ -48,6 +48,8 @@ pub struct Counters {
     pub late: u64,
     /// Real time: gaps in a channel's sample numbers.
     pub lost: u64,
+    /// Real time: samples of several chunks that missed one (dropped, never used).
+    pub incomplete: u64,
 }
 
 impl Counters {
@@ -244,6 +246,8 @@ impl Link {
         faults: NetFaults,
         fault_seed: u64,
     ) -> Self {
+        // recv waits with ppoll (wait_ready): a look at the socket is one syscall
+        let _ = sock.set_nonblocking(true);
         Self {
             sock,
             peer,
@@ -331,15 +335,7 @@ impl Link {
 
     fn raw_send(&mut self, dg: &[u8]) -> std::io::Result<()> {
         self.counters.datagrams_sent += 1;
-        match self.sock.send_to(dg, self.peer) {
-            Ok(_) => Ok(()),
-            // a full socket buffer loses the datagram as the network would: the Nack
-            // brings it back
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(()),
-            // the peer's port is closed (ICMP): it may not be up yet
-            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Ok(()),
-            Err(e) => Err(e),
-        }
+        send_to(&self.sock, dg, self.peer)
     }
 
     /// Sends everything the shim holds now (before a side stops using the link).
@@ -374,15 +370,15 @@ impl Link {
     /// zero: only what is there already).
     /// Datagrams from elsewhere, of another session, or bad are counted and dropped.
     pub fn recv(&mut self, wait: Duration) -> std::io::Result<Option<(Header, Vec<u8>)>> {
-        // zero: a look without waiting (a side behind the wall clock drains its socket)
-        if wait.is_zero() {
-            self.sock.set_nonblocking(true)?;
-        } else {
-            self.sock.set_read_timeout(Some(wait))?;
-        }
-        let got = self.sock.recv_from(&mut self.buf);
-        if wait.is_zero() {
-            self.sock.set_nonblocking(false)?;
+        // the socket is non-blocking (Link::new): one recvfrom when a datagram is there
+        // already (the common case in lockstep: the peer's window arrived while this side
+        // ran its own), else one ppoll for the wait and a second recvfrom
+        let mut got = self.sock.recv_from(&mut self.buf);
+        if !wait.is_zero()
+            && matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::WouldBlock)
+            && wait_ready(&self.sock, libc::POLLIN, wait)?
+        {
+            got = self.sock.recv_from(&mut self.buf);
         }
         let (n, from) = match got {
             Ok(x) => x,
@@ -391,6 +387,7 @@ impl Link {
                     e.kind(),
                     std::io::ErrorKind::WouldBlock
                         | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
                         | std::io::ErrorKind::ConnectionRefused
                 ) =>
             {
@@ -665,6 +662,58 @@ impl Link {
         }
         self.flush()
     }
+}
+
+/// Sends one datagram on a non-blocking socket: a full send buffer is waited for (up to
+/// 50 ms, then the datagram is lost as the network would lose it: in lockstep the Nack
+/// brings it back); a closed port of the peer (ICMP: it may not be up yet) is no error.
+pub fn send_to(sock: &UdpSocket, dg: &[u8], peer: SocketAddr) -> std::io::Result<()> {
+    let mut tried = false;
+    loop {
+        match sock.send_to(dg, peer) {
+            Ok(_) => return Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && !tried => {
+                tried = true;
+                wait_ready(sock, libc::POLLOUT, Duration::from_millis(50))?;
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                return Ok(());
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// Waits until `sock` is ready for `events` (`POLLIN`, `POLLOUT`) or `wait` has passed
+/// (true: ready). `ppoll`, whose timeout is a timespec: sub-millisecond waits (a
+/// lockstep window's) stay short.
+fn wait_ready(sock: &UdpSocket, events: libc::c_short, wait: Duration) -> std::io::Result<bool> {
+    use std::os::fd::AsRawFd;
+    let mut fd = libc::pollfd {
+        fd: sock.as_raw_fd(),
+        events,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: wait.as_secs().min(i32::MAX as u64) as libc::time_t,
+        tv_nsec: libc::c_long::from(wait.subsec_nanos() as i32),
+    };
+    // SAFETY: fd points to one pollfd, ts to a timespec, the signal mask is null
+    let r = unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
+    if r < 0 {
+        let e = std::io::Error::last_os_error();
+        return if e.kind() == std::io::ErrorKind::Interrupted {
+            Ok(false)
+        } else {
+            Err(e)
+        };
+    }
+    Ok(r > 0)
 }
 
 /// Sets the socket's receive and send buffers to `bytes` (SO_RCVBUFFORCE as root,

@@ -19,6 +19,7 @@
 
 pub mod link;
 pub mod proto;
+pub mod rt;
 
 use dart_framework::Tick;
 use dart_framework::exec::{Injection, Observer, RunEnd, Runtime};
