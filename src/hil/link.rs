@@ -209,6 +209,9 @@ impl Incoming {
     }
 }
 
+/// How long a lockstep side looks for the peer's datagrams before it sleeps.
+const SPIN: Duration = Duration::from_micros(200);
+
 /// How often a side that waits asks again for what it misses.
 const NACK_INTERVAL: Duration = Duration::from_millis(20);
 
@@ -370,10 +373,36 @@ impl Link {
     /// zero: only what is there already).
     /// Datagrams from elsewhere, of another session, or bad are counted and dropped.
     pub fn recv(&mut self, wait: Duration) -> std::io::Result<Option<(Header, Vec<u8>)>> {
+        self.recv_after(wait, Duration::ZERO)
+    }
+
+    /// [`Link::recv`] that first looks again and again for up to [`SPIN`] (yielding the
+    /// processor in between) before it sleeps: in lockstep the peer's window is usually
+    /// a few tens of microseconds away, and a sleeping thread's wake-up costs more than
+    /// that on a loaded machine (benches/hil.rs).
+    fn recv_spinning(&mut self, wait: Duration) -> std::io::Result<Option<(Header, Vec<u8>)>> {
+        self.recv_after(wait, SPIN.min(wait))
+    }
+
+    fn recv_after(
+        &mut self,
+        wait: Duration,
+        spin: Duration,
+    ) -> std::io::Result<Option<(Header, Vec<u8>)>> {
         // the socket is non-blocking (Link::new): one recvfrom when a datagram is there
         // already (the common case in lockstep: the peer's window arrived while this side
         // ran its own), else one ppoll for the wait and a second recvfrom
         let mut got = self.sock.recv_from(&mut self.buf);
+        if !spin.is_zero() {
+            let start = Instant::now();
+            while matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::WouldBlock)
+                && start.elapsed() < spin
+            {
+                std::thread::yield_now();
+                got = self.sock.recv_from(&mut self.buf);
+            }
+        }
+        let wait = wait.saturating_sub(spin);
         if !wait.is_zero()
             && matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::WouldBlock)
             && wait_ready(&self.sock, libc::POLLIN, wait)?
@@ -566,8 +595,14 @@ impl Link {
     ) -> Result<(Vec<Sample>, bool), LinkError> {
         let dgs = self.build_window(k, samples, stop)?;
         self.counters.samples_sent += samples.len() as u64;
-        for dg in &dgs {
-            self.send(dg)?;
+        if self.faults == NetFaults::default() {
+            // no shim: the whole window in one system call
+            self.counters.datagrams_sent += dgs.len() as u64;
+            send_all(&self.sock, &dgs, self.peer)?;
+        } else {
+            for dg in &dgs {
+                self.send(dg)?;
+            }
         }
         self.sent.push_back((k, dgs));
         while self.sent.len() > 2 {
@@ -604,7 +639,7 @@ impl Link {
                 Some(d) => d.min(next_ask),
                 None => next_ask,
             };
-            if let Some((h, p)) = self.recv(wait)? {
+            if let Some((h, p)) = self.recv_spinning(wait)? {
                 heard = Instant::now();
                 // ask again only after 20 ms without progress on this window (a frame's
                 // 380 datagrams take a while), not 20 ms after the start
@@ -687,6 +722,64 @@ pub fn send_to(sock: &UdpSocket, dg: &[u8], peer: SocketAddr) -> std::io::Result
             Err(e) => return Err(e),
         }
     }
+}
+
+/// Sends datagrams to `peer` with `sendmmsg` (up to 64 a call), as [`send_to`] each: a
+/// full send buffer is waited for once, then what does not fit is lost as on a network.
+fn send_all(sock: &UdpSocket, dgs: &[Vec<u8>], peer: SocketAddr) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    let SocketAddr::V4(v4) = peer else {
+        // IPv6: one call per datagram
+        for dg in dgs {
+            send_to(sock, dg, peer)?;
+        }
+        return Ok(());
+    };
+    let mut addr: libc::sockaddr_in = unsafe { std::mem::zeroed() };
+    addr.sin_family = libc::AF_INET as libc::sa_family_t;
+    addr.sin_port = v4.port().to_be();
+    addr.sin_addr.s_addr = u32::from_ne_bytes(v4.ip().octets());
+    let mut rest = dgs;
+    let mut waited = false;
+    while !rest.is_empty() {
+        let n = rest.len().min(64);
+        let mut iov: Vec<libc::iovec> = rest[..n]
+            .iter()
+            .map(|d| libc::iovec {
+                iov_base: d.as_ptr() as *mut libc::c_void,
+                iov_len: d.len(),
+            })
+            .collect();
+        // SAFETY: zeroed mmsghdr is valid; every pointer set below outlives the call
+        let mut msgs: Vec<libc::mmsghdr> = (0..n).map(|_| unsafe { std::mem::zeroed() }).collect();
+        for (m, v) in msgs.iter_mut().zip(iov.iter_mut()) {
+            m.msg_hdr.msg_name = (&mut addr as *mut libc::sockaddr_in).cast::<libc::c_void>();
+            m.msg_hdr.msg_namelen = std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t;
+            m.msg_hdr.msg_iov = v;
+            m.msg_hdr.msg_iovlen = 1;
+        }
+        // SAFETY: msgs holds n initialised headers pointing at live buffers and addr
+        let r =
+            unsafe { libc::sendmmsg(sock.as_raw_fd(), msgs.as_mut_ptr(), n as libc::c_uint, 0) };
+        if r > 0 {
+            rest = &rest[r as usize..];
+            continue;
+        }
+        let e = std::io::Error::last_os_error();
+        match e.kind() {
+            std::io::ErrorKind::Interrupted => {}
+            std::io::ErrorKind::WouldBlock if !waited => {
+                waited = true;
+                wait_ready(sock, libc::POLLOUT, Duration::from_millis(50))?;
+            }
+            // lost as on a network (the Nack brings it back); a closed port of the peer
+            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused => {
+                rest = &rest[1..];
+            }
+            _ => return Err(e),
+        }
+    }
+    Ok(())
 }
 
 /// Waits until `sock` is ready for `events` (`POLLIN`, `POLLOUT`) or `wait` has passed
