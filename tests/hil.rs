@@ -848,7 +848,7 @@ fn a_server_gone_quiet_in_real_time_is_detected_and_the_safe_behaviours_act() {
     let last_pose = *ticks(&log, "vio.pose").last().unwrap();
     let last_rx = *ticks(&log, "link.rx").last().unwrap();
     // the controller holds: level from at most 0.1 s after the last pose (stale after
-    // two 5 ms periods, the next 100 Hz release, its deadline)
+    // two 5 ms periods, then the next 22 Hz release and its 45 ms deadline: 56 ms)
     let cmds: Vec<(u64, AttitudeCommand)> = series(&log, "control.command");
     let after: Vec<&(u64, AttitudeCommand)> = cmds
         .iter()
@@ -908,7 +908,7 @@ fn a_server_gone_quiet_in_real_time_is_detected_and_the_safe_behaviours_act() {
     let _ = drone.wait();
     assert_eq!(code, 4, "{serr}");
     assert!(
-        serr.contains("stopped answering") && serr.contains("failsafe_events"),
+        serr.contains("went quiet") && serr.contains("failsafe_events"),
         "{serr}"
     );
     let log = Log::read_file(s_log.to_str().unwrap()).unwrap();

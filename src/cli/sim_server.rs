@@ -541,10 +541,9 @@ fn run_realtime<O: Observer + ?Sized>(
         }
         if heard.elapsed() > timeout {
             tally(link, &mut re);
-            return Err(dart::hil::link::LinkError::Timeout {
+            return Err(dart::hil::link::LinkError::Silent {
                 peer: link.peer(),
                 timeout,
-                window: 0,
                 tick: a,
                 base_hz: base,
                 seconds: a as f64 / base as f64,

@@ -145,6 +145,17 @@ pub enum LinkError {
         base_hz: u64,
         seconds: f64,
     },
+    #[error(
+        "the peer {peer} went quiet: no datagram for {timeout:?} in real time (at tick {tick} \
+         of {base_hz} Hz, {seconds:.3} s)"
+    )]
+    Silent {
+        peer: SocketAddr,
+        timeout: Duration,
+        tick: u64,
+        base_hz: u64,
+        seconds: f64,
+    },
     #[error("the peer {peer} ended the session at window {window} while this side went on")]
     PeerLeft { peer: SocketAddr, window: u64 },
     #[error("a sample of {0} bytes is larger than the protocol's limit")]
