@@ -781,12 +781,15 @@ fn real_time_frames_cross_in_chunks_and_a_frame_missing_one_is_dropped_and_count
         at += k + 1;
     }
     let incomplete = number_after(line, "incomplete ");
-    // P(a frame whole) = 0.998^380 = 0.47 of about 90 frames: both happen
-    assert!(
-        !frames.is_empty() && incomplete > 0,
-        "{} frames; {line}",
-        frames.len()
-    );
+    // P(a frame whole) = 0.998^380 = 0.47 of about 90 frames: both happen (where the
+    // kernel grants the 8 MiB receive buffer: root, or net.core.rmem_max raised; with
+    // the default 208 kB a frame's burst may overflow it and few frames arrive whole)
+    let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (granted, _) = dart::hil::link::size_buffers(&probe, 8 << 20);
+    assert!(incomplete > 0, "{line}");
+    if granted >= 2 << 20 {
+        assert!(!frames.is_empty(), "no whole frame: {line}");
+    }
     assert!(
         frames.len() as u64 + incomplete <= rendered.len() as u64,
         "{} whole + {incomplete} incomplete of {} rendered",
