@@ -51,6 +51,8 @@ pub struct Counters {
     pub late: u64,
     /// Real time: gaps in a channel's sample numbers.
     pub lost: u64,
+    /// Real time: samples of several chunks that missed one (dropped, never used).
+    pub incomplete: u64,
 }
 
 impl Counters {
@@ -147,6 +149,17 @@ pub enum LinkError {
         base_hz: u64,
         seconds: f64,
     },
+    #[error(
+        "the peer {peer} went quiet: no datagram for {timeout:?} in real time (at tick {tick} \
+         of {base_hz} Hz, {seconds:.3} s)"
+    )]
+    Silent {
+        peer: SocketAddr,
+        timeout: Duration,
+        tick: u64,
+        base_hz: u64,
+        seconds: f64,
+    },
     #[error("the peer {peer} ended the session at window {window} while this side went on")]
     PeerLeft { peer: SocketAddr, window: u64 },
     #[error("a sample of {0} bytes is larger than the protocol's limit")]
@@ -218,6 +231,9 @@ impl Incoming {
     }
 }
 
+/// How long a lockstep side looks for the peer's datagrams before it sleeps.
+const SPIN: Duration = Duration::from_micros(200);
+
 /// How often a side that waits asks again for what it misses.
 const NACK_INTERVAL: Duration = Duration::from_millis(20);
 
@@ -255,6 +271,8 @@ impl Link {
         faults: NetFaults,
         fault_seed: u64,
     ) -> Self {
+        // recv waits with ppoll (wait_ready): a look at the socket is one syscall
+        let _ = sock.set_nonblocking(true);
         Self {
             sock,
             peer,
@@ -342,15 +360,7 @@ impl Link {
 
     fn raw_send(&mut self, dg: &[u8]) -> std::io::Result<()> {
         self.counters.datagrams_sent += 1;
-        match self.sock.send_to(dg, self.peer) {
-            Ok(_) => Ok(()),
-            // a full socket buffer loses the datagram as the network would: the Nack
-            // brings it back
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(()),
-            // the peer's port is closed (ICMP): it may not be up yet
-            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Ok(()),
-            Err(e) => Err(e),
-        }
+        send_to(&self.sock, dg, self.peer)
     }
 
     /// Sends everything the shim holds now (before a side stops using the link).
@@ -385,15 +395,41 @@ impl Link {
     /// zero: only what is there already).
     /// Datagrams from elsewhere, of another session, or bad are counted and dropped.
     pub fn recv(&mut self, wait: Duration) -> std::io::Result<Option<(Header, Vec<u8>)>> {
-        // zero: a look without waiting (a side behind the wall clock drains its socket)
-        if wait.is_zero() {
-            self.sock.set_nonblocking(true)?;
-        } else {
-            self.sock.set_read_timeout(Some(wait))?;
+        self.recv_after(wait, Duration::ZERO)
+    }
+
+    /// [`Link::recv`] that first looks again and again for up to [`SPIN`] (yielding the
+    /// processor in between) before it sleeps: in lockstep the peer's window is usually
+    /// a few tens of microseconds away, and a sleeping thread's wake-up costs more than
+    /// that on a loaded machine (benches/hil.rs).
+    fn recv_spinning(&mut self, wait: Duration) -> std::io::Result<Option<(Header, Vec<u8>)>> {
+        self.recv_after(wait, SPIN.min(wait))
+    }
+
+    fn recv_after(
+        &mut self,
+        wait: Duration,
+        spin: Duration,
+    ) -> std::io::Result<Option<(Header, Vec<u8>)>> {
+        // the socket is non-blocking (Link::new): one recvfrom when a datagram is there
+        // already (the common case in lockstep: the peer's window arrived while this side
+        // ran its own), else one ppoll for the wait and a second recvfrom
+        let mut got = self.sock.recv_from(&mut self.buf);
+        if !spin.is_zero() {
+            let start = Instant::now();
+            while matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::WouldBlock)
+                && start.elapsed() < spin
+            {
+                std::thread::yield_now();
+                got = self.sock.recv_from(&mut self.buf);
+            }
         }
-        let got = self.sock.recv_from(&mut self.buf);
-        if wait.is_zero() {
-            self.sock.set_nonblocking(false)?;
+        let wait = wait.saturating_sub(spin);
+        if !wait.is_zero()
+            && matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::WouldBlock)
+            && wait_ready(&self.sock, libc::POLLIN, wait)?
+        {
+            got = self.sock.recv_from(&mut self.buf);
         }
         let (n, from) = match got {
             Ok(x) => x,
@@ -402,6 +438,7 @@ impl Link {
                     e.kind(),
                     std::io::ErrorKind::WouldBlock
                         | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
                         | std::io::ErrorKind::ConnectionRefused
                 ) =>
             {
@@ -589,8 +626,14 @@ impl Link {
     ) -> Result<(Vec<Sample>, bool), LinkError> {
         let dgs = self.build_window(k, samples, stop)?;
         self.counters.samples_sent += samples.len() as u64;
-        for dg in &dgs {
-            self.send(dg)?;
+        if self.faults == NetFaults::default() {
+            // no shim: the whole window in one system call
+            self.counters.datagrams_sent += dgs.len() as u64;
+            send_all(&self.sock, &dgs, self.peer)?;
+        } else {
+            for dg in &dgs {
+                self.send(dg)?;
+            }
         }
         self.sent.push_back((k, dgs));
         while self.sent.len() > 2 {
@@ -627,7 +670,7 @@ impl Link {
                 Some(d) => d.min(next_ask),
                 None => next_ask,
             };
-            if let Some((h, p)) = self.recv(wait)? {
+            if let Some((h, p)) = self.recv_spinning(wait)? {
                 heard = Instant::now();
                 // ask again only after 20 ms without progress on this window (a frame's
                 // 380 datagrams take a while), not 20 ms after the start
@@ -685,6 +728,116 @@ impl Link {
         }
         self.flush()
     }
+}
+
+/// Sends one datagram on a non-blocking socket: a full send buffer is waited for (up to
+/// 50 ms, then the datagram is lost as the network would lose it: in lockstep the Nack
+/// brings it back); a closed port of the peer (ICMP: it may not be up yet) is no error.
+pub fn send_to(sock: &UdpSocket, dg: &[u8], peer: SocketAddr) -> std::io::Result<()> {
+    let mut tried = false;
+    loop {
+        match sock.send_to(dg, peer) {
+            Ok(_) => return Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && !tried => {
+                tried = true;
+                wait_ready(sock, libc::POLLOUT, Duration::from_millis(50))?;
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                return Ok(());
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// Sends datagrams to `peer` with `sendmmsg` (up to 64 a call), as [`send_to`] each: a
+/// full send buffer is waited for once, then what does not fit is lost as on a network.
+fn send_all(sock: &UdpSocket, dgs: &[Vec<u8>], peer: SocketAddr) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    let SocketAddr::V4(v4) = peer else {
+        // IPv6: one call per datagram
+        for dg in dgs {
+            send_to(sock, dg, peer)?;
+        }
+        return Ok(());
+    };
+    let mut addr: libc::sockaddr_in = unsafe { std::mem::zeroed() };
+    addr.sin_family = libc::AF_INET as libc::sa_family_t;
+    addr.sin_port = v4.port().to_be();
+    addr.sin_addr.s_addr = u32::from_ne_bytes(v4.ip().octets());
+    let mut rest = dgs;
+    let mut waited = false;
+    while !rest.is_empty() {
+        let n = rest.len().min(64);
+        let mut iov: Vec<libc::iovec> = rest[..n]
+            .iter()
+            .map(|d| libc::iovec {
+                iov_base: d.as_ptr() as *mut libc::c_void,
+                iov_len: d.len(),
+            })
+            .collect();
+        // SAFETY: zeroed mmsghdr is valid; every pointer set below outlives the call
+        let mut msgs: Vec<libc::mmsghdr> = (0..n).map(|_| unsafe { std::mem::zeroed() }).collect();
+        for (m, v) in msgs.iter_mut().zip(iov.iter_mut()) {
+            m.msg_hdr.msg_name = (&mut addr as *mut libc::sockaddr_in).cast::<libc::c_void>();
+            m.msg_hdr.msg_namelen = std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t;
+            m.msg_hdr.msg_iov = v;
+            m.msg_hdr.msg_iovlen = 1;
+        }
+        // SAFETY: msgs holds n initialised headers pointing at live buffers and addr
+        let r =
+            unsafe { libc::sendmmsg(sock.as_raw_fd(), msgs.as_mut_ptr(), n as libc::c_uint, 0) };
+        if r > 0 {
+            rest = &rest[r as usize..];
+            continue;
+        }
+        let e = std::io::Error::last_os_error();
+        match e.kind() {
+            std::io::ErrorKind::Interrupted => {}
+            std::io::ErrorKind::WouldBlock if !waited => {
+                waited = true;
+                wait_ready(sock, libc::POLLOUT, Duration::from_millis(50))?;
+            }
+            // lost as on a network (the Nack brings it back); a closed port of the peer
+            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused => {
+                rest = &rest[1..];
+            }
+            _ => return Err(e),
+        }
+    }
+    Ok(())
+}
+
+/// Waits until `sock` is ready for `events` (`POLLIN`, `POLLOUT`) or `wait` has passed
+/// (true: ready). `ppoll`, whose timeout is a timespec: sub-millisecond waits (a
+/// lockstep window's) stay short.
+fn wait_ready(sock: &UdpSocket, events: libc::c_short, wait: Duration) -> std::io::Result<bool> {
+    use std::os::fd::AsRawFd;
+    let mut fd = libc::pollfd {
+        fd: sock.as_raw_fd(),
+        events,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: wait.as_secs().min(i32::MAX as u64) as libc::time_t,
+        tv_nsec: libc::c_long::from(wait.subsec_nanos() as i32),
+    };
+    // SAFETY: fd points to one pollfd, ts to a timespec, the signal mask is null
+    let r = unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
+    if r < 0 {
+        let e = std::io::Error::last_os_error();
+        return if e.kind() == std::io::ErrorKind::Interrupted {
+            Ok(false)
+        } else {
+            Err(e)
+        };
+    }
+    Ok(r > 0)
 }
 
 /// Sets the socket's receive and send buffers to `bytes` (SO_RCVBUFFORCE as root,
