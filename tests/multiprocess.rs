@@ -154,62 +154,67 @@ enum Fault {
 }
 
 /// Launches the simulated gate mission in real time (4 s, the mission switched on at
-/// 1.5 s), fails process `victim` 2.5 s into the run and returns the launcher's exit
-/// status and stderr and the log's path (None when the recorder was the victim). Every
-/// file of the run's domain is gone afterwards.
-fn launch_and_fail(victim: &str, fault: Fault) -> (i32, String, Option<std::path::PathBuf>) {
-    use std::io::BufRead;
+/// 1.5 s) with `--fault kill:VICTIM@2.5` (SIGKILL) or `hang:VICTIM@2.5` (SIGSTOP) and
+/// `--json`; returns the launcher's exit status and stderr, the log's path (None when the
+/// recorder was the victim) and the fault's JSON report. Every file of the run's domain
+/// is gone afterwards.
+fn launch_and_fail(
+    victim: &str,
+    fault: Fault,
+) -> (i32, String, Option<std::path::PathBuf>, serde_json::Value) {
     let tag = match fault {
         Fault::Kill => "kill",
-        Fault::Stop => "stop",
+        Fault::Stop => "hang",
     };
     let log = tmp("multiprocess", &format!("{tag}-{victim}.mcap"));
     let dom = domain(&format!("{tag}-{victim}"));
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
-        .args([
-            "launch",
-            "dart2_gates",
-            "--duration",
-            "4",
-            "--rt-priority",
-            "10",
-        ])
-        .args(["--param", "pilot.mission_at=1.5", "--domain", &dom])
-        .args(["--record", log.to_str().unwrap()])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
-    let mut err = String::new();
-    let mut pid = None;
-    for l in lines.by_ref() {
-        let l = l.unwrap();
-        err.push_str(&l);
-        err.push('\n');
-        if let Some(rest) = l.strip_prefix(&format!("started process `{victim}` (pid ")) {
-            pid = Some(rest.trim_end_matches(')').parse::<i32>().unwrap());
-        }
-        if l.contains("processes ready") {
-            break;
-        }
-    }
-    let pid = pid.unwrap_or_else(|| panic!("no pid of `{victim}`:\n{err}"));
-    // tick 0 is one second after `ready` (the launcher's lead): fail at 2.5 s
-    std::thread::sleep(std::time::Duration::from_millis(3500));
-    let sig = match fault {
-        Fault::Kill => libc::SIGKILL,
-        Fault::Stop => libc::SIGSTOP,
-    };
-    // SAFETY: kill(2) on a child of our child, which is alive until the launcher reaps it.
-    assert_eq!(unsafe { libc::kill(pid, sig) }, 0);
-    for l in lines {
-        err.push_str(&l.unwrap());
-        err.push('\n');
-    }
-    let code = child.wait().unwrap().code().unwrap_or(-1);
+    let f = format!("{tag}:{victim}@2.5");
+    let (code, out, err) = dart(&[
+        "launch",
+        "dart2_gates",
+        "--duration",
+        "4",
+        "--rt-priority",
+        "10",
+        "--param",
+        "pilot.mission_at=1.5",
+        "--domain",
+        &dom,
+        "--record",
+        log.to_str().unwrap(),
+        "--fault",
+        &f,
+        "--json",
+    ]);
     assert_clean(&dom);
-    (code, err, (victim != "log").then_some(log))
+    let v: serde_json::Value =
+        serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"));
+    let faults = v["faults"].as_array().expect("faults");
+    assert_eq!(faults.len(), 1, "{v:#}");
+    let r = faults[0].clone();
+    assert_eq!(r["kind"], f.split('@').next().unwrap(), "{r:#}");
+    assert_eq!(r["at_s"], 2.5);
+    // the signal went at 2.5 s of the run (a loaded machine may be late by a few ms)
+    let inj = r["injected_at_s"].as_f64().unwrap();
+    assert!((2.5..2.9).contains(&inj), "{r:#}");
+    (code, err, (victim != "log").then_some(log), r)
+}
+
+/// The launcher's JSON says what the stack did: the action, detected by whom, and when.
+fn assert_reported(r: &serde_json::Value, action: &str, by: &str, within: (f64, f64)) {
+    assert_eq!(r["outcome"], "failed safe", "{r:#}");
+    let actions: Vec<&str> = r["actions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|a| a.as_str())
+        .collect();
+    assert!(actions.iter().any(|a| a.starts_with(action)), "{r:#}");
+    assert!(r["detected_by"].as_str().unwrap().starts_with(by), "{r:#}");
+    let t = r["detected_at_s"].as_f64().unwrap();
+    assert!((within.0..within.1).contains(&t), "detected at {t}: {r:#}");
+    let dev = r["max_deviation_cm"].as_f64().unwrap();
+    assert!(dev.is_finite() && dev >= 0.0, "{r:#}");
 }
 
 /// The time, in seconds after the start, at which the launcher says `victim` was lost.
@@ -268,8 +273,11 @@ fn assert_mixer_fails_safe(log: &std::path::Path) {
 
 #[test]
 fn a_killed_nav_process_hands_the_drone_back_to_the_pilot_with_the_buzzer() {
-    let (code, err, log) = launch_and_fail("nav", Fault::Kill);
-    assert_eq!(code, 4, "{err}");
+    let (code, err, log, r) = launch_and_fail("nav", Fault::Kill);
+    // an injected loss is the run's purpose: exit 0, and the report says what followed
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(r["launcher_detected_by"], "launcher: the process's pidfd (it ended)");
+    assert_reported(&r, "mixer failsafe (pilot, buzzer)", "mixer", (2.0, 3.5));
     assert!(err.contains("was killed by signal 9 (SIGKILL)"), "{err}");
     // seen at once (pidfd), not at the end of the 4 s run
     let t = loss_time(&err, "nav");
@@ -283,8 +291,17 @@ fn a_killed_nav_process_hands_the_drone_back_to_the_pilot_with_the_buzzer() {
 
 #[test]
 fn a_stopped_nav_process_is_killed_as_hung_and_the_drone_goes_back_to_the_pilot() {
-    let (code, err, log) = launch_and_fail("nav", Fault::Stop);
-    assert_eq!(code, 5, "{err}");
+    let (code, err, log, r) = launch_and_fail("nav", Fault::Stop);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        r["launcher_detected_by"]
+            .as_str()
+            .unwrap()
+            .starts_with("launcher: no heartbeat for 1.0 s"),
+        "{r:#}"
+    );
+    // the stack does not wait for the launcher's timeout: the mixer's is 0.2 s
+    assert_reported(&r, "mixer failsafe (pilot, buzzer)", "mixer", (2.0, 3.5));
     assert!(
         err.contains("hung (no heartbeat for 1.0 s) and was killed"),
         "{err}"
@@ -298,8 +315,9 @@ fn a_stopped_nav_process_is_killed_as_hung_and_the_drone_goes_back_to_the_pilot(
 #[test]
 fn a_killed_sim_process_makes_the_controller_hold() {
     use dart_framework::msg::{AttitudeCommand, Pose};
-    let (code, err, log) = launch_and_fail("sim", Fault::Kill);
-    assert_eq!(code, 4, "{err}");
+    let (code, err, log, r) = launch_and_fail("sim", Fault::Kill);
+    assert_eq!(code, 0, "{err}");
+    assert_reported(&r, "hold", "control", (2.0, 3.5));
     assert!(err.contains("process `sim` (pid "), "{err}");
     let t = loss_time(&err, "sim");
     assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
@@ -326,8 +344,9 @@ fn a_killed_sim_process_makes_the_controller_hold() {
 #[test]
 fn a_killed_vision_process_suspends_the_mission() {
     use dart_framework::msg::{GateTarget, MarkerDetections, Phase};
-    let (code, err, log) = launch_and_fail("vision", Fault::Kill);
-    assert_eq!(code, 4, "{err}");
+    let (code, err, log, r) = launch_and_fail("vision", Fault::Kill);
+    assert_eq!(code, 0, "{err}");
+    assert_reported(&r, "mission suspended", "planner", (2.0, 3.5));
     let t = loss_time(&err, "vision");
     assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
     let log = dart_framework::record::Log::read_file(log.unwrap().to_str().unwrap()).unwrap();
@@ -351,8 +370,9 @@ fn a_killed_vision_process_suspends_the_mission() {
 
 #[test]
 fn a_killed_recorder_leaves_the_flight_going() {
-    let (code, err, _) = launch_and_fail("log", Fault::Kill);
-    assert_eq!(code, 4, "{err}");
+    let (code, err, _, r) = launch_and_fail("log", Fault::Kill);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(r["outcome"], "the flight went on; the recording ended", "{r:#}");
     let t = loss_time(&err, "log");
     assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
     // every flying process ran to the end and gave its verdict
@@ -591,4 +611,197 @@ fn bad_launch_options_are_refused_before_any_process_starts() {
         assert!(err.contains(says), "{args:?}: {err}");
         assert!(!err.contains("started process"), "{args:?}: {err}");
     }
+}
+
+/// The logs `--record-each DIR` wrote for the processes of dart2_gates, merged by
+/// `dart log merge` into `out`.
+fn merge_each(dir: &std::path::Path, out: &std::path::Path) {
+    let inputs: Vec<String> = ["nav", "sim", "vision"]
+        .iter()
+        .map(|p| dir.join(format!("{p}.mcap")).display().to_string())
+        .collect();
+    // no recorder process: no log of it
+    assert!(!dir.join("log.mcap").exists());
+    let mut args = vec!["log", "merge"];
+    args.extend(inputs.iter().map(String::as_str));
+    args.extend(["-o", out.to_str().unwrap()]);
+    let (code, o, e) = dart(&args);
+    assert_eq!(code, 0, "{o}{e}");
+}
+
+/// The publications of a log as (topic name, tick, CDR bytes), in log order.
+fn publications(log: &dart_framework::record::Log) -> Vec<(&str, u64, &[u8])> {
+    log.messages
+        .iter()
+        .map(|m| (log.topics[m.topic].as_str(), m.tick, m.bytes.as_slice()))
+        .collect()
+}
+
+#[test]
+fn each_process_records_its_own_log_and_the_merge_is_the_single_process_log() {
+    use dart_framework::record::Log;
+    let dir = tmp("multiprocess", "each-lockstep");
+    let _ = std::fs::remove_dir_all(&dir);
+    let merged = tmp("multiprocess", "each-lockstep-merged.mcap");
+    let single = tmp("multiprocess", "each-lockstep-single.mcap");
+    let dom = domain("each");
+    let common = ["--lockstep", "--duration", "60", "--seed", "3"];
+    let mut args = vec!["launch", "dart2_gates", "--domain", &dom, "--record-each"];
+    args.push(dir.to_str().unwrap());
+    args.extend_from_slice(&common);
+    let (code, _, err) = dart(&args);
+    assert_eq!(code, 0, "{err}");
+    // three processes: no recorder
+    assert!(err.contains("3 processes ready: nav, sim, vision"), "{err}");
+    assert!(err.contains("(mission complete)"), "{err}");
+    assert!(err.contains("dart log merge"), "{err}");
+    assert_clean(&dom);
+    merge_each(&dir, &merged);
+    let mut args = vec!["run", "dart2_gates", "--record", single.to_str().unwrap()];
+    args.extend_from_slice(&common);
+    let (code, _, err) = dart(&args);
+    assert_eq!(code, 0, "{err}");
+    let (m, s) = (
+        Log::read_file(merged.to_str().unwrap()).unwrap(),
+        Log::read_file(single.to_str().unwrap()).unwrap(),
+    );
+    assert_eq!(m.graph_text, s.graph_text);
+    assert_eq!((m.seed, m.base_hz), (s.seed, s.base_hz));
+    assert_eq!((m.end_tick, &m.end_reason, m.stopped), (s.end_tick, &s.end_reason, s.stopped));
+    assert!(s.stopped && s.end_reason.contains("mission complete"), "{}", s.end_reason);
+    let (pm, ps) = (publications(&m), publications(&s));
+    assert!(ps.len() > 10_000, "{} publications", ps.len());
+    assert_eq!(pm.len(), ps.len(), "as many publications");
+    if let Some(i) = (0..ps.len()).find(|&i| pm[i] != ps[i]) {
+        panic!(
+            "publication {i} differs: merged {:?} @ {}, single {:?} @ {}",
+            pm[i].0, pm[i].1, ps[i].0, ps[i].1
+        );
+    }
+    let (code, out, err) = dart(&["replay", merged.to_str().unwrap()]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("replay ok"), "{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_file(&merged);
+    let _ = std::fs::remove_file(&single);
+}
+
+#[test]
+fn each_process_records_its_own_log_in_real_time_and_the_merge_replays_as_the_verdict_says() {
+    for attempt in 0..2 {
+        let dir = tmp("multiprocess", &format!("each-rt-{attempt}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        let merged = tmp("multiprocess", &format!("each-rt-{attempt}.mcap"));
+        let dom = domain("each-rt");
+        let (code, _, err) = dart(&[
+            "launch",
+            "dart2_gates",
+            "--duration",
+            "1.5",
+            "--rt-priority",
+            "10",
+            "--record-each",
+            dir.to_str().unwrap(),
+            "--domain",
+            &dom,
+        ]);
+        assert_eq!(code, 0, "{err}");
+        assert_clean(&dom);
+        let verdict = err
+            .lines()
+            .find_map(|l| l.strip_prefix("verdict: "))
+            .unwrap_or_else(|| panic!("no verdict:\n{err}"))
+            .to_string();
+        merge_each(&dir, &merged);
+        let log = dart_framework::record::Log::read_file(merged.to_str().unwrap()).unwrap();
+        // every process's wires are in the merged log, up to the end
+        for topic in ["t265.pose", "control.command", "camera.markers", "mixer.status"] {
+            let ticks: Vec<u64> = log
+                .messages
+                .iter()
+                .filter(|m| log.topics[m.topic] == topic)
+                .map(|m| m.tick)
+                .collect();
+            assert!(ticks.windows(2).all(|w| w[0] < w[1]), "{topic} in tick order");
+            let last = *ticks.last().unwrap_or(&0);
+            assert!(last * 10 > log.base_hz * 13, "{topic} up to {last} of 1.5 s");
+        }
+        let (rcode, out, rerr) = dart(&["replay", merged.to_str().unwrap()]);
+        let _ = std::fs::remove_dir_all(&dir);
+        let _ = std::fs::remove_file(&merged);
+        if verdict.starts_with("reproducible") || verdict.starts_with("outputs exact") {
+            assert_eq!(rcode, 0, "{verdict}\n{out}{rerr}");
+            assert!(out.contains("replay ok"), "{out}");
+            return;
+        }
+        assert!(rcode == 0 || rcode == 1, "replay read the log: {out}{rerr}");
+        eprintln!("attempt {attempt}: {verdict}; replay exit {rcode}\n{err}");
+    }
+    eprintln!("machine too loaded: no run met its deadlines; equality not asserted");
+}
+
+/// Starts `dart ARGS` with stderr into `err` (read after it ends).
+fn start(args: &[&str], err: &std::path::Path) -> std::process::Child {
+    std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(err).unwrap())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn nodes_started_by_hand_in_any_order_join_their_coordinator_and_run_the_same_bits() {
+    let dom = domain("hand");
+    let multi = tmp("multiprocess", "hand-multi.mcap");
+    let single = tmp("multiprocess", "hand-single.mcap");
+    let m = multi.to_str().unwrap();
+    let common = ["--lockstep", "--duration", "60", "--seed", "3", "--record", m];
+    let node = |p: &str| {
+        let mut v = vec!["node", "dart2_gates", "--process", p, "--domain", dom.as_str()];
+        v.extend_from_slice(&common);
+        let e = tmp("multiprocess", &format!("hand-{p}.err"));
+        (start(&v, &e), e)
+    };
+    let ms = std::time::Duration::from_millis;
+    // one node before the coordinator (it waits for it), the others after, with delays
+    let mut nodes = vec![(String::from("vision"), node("vision"))];
+    std::thread::sleep(ms(700));
+    let mut args = vec!["launch", "dart2_gates", "--domain", dom.as_str(), "--attach"];
+    args.extend_from_slice(&common);
+    let launcher_err = tmp("multiprocess", "hand-launcher.err");
+    let mut launcher = start(&args, &launcher_err);
+    for (p, delay) in [("log", 300), ("sim", 100), ("nav", 600)] {
+        std::thread::sleep(ms(delay));
+        nodes.push((p.to_string(), node(p)));
+    }
+    let code = launcher.wait().unwrap().code().unwrap_or(-1);
+    let err = std::fs::read_to_string(&launcher_err).unwrap();
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("waiting for 4 processes in domain"), "{err}");
+    for p in ["nav", "sim", "vision", "log"] {
+        assert!(err.contains(&format!("process `{p}` (pid ")), "{p} joined:\n{err}");
+    }
+    assert!(err.contains("(mission complete)"), "{err}");
+    for (p, (mut c, e)) in nodes {
+        let status = c.wait().unwrap();
+        let text = std::fs::read_to_string(&e).unwrap_or_default();
+        assert!(status.success(), "node {p}: {status}\n{text}");
+        if p == "vision" {
+            assert!(text.contains("waiting for the coordinator"), "{text}");
+        }
+    }
+    assert_clean(&dom);
+    let (code, _, err) = dart(&[
+        "run", "dart2_gates", "--lockstep", "--duration", "60", "--seed", "3", "--record",
+        single.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        std::fs::read(&multi).unwrap() == std::fs::read(&single).unwrap(),
+        "the logs differ"
+    );
+    let _ = std::fs::remove_file(&multi);
+    let _ = std::fs::remove_file(&single);
 }

@@ -86,16 +86,33 @@ impl<W: Write + Seek> McapRecorder<W> {
                 )));
             }
         }
+        let sources = graph.sources();
+        let keep = |c: usize| {
+            let ch = &wiring.channels[c];
+            wires.is_empty() || wires.contains(&ch.name) || sources.contains(&ch.block)
+        };
+        Self::new_channels(w, graph, seed, &keep)
+    }
+
+    /// Records to `w` the channels (by [`Wiring`] index) `keep` selects, and no other:
+    /// one process of a multi-process run records its own publications
+    /// (`dart launch --record-each`), the logs are merged by `dart log merge`.
+    pub fn new_channels(
+        w: W,
+        graph: &Graph,
+        seed: u64,
+        keep: &dyn Fn(usize) -> bool,
+    ) -> Result<Self, LogError> {
+        let wiring = Wiring::new(graph);
         let mut writer = mcap::WriteOptions::new()
             .profile("dart")
             .library(concat!("dart ", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Lz4))
             .create(w)?;
-        let sources = graph.sources();
         let mut schemas: BTreeMap<&str, u16> = BTreeMap::new();
         let mut map = vec![None; wiring.len()];
-        for (c, slot) in wiring.channels.iter().zip(map.iter_mut()) {
-            if !(wires.is_empty() || wires.contains(&c.name) || sources.contains(&c.block)) {
+        for (i, (c, slot)) in wiring.channels.iter().zip(map.iter_mut()).enumerate() {
+            if !keep(i) {
                 continue;
             }
             let block = &graph.blocks[c.block];

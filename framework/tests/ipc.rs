@@ -120,6 +120,7 @@ fn worker() -> Result<i32, IpcError> {
     }
     let (mut done, mut h, mut k) = (0u64, 0u64, 0u64);
     while done < END {
+        let seen = w.bell();
         if w.poll()? == Some(Down::Stop) {
             return Ok(0);
         }
@@ -130,7 +131,7 @@ fn worker() -> Result<i32, IpcError> {
             consumer_limit(other)
         };
         if x <= done {
-            w.wait(LONG)?;
+            w.wait(seen, LONG)?;
             continue;
         }
         if die_at == Some(k) {

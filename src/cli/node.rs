@@ -9,7 +9,8 @@ use dart_framework::exec::ipc::{
     self, IpcError, Plan, Up, Worker, run_realtime_recorder, run_realtime_worker, run_recorder,
     run_worker, wait_stop,
 };
-use dart_framework::exec::{RtConfig, Runtime};
+use dart_framework::exec::{Observer, RtConfig, Runtime};
+use dart_framework::record::McapRecorder;
 use dart_framework::graph::Override;
 
 /// What `dart launch` and `dart node` share: the run both must agree on.
@@ -32,8 +33,12 @@ pub struct RunShape {
     pub params: Vec<Override>,
     /// Record every process's publications to this MCAP log, written by the graph's
     /// recorder process (`recorder:`, default `log`).
-    #[arg(long, value_name = "LOG")]
+    #[arg(long, value_name = "LOG", conflicts_with = "record_each")]
     pub record: Option<String>,
+    /// Every process records its own publications to DIR/PROCESS.mcap (no recorder
+    /// process); `dart log merge DIR/*.mcap -o LOG` makes them one log.
+    #[arg(long, value_name = "DIR")]
+    pub record_each: Option<String>,
     /// Real time: SCHED_FIFO priority of the fastest rate class of each process (slower
     /// classes get one less each, at least 1); 0 = normal scheduling.
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u8).range(0..=99))]
@@ -63,7 +68,18 @@ impl RunShape {
             a.push("--record".into());
             a.push(r.clone());
         }
+        if let Some(d) = &self.record_each {
+            a.push("--record-each".into());
+            a.push(d.clone());
+        }
         a
+    }
+
+    /// `--record-each DIR`: the log of process `name` (DIR/NAME.mcap).
+    pub fn each_log(&self, name: &str) -> Option<std::path::PathBuf> {
+        self.record_each
+            .as_ref()
+            .map(|d| std::path::Path::new(d).join(format!("{name}.mcap")))
     }
 
     /// The graph, its plan and the end tick.
@@ -84,6 +100,52 @@ pub struct NodeArgs {
     /// recorder).
     #[arg(long, value_name = "NAME")]
     pub process: String,
+    /// Started by hand or by a systemd unit, not by `dart launch`: the run's iceoryx2
+    /// domain, the same for every node and the coordinator (`dart launch GRAPH --domain
+    /// PREFIX --attach`). The node waits for the coordinator, announces itself and
+    /// starts with the others.
+    #[arg(long, value_name = "PREFIX")]
+    pub domain: Option<String>,
+    /// With --domain: how long to wait for the coordinator, seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = 120.0)]
+    pub wait: f64,
+}
+
+/// `--domain`: waits for the coordinator of the domain to have created the run's
+/// services, then sets the environment a launcher sets for the nodes it spawns.
+fn join_by_hand(a: &NodeArgs, prefix: &str, w: usize, workers: usize, hash: u64) -> Result<(), Error> {
+    dart_framework::exec::ipc::Domain::join(prefix).map_err(Error::input)?;
+    if !(a.wait.is_finite() && a.wait > 0.0 && a.wait <= 86_400.0) {
+        return Err(format!("--wait {} must be a positive number of seconds", a.wait).into());
+    }
+    let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(a.wait);
+    let mut said = false;
+    while !ipc::is_open(prefix) {
+        if std::time::Instant::now() >= end {
+            return Err(Error::Run(format!(
+                "[{}] no coordinator in domain `{prefix}` within {} s (start `dart launch {} \
+                 --domain {prefix} --attach` with the same run options)",
+                a.process, a.wait, a.shape.graph
+            )));
+        }
+        if !said {
+            eprintln!(
+                "[{}] waiting for the coordinator of domain `{prefix}` (dart launch {} --domain {prefix} --attach)",
+                a.process, a.shape.graph
+            );
+            said = true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // SAFETY: no thread of this process runs yet (nothing has been started before the
+    // run), so nothing reads the environment concurrently.
+    unsafe {
+        std::env::set_var(ipc::PREFIX_ENV, prefix);
+        std::env::set_var(ipc::WORKER_ENV, w.to_string());
+        std::env::set_var(ipc::WORKERS_ENV, workers.to_string());
+        std::env::set_var(ipc::GRAPH_ENV, format!("{hash:016x}"));
+    }
+    Ok(())
 }
 
 pub fn node(a: NodeArgs) -> Result<Exit, Error> {
@@ -109,12 +171,17 @@ pub fn node(a: NodeArgs) -> Result<Exit, Error> {
         )
         .into());
     };
+    if let (None, Some(d)) = (Worker::env_index(), &a.domain) {
+        join_by_hand(&a, d, w, plan.processes.len(), plan.hash)?;
+    }
     let Some((index, workers)) = Worker::env_index() else {
         return Err(format!(
             "`dart node` runs one process of a run that `dart launch` coordinates: \
-             start it with `dart launch {}` (the launcher sets {} and the worker index)",
+             start it with `dart launch {}` (the launcher sets {} and the worker index), \
+             or by hand with --domain PREFIX beside `dart launch {} --domain PREFIX --attach`",
             a.shape.graph,
-            ipc::PREFIX_ENV
+            ipc::PREFIX_ENV,
+            a.shape.graph
         )
         .into());
     };
@@ -135,10 +202,23 @@ pub fn node(a: NodeArgs) -> Result<Exit, Error> {
             priority: (a.shape.rt_priority > 0).then_some(i32::from(a.shape.rt_priority)),
             ..RtConfig::default()
         };
-        return match run_realtime_worker(&plan, w, graph, a.shape.seed, cfg, end) {
+        let mut rec = own_log(&a, &graph, &plan, w)?;
+        let r = run_realtime_worker(
+            &plan,
+            w,
+            graph,
+            a.shape.seed,
+            cfg,
+            end,
+            rec.as_mut().map(|r| r as &mut dyn Observer),
+        );
+        return match r {
             Ok(Some(e)) => {
                 for line in e.report.summary().lines() {
                     eprintln!("{tag} {line}");
+                }
+                if let Some(r) = rec {
+                    finish_own_log(r, &e.report.end, &a, &plan, w)?;
                 }
                 Ok(Exit::Ok)
             }
@@ -221,11 +301,16 @@ fn run(
             })
             .map_err(ipc)?;
     } else {
+        let mut rec = own_log(a, &graph, plan, w)?;
         let rt = Runtime::new_placed(graph, a.shape.seed, |b| plan.block_process[b] == w)
             .map_err(Error::input)?;
-        let Some(we) = run_worker(worker, plan, rt, end).map_err(ipc)? else {
+        let obs = rec.as_mut().map(|r| r as &mut dyn Observer);
+        let Some(we) = run_worker(worker, plan, rt, end, obs).map_err(ipc)? else {
             return Ok(());
         };
+        if let Some(r) = rec {
+            finish_own_log(r, &we.run_end(end), a, plan, w)?;
+        }
         worker
             .send(Up::Done {
                 index: w,
@@ -236,5 +321,48 @@ fn run(
             .map_err(ipc)?;
     }
     wait_stop(worker).map_err(ipc)?;
+    Ok(())
+}
+
+type OwnLog = McapRecorder<std::io::BufWriter<std::fs::File>>;
+
+/// `--record-each DIR`: the log of this process's own publications, DIR/PROCESS.mcap
+/// (every channel whose producer runs here, and no other: the logs of a run do not
+/// overlap, `dart log merge` joins them).
+fn own_log(
+    a: &NodeArgs,
+    graph: &dart_framework::Graph,
+    plan: &Plan,
+    w: usize,
+) -> Result<Option<OwnLog>, Error> {
+    let Some(path) = a.shape.each_log(&a.process) else {
+        return Ok(None);
+    };
+    dart_framework::files::check_seekable_output(&path)
+        .map_err(|e| Error::Input(format!("--record-each {}: {e}", path.display())))?;
+    let file = std::fs::File::create(&path)
+        .map_err(|e| Error::Input(format!("--record-each {}: {e}", path.display())))?;
+    let keep = |c: usize| plan.channels[c].producer == w;
+    let mut rec = McapRecorder::new_channels(
+        std::io::BufWriter::new(file),
+        graph,
+        a.shape.seed,
+        &keep,
+    )
+    .map_err(|e| Error::Input(format!("--record-each {}: {e}", path.display())))?;
+    rec.set_platform(dart::load::platform());
+    Ok(Some(rec))
+}
+
+fn finish_own_log(
+    mut rec: OwnLog,
+    end: &dart_framework::exec::RunEnd,
+    a: &NodeArgs,
+    plan: &Plan,
+    w: usize,
+) -> Result<(), Error> {
+    let path = a.shape.each_log(&plan.processes[w]).unwrap_or_default();
+    rec.finish(end)
+        .map_err(|e| Error::Run(format!("--record-each {}: {e}", path.display())))?;
     Ok(())
 }

@@ -17,9 +17,10 @@
 //!
 //! Services: `dart/ctl/down` (coordinator to every worker), `dart/ctl/up` (every worker
 //! to the coordinator), `dart/ctl/progress/<i>` (worker i's [`Progress`], history 1, read
-//! by every other worker and the coordinator), and one event service per waiter,
-//! `dart/ctl/wake/<i>` and `dart/ctl/wake/coordinator`, so that a notification wakes
-//! only the process it is meant for (only a listener has a file descriptor). Every
+//! by every other worker and the coordinator). A worker sleeps on its futex doorbell
+//! ([`Doorbells`], `doorbell.rs`: iceoryx2's events can lose a wake-up, which stalled
+//! lockstep runs); the coordinator on the event service `dart/ctl/wake/coordinator`
+//! beside the workers' pidfds in a WaitSet, in slices of at most [`SLICE`]. Every
 //! control message has a `seq`, and a lost one is an error, never a silent skip.
 //! Control services carry no graph hash in their names: a worker of another graph is
 //! told so by its `Ready`.
@@ -30,6 +31,7 @@
 //! timeout. A worker whose coordinator is gone gets no more messages: it is started
 //! with a parent-death signal ([`Coordinator::spawn`]).
 
+use super::doorbell::Doorbells;
 use super::domain::{Domain, PREFIX_ENV};
 use super::supervise::{Child, ExitReport};
 use super::wire::{Join, Qos, Wire, WirePublisher, WireSubscriber};
@@ -55,9 +57,6 @@ const DOWN: &str = "dart/ctl/down";
 const UP: &str = "dart/ctl/up";
 const WAKE_COORDINATOR: &str = "dart/ctl/wake/coordinator";
 
-fn wake_name(i: usize) -> String {
-    format!("dart/ctl/wake/{i}")
-}
 fn progress_name(i: usize) -> String {
     format!("dart/ctl/progress/{i}")
 }
@@ -74,6 +73,11 @@ const STOPPED: u32 = 9;
 const FLUSH: u32 = 10;
 
 const TEXT: usize = 160;
+
+/// The longest the coordinator sleeps before it looks at its queue again. Its wake-ups
+/// are iceoryx2 events, which can be lost (`doorbell.rs`): a lost one costs at most
+/// this. (A worker's death is never lost: its pidfd is level-triggered.)
+const SLICE: Duration = Duration::from_millis(10);
 
 /// One control message on the wire (all kinds share the layout).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -326,7 +330,8 @@ pub enum Event {
 pub struct Coordinator {
     down: WirePublisher<Msg>,
     up: WireSubscriber<Msg>,
-    wake_workers: Vec<Notifier<ipc::Service>>,
+    /// The workers' doorbells (created here).
+    bells: Doorbells,
     woken: Listener<ipc::Service>,
     progress: Vec<WireSubscriber<Progress>>,
     latest: Vec<Option<Progress>>,
@@ -350,10 +355,10 @@ impl Coordinator {
         let node = domain.node("dart-coordinator")?;
         let dw = Wire::<Msg>::create(&node, &service(DOWN)?, down_qos(workers))?;
         let uw = Wire::<Msg>::create(&node, &service(UP)?, up_qos(workers))?;
-        let mut events = vec![event(&node, WAKE_COORDINATOR, workers, true)?];
+        let events = vec![event(&node, WAKE_COORDINATOR, workers, true)?];
+        let bells = Doorbells::create(domain.prefix(), workers)?;
         let mut pws = Vec::new();
         for i in 0..workers {
-            events.push(event(&node, &wake_name(i), workers, true)?);
             pws.push(Wire::<Progress>::create(
                 &node,
                 &service(&progress_name(i))?,
@@ -361,10 +366,6 @@ impl Coordinator {
             )?);
         }
         let woken = listener(&events[0], "the coordinator's wake-ups")?;
-        let wake_workers = events[1..]
-            .iter()
-            .map(|e| notifier(e, "a worker's wake-ups"))
-            .collect::<Result<_, _>>()?;
         let progress = pws
             .iter()
             .map(|w| w.subscriber(Join::Late))
@@ -372,7 +373,7 @@ impl Coordinator {
         Ok(Self {
             down: dw.publisher()?,
             up: uw.subscriber(Join::AtStart)?,
-            wake_workers,
+            bells,
             woken,
             progress,
             latest: vec![None; workers],
@@ -467,7 +468,7 @@ impl Coordinator {
                     timeout,
                 });
             }
-            if let Some((index, pid, status)) = self.sleep(left)? {
+            if let Some((index, pid, status)) = self.sleep(left.min(SLICE))? {
                 return Err(IpcError::ChildExited {
                     index,
                     pid,
@@ -475,6 +476,87 @@ impl Coordinator {
                     waiting: "waiting for the workers' Ready".into(),
                 });
             }
+        }
+        Ok(())
+    }
+
+    /// Waits up to `timeout` for the `Ready` of every worker of a run whose nodes were
+    /// started by hand or by systemd (`dart node --domain`, not spawned by this
+    /// coordinator): each is checked (graph, version) and supervised through its pidfd
+    /// ([`Child::attach`]); `joined(index, pid)` is called as each arrives. The start
+    /// barrier: nothing starts before every worker is ready.
+    pub fn wait_attach(
+        &mut self,
+        timeout: Duration,
+        mut joined: impl FnMut(usize, u32),
+    ) -> Result<(), IpcError> {
+        if !self.workers.is_empty() {
+            return Err(IpcError::Invalid(
+                "workers were spawned: wait_ready, not wait_attach".into(),
+            ));
+        }
+        let end = Instant::now() + timeout;
+        let mut got: Vec<Option<Child>> = (0..self.expected).map(|_| None).collect();
+        while got.iter().any(Option::is_none) {
+            while let Some(m) = self.receive_up("waiting for the nodes' Ready")? {
+                let i = m.index as usize;
+                if m.kind == FAILED && i < self.expected {
+                    return Err(IpcError::Protocol(format!(
+                        "worker {i} (pid {}) failed before it was ready: {}",
+                        m.pid,
+                        text_str(&m.text)
+                    )));
+                }
+                if m.kind != READY || i >= self.expected || got[i].is_some() {
+                    return Err(IpcError::Protocol(format!(
+                        "expected Ready from each worker, got kind {} from worker {i} (pid {}): \
+                         two nodes of one process?",
+                        m.kind, m.pid
+                    )));
+                }
+                self.check_hash_version(i, &m)?;
+                got[i] = Some(Child::attach(m.pid)?);
+                joined(i, m.pid);
+            }
+            if got.iter().all(Option::is_some) {
+                break;
+            }
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                let silent: Vec<String> = (0..self.expected)
+                    .filter(|&i| got[i].is_none())
+                    .map(|i| i.to_string())
+                    .collect();
+                return Err(IpcError::Timeout {
+                    waiting: format!(
+                        "waiting for the nodes' Ready: no node of worker {} joined",
+                        silent.join(", ")
+                    ),
+                    timeout,
+                });
+            }
+            self.sleep(left.min(SLICE))?;
+        }
+        self.workers = got.into_iter().flatten().collect();
+        self.exited = vec![None; self.expected];
+        Ok(())
+    }
+
+    fn check_hash_version(&self, i: usize, m: &Msg) -> Result<(), IpcError> {
+        let hash = self.graph_hash;
+        if m.graph_hash != hash {
+            return Err(IpcError::Protocol(format!(
+                "worker {i} (pid {}) runs graph {:016x}, the coordinator graph {hash:016x}: \
+                 not the same graph file, seed and parameters",
+                m.pid, m.graph_hash
+            )));
+        }
+        let v = text_str(&m.text);
+        if v != VERSION {
+            return Err(IpcError::Protocol(format!(
+                "worker {i} (pid {}) is dart {v}, the coordinator dart {VERSION}",
+                m.pid
+            )));
         }
         Ok(())
     }
@@ -501,21 +583,7 @@ impl Coordinator {
                 m.pid
             )));
         }
-        let hash = self.graph_hash;
-        if m.graph_hash != hash {
-            return Err(IpcError::Protocol(format!(
-                "worker {i} (pid {}) runs graph {:016x}, the coordinator graph {hash:016x}: \
-                 not the same graph file, seed and parameters",
-                m.pid, m.graph_hash
-            )));
-        }
-        let v = text_str(&m.text);
-        if v != VERSION {
-            return Err(IpcError::Protocol(format!(
-                "worker {i} (pid {}) is dart {v}, the coordinator dart {VERSION}",
-                m.pid
-            )));
-        }
+        self.check_hash_version(i, m)?;
         seen[i] = true;
         Ok(())
     }
@@ -588,15 +656,18 @@ impl Coordinator {
     /// The next thing that happens: a worker's message, a worker's death (seen at once
     /// through its pidfd; it is reaped), or nothing for `timeout`.
     pub fn next(&mut self, timeout: Duration) -> Result<Event, IpcError> {
-        if let Some(m) = self.receive_up("while running")? {
-            return self.up_event(m);
-        }
-        if let Some((index, pid, status)) = self.sleep(timeout)? {
-            return Ok(Event::Exited { index, pid, status });
-        }
-        match self.receive_up("while running")? {
-            Some(m) => self.up_event(m),
-            None => Ok(Event::Timeout),
+        let end = Instant::now() + timeout;
+        loop {
+            if let Some(m) = self.receive_up("while running")? {
+                return self.up_event(m);
+            }
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(Event::Timeout);
+            }
+            if let Some((index, pid, status)) = self.sleep(left.min(SLICE))? {
+                return Ok(Event::Exited { index, pid, status });
+            }
         }
     }
 
@@ -677,8 +748,8 @@ impl Coordinator {
             },
         };
         self.down.publish(0, &m)?;
-        for n in &self.wake_workers {
-            n.notify().map_err(iox("waking the workers"))?;
+        for i in 0..self.expected {
+            self.bells.ring(i);
         }
         Ok(())
     }
@@ -707,10 +778,9 @@ impl Coordinator {
 pub struct Worker {
     down: WireSubscriber<Msg>,
     up: WirePublisher<Msg>,
-    woken: Listener<ipc::Service>,
+    /// Every worker's doorbell (this one's is where it sleeps).
+    bells: Doorbells,
     wake_coordinator: Notifier<ipc::Service>,
-    /// Per worker: its wake-up notifier (`None` for this one).
-    wake: Vec<Option<Notifier<ipc::Service>>>,
     progress_out: WirePublisher<Progress>,
     progress_in: Vec<Option<WireSubscriber<Progress>>>,
     latest: Vec<Option<Progress>>,
@@ -739,26 +809,16 @@ impl Worker {
         let dw = Wire::<Msg>::open(&node, &service(DOWN)?, down_qos(1))?;
         let uw = Wire::<Msg>::open(&node, &service(UP)?, up_qos(1))?;
         let ce = event(&node, WAKE_COORDINATOR, 0, false)?;
+        let bells = Doorbells::open(domain.prefix(), workers)?;
         let mut events = Vec::new();
         let mut pws = Vec::new();
         for i in 0..workers {
-            events.push(event(&node, &wake_name(i), 0, false)?);
             pws.push(Wire::<Progress>::open(
                 &node,
                 &service(&progress_name(i))?,
                 progress_qos(1),
             )?);
         }
-        let woken = listener(&events[index], "this worker's wake-ups")?;
-        let wake = events
-            .iter()
-            .enumerate()
-            .map(|(i, e)| {
-                (i != index)
-                    .then(|| notifier(e, "a worker's wake-ups"))
-                    .transpose()
-            })
-            .collect::<Result<_, _>>()?;
         let progress_in = pws
             .iter()
             .enumerate()
@@ -770,9 +830,8 @@ impl Worker {
         Ok(Self {
             down: dw.subscriber(Join::AtStart)?,
             up: uw.publisher()?,
-            woken,
+            bells,
             wake_coordinator,
-            wake,
             progress_out,
             progress_in,
             latest: vec![None; workers],
@@ -935,19 +994,26 @@ impl Worker {
         }))
     }
 
-    /// Sleeps until another process wakes this worker (a message, someone's progress)
-    /// or `timeout` passes. A wake-up sent before the call returns at once.
-    pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
-        self.woken
-            .timed_wait(|_| {}, timeout)
-            .map(|_| ())
-            .map_err(iox("waiting for a wake-up"))
+    /// This worker's doorbell now. Read it *before* looking at what to wait for (the
+    /// others' progress, the coordinator's messages), then [`Worker::wait`] with it:
+    /// news that comes in between ends the wait at once (`doorbell.rs`: iceoryx2's
+    /// events can lose a wake-up, the doorbell cannot).
+    pub fn bell(&self) -> u32 {
+        self.bells.seen(self.index)
+    }
+
+    /// Sleeps until another process rings this worker's doorbell after it read `seen`
+    /// ([`Worker::bell`]) or `timeout` passes. May return early: look again.
+    pub fn wait(&self, seen: u32, timeout: Duration) -> Result<(), IpcError> {
+        self.bells.wait(self.index, seen, timeout);
+        Ok(())
     }
 
     /// Waits up to `timeout` for the coordinator's next message.
     pub fn next(&mut self, timeout: Duration) -> Result<Down, IpcError> {
         let end = Instant::now() + timeout;
         loop {
+            let seen = self.bell();
             if let Some(d) = self.poll()? {
                 return Ok(d);
             }
@@ -961,7 +1027,7 @@ impl Worker {
                     timeout,
                 });
             }
-            self.wait(left)?;
+            self.wait(seen, left)?;
         }
     }
 
@@ -970,8 +1036,8 @@ impl Worker {
     pub fn publish_progress(&mut self, p: &Progress, wake: &[usize]) -> Result<(), IpcError> {
         self.progress_out.publish(p.done, p)?;
         for &i in wake {
-            if let Some(Some(n)) = self.wake.get(i) {
-                n.notify().map_err(iox("waking a worker"))?;
+            if i != self.index && i < self.latest.len() {
+                self.bells.ring(i);
             }
         }
         Ok(())

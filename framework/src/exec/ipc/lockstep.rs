@@ -111,6 +111,20 @@ struct Peers {
     stop: Option<(Tick, usize, String)>,
 }
 
+impl WorkerEnd {
+    /// How the run ended, for a log's end record: the earliest stop request before the
+    /// requested end `end`, else the duration (what `dart run` records).
+    pub fn run_end(&self, end: Tick) -> RunEnd {
+        match &self.stop {
+            Some((tick, _, reason)) if *tick < end => RunEnd::Stopped {
+                tick: *tick,
+                reason: reason.clone(),
+            },
+            _ => RunEnd::Duration { tick: end },
+        }
+    }
+}
+
 impl Peers {
     fn read(&mut self, worker: &mut Worker) -> Result<(), IpcError> {
         for j in 0..self.done.len() {
@@ -136,6 +150,8 @@ impl Peers {
         end: Tick,
     ) -> Result<Option<Tick>, IpcError> {
         loop {
+            // the doorbell first: progress published after this read rings it
+            let seen = worker.bell();
             self.read(worker)?;
             check_down(worker)?;
             let e = self.end(end);
@@ -147,7 +163,7 @@ impl Peers {
             if x > d {
                 return Ok(Some(x));
             }
-            worker.wait(NAP)?;
+            worker.wait(seen, NAP)?;
         }
     }
 
@@ -178,19 +194,23 @@ fn check_down(worker: &mut Worker) -> Result<(), IpcError> {
     Ok(())
 }
 
-/// Sends the outputs other processes read when they are written, and digests this
-/// worker's own publications.
-struct Outlet {
+/// Sends the outputs other processes read when they are written, and digests (and
+/// records, with `--record-each`) this worker's own publications.
+struct Outlet<'a> {
     publishers: Vec<Option<Box<dyn AnyPublisher>>>,
     own: Vec<bool>,
     digest: PublicationDigest,
+    record: Option<&'a mut dyn Observer>,
     error: Option<IpcError>,
 }
 
-impl Observer for Outlet {
+impl Observer for Outlet<'_> {
     fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
         if self.own.get(channel).copied().unwrap_or(false) {
             self.digest.add(tick, channel, slot);
+            if let Some(r) = self.record.as_deref_mut() {
+                r.published(tick, channel, slot);
+            }
         }
     }
     fn released(&mut self, stamp: Tick, channel: usize, slot: &dyn AnySlot) {
@@ -205,12 +225,14 @@ impl Observer for Outlet {
 /// Runs worker `w`'s blocks (`rt`, built with [`Runtime::new_placed`] for them) until
 /// `end` or the earliest stop request of any worker. Opens the data ports, announces
 /// the worker, waits for `Start`; does not send `Done` (the caller does, with what it
-/// adds). `None`: told to stop before the start.
+/// adds). `record`: gets this worker's own publications, in the order it makes them
+/// (`dart launch --record-each`). `None`: told to stop before the start.
 pub fn run_worker(
     worker: &mut Worker,
     plan: &Plan,
     mut rt: Runtime,
     end: Tick,
+    record: Option<&mut dyn Observer>,
 ) -> Result<Option<WorkerEnd>, IpcError> {
     let w = worker.index();
     let n = plan.processes.len();
@@ -241,6 +263,7 @@ pub fn run_worker(
         publishers,
         own,
         digest: PublicationDigest::default(),
+        record,
         error: None,
     };
     let wake = plan.neighbours(w);

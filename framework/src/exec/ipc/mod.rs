@@ -25,6 +25,7 @@
 
 mod control;
 mod domain;
+mod doorbell;
 mod erased;
 mod files;
 mod lockstep;
@@ -38,6 +39,7 @@ pub use control::{
     Coordinator, Down, Event, GRAPH_ENV, Progress, Up, VERSION, WORKER_ENV, WORKERS_ENV, Worker,
 };
 pub use domain::{Domain, PREFIX_ENV};
+pub use doorbell::{Doorbells, is_open, mark_open};
 pub use erased::{
     AnyPublisher, AnySubscriber, AnyWire, Carried, OpenWire, create_any, open_any, open_wire,
 };

@@ -277,6 +277,7 @@ pub fn run_realtime_worker(
     seed: u64,
     cfg: RtConfig,
     end: Tick,
+    record: Option<&mut dyn Observer>,
 ) -> Result<Option<RtWorkerEnd>, IpcError> {
     let domain = Domain::from_env()?;
     let node = Arc::new(domain.node(&format!("dart-data-{w}"))?);
@@ -314,6 +315,7 @@ pub fn run_realtime_worker(
             }
             let mut last_beat = Instant::now() - HEARTBEAT;
             loop {
+                let seen = worker.bell();
                 while let Some(d) = worker.poll()? {
                     match d {
                         Down::EndAt { tick, .. } => stop.end_before(tick),
@@ -343,7 +345,7 @@ pub fn run_realtime_worker(
                     worker.send(Up::Heartbeat { index: w, tick })?;
                     last_beat = Instant::now();
                 }
-                worker.wait(Duration::from_millis(20))?;
+                worker.wait(seen, Duration::from_millis(20))?;
             }
         })
         .map_err(|e| IpcError::Invalid(format!("cannot start the control thread: {e}")))?;
@@ -362,7 +364,14 @@ pub fn run_realtime_worker(
         }
     };
     ex.set_start(t0);
-    let report = ex.run(end, None);
+    // `--record-each`: this process's own publications only (the others record theirs)
+    let mut own = record.map(|inner| OwnOnly {
+        own: (0..plan.channels.len())
+            .map(|c| plan.channels[c].producer == w)
+            .collect(),
+        inner,
+    });
+    let report = ex.run(end, own.as_mut().map(|o| o as &mut dyn Observer));
     if let RunEnd::Stopped { tick, reason } = &report.end
         && reason != "interrupted"
     {
@@ -400,6 +409,20 @@ pub fn run_realtime_worker(
         report,
         link_errors,
     }))
+}
+
+/// Passes on the publications of one process's own channels.
+struct OwnOnly<'a> {
+    own: Vec<bool>,
+    inner: &'a mut dyn Observer,
+}
+
+impl Observer for OwnOnly<'_> {
+    fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
+        if self.own.get(channel).copied().unwrap_or(false) {
+            self.inner.published(tick, channel, slot);
+        }
+    }
 }
 
 /// How the real-time recorder ended.

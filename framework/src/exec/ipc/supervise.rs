@@ -17,11 +17,16 @@ pub enum ExitReport {
     Exited(i32),
     /// Killed by a signal (`kill -9`: 9).
     Signaled(i32),
+    /// A process that is not this one's child ([`Child::attach`]: a node started by
+    /// hand or by systemd) has ended; only its parent learns how.
+    Ended,
 }
 
 impl ExitReport {
+    /// Exit status 0; for a process that is not a child, that it has ended (its `Done`
+    /// says whether it finished its run).
     pub fn success(&self) -> bool {
-        *self == Self::Exited(0)
+        matches!(self, Self::Exited(0) | Self::Ended)
     }
 
     fn of(s: std::process::ExitStatus) -> Self {
@@ -38,6 +43,10 @@ impl std::fmt::Display for ExitReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Exited(c) => write!(f, "exited with status {c}"),
+            Self::Ended => write!(
+                f,
+                "ended (not started by the launcher: its exit status is its parent's)"
+            ),
             Self::Signaled(s) => {
                 let name = match *s {
                     libc::SIGKILL => " (SIGKILL)",
@@ -90,7 +99,9 @@ impl SynchronousMultiplexing for PidFd {}
 /// A spawned child process, supervised through its pidfd. Dropping a child that still
 /// runs kills it (SIGKILL) and reaps it: no orphans, no zombies.
 pub struct Child {
-    child: std::process::Child,
+    /// `None`: a process this one did not start ([`Child::attach`]).
+    child: Option<std::process::Child>,
+    pid: u32,
     pidfd: PidFd,
     status: Option<ExitReport>,
 }
@@ -109,7 +120,8 @@ impl Child {
     pub fn supervise(mut child: std::process::Child) -> Result<Self, IpcError> {
         match PidFd::open(child.id()) {
             Ok(pidfd) => Ok(Self {
-                child,
+                pid: child.id(),
+                child: Some(child),
                 pidfd,
                 status: None,
             }),
@@ -121,27 +133,64 @@ impl Child {
         }
     }
 
+    /// Supervises process `pid`, which this one did not start (a node started by hand
+    /// or by systemd that announced itself): its death is seen through its pidfd like a
+    /// child's, its exit status is not known ([`ExitReport::Ended`]).
+    pub fn attach(pid: u32) -> Result<Self, IpcError> {
+        Ok(Self {
+            child: None,
+            pid,
+            pidfd: PidFd::open(pid)?,
+            status: None,
+        })
+    }
+
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        self.pid
     }
 
     pub fn pidfd(&self) -> &PidFd {
         &self.pidfd
     }
 
-    /// The standard library's handle (stdin / stdout pipes).
+    /// The standard library's handle (stdin / stdout pipes). Panics for an attached
+    /// process (it has none).
     pub fn process(&mut self) -> &mut std::process::Child {
-        &mut self.child
+        self.child
+            .as_mut()
+            .expect("an attached process has no std::process::Child")
+    }
+
+    /// Whether the pidfd is readable: the process has ended.
+    fn pidfd_ready(&self, ms: i32) -> bool {
+        let mut p = libc::pollfd {
+            // SAFETY: the descriptor is owned by `self.pidfd` and open.
+            fd: unsafe { self.pidfd.0.native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd.
+        unsafe { libc::poll(&mut p, 1, ms) > 0 && p.revents & libc::POLLIN != 0 }
     }
 
     /// How the child ended, if it has (reaps it; never blocks).
     pub fn try_status(&mut self) -> Result<Option<ExitReport>, IpcError> {
         if self.status.is_none() {
-            let s = self.child.try_wait().map_err(|source| IpcError::Io {
-                path: format!("waitpid({})", self.pid()).into(),
-                source,
-            })?;
-            self.status = s.map(ExitReport::of);
+            let pid = self.pid;
+            match self.child.as_mut() {
+                Some(c) => {
+                    let s = c.try_wait().map_err(|source| IpcError::Io {
+                        path: format!("waitpid({pid})").into(),
+                        source,
+                    })?;
+                    self.status = s.map(ExitReport::of);
+                }
+                None => {
+                    if self.pidfd_ready(0) {
+                        self.status = Some(ExitReport::Ended);
+                    }
+                }
+            }
         }
         Ok(self.status)
     }
@@ -158,15 +207,9 @@ impl Child {
             if left.is_zero() {
                 return Ok(None);
             }
-            let mut p = libc::pollfd {
-                // SAFETY: the descriptor is owned by `self.pidfd` and open.
-                fd: unsafe { self.pidfd.0.native_handle() },
-                events: libc::POLLIN,
-                revents: 0,
-            };
             let ms = i32::try_from(left.as_millis().max(1)).unwrap_or(i32::MAX);
-            // SAFETY: one valid pollfd; the result is only used as a wake-up.
-            unsafe { libc::poll(&mut p, 1, ms) };
+            // only a wake-up: the status is read at the top of the loop
+            self.pidfd_ready(ms);
         }
     }
 
@@ -198,14 +241,21 @@ impl Child {
         Ok(())
     }
 
-    /// SIGKILL and reap.
+    /// SIGKILL and reap (an attached process: SIGKILL and wait for its pidfd).
     pub fn kill(&mut self) -> Result<ExitReport, IpcError> {
         self.signal(libc::SIGKILL)?;
-        let s = self.child.wait().map_err(|source| IpcError::Io {
-            path: format!("waitpid({})", self.pid()).into(),
-            source,
-        })?;
-        let s = *self.status.get_or_insert(ExitReport::of(s));
+        let pid = self.pid;
+        let s = match self.child.as_mut() {
+            Some(c) => ExitReport::of(c.wait().map_err(|source| IpcError::Io {
+                path: format!("waitpid({pid})").into(),
+                source,
+            })?),
+            None => {
+                self.pidfd_ready(5000);
+                ExitReport::Signaled(libc::SIGKILL)
+            }
+        };
+        let s = *self.status.get_or_insert(s);
         Ok(s)
     }
 }
