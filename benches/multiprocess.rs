@@ -74,7 +74,9 @@ fn chain_latency(graph: &str, chain: &[&str]) -> (f64, f64, f64) {
     let g = dart::load::load_runnable(graph, &[]).expect("graph");
     let w = dart_framework::exec::Wiring::new(&g);
     let stage = |name: &str| {
-        let b = g.block(name).unwrap_or_else(|| panic!("{graph} has no block {name}"));
+        let b = g
+            .block(name)
+            .unwrap_or_else(|| panic!("{graph} has no block {name}"));
         let c = w
             .channels
             .iter()
@@ -97,13 +99,20 @@ fn chain_latency(graph: &str, chain: &[&str]) -> (f64, f64, f64) {
         .collect();
     all.sort_unstable();
     let sec = |t: u64| t as f64 / hz as f64;
-    (sec(all[0]), sec(all[all.len() / 2]), sec(all[all.len() - 1]))
+    (
+        sec(all[0]),
+        sec(all[all.len() / 2]),
+        sec(all[all.len() - 1]),
+    )
 }
 
 fn bench(c: &mut Criterion) {
     for (graph, chain) in [
         ("dart2_gates", &["camera", "planner", "control", "comm"][..]),
-        ("dart12_scf_mf_3dof", &["camera", "estimator", "control", "comm"][..]),
+        (
+            "dart12_scf_mf_3dof",
+            &["camera", "estimator", "control", "comm"][..],
+        ),
     ] {
         let (lo, p50, hi) = chain_latency(graph, chain);
         println!(

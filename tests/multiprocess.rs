@@ -276,7 +276,10 @@ fn a_killed_nav_process_hands_the_drone_back_to_the_pilot_with_the_buzzer() {
     let (code, err, log, r) = launch_and_fail("nav", Fault::Kill);
     // an injected loss is the run's purpose: exit 0, and the report says what followed
     assert_eq!(code, 0, "{err}");
-    assert_eq!(r["launcher_detected_by"], "launcher: the process's pidfd (it ended)");
+    assert_eq!(
+        r["launcher_detected_by"],
+        "launcher: the process's pidfd (it ended)"
+    );
     assert_reported(&r, "mixer failsafe (pilot, buzzer)", "mixer", (2.0, 3.5));
     assert!(err.contains("was killed by signal 9 (SIGKILL)"), "{err}");
     // seen at once (pidfd), not at the end of the 4 s run
@@ -372,7 +375,10 @@ fn a_killed_vision_process_suspends_the_mission() {
 fn a_killed_recorder_leaves_the_flight_going() {
     let (code, err, _, r) = launch_and_fail("log", Fault::Kill);
     assert_eq!(code, 0, "{err}");
-    assert_eq!(r["outcome"], "the flight went on; the recording ended", "{r:#}");
+    assert_eq!(
+        r["outcome"], "the flight went on; the recording ended",
+        "{r:#}"
+    );
     let t = loss_time(&err, "log");
     assert!((2.0..3.5).contains(&t), "{t} s\n{err}");
     // every flying process ran to the end and gave its verdict
@@ -667,8 +673,15 @@ fn each_process_records_its_own_log_and_the_merge_is_the_single_process_log() {
     );
     assert_eq!(m.graph_text, s.graph_text);
     assert_eq!((m.seed, m.base_hz), (s.seed, s.base_hz));
-    assert_eq!((m.end_tick, &m.end_reason, m.stopped), (s.end_tick, &s.end_reason, s.stopped));
-    assert!(s.stopped && s.end_reason.contains("mission complete"), "{}", s.end_reason);
+    assert_eq!(
+        (m.end_tick, &m.end_reason, m.stopped),
+        (s.end_tick, &s.end_reason, s.stopped)
+    );
+    assert!(
+        s.stopped && s.end_reason.contains("mission complete"),
+        "{}",
+        s.end_reason
+    );
     let (pm, ps) = (publications(&m), publications(&s));
     assert!(ps.len() > 10_000, "{} publications", ps.len());
     assert_eq!(pm.len(), ps.len(), "as many publications");
@@ -715,16 +728,27 @@ fn each_process_records_its_own_log_in_real_time_and_the_merge_replays_as_the_ve
         merge_each(&dir, &merged);
         let log = dart_framework::record::Log::read_file(merged.to_str().unwrap()).unwrap();
         // every process's wires are in the merged log, up to the end
-        for topic in ["t265.pose", "control.command", "camera.markers", "mixer.status"] {
+        for topic in [
+            "t265.pose",
+            "control.command",
+            "camera.markers",
+            "mixer.status",
+        ] {
             let ticks: Vec<u64> = log
                 .messages
                 .iter()
                 .filter(|m| log.topics[m.topic] == topic)
                 .map(|m| m.tick)
                 .collect();
-            assert!(ticks.windows(2).all(|w| w[0] < w[1]), "{topic} in tick order");
+            assert!(
+                ticks.windows(2).all(|w| w[0] < w[1]),
+                "{topic} in tick order"
+            );
             let last = *ticks.last().unwrap_or(&0);
-            assert!(last * 10 > log.base_hz * 13, "{topic} up to {last} of 1.5 s");
+            assert!(
+                last * 10 > log.base_hz * 13,
+                "{topic} up to {last} of 1.5 s"
+            );
         }
         let (rcode, out, rerr) = dart(&["replay", merged.to_str().unwrap()]);
         let _ = std::fs::remove_dir_all(&dir);
@@ -757,9 +781,24 @@ fn nodes_started_by_hand_in_any_order_join_their_coordinator_and_run_the_same_bi
     let multi = tmp("multiprocess", "hand-multi.mcap");
     let single = tmp("multiprocess", "hand-single.mcap");
     let m = multi.to_str().unwrap();
-    let common = ["--lockstep", "--duration", "60", "--seed", "3", "--record", m];
+    let common = [
+        "--lockstep",
+        "--duration",
+        "60",
+        "--seed",
+        "3",
+        "--record",
+        m,
+    ];
     let node = |p: &str| {
-        let mut v = vec!["node", "dart2_gates", "--process", p, "--domain", dom.as_str()];
+        let mut v = vec![
+            "node",
+            "dart2_gates",
+            "--process",
+            p,
+            "--domain",
+            dom.as_str(),
+        ];
         v.extend_from_slice(&common);
         let e = tmp("multiprocess", &format!("hand-{p}.err"));
         (start(&v, &e), e)
@@ -768,7 +807,13 @@ fn nodes_started_by_hand_in_any_order_join_their_coordinator_and_run_the_same_bi
     // one node before the coordinator (it waits for it), the others after, with delays
     let mut nodes = vec![(String::from("vision"), node("vision"))];
     std::thread::sleep(ms(700));
-    let mut args = vec!["launch", "dart2_gates", "--domain", dom.as_str(), "--attach"];
+    let mut args = vec![
+        "launch",
+        "dart2_gates",
+        "--domain",
+        dom.as_str(),
+        "--attach",
+    ];
     args.extend_from_slice(&common);
     let launcher_err = tmp("multiprocess", "hand-launcher.err");
     let mut launcher = start(&args, &launcher_err);
@@ -781,7 +826,10 @@ fn nodes_started_by_hand_in_any_order_join_their_coordinator_and_run_the_same_bi
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("waiting for 4 processes in domain"), "{err}");
     for p in ["nav", "sim", "vision", "log"] {
-        assert!(err.contains(&format!("process `{p}` (pid ")), "{p} joined:\n{err}");
+        assert!(
+            err.contains(&format!("process `{p}` (pid ")),
+            "{p} joined:\n{err}"
+        );
     }
     assert!(err.contains("(mission complete)"), "{err}");
     for (p, (mut c, e)) in nodes {
@@ -794,7 +842,14 @@ fn nodes_started_by_hand_in_any_order_join_their_coordinator_and_run_the_same_bi
     }
     assert_clean(&dom);
     let (code, _, err) = dart(&[
-        "run", "dart2_gates", "--lockstep", "--duration", "60", "--seed", "3", "--record",
+        "run",
+        "dart2_gates",
+        "--lockstep",
+        "--duration",
+        "60",
+        "--seed",
+        "3",
+        "--record",
         single.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");

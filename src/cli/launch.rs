@@ -67,7 +67,11 @@ impl std::str::FromStr for ProcessFault {
         let hang = match kind {
             "kill" => false,
             "hang" => true,
-            k => return Err(format!("`{s}`: unknown process fault `{k}` (known: kill, hang)")),
+            k => {
+                return Err(format!(
+                    "`{s}`: unknown process fault `{k}` (known: kill, hang)"
+                ));
+            }
         };
         let (process, at) = rest.split_once('@').ok_or_else(bad)?;
         if process.is_empty() {
@@ -178,9 +182,10 @@ pub fn launch(a: LaunchArgs) -> Result<Exit, Error> {
     let r = match r {
         Err(f) if !a.faults.is_empty() && (f.code == EXIT_DIED || f.code == EXIT_HUNG) => {
             let lost = |f: &Failure| {
-                a.faults
-                    .iter()
-                    .any(|x| f.message.starts_with(&format!("process `{}` (pid", x.process)))
+                a.faults.iter().any(|x| {
+                    f.message
+                        .starts_with(&format!("process `{}` (pid", x.process))
+                })
             };
             if lost(&f) { Ok(()) } else { Err(f) }
         }
@@ -457,8 +462,9 @@ fn realtime(
             }
         }
         inject(co, plan, faults, seen, started, &done)?;
-        let wait = next_fault(faults, seen, started)
-            .map_or(Duration::from_millis(50), |d| d.min(Duration::from_millis(50)));
+        let wait = next_fault(faults, seen, started).map_or(Duration::from_millis(50), |d| {
+            d.min(Duration::from_millis(50))
+        });
         match co.next(wait)? {
             Event::Up(Up::Done {
                 index,
@@ -692,7 +698,11 @@ fn inject(
         co.workers()[i].signal(sig)?;
         eprintln!(
             "fault: {} process `{}` (pid {}) at {:.3} s",
-            if f.hang { "stopped (SIGSTOP)" } else { "killed (SIGKILL)" },
+            if f.hang {
+                "stopped (SIGSTOP)"
+            } else {
+                "killed (SIGKILL)"
+            },
             f.process,
             co.workers()[i].pid(),
             s.injected_at.unwrap_or(0.0)
@@ -707,7 +717,9 @@ fn next_fault(faults: &[ProcessFault], seen: &[FaultSeen], started: Instant) -> 
         .iter()
         .zip(seen)
         .filter(|(_, s)| s.injected_at.is_none())
-        .map(|(f, _)| (started + Duration::from_secs_f64(f.at)).saturating_duration_since(Instant::now()))
+        .map(|(f, _)| {
+            (started + Duration::from_secs_f64(f.at)).saturating_duration_since(Instant::now())
+        })
         .min()
 }
 
@@ -802,14 +814,17 @@ fn assess(path: &str, process: &str, at: f64) -> Assessment {
             }
         }
         "vision" => {
-            let last = series::<MarkerDetections>(&log, "camera.markers").last().map(|x| x.0);
+            let last = series::<MarkerDetections>(&log, "camera.markers")
+                .last()
+                .map(|x| x.0);
             let f = series::<GateTarget>(&log, "planner.target")
                 .into_iter()
                 .find(|(t, g)| *t > after(last) && g.phase == Phase::Off.code());
             if let Some((t, _)) = f {
                 r.detected_at_s = Some(secs(t));
                 r.detected_by = Some("planner: camera.markers stale".into());
-                r.actions.push("mission suspended (glide to the hover point)".into());
+                r.actions
+                    .push("mission suspended (glide to the hover point)".into());
             }
         }
         _ => {}
@@ -876,7 +891,9 @@ fn print_json(
 /// The defined safe behaviour when `process` is lost (docs/multiprocess.md).
 fn expected(process: &str) -> &'static str {
     match process {
-        "nav" => "the mixer hands the drone back to the pilot and sounds the buzzer within its timeout",
+        "nav" => {
+            "the mixer hands the drone back to the pilot and sounds the buzzer within its timeout"
+        }
         "sim" => "the controller holds (level, hover thrust) within two T265 periods",
         "vision" => "the planner suspends the mission within two camera periods",
         "log" => "the flight goes on; the recording is lost",
@@ -886,7 +903,12 @@ fn expected(process: &str) -> &'static str {
 
 /// `--attach`: the services exist; tell the nodes (the open marker), and wait for every
 /// one of them (the start barrier).
-fn attach(co: &mut Coordinator, a: &LaunchArgs, plan: &Plan, domain: &Domain) -> Result<(), Failure> {
+fn attach(
+    co: &mut Coordinator,
+    a: &LaunchArgs,
+    plan: &Plan,
+    domain: &Domain,
+) -> Result<(), Failure> {
     ipc::mark_open(domain.prefix())?;
     eprintln!(
         "waiting for {} processes in domain `{}`: {} (each: dart node {} --process NAME \

@@ -10,8 +10,8 @@ use dart_framework::exec::ipc::{
     run_worker, wait_stop,
 };
 use dart_framework::exec::{Observer, RtConfig, Runtime};
-use dart_framework::record::McapRecorder;
 use dart_framework::graph::Override;
+use dart_framework::record::McapRecorder;
 
 /// What `dart launch` and `dart node` share: the run both must agree on.
 #[derive(Args, Clone)]
@@ -113,7 +113,13 @@ pub struct NodeArgs {
 
 /// `--domain`: waits for the coordinator of the domain to have created the run's
 /// services, then sets the environment a launcher sets for the nodes it spawns.
-fn join_by_hand(a: &NodeArgs, prefix: &str, w: usize, workers: usize, hash: u64) -> Result<(), Error> {
+fn join_by_hand(
+    a: &NodeArgs,
+    prefix: &str,
+    w: usize,
+    workers: usize,
+    hash: u64,
+) -> Result<(), Error> {
     dart_framework::exec::ipc::Domain::join(prefix).map_err(Error::input)?;
     if !(a.wait.is_finite() && a.wait > 0.0 && a.wait <= 86_400.0) {
         return Err(format!("--wait {} must be a positive number of seconds", a.wait).into());
@@ -343,13 +349,9 @@ fn own_log(
     let file = std::fs::File::create(&path)
         .map_err(|e| Error::Input(format!("--record-each {}: {e}", path.display())))?;
     let keep = |c: usize| plan.channels[c].producer == w;
-    let mut rec = McapRecorder::new_channels(
-        std::io::BufWriter::new(file),
-        graph,
-        a.shape.seed,
-        &keep,
-    )
-    .map_err(|e| Error::Input(format!("--record-each {}: {e}", path.display())))?;
+    let mut rec =
+        McapRecorder::new_channels(std::io::BufWriter::new(file), graph, a.shape.seed, &keep)
+            .map_err(|e| Error::Input(format!("--record-each {}: {e}", path.display())))?;
     rec.set_platform(dart::load::platform());
     Ok(Some(rec))
 }

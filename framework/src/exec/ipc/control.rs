@@ -31,8 +31,8 @@
 //! timeout. A worker whose coordinator is gone gets no more messages: it is started
 //! with a parent-death signal ([`Coordinator::spawn`]).
 
-use super::doorbell::Doorbells;
 use super::domain::{Domain, PREFIX_ENV};
+use super::doorbell::Doorbells;
 use super::supervise::{Child, ExitReport};
 use super::wire::{Join, Qos, Wire, WirePublisher, WireSubscriber};
 use super::{IpcError, iox};

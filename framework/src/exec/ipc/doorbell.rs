@@ -247,7 +247,11 @@ mod tests {
         // the other bell did not move: waiting on it times out
         let t = Instant::now();
         b.wait(0, b.seen(0), Duration::from_millis(50));
-        assert!(t.elapsed() >= Duration::from_millis(45), "{:?}", t.elapsed());
+        assert!(
+            t.elapsed() >= Duration::from_millis(45),
+            "{:?}",
+            t.elapsed()
+        );
         std::fs::remove_file(path(&p)).unwrap();
     }
 
@@ -276,7 +280,10 @@ mod tests {
         }
         ringer.join().unwrap();
         assert!(t.elapsed() < Duration::from_secs(20), "{:?}", t.elapsed());
-        assert!(Doorbells::open(&p, 2).is_err(), "a too small file is refused");
+        assert!(
+            Doorbells::open(&p, 2).is_err(),
+            "a too small file is refused"
+        );
         std::fs::remove_file(path(&p)).unwrap();
     }
 }
