@@ -201,15 +201,39 @@ struct Outlet<'a> {
     own: Vec<bool>,
     digest: PublicationDigest,
     record: Option<&'a mut dyn Observer>,
+    /// Own publications waiting for the end of the run to be known up to their tick
+    /// (a stop in another process may end the run before them).
+    pending: BTreeMap<(Tick, usize), Box<dyn AnySlot>>,
+    new_slot: Vec<crate::msg::MsgType>,
     error: Option<IpcError>,
+}
+
+impl Outlet<'_> {
+    /// Hands the pending publications stamped before `limit` to the recorder.
+    fn flush(&mut self, limit: Tick) {
+        let Some(r) = self.record.as_deref_mut() else {
+            return;
+        };
+        while let Some(e) = self.pending.first_entry() {
+            let (t, ch) = *e.key();
+            if t >= limit {
+                break;
+            }
+            let slot = e.remove();
+            r.published(t, ch, &*slot);
+        }
+    }
 }
 
 impl Observer for Outlet<'_> {
     fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
         if self.own.get(channel).copied().unwrap_or(false) {
             self.digest.add(tick, channel, slot);
-            if let Some(r) = self.record.as_deref_mut() {
-                r.published(tick, channel, slot);
+            if self.record.is_some() {
+                let mut copy = self.new_slot[channel].new_slot();
+                copy.copy_value_from(slot);
+                copy.set_tick(slot.tick());
+                self.pending.insert((tick, channel), copy);
             }
         }
     }
@@ -264,6 +288,8 @@ pub fn run_worker(
         own,
         digest: PublicationDigest::default(),
         record,
+        pending: BTreeMap::new(),
+        new_slot: plan.wiring.channels.iter().map(|c| c.msg).collect(),
         error: None,
     };
     let wake = plan.neighbours(w);
@@ -319,11 +345,14 @@ pub fn run_worker(
             RunEnd::Fault(f) => return Err(IpcError::Invalid(f.to_string())),
         }
         peers.done[w] = p.done;
+        // every process is past these ticks: a stop before them would be known
+        outlet.flush(peers.done.iter().copied().min().unwrap_or(0));
         p.digest = outlet.digest.digest;
         p.publications = outlet.digest.publications;
         worker.publish_progress(&p, &wake)?;
     }
     peers.read(worker)?;
+    outlet.flush(peers.end(end));
     Ok(Some(WorkerEnd {
         done: peers.done[w],
         end: peers.end(end),
