@@ -111,6 +111,20 @@ struct Peers {
     stop: Option<(Tick, usize, String)>,
 }
 
+impl WorkerEnd {
+    /// How the run ended, for a log's end record: the earliest stop request before the
+    /// requested end `end`, else the duration (what `dart run` records).
+    pub fn run_end(&self, end: Tick) -> RunEnd {
+        match &self.stop {
+            Some((tick, _, reason)) if *tick < end => RunEnd::Stopped {
+                tick: *tick,
+                reason: reason.clone(),
+            },
+            _ => RunEnd::Duration { tick: end },
+        }
+    }
+}
+
 impl Peers {
     fn read(&mut self, worker: &mut Worker) -> Result<(), IpcError> {
         for j in 0..self.done.len() {
@@ -136,6 +150,8 @@ impl Peers {
         end: Tick,
     ) -> Result<Option<Tick>, IpcError> {
         loop {
+            // the doorbell first: progress published after this read rings it
+            let seen = worker.bell();
             self.read(worker)?;
             check_down(worker)?;
             let e = self.end(end);
@@ -147,7 +163,7 @@ impl Peers {
             if x > d {
                 return Ok(Some(x));
             }
-            worker.wait(NAP)?;
+            worker.wait(seen, NAP)?;
         }
     }
 
@@ -178,19 +194,47 @@ fn check_down(worker: &mut Worker) -> Result<(), IpcError> {
     Ok(())
 }
 
-/// Sends the outputs other processes read when they are written, and digests this
-/// worker's own publications.
-struct Outlet {
+/// Sends the outputs other processes read when they are written, and digests (and
+/// records, with `--record-each`) this worker's own publications.
+struct Outlet<'a> {
     publishers: Vec<Option<Box<dyn AnyPublisher>>>,
     own: Vec<bool>,
     digest: PublicationDigest,
+    record: Option<&'a mut dyn Observer>,
+    /// Own publications waiting for the end of the run to be known up to their tick
+    /// (a stop in another process may end the run before them).
+    pending: BTreeMap<(Tick, usize), Box<dyn AnySlot>>,
+    new_slot: Vec<crate::msg::MsgType>,
     error: Option<IpcError>,
 }
 
-impl Observer for Outlet {
+impl Outlet<'_> {
+    /// Hands the pending publications stamped before `limit` to the recorder.
+    fn flush(&mut self, limit: Tick) {
+        let Some(r) = self.record.as_deref_mut() else {
+            return;
+        };
+        while let Some(e) = self.pending.first_entry() {
+            let (t, ch) = *e.key();
+            if t >= limit {
+                break;
+            }
+            let slot = e.remove();
+            r.published(t, ch, &*slot);
+        }
+    }
+}
+
+impl Observer for Outlet<'_> {
     fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
         if self.own.get(channel).copied().unwrap_or(false) {
             self.digest.add(tick, channel, slot);
+            if self.record.is_some() {
+                let mut copy = self.new_slot[channel].new_slot();
+                copy.copy_value_from(slot);
+                copy.set_tick(slot.tick());
+                self.pending.insert((tick, channel), copy);
+            }
         }
     }
     fn released(&mut self, stamp: Tick, channel: usize, slot: &dyn AnySlot) {
@@ -205,12 +249,14 @@ impl Observer for Outlet {
 /// Runs worker `w`'s blocks (`rt`, built with [`Runtime::new_placed`] for them) until
 /// `end` or the earliest stop request of any worker. Opens the data ports, announces
 /// the worker, waits for `Start`; does not send `Done` (the caller does, with what it
-/// adds). `None`: told to stop before the start.
+/// adds). `record`: gets this worker's own publications, in the order it makes them
+/// (`dart launch --record-each`). `None`: told to stop before the start.
 pub fn run_worker(
     worker: &mut Worker,
     plan: &Plan,
     mut rt: Runtime,
     end: Tick,
+    record: Option<&mut dyn Observer>,
 ) -> Result<Option<WorkerEnd>, IpcError> {
     let w = worker.index();
     let n = plan.processes.len();
@@ -241,6 +287,9 @@ pub fn run_worker(
         publishers,
         own,
         digest: PublicationDigest::default(),
+        record,
+        pending: BTreeMap::new(),
+        new_slot: plan.wiring.channels.iter().map(|c| c.msg).collect(),
         error: None,
     };
     let wake = plan.neighbours(w);
@@ -296,11 +345,14 @@ pub fn run_worker(
             RunEnd::Fault(f) => return Err(IpcError::Invalid(f.to_string())),
         }
         peers.done[w] = p.done;
+        // every process is past these ticks: a stop before them would be known
+        outlet.flush(peers.done.iter().copied().min().unwrap_or(0));
         p.digest = outlet.digest.digest;
         p.publications = outlet.digest.publications;
         worker.publish_progress(&p, &wake)?;
     }
     peers.read(worker)?;
+    outlet.flush(peers.end(end));
     Ok(Some(WorkerEnd {
         done: peers.done[w],
         end: peers.end(end),
