@@ -247,7 +247,7 @@ fn bad_faults_are_input_errors() {
         assert!(err.contains(says), "{arg}: {err}");
     }
     // the gate graph has no IMU block
-    let (code, _, err) = common::dart(&["sim", "--fault", "imu-nan@1", "--duration", "1"]);
+    let (code, _, err) = common::dart(&["sim", "--fault", "imu-nan@1", "--duration", "2"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("no `imu_sensor` block"), "{err}");
     let (code, _, err) = common::dart(&[
@@ -257,8 +257,12 @@ fn bad_faults_are_input_errors() {
         "--param",
         "t265.faults=[]",
         "--duration",
-        "1",
+        "2",
     ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("both set the faults"), "{err}");
+    // a fault that would start at or after the end of the run is refused, not "not detected"
+    let (code, _, err) = common::dart(&["sim", "--fault", "imu-nan@1", "--duration", "1"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("starts after the run ends"), "{err}");
 }
