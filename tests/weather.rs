@@ -43,6 +43,11 @@ fn the_thesis_profile_follows_the_seed_and_replays() {
     let (_, ideal) = sim_json(&["--duration", "12", "--seed", "4"]);
     // same seed, same bits; another seed, another draw (wind, gusts, rotors, battery)
     assert_eq!(figures(a.clone()), figures(b));
+    assert_eq!(
+        a["realism"], "thesis",
+        "the summary names the profile flown"
+    );
+    assert_eq!(ideal["realism"], "ideal");
     assert_ne!(
         figures(a.clone())["sigma_truth_cm"],
         figures(c)["sigma_truth_cm"]

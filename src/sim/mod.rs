@@ -220,6 +220,8 @@ pub struct Summary {
     pub samples: usize,
     pub graph: String,
     pub seed: u64,
+    /// The `--realism` profile flown (`ideal`, `thesis` or a profile file).
+    pub realism: String,
     /// Per `--fault`: detection, action, largest deviation (absent without faults).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<faults::FaultReport>,
@@ -599,6 +601,7 @@ fn summarize(
         wall,
     );
     summary.faults = watch.map(faults::FaultWatch::reports).unwrap_or_default();
+    summary.realism = a.realism.clone();
     (summary, samples)
 }
 
@@ -637,6 +640,7 @@ pub(crate) fn summary_of(
         samples: f.samples,
         graph: graph_name,
         seed,
+        realism: "ideal".into(),
         faults: Vec::new(),
         end: monte_carlo::End::of(tracker, end),
     };
@@ -706,8 +710,8 @@ fn progress_bar(a: &SimArgs, end_tick: Tick, base_hz: u64) -> Option<indicatif::
 pub(crate) fn table(s: &Summary, settle: f64) -> String {
     let mut t = String::new();
     t.push_str(&format!(
-        "DART simulated mission: {} (seed {}), {:.1} s simulated in {:.2} s\n",
-        s.graph, s.seed, s.sim_seconds, s.wall_seconds
+        "DART simulated mission: {} (seed {}, realism {}), {:.1} s simulated in {:.2} s\n",
+        s.graph, s.seed, s.realism, s.sim_seconds, s.wall_seconds
     ));
     t.push_str(&format!(
         "outcome: {}; gates crossed in order: {:?}\n\n",

@@ -637,6 +637,7 @@ mod tests {
             samples,
             graph: "g.ron".into(),
             seed,
+            realism: "ideal".into(),
             faults: Vec::new(),
             end,
         }
