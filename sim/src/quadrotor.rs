@@ -485,8 +485,9 @@ pub struct Weather {
     pub battery_gain: f64,
     drawn: bool,
     period: f64,
-    /// Time of the next release, s.
-    t: f64,
+    /// Releases so far: the next release is at `releases * period` s (a count, so
+    /// the time is not a float sum that drifts with the number of steps).
+    releases: u64,
 }
 
 impl Weather {
@@ -567,7 +568,7 @@ impl Weather {
             battery_gain: 1.0,
             drawn: false,
             period,
-            t: 0.0,
+            releases: 0,
         })
     }
 
@@ -607,14 +608,14 @@ impl Weather {
             self.drawn = true;
         }
         if let Some(w) = self.wind.as_mut() {
-            w.sample(self.t, rng);
+            w.sample(self.releases as f64 * self.period, rng);
         }
         if let Some(b) = self.battery.as_mut() {
             let with_spread: [f64; 4] =
                 std::array::from_fn(|i| raw[i] * self.spread.thrust[i] * self.battery_gain);
             self.battery_gain = b.step(&with_spread, self.period);
         }
-        self.t += self.period;
+        self.releases += 1;
     }
 }
 
