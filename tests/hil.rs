@@ -87,10 +87,10 @@ fn wait((mut c, err): (Child, Stderr), secs: u64) -> (i32, String, String) {
 }
 
 /// Per topic: (time as tick * (ref base / log base), bytes), in order.
-fn by_topic(log: &Log, ref_base: u64) -> BTreeMap<String, Vec<(u64, Vec<u8>)>> {
+fn by_topic(log: &Log, ref_base: u64) -> Topics {
     assert_eq!(ref_base % log.base_hz, 0);
     let scale = ref_base / log.base_hz;
-    let mut m: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
+    let mut m: Topics = BTreeMap::new();
     for msg in &log.messages {
         m.entry(log.topics[msg.topic].clone())
             .or_default()
@@ -114,11 +114,7 @@ fn drone_topic(t: &str, rendered: bool) -> &str {
 
 /// Every topic of `side` equals the reference's (after the drone's renaming), and
 /// returns the reference topics covered.
-fn assert_equal(
-    reference: &BTreeMap<String, Vec<(u64, Vec<u8>)>>,
-    side: &BTreeMap<String, Vec<(u64, Vec<u8>)>>,
-    what: &str,
-) -> Vec<String> {
+fn assert_equal(reference: &Topics, side: &Topics, what: &str) -> Vec<String> {
     let rendered = what.starts_with("rendered");
     let mut covered = Vec::new();
     // the earliest divergence over every topic (where it started, not where it shows)
@@ -227,27 +223,50 @@ fn hil_mission(
     )
 }
 
+type Topics = BTreeMap<String, Vec<(u64, Vec<u8>)>>;
+
+/// The in-process reference: `dart sim GRAPH --seed 1 --duration SECONDS ARGS --record`,
+/// by topic, with its base rate.
+fn in_process_reference(
+    dir: &std::path::Path,
+    graph: &str,
+    seconds: &str,
+    args: &[&str],
+) -> (Topics, u64) {
+    let ref_log = dir.join(format!("ref_{graph}.mcap"));
+    let mut cmd = vec!["sim", graph, "--seed", "1", "--duration", seconds];
+    cmd.extend(args);
+    cmd.extend(["--record", ref_log.to_str().unwrap()]);
+    let (code, out, err) = common::dart(&cmd);
+    assert!(code == 0 || code == 1, "dart sim: {out}{err}");
+    let reference = Log::read_file(ref_log.to_str().unwrap()).unwrap();
+    let base = reference.base_hz;
+    (by_topic(&reference, base), base)
+}
+
+/// Both sides' logs equal the reference publication for publication and together
+/// cover every topic of it; returns the drone's topics.
+fn assert_sides_equal(r: &Topics, drone: &Log, server: &Log, base: u64, tag: &str) -> Topics {
+    let d = by_topic(drone, base);
+    let mut covered = assert_equal(r, &d, &format!("{tag} drone"));
+    covered.extend(assert_equal(
+        r,
+        &by_topic(server, base),
+        &format!("{tag} server"),
+    ));
+    for t in r.keys() {
+        assert!(covered.contains(t), "{tag}: `{t}` is in neither side's log");
+    }
+    d
+}
+
 #[test]
 fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
     let dir = common::tmp("hil-equal", "x")
         .parent()
         .unwrap()
         .to_path_buf();
-    let ref_log = dir.join("ref.mcap");
-    let (code, _, err) = common::dart(&[
-        "sim",
-        "hil_dart2",
-        "--seed",
-        "1",
-        "--duration",
-        SECONDS,
-        "--record",
-        ref_log.to_str().unwrap(),
-    ]);
-    assert!(code == 0 || code == 1, "dart sim: {err}");
-    let reference = Log::read_file(ref_log.to_str().unwrap()).unwrap();
-    let base = reference.base_hz;
-    let r = by_topic(&reference, base);
+    let (r, base) = in_process_reference(&dir, "hil_dart2", SECONDS, &[]);
 
     for (tag, faults) in [
         ("clean", None),
@@ -255,18 +274,9 @@ fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
     ] {
         let (server, drone, summary) = hil_run(&dir, tag, faults, "modelled", SECONDS);
         assert_eq!(server.base_hz, base);
-        let mut covered = assert_equal(&r, &by_topic(&drone, base), &format!("{tag} drone"));
-        covered.extend(assert_equal(
-            &r,
-            &by_topic(&server, base),
-            &format!("{tag} server"),
-        ));
         // together the two sides published everything the in-process run did
-        for t in r.keys() {
-            assert!(covered.contains(t), "{tag}: `{t}` is in neither side's log");
-        }
+        let d = assert_sides_equal(&r, &drone, &server, base, tag);
         // the device outputs crossed the link
-        let d = by_topic(&drone, base);
         assert!(
             d["vio.pose"].len() > 1000,
             "{tag}: {} poses",
@@ -318,34 +328,13 @@ fn lockstep_hil_logs_equal_the_in_process_run_on_a_clean_and_a_lossy_link() {
 #[test]
 fn lockstep_line_mission_logs_equal_the_in_process_run_through_loss() {
     let dir = common::tmp("hil-line", "x").parent().unwrap().to_path_buf();
-    let ref_log = dir.join("ref_line.mcap");
-    let (code, out, err) = common::dart(&[
-        "sim",
-        "hil_dart12",
-        "--scenario",
-        "line",
-        "--seed",
-        "1",
-        "--duration",
-        SECONDS,
-        "--record",
-        ref_log.to_str().unwrap(),
-    ]);
-    assert!(code == 0 || code == 1, "dart sim: {out}{err}");
-    let reference = Log::read_file(ref_log.to_str().unwrap()).unwrap();
-    let base = reference.base_hz;
-    let r = by_topic(&reference, base);
+    let (r, base) = in_process_reference(&dir, "hil_dart12", SECONDS, &["--scenario", "line"]);
     let faults = "loss=0.1,reorder=0.05,dup=0.02";
     let (server, drone, summary) =
         hil_mission(&dir, LINE, "line", Some(faults), "modelled", SECONDS);
-    let mut covered = assert_equal(&r, &by_topic(&drone, base), "line drone");
-    covered.extend(assert_equal(&r, &by_topic(&server, base), "line server"));
-    for t in r.keys() {
-        assert!(covered.contains(t), "line: `{t}` is in neither side's log");
-    }
+    let d = assert_sides_equal(&r, &drone, &server, base, "line");
     // the IMU (200 Hz), the detections (30 Hz) and the mixer's telemetry crossed; the
     // estimate came back for the mission table
-    let d = by_topic(&drone, base);
     assert_eq!(d["imu.imu"], r["imu_model.imu"]);
     assert!(
         d["imu.imu"].len() > 6 * 190,
@@ -531,34 +520,9 @@ fn rendered_frames_cross_in_chunks_and_the_logs_equal_the_in_process_run() {
         .parent()
         .unwrap()
         .to_path_buf();
-    let ref_log = dir.join("ref_rendered.mcap");
-    let (code, _, err) = common::dart(&[
-        "sim",
-        "hil_dart2",
-        "--vision",
-        "rendered",
-        "--seed",
-        "1",
-        "--duration",
-        "2",
-        "--record",
-        ref_log.to_str().unwrap(),
-    ]);
-    assert!(code == 0 || code == 1, "dart sim: {err}");
-    let reference = Log::read_file(ref_log.to_str().unwrap()).unwrap();
-    let base = reference.base_hz;
-    let r = by_topic(&reference, base);
+    let (r, base) = in_process_reference(&dir, "hil_dart2", "2", &["--vision", "rendered"]);
     let (server, drone, summary) = hil_run(&dir, "rendered", Some("loss=0.05"), "rendered", "2");
-    let mut covered = assert_equal(&r, &by_topic(&drone, base), "rendered drone");
-    covered.extend(assert_equal(
-        &r,
-        &by_topic(&server, base),
-        "rendered server",
-    ));
-    for t in r.keys() {
-        assert!(covered.contains(t), "`{t}` is in neither side's log");
-    }
-    let d = by_topic(&drone, base);
+    let d = assert_sides_equal(&r, &drone, &server, base, "rendered");
     // 30 frames a second, each 435,600 pixels
     assert!(
         d["camera.frame"].len() >= 55,
