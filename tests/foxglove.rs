@@ -101,17 +101,16 @@ struct Watched {
     summary: String,
 }
 
-/// Runs `dart ARGS --foxglove 127.0.0.1:0 --record LOG`, connects as soon as it serves,
-/// subscribes to every advertised channel and reads until the server closes.
-fn watch(args: &[&str], log: &str) -> Watched {
-    let mut all = args.to_vec();
-    all.extend(["--foxglove", "127.0.0.1:0", "--record", log]);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_dart"))
-        .args(&all)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+/// Forwards the child's stderr lines into a channel and waits for its `foxglove:
+/// serving` line: (the lines to come, the forwarding thread, the lines so far, the URL).
+fn serving(
+    child: &mut std::process::Child,
+) -> (
+    std::sync::mpsc::Receiver<String>,
+    std::thread::JoinHandle<()>,
+    Vec<String>,
+    String,
+) {
     let (lines_tx, lines) = std::sync::mpsc::channel::<String>();
     let stderr = child.stderr.take().unwrap();
     let reader = std::thread::spawn(move || {
@@ -133,6 +132,21 @@ fn watch(args: &[&str], log: &str) -> Watched {
             break l[at..].split_whitespace().next().unwrap().to_string();
         }
     };
+    (lines, reader, said, url)
+}
+
+/// Runs `dart ARGS --foxglove 127.0.0.1:0 --record LOG`, connects as soon as it serves,
+/// subscribes to every advertised channel and reads until the server closes.
+fn watch(args: &[&str], log: &str) -> Watched {
+    let mut all = args.to_vec();
+    all.extend(["--foxglove", "127.0.0.1:0", "--record", log]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args(&all)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (lines, reader, mut said, url) = serving(&mut child);
     let mut req = url.as_str().into_client_request().unwrap();
     req.headers_mut()
         .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
@@ -413,27 +427,7 @@ fn a_client_that_stops_reading_loses_messages_the_run_says_so_and_does_not_wait(
         .spawn()
         .unwrap();
     let pid = child.id();
-    let (lines_tx, lines) = std::sync::mpsc::channel::<String>();
-    let stderr = child.stderr.take().unwrap();
-    let reader = std::thread::spawn(move || {
-        for l in BufReader::new(stderr).lines() {
-            let Ok(l) = l else { break };
-            if lines_tx.send(l).is_err() {
-                break;
-            }
-        }
-    });
-    let mut said = Vec::new();
-    let url = loop {
-        let l = lines
-            .recv_timeout(Duration::from_secs(60))
-            .unwrap_or_else(|e| panic!("no `foxglove: serving` line ({e}): {said:?}"));
-        said.push(l.clone());
-        if l.starts_with("foxglove: serving") {
-            let at = l.find("ws://").unwrap();
-            break l[at..].split_whitespace().next().unwrap().to_string();
-        }
-    };
+    let (lines, reader, mut said, url) = serving(&mut child);
     let mut req = url.as_str().into_client_request().unwrap();
     req.headers_mut()
         .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
