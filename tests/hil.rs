@@ -5,6 +5,7 @@
 //! graph is refused; a server that stops answering ends the run with a clear message.
 
 mod common;
+use common::series;
 
 use dart_framework::record::Log;
 use std::collections::BTreeMap;
@@ -636,23 +637,6 @@ fn lockstep_across_two_network_namespaces_equals_the_in_process_run() {
         "netns drone",
     );
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// The publications of `topic` in a log, decoded: (publication tick, value).
-fn series<T: dart_framework::msg::Fields + Default>(log: &Log, topic: &str) -> Vec<(u64, T)> {
-    let ids: Vec<usize> = (0..log.topics.len())
-        .filter(|&i| log.topics[i] == topic)
-        .collect();
-    assert!(!ids.is_empty(), "no topic {topic} in {:?}", log.topics);
-    log.messages
-        .iter()
-        .filter(|m| ids.contains(&m.topic))
-        .map(|m| {
-            let mut v = T::default();
-            dart_framework::msg::cdr::decode(&m.bytes, &mut v).unwrap();
-            (m.tick, v)
-        })
-        .collect()
 }
 
 /// The ticks of `topic`'s publications.

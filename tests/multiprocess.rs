@@ -6,7 +6,7 @@
 //! /dev/shm or /tmp/iceoryx2.
 
 mod common;
-use common::{dart, dart_env, tmp};
+use common::{dart, dart_env, series, tmp};
 
 /// A domain prefix of this test process, unique per call.
 fn domain(tag: &str) -> String {
@@ -121,27 +121,6 @@ fn a_node_without_its_launcher_says_how_to_start_it() {
         err.contains("start it with `dart launch dart2_gates`"),
         "{err}"
     );
-}
-
-/// The publications of `topic` in a log: (publication tick, value).
-fn series<T: dart_framework::msg::Fields + Default>(
-    log: &dart_framework::record::Log,
-    topic: &str,
-) -> Vec<(u64, T)> {
-    // a channel is listed again in the summary section: any index of the name
-    let ids: Vec<usize> = (0..log.topics.len())
-        .filter(|&i| log.topics[i] == topic)
-        .collect();
-    assert!(!ids.is_empty(), "no topic {topic} in {:?}", log.topics);
-    log.messages
-        .iter()
-        .filter(|m| ids.contains(&m.topic))
-        .map(|m| {
-            let mut v = T::default();
-            dart_framework::msg::cdr::decode(&m.bytes, &mut v).unwrap();
-            (m.tick, v)
-        })
-        .collect()
 }
 
 /// How a worker is made to fail.

@@ -108,3 +108,24 @@ pub fn write_pgm(path: &std::path::Path, w: usize, h: usize, v: u8) {
     b.resize(b.len() + w * h, v);
     std::fs::write(path, b).unwrap();
 }
+
+/// The publications of `topic` in a log, decoded: (publication tick, value). A channel
+/// may be declared under more than one id (a merged log): any id of the name counts.
+pub fn series<T: dart_framework::msg::Fields + Default>(
+    log: &dart_framework::record::Log,
+    topic: &str,
+) -> Vec<(u64, T)> {
+    let ids: Vec<usize> = (0..log.topics.len())
+        .filter(|&i| log.topics[i] == topic)
+        .collect();
+    assert!(!ids.is_empty(), "no topic {topic} in {:?}", log.topics);
+    log.messages
+        .iter()
+        .filter(|m| ids.contains(&m.topic))
+        .map(|m| {
+            let mut v = T::default();
+            dart_framework::msg::cdr::decode(&m.bytes, &mut v).unwrap();
+            (m.tick, v)
+        })
+        .collect()
+}
