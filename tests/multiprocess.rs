@@ -399,42 +399,10 @@ fn a_real_time_run_across_processes_records_a_log_whose_replay_agrees_with_the_v
             .find_map(|l| l.strip_prefix("verdict: "))
             .unwrap_or_else(|| panic!("no verdict:\n{err}"));
         // publications of every process, up to the end
-        let parsed = Log::read_file(l).unwrap();
-        let base = parsed.base_hz;
-        for topic in [
-            "t265.pose",
-            "control.command",
-            "camera.markers",
-            "mixer.status",
-        ] {
-            let ids: Vec<usize> = (0..parsed.topics.len())
-                .filter(|&i| parsed.topics[i] == topic)
-                .collect();
-            let ticks: Vec<u64> = parsed
-                .messages
-                .iter()
-                .filter(|m| ids.contains(&m.topic))
-                .map(|m| m.tick)
-                .collect();
-            assert!(
-                ticks.windows(2).all(|w| w[0] < w[1]),
-                "{topic} in tick order"
-            );
-            let last = *ticks.last().unwrap_or(&0);
-            assert!(
-                last * 10 > base * 13,
-                "{topic} recorded up to {last} of 1.5 s"
-            );
-        }
-        let (rcode, out, rerr) = dart(&["replay", l]);
+        assert_every_process_recorded_to_the_end(&Log::read_file(l).unwrap());
+        let replayed = replay_agrees_with(verdict, l);
         let _ = std::fs::remove_file(&log);
-        let agreed = verdict.starts_with("reproducible") || verdict.starts_with("outputs exact");
-        if agreed {
-            assert_eq!(rcode, 0, "{verdict}\n{out}{rerr}");
-            assert!(out.contains("replay ok"), "{out}");
-            return;
-        }
-        assert!(rcode == 0 || rcode == 1, "replay read the log: {out}{rerr}");
+        let Err(rcode) = replayed else { return };
         eprintln!("attempt {attempt}: {verdict}; replay exit {rcode}\n{err}");
     }
     eprintln!("machine too loaded: no run met its deadlines; equality not asserted");
@@ -705,42 +673,61 @@ fn each_process_records_its_own_log_in_real_time_and_the_merge_replays_as_the_ve
             .unwrap_or_else(|| panic!("no verdict:\n{err}"))
             .to_string();
         merge_each(&dir, &merged);
-        let log = dart_framework::record::Log::read_file(merged.to_str().unwrap()).unwrap();
         // every process's wires are in the merged log, up to the end
-        for topic in [
-            "t265.pose",
-            "control.command",
-            "camera.markers",
-            "mixer.status",
-        ] {
-            let ticks: Vec<u64> = log
-                .messages
-                .iter()
-                .filter(|m| log.topics[m.topic] == topic)
-                .map(|m| m.tick)
-                .collect();
-            assert!(
-                ticks.windows(2).all(|w| w[0] < w[1]),
-                "{topic} in tick order"
-            );
-            let last = *ticks.last().unwrap_or(&0);
-            assert!(
-                last * 10 > log.base_hz * 13,
-                "{topic} up to {last} of 1.5 s"
-            );
-        }
-        let (rcode, out, rerr) = dart(&["replay", merged.to_str().unwrap()]);
+        assert_every_process_recorded_to_the_end(
+            &dart_framework::record::Log::read_file(merged.to_str().unwrap()).unwrap(),
+        );
+        let replayed = replay_agrees_with(&verdict, merged.to_str().unwrap());
         let _ = std::fs::remove_dir_all(&dir);
         let _ = std::fs::remove_file(&merged);
-        if verdict.starts_with("reproducible") || verdict.starts_with("outputs exact") {
-            assert_eq!(rcode, 0, "{verdict}\n{out}{rerr}");
-            assert!(out.contains("replay ok"), "{out}");
-            return;
-        }
-        assert!(rcode == 0 || rcode == 1, "replay read the log: {out}{rerr}");
+        let Err(rcode) = replayed else { return };
         eprintln!("attempt {attempt}: {verdict}; replay exit {rcode}\n{err}");
     }
     eprintln!("machine too loaded: no run met its deadlines; equality not asserted");
+}
+
+/// The wires of every process of the 1.5 s real-time gate mission are in the log, in
+/// tick order, up to at least 1.3 s (any channel id of a name counts).
+fn assert_every_process_recorded_to_the_end(log: &dart_framework::record::Log) {
+    for topic in [
+        "t265.pose",
+        "control.command",
+        "camera.markers",
+        "mixer.status",
+    ] {
+        let ids: Vec<usize> = (0..log.topics.len())
+            .filter(|&i| log.topics[i] == topic)
+            .collect();
+        let ticks: Vec<u64> = log
+            .messages
+            .iter()
+            .filter(|m| ids.contains(&m.topic))
+            .map(|m| m.tick)
+            .collect();
+        assert!(
+            ticks.windows(2).all(|w| w[0] < w[1]),
+            "{topic} in tick order"
+        );
+        let last = *ticks.last().unwrap_or(&0);
+        assert!(
+            last * 10 > log.base_hz * 13,
+            "{topic} recorded up to {last} of 1.5 s"
+        );
+    }
+}
+
+/// Replays a real-time run's log. A run whose verdict says it is reproducible must
+/// replay bit for bit (Ok); otherwise the replay must still read the log, and its exit
+/// code is returned (Err) for the caller's retry.
+fn replay_agrees_with(verdict: &str, log: &str) -> Result<(), i32> {
+    let (rcode, out, rerr) = dart(&["replay", log]);
+    if verdict.starts_with("reproducible") || verdict.starts_with("outputs exact") {
+        assert_eq!(rcode, 0, "{verdict}\n{out}{rerr}");
+        assert!(out.contains("replay ok"), "{out}");
+        return Ok(());
+    }
+    assert!(rcode == 0 || rcode == 1, "replay read the log: {out}{rerr}");
+    Err(rcode)
 }
 
 /// Starts `dart ARGS` with stderr into `err` (read after it ends).
