@@ -23,6 +23,7 @@ pub fn plot(a: &PlotArgs) -> Result<Exit, Error> {
         .map_err(|e| Error::Input(format!("-o {}: {e}", a.output.display())))?;
     let f = LogFile::read(&a.log)?;
     let series = collect(&f, &a.fields)?;
+    drawable(&series).map_err(|e| Error::Input(format!("{}: {e}", f.path)))?;
     draw(&a.output, &f.path, &series)
         .map_err(|e| Error::Run(format!("-o {}: {e}", a.output.display())))?;
     let n: usize = series.iter().map(|s| s.points.len()).sum();
@@ -120,6 +121,28 @@ fn collect(f: &LogFile, fields: &[String]) -> Result<Vec<Series>, String> {
     Ok(series)
 }
 
+/// The largest magnitude `dart log plot` draws.
+const PLOT_LIMIT: f64 = 1e300;
+
+/// The axis arithmetic (span, margins, tick steps) must stay finite: plotters' mesh
+/// never ends on an infinite span, so values beyond [`PLOT_LIMIT`] are refused.
+fn drawable(series: &[Series]) -> Result<(), String> {
+    for s in series {
+        if let Some(v) = s
+            .points
+            .iter()
+            .map(|p| p.1)
+            .find(|v| v.is_finite() && v.abs() > PLOT_LIMIT)
+        {
+            return Err(format!(
+                "`{}` has a value {v:e}, beyond ±{PLOT_LIMIT:e}: too large to draw",
+                s.label
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn draw(
     path: &std::path::Path,
     title: &str,
@@ -141,7 +164,10 @@ fn draw(
     if !(t0.is_finite() && v0.is_finite()) {
         return Err("no finite sample to plot".into());
     }
-    let (t1, pad) = (t1.max(t0 + 1e-3), ((v1 - v0) * 0.05).max(1e-6));
+    let pad = ((v1 - v0) * 0.05)
+        .max(v0.abs().max(v1.abs()) * 1e-9)
+        .max(1e-6);
+    let t1 = t1.max(t0 + 1e-3);
     let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
@@ -168,4 +194,40 @@ fn draw(
         .draw()?;
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn series(points: Vec<(f64, f64)>) -> Vec<Series> {
+        vec![Series {
+            topic: "a".into(),
+            leaf: 0,
+            label: "a.x".into(),
+            points,
+        }]
+    }
+
+    #[test]
+    fn values_near_the_ends_of_f64_are_refused_and_large_ones_draw() {
+        let dir = std::env::temp_dir().join(format!("dart-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let png = dir.join("p.png");
+        for (a, b) in [(-1e308, 1e308), (-f64::MAX, 0.0), (f64::MAX, f64::MAX)] {
+            let e = drawable(&series(vec![(0.0, a), (1.0, b)])).expect_err("drawn");
+            assert!(e.contains("too large to draw"), "{a}..{b}: {e}");
+        }
+        for (a, b) in [(-1e300, 1e300), (1e300, 1e300), (0.0, 1e-300), (-3.0, -3.0)] {
+            let _ = std::fs::remove_file(&png);
+            let r = draw(
+                &png,
+                "t",
+                &series(vec![(0.0, a), (1.0, b), (2.0, f64::NAN)]),
+            );
+            assert!(r.is_ok(), "{a}..{b}: {r:?}");
+            assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
