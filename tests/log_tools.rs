@@ -594,3 +594,34 @@ fn an_exported_wire_feeds_dart_block_and_reproduces_the_recording() {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_file(&log);
 }
+
+#[test]
+fn a_wires_subset_keeps_the_sources_and_replays() {
+    let log = record(
+        "wires_subset",
+        &[
+            "run",
+            "dart12_scf_mf_3dof",
+            "--lockstep",
+            "--duration",
+            "1",
+            "--wires",
+            "attitude.attitude",
+        ],
+    );
+    let (topics, _) = contents(&log);
+    // the named output plus the outputs of the graph's only source block, the pilot
+    assert_eq!(
+        topics.keys().collect::<Vec<_>>(),
+        ["attitude.attitude", "pilot.rc"]
+    );
+    let (code, out, err) = dart(&["replay", &log]);
+    assert_eq!(code, 0, "{out}{err}");
+    let n = topics["attitude.attitude"].len();
+    assert!(n > 190, "{n}");
+    assert!(
+        out.contains(&format!("replay ok: {n} publications compared bit for bit")),
+        "{out}"
+    );
+    let _ = std::fs::remove_file(&log);
+}
