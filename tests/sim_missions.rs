@@ -121,6 +121,54 @@ fn chapter_4_variants_fly_the_line_with_the_thesis_ordering() {
     assert!(ye(&s2) < ye(&mf) && ye(&s2) < ye(&cf));
 }
 
+/// `--scenario hover` (4.6.2): the line graph held at its start point, 4 m in front of
+/// the marker, for --settle + 70 s; complete when held to the end on target.
+#[test]
+fn the_hover_scenario_holds_the_start_point_for_70_seconds() {
+    let s = sim(&["dart11_scf_mf_2dof", "--scenario", "hover"]);
+    assert_eq!(s["completed"], true, "{s}");
+    // 5 s of settling and 70 s of statistics (Fig. 4.13's interval), not the 600 s cap
+    assert!((f(&s, &["sim_seconds"]) - 75.0).abs() < 1e-9, "{s}");
+    // the estimator publishes at 200 Hz: 70 s of samples from 5 s on
+    let n = f(&s, &["samples"]);
+    assert!((n - 70.0 * 200.0).abs() <= 2.0, "{n}");
+    // still air: the hover of the ideal simulator is held within a few centimetres
+    for axis in ["x", "y", "z"] {
+        let v = f(&s, &["sigma_truth_cm", axis]);
+        assert!(v > 0.0 && v < 5.0, "{axis}: {s}");
+    }
+    // a shorter hover is --duration; the hover has no speed and no gates
+    let short = sim(&[
+        "dart11_scf_mf_2dof",
+        "--scenario",
+        "hover",
+        "--duration",
+        "20",
+    ]);
+    assert_eq!(short["completed"], true, "{short}");
+    assert!((f(&short, &["sim_seconds"]) - 20.0).abs() < 1e-9);
+    for (args, says) in [
+        (&["--scenario", "hover", "--speed", "0.1"][..], "no speed"),
+        (
+            &["dart2_gates", "--scenario", "hover"][..],
+            "no `trajectory` block",
+        ),
+        (
+            &[
+                "--scenario",
+                "hover",
+                "--param",
+                "trajectory.start_time=3.0",
+            ][..],
+            "never starts the line",
+        ),
+    ] {
+        let (code, out, err) = common::dart(&[&["sim"][..], args].concat());
+        assert_ne!(code, 0, "{args:?}: {out}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}
+
 #[test]
 fn same_seed_same_mission_other_seed_other_noise() {
     let a = sim(&["--seed", "5"]);

@@ -90,6 +90,11 @@ fn mission(s: Scenario, v: Vision) -> Result<Mission, Error> {
              (hil_dart2_rendered.ron)"
                 .into(),
         )),
+        (Scenario::Hover, _) => Err(Error::Input(
+            "dart sim-server serves --scenario gates or line; the hover is `dart sim \
+             --scenario hover`"
+                .into(),
+        )),
     }
 }
 

@@ -26,7 +26,14 @@ pub enum Scenario {
     Line,
     /// Chapter 5 (5.2, 5.8): three gates of unknown pose crossed in a given order.
     Gates,
+    /// Chapter 4 (4.6.1-4.6.2, Fig. 4.13-4.15): autonomous hover 4 m in front of the
+    /// marker (the line graph's start point; the line never starts) for 70 s of
+    /// statistics after --settle, Fig. 4.13's acquisition interval.
+    Hover,
 }
+
+/// Seconds of statistics of `--scenario hover` (Fig. 4.13: [0, 70] s).
+pub const HOVER_SECONDS: f64 = 70.0;
 
 /// How the simulated camera reaches the stack.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -68,6 +75,7 @@ impl Scenario {
         match self {
             Self::Line => "line",
             Self::Gates => "gates",
+            Self::Hover => "hover",
         }
     }
 
@@ -81,6 +89,11 @@ impl Scenario {
                 mission_block: "trajectory",
                 speed_param: "trajectory.max_speed",
                 speed: 0.1,
+            },
+            // the line graph, held at its start point: `trajectory.start_time` after the end
+            Self::Hover => ScenarioDefaults {
+                speed: 0.0,
+                ..Self::Line.defaults()
             },
             Self::Gates => ScenarioDefaults {
                 graph: "dart2_gates.ron",
@@ -121,9 +134,10 @@ pub struct SimArgs {
     /// (docs/simulator.md, "Weather and realism").
     #[arg(long, default_value = "ideal", value_name = "ideal|thesis|FILE.ron")]
     pub realism: String,
-    /// Maximum logical duration in seconds; the run ends earlier when the mission completes.
-    #[arg(long, default_value_t = 600.0)]
-    pub duration: f64,
+    /// Maximum logical duration in seconds; the run ends earlier when the mission
+    /// completes [default: 600; --scenario hover: --settle + 70].
+    #[arg(long)]
+    pub duration: Option<f64>,
     /// Record every wire to this MCAP log (replay it with `dart replay`).
     #[arg(long, value_name = "LOG")]
     pub record: Option<String>,
@@ -202,6 +216,16 @@ impl SimArgs {
     /// `--settle`, 5 s by default.
     pub fn settle_s(&self) -> f64 {
         self.settle.unwrap_or(5.0)
+    }
+
+    /// `--duration`: 600 s by default, --settle + [`HOVER_SECONDS`] for the hover.
+    pub fn duration_s(&self) -> f64 {
+        self.duration
+            .unwrap_or(if self.scenario == Some(Scenario::Hover) {
+                self.settle_s() + HOVER_SECONDS
+            } else {
+                600.0
+            })
     }
 }
 
@@ -291,7 +315,7 @@ fn graph_and_scenario(a: &SimArgs) -> Result<(String, Scenario, dart_framework::
 fn realism_profile(realism: &str, scenario: Scenario) -> Option<String> {
     match (realism, scenario) {
         ("ideal", _) => None,
-        ("thesis", Scenario::Line) => Some("realism/thesis_ch4.ron".into()),
+        ("thesis", Scenario::Line | Scenario::Hover) => Some("realism/thesis_ch4.ron".into()),
         ("thesis", Scenario::Gates) => Some("realism/thesis_ch5.ron".into()),
         (file, _) => Some(file.to_string()),
     }
@@ -390,24 +414,25 @@ fn load_for_sim(
 
 /// Runs a simulated mission and returns its summary and samples.
 pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
-    positive_seconds("duration", a.duration)?;
+    let duration = a.duration_s();
+    positive_seconds("duration", duration)?;
     if let Some(v) = a.settle
-        && !(v.is_finite() && v >= 0.0 && v < a.duration)
+        && !(v.is_finite() && v >= 0.0 && v < duration)
     {
         return Err(Error::Input(format!(
             "--settle {}: the statistics start at --settle seconds, which must be >= 0 and \
              less than --duration {}",
             dart::error::num(v),
-            dart::error::num(a.duration)
+            dart::error::num(duration)
         )));
     }
     // a fault that starts after the run would be reported "not detected"
-    if let Some(f) = a.faults.iter().find(|f| f.at >= a.duration) {
+    if let Some(f) = a.faults.iter().find(|f| f.at >= duration) {
         return Err(Error::Input(format!(
             "--fault {}@{}: starts after the run ends (--duration {}): it would never happen",
             f.kind.name,
             dart::error::num(f.at),
-            dart::error::num(a.duration)
+            dart::error::num(duration)
         )));
     }
     if let Some(v) = a.speed
@@ -428,6 +453,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         .any(|x| format!("{}.{}", x.block, x.param) == d.speed_param);
     let flies = graph.blocks.iter().any(|b| b.name == d.mission_block);
     let graph = match (user_set, flies, a.speed) {
+        _ if scenario == Scenario::Hover => hover_graph(a, &graph_name, graph, duration)?,
         (true, ..) => graph,
         (false, true, speed) => {
             let speed = speed.unwrap_or(d.speed);
@@ -461,7 +487,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         (false, false, None) => graph,
     };
     let graph = faults::apply(graph, &a.faults, &a.params)?;
-    let end_tick = duration_ticks(&graph.time, "duration", a.duration)?;
+    let end_tick = duration_ticks(&graph.time, "duration", duration)?;
     let base_hz = graph.time.base_hz;
     let mut rt = Runtime::new(graph, a.seed).map_err(Error::input)?;
     let names = [
@@ -527,7 +553,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         }
         return Ok(summarize(
             a,
-            graph_name,
+            (graph_name, scenario, end_tick),
             &tracker,
             watch.as_ref(),
             &end,
@@ -572,7 +598,7 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
     }
     Ok(summarize(
         a,
-        graph_name,
+        (graph_name, scenario, end_tick),
         &tracker,
         watch.as_ref(),
         &end,
@@ -581,10 +607,51 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
     ))
 }
 
-/// The summary and samples of a finished flight.
+/// `--scenario hover`: the line graph `name` with its line started after the run ends
+/// (`trajectory.start_time`), so the drone holds the line's start point throughout.
+fn hover_graph(
+    a: &SimArgs,
+    name: &str,
+    graph: dart_framework::Graph,
+    duration: f64,
+) -> Result<dart_framework::Graph, Error> {
+    if let Some(v) = a.speed {
+        return Err(Error::Input(format!(
+            "--speed {}: --scenario hover holds the start point of the line, it has no speed",
+            dart::error::num(v)
+        )));
+    }
+    if !graph.blocks.iter().any(|b| b.name == "trajectory") {
+        return Err(Error::Input(format!(
+            "--scenario hover holds the start point of the chapter 4 line, but {name} has no \
+             `trajectory` block (fly dart10_fcf_cf, dart10_fcf_mf, dart11_scf_mf_2dof or \
+             dart12_scf_mf_3dof)"
+        )));
+    }
+    if a.params
+        .iter()
+        .any(|x| x.block == "trajectory" && x.param == "start_time")
+    {
+        return Err(Error::Input(
+            "--param trajectory.start_time: --scenario hover never starts the line; fly \
+             --scenario line to start it"
+                .into(),
+        ));
+    }
+    let o = format!("trajectory.start_time={:?}", duration + 1.0)
+        .parse::<Override>()
+        .map_err(Error::input)?;
+    let mut overrides = a.params.clone();
+    overrides.insert(0, o);
+    load_for_sim(a, name, &overrides)
+}
+
+/// The summary and samples of a finished flight. The hover has no mission to complete:
+/// it is complete when it was held to the end of the run (`end_tick`) and the drone is
+/// within 0.5 m of the set-point there.
 fn summarize(
     a: &SimArgs,
-    graph_name: String,
+    (graph_name, scenario, end_tick): (String, Scenario, Tick),
     tracker: &Tracker,
     watch: Option<&faults::FaultWatch>,
     end: &RunEnd,
@@ -602,6 +669,12 @@ fn summarize(
     );
     summary.faults = watch.map(faults::FaultWatch::reports).unwrap_or_default();
     summary.realism = a.realism.clone();
+    if scenario == Scenario::Hover {
+        summary.completed = matches!(end, RunEnd::Duration { .. })
+            && end.tick() >= end_tick
+            && summary.samples >= 2
+            && metrics::ended_on_target(&tracker.samples, 0.5);
+    }
     (summary, samples)
 }
 
