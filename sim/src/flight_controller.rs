@@ -33,6 +33,16 @@
 //! AirSim SimpleFlight uses angle P 2.5 and a rate limit of 2.5 rad/s (the default
 //! `max_rate` here), in normalised units.
 //!
+//! The yaw gains (`yaw_p` 10 /s, `yaw_i` 20 /s²) make the yaw loop about as stiff as
+//! roll in physical units, which a real board's is not: Betaflight computes every axis's
+//! rate PID in normalised mix units with one scale (`pid.c`, `pidInitConfig`:
+//! `Kp[axis] = PTERM_SCALE · P8[axis]`) and its Quad-X mixer gives every motor ±1 on roll,
+//! pitch and yaw, so one unit of output is a roll torque 4 d T_max but a yaw torque
+//! 4 c_m T_max. The same tune in this block's units (α = k e, inverted with the preset's
+//! c_m) is `yaw_p = rate_p (P_yaw/P_roll) (c_m/d) (J_x/J_z)` (`yaw_i` likewise with the I
+//! gains): 2.57 /s and 0.61 /s² for `dart2` and Betaflight 3.x's default ratios (P 70/44,
+//! I 45/40). The thesis profile of chapter 5 flies such a yaw (docs/simulator.md).
+//!
 //! The RC link is part of the loop: the FC reads the latest `rc` sample (44 Hz PPM
 //! or 100 Hz SBUS through the decoder blocks) and holds it between frames. Before the
 //! first frame it holds level with the airframe's hover throttle. A frame with the
