@@ -77,9 +77,43 @@ fn lockstep_log_equals_single_process(graph: &str, duration: &str, seed: &str) -
     let (code, out, err) = dart(&["replay", m]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("replay ok"), "{out}");
+    // the launcher's publication count and digest are those of the single-process run
+    // (its log: every publication before the end tick), the same again without the
+    // recorder (3 processes, other windows)
+    let log = dart_framework::record::Log::read_file(s).unwrap();
+    let digest = log.messages.iter().fold(0u64, |d, msg| {
+        let mut b = (msg.topic as u64).to_le_bytes().to_vec();
+        b.extend_from_slice(&msg.tick.to_le_bytes());
+        b.extend_from_slice(&msg.bytes);
+        d.wrapping_add(dart_framework::msg::fnv1a(&b))
+    });
+    let expected = (log.messages.len() as u64, digest);
+    assert_eq!(summary_figures(&launched), expected, "{launched}");
+    let dom = domain("lockstep-norec");
+    let mut args = vec!["launch", graph, "--domain", &dom];
+    args.extend_from_slice(&common);
+    let (code, _, again) = dart(&args);
+    assert_eq!(code, 0, "{again}");
+    assert!(again.contains("3 processes ready"), "{again}");
+    assert_clean(&dom);
+    assert_eq!(summary_figures(&again), expected, "{again}");
     let _ = std::fs::remove_file(m);
     let _ = std::fs::remove_file(s);
     launched
+}
+
+/// The publication count and digest of `dart launch --lockstep`'s last line.
+fn summary_figures(err: &str) -> (u64, u64) {
+    let line = err
+        .lines()
+        .find(|l| l.contains(" publications, digest "))
+        .unwrap_or_else(|| panic!("no summary line: {err}"));
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let at = words.iter().position(|w| *w == "publications,").unwrap();
+    (
+        words[at - 1].parse().unwrap(),
+        u64::from_str_radix(words[at + 2], 16).unwrap(),
+    )
 }
 
 #[test]
@@ -825,4 +859,150 @@ fn nodes_started_by_hand_in_any_order_join_their_coordinator_and_run_the_same_bi
     );
     let _ = std::fs::remove_file(&multi);
     let _ = std::fs::remove_file(&single);
+}
+
+/// An unplanned death: a real `kill -9` from outside the launcher, at a time nobody
+/// planned (after the start, while the processes run), ends `dart launch` with status 4
+/// and a message naming the process and the signal; nothing of the run is left.
+#[test]
+fn a_process_killed_from_outside_makes_the_launcher_exit_4_naming_it() {
+    use std::io::BufRead;
+    let dom = domain("outside");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+        .args([
+            "launch",
+            "dart2_gates",
+            "--duration",
+            "4",
+            "--rt-priority",
+            "0",
+        ])
+        .args(["--domain", &dom])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut sim = None;
+    let mut seen = String::new();
+    for l in lines.by_ref() {
+        let l = l.unwrap();
+        seen.push_str(&l);
+        seen.push('\n');
+        if let Some(rest) = l.strip_prefix("started process `sim` (pid ") {
+            sim = Some(rest.trim_end_matches(')').parse::<i32>().unwrap());
+        }
+        if l.contains("processes ready") {
+            break;
+        }
+    }
+    let sim = sim.unwrap_or_else(|| panic!("no sim process: {seen}"));
+    // some time into the run (it starts 1 s after "ready"), not at a tick anyone chose
+    std::thread::sleep(std::time::Duration::from_millis(1700));
+    // SAFETY: SIGKILL to the sim node this launcher started (still its child: alive).
+    assert_eq!(unsafe { libc::kill(sim, libc::SIGKILL) }, 0);
+    let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
+    let status = child.wait().unwrap();
+    let err = rest.join("\n");
+    assert_eq!(status.code(), Some(4), "{seen}{err}");
+    assert!(
+        err.contains(&format!(
+            "process `sim` (pid {sim}) was killed by signal 9 (SIGKILL)"
+        )),
+        "{err}"
+    );
+    assert_clean(&dom);
+}
+
+/// A hand-started node has no parent-death signal: it watches its coordinator (the pid
+/// in the domain's marker, a pidfd). The coordinator killed in the middle of a lockstep
+/// run (one node frozen, so that the run cannot end first): the other nodes, waiting
+/// for a window, stop with status 4 and say that the coordinator died.
+#[test]
+fn hand_started_nodes_stop_when_their_coordinator_dies_during_the_run() {
+    let dom = domain("orphan");
+    let common = ["--lockstep", "--duration", "60", "--seed", "3"];
+    let mut args = vec![
+        "launch",
+        "dart2_gates",
+        "--domain",
+        dom.as_str(),
+        "--attach",
+    ];
+    args.extend_from_slice(&common);
+    let launcher_err = tmp("multiprocess", "orphan-launcher.err");
+    let mut launcher = start(&args, &launcher_err);
+    let mut nodes = Vec::new();
+    for p in ["nav", "sim", "vision"] {
+        let mut v = vec![
+            "node",
+            "dart2_gates",
+            "--process",
+            p,
+            "--domain",
+            dom.as_str(),
+        ];
+        v.extend_from_slice(&common);
+        let e = tmp("multiprocess", &format!("orphan-{p}.err"));
+        nodes.push((p, start(&v, &e), e));
+    }
+    let t = std::time::Instant::now();
+    while !std::fs::read_to_string(&launcher_err)
+        .unwrap()
+        .contains("processes ready")
+    {
+        assert!(t.elapsed().as_secs() < 120, "the nodes never got ready");
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    // SAFETY: signals to processes this test started and has not reaped.
+    unsafe {
+        assert_eq!(libc::kill(nodes[1].1.id() as i32, libc::SIGSTOP), 0);
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    for (p, c, e) in &mut nodes {
+        assert!(
+            c.try_wait().unwrap().is_none(),
+            "node {p} ended before the coordinator was killed: {}",
+            std::fs::read_to_string(e).unwrap_or_default()
+        );
+    }
+    let coordinator = launcher.id();
+    launcher.kill().unwrap();
+    launcher.wait().unwrap();
+    for (p, c, e) in &mut nodes {
+        if *p == "sim" {
+            c.kill().unwrap();
+            c.wait().unwrap();
+            continue;
+        }
+        let t = std::time::Instant::now();
+        let status = loop {
+            if let Some(s) = c.try_wait().unwrap() {
+                break s;
+            }
+            assert!(
+                t.elapsed().as_secs() < 20,
+                "node {p} outlived its coordinator"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        };
+        let text = std::fs::read_to_string(&*e).unwrap_or_default();
+        assert_eq!(status.code(), Some(4), "node {p}: {text}");
+        assert!(
+            text.contains(&format!("the coordinator (pid {coordinator}) died")),
+            "node {p}: {text}"
+        );
+    }
+    // what the dead coordinator left is removed by the next run of the domain
+    let (code, _, err) = dart(&[
+        "launch",
+        "dart12_scf_mf_3dof",
+        "--lockstep",
+        "--duration",
+        "1",
+        "--domain",
+        &dom,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_clean(&dom);
 }

@@ -273,6 +273,7 @@ fn supervise(
     let started = Instant::now();
     co.send(Down::Start { t0_ns: 0 })?;
     let mut done = vec![false; n];
+    let mut summaries = vec![String::new(); n];
     let mut last = vec![0u64; n];
     let mut moved = Instant::now();
     while !done.iter().all(|&d| d) {
@@ -284,7 +285,10 @@ fn supervise(
             });
         }
         match co.next(POLL)? {
-            Event::Up(Up::Done { index, .. }) => done[index] = true,
+            Event::Up(Up::Done { index, summary, .. }) => {
+                done[index] = true;
+                summaries[index] = summary;
+            }
             Event::Up(Up::Failed { index, reason }) => {
                 return Err(Failure::error(format!(
                     "process `{}` failed: {reason}",
@@ -328,6 +332,9 @@ fn supervise(
         }
     }
     let wall = started.elapsed().as_secs_f64();
+    for (name, s) in plan.processes.iter().zip(&summaries) {
+        eprintln!("process `{name}`: {s}");
+    }
     let mut digest = 0u64;
     let mut publications = 0u64;
     let mut stopped = None;

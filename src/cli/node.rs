@@ -147,6 +147,9 @@ fn join_by_hand(
     // run), so nothing reads the environment concurrently.
     unsafe {
         std::env::set_var(ipc::PREFIX_ENV, prefix);
+        if let Some(pid) = ipc::coordinator_pid(prefix) {
+            std::env::set_var(ipc::COORDINATOR_ENV, pid.to_string());
+        }
         std::env::set_var(ipc::WORKER_ENV, w.to_string());
         std::env::set_var(ipc::WORKERS_ENV, workers.to_string());
         std::env::set_var(ipc::GRAPH_ENV, format!("{hash:016x}"));
@@ -303,7 +306,10 @@ fn run(
                 index: w,
                 tick: we.done,
                 exact: true,
-                summary: format!("{} windows, {} publications", we.windows, we.publications),
+                summary: format!(
+                    "{} windows, {} publications, {}",
+                    we.windows, we.publications, we.cost
+                ),
             })
             .map_err(ipc)?;
     } else {
@@ -322,7 +328,10 @@ fn run(
                 index: w,
                 tick: we.done,
                 exact: true,
-                summary: format!("{} windows, {} publications", we.windows, we.publications),
+                summary: format!(
+                    "{} windows, {} publications, {}",
+                    we.windows, we.publications, we.cost
+                ),
             })
             .map_err(ipc)?;
     }

@@ -52,6 +52,11 @@ pub const WORKER_ENV: &str = "DART_IPC_WORKER";
 pub const WORKERS_ENV: &str = "DART_IPC_WORKERS";
 /// Environment of a spawned worker: the graph hash, 16 hex digits.
 pub const GRAPH_ENV: &str = "DART_IPC_GRAPH";
+/// The coordinator's pid, for a node started by hand (`dart node --domain`): it watches
+/// its coordinator through a pidfd, since it has no parent-death signal.
+pub const COORDINATOR_ENV: &str = "DART_IPC_COORDINATOR";
+/// How often a waiting worker looks whether its hand-started coordinator still lives.
+const COORDINATOR_CHECK: Duration = Duration::from_millis(50);
 
 const DOWN: &str = "dart/ctl/down";
 const UP: &str = "dart/ctl/up";
@@ -786,6 +791,9 @@ pub struct Worker {
     latest: Vec<Option<Progress>>,
     index: usize,
     graph_hash: u64,
+    /// A hand-started node's coordinator ([`COORDINATOR_ENV`]): its pid, its pidfd and
+    /// when this worker last looked at it.
+    coordinator: Option<(u32, super::supervise::PidFd, std::cell::Cell<Instant>)>,
     _services: Services,
     node: Node<ipc::Service>,
 }
@@ -827,6 +835,21 @@ impl Worker {
         let progress_out = pws[index].publisher()?;
         let wake_coordinator = notifier(&ce, "the coordinator's wake-ups")?;
         events.push(ce);
+        let coordinator = match std::env::var(COORDINATOR_ENV) {
+            Ok(v) => {
+                let pid = v
+                    .parse::<u32>()
+                    .map_err(|e| IpcError::Invalid(format!("{COORDINATOR_ENV}={v}: {e}")))?;
+                let fd = super::supervise::PidFd::open(pid).map_err(|e| {
+                    IpcError::Protocol(format!(
+                        "the coordinator of domain `{}` (pid {pid}) is gone: {e}",
+                        domain.prefix()
+                    ))
+                })?;
+                Some((pid, fd, std::cell::Cell::new(Instant::now())))
+            }
+            Err(_) => None,
+        };
         Ok(Self {
             down: dw.subscriber(Join::AtStart)?,
             up: uw.publisher()?,
@@ -837,6 +860,7 @@ impl Worker {
             latest: vec![None; workers],
             index,
             graph_hash,
+            coordinator,
             _services: Services {
                 _msgs: vec![dw, uw],
                 _progress: pws,
@@ -1004,8 +1028,24 @@ impl Worker {
 
     /// Sleeps until another process rings this worker's doorbell after it read `seen`
     /// ([`Worker::bell`]) or `timeout` passes. May return early: look again.
+    /// A hand-started node also looks, every [`COORDINATOR_CHECK`] at most, whether its
+    /// coordinator still lives: its death is an error (a lockstep run would otherwise
+    /// wait forever for windows nobody grants).
     pub fn wait(&self, seen: u32, timeout: Duration) -> Result<(), IpcError> {
+        let timeout = match &self.coordinator {
+            Some(_) => timeout.min(COORDINATOR_CHECK),
+            None => timeout,
+        };
         self.bells.wait(self.index, seen, timeout);
+        if let Some((pid, fd, last)) = &self.coordinator {
+            let now = Instant::now();
+            if now.duration_since(last.get()) >= COORDINATOR_CHECK {
+                last.set(now);
+                if fd.has_ended() {
+                    return Err(IpcError::CoordinatorDied { pid: *pid });
+                }
+            }
+        }
         Ok(())
     }
 
@@ -1041,6 +1081,13 @@ impl Worker {
             }
         }
         Ok(())
+    }
+
+    /// Rings worker `i`'s doorbell (after publishing what it may wait for).
+    pub fn ring(&self, i: usize) {
+        if i != self.index && i < self.latest.len() {
+            self.bells.ring(i);
+        }
     }
 
     /// Wakes the coordinator (it reads progress when it is woken).

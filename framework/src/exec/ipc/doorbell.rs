@@ -38,6 +38,13 @@
 //! [`Doorbells::ring`]s: an increment and a `FUTEX_WAKE`. A ring after the waiter's read
 //! either changes the word before the kernel's comparison (the wait returns at once) or
 //! wakes the sleeper: no wake-up is lost, whatever the scheduling.
+//!
+//! Beside each bell a second word counts its sleepers: a waiter increments it before
+//! its last look at the bell and decrements it after the `FUTEX_WAIT`; a ringer makes the
+//! `FUTEX_WAKE` system call only when it reads a sleeper after its increment. Both are
+//! sequentially consistent, so either the ringer sees the waiter's count or the waiter
+//! sees the ringer's increment (and does not sleep): skipping the call loses nothing,
+//! and a ring of a bell nobody sleeps on is two atomic operations.
 
 use super::IpcError;
 use std::fs::File;
@@ -79,7 +86,7 @@ impl Doorbells {
                 path: p.clone(),
                 source,
             })?;
-        file.set_len((count.max(1) * 4) as u64)
+        file.set_len((count.max(1) * 8) as u64)
             .map_err(|source| IpcError::Io {
                 path: p.clone(),
                 source,
@@ -106,7 +113,7 @@ impl Doorbells {
                 source,
             })?
             .len();
-        if len < (count * 4) as u64 {
+        if len < (count * 8) as u64 {
             return Err(IpcError::Invalid(format!(
                 "{}: {len} bytes, too small for {count} workers: not this run's coordinator",
                 p.display()
@@ -116,7 +123,8 @@ impl Doorbells {
     }
 
     fn map(file: File, p: PathBuf, count: usize) -> Result<Self, IpcError> {
-        let map_len = count.max(1) * 4;
+        // the bells, then their sleeper counts
+        let map_len = count.max(1) * 8;
         // SAFETY: a shared mapping of a file of at least `map_len` bytes; checked below.
         let base = unsafe {
             libc::mmap(
@@ -149,6 +157,13 @@ impl Doorbells {
         unsafe { &*self.base.add(i) }
     }
 
+    /// How many sleep on worker `i`'s bell.
+    fn sleepers(&self, i: usize) -> &AtomicU32 {
+        assert!(i < self.count, "doorbell {i} of {}", self.count);
+        // SAFETY: as in `bell`: the second half of the mapping holds the counts.
+        unsafe { &*self.base.add(self.count + i) }
+    }
+
     /// Worker `i`'s bell now: read it before looking at what to wait for.
     pub fn seen(&self, i: usize) -> u32 {
         self.bell(i).load(Ordering::SeqCst)
@@ -158,6 +173,9 @@ impl Doorbells {
     pub fn ring(&self, i: usize) {
         let b = self.bell(i);
         b.fetch_add(1, Ordering::SeqCst);
+        if self.sleepers(i).load(Ordering::SeqCst) == 0 {
+            return; // nobody sleeps: a later waiter sees the increment
+        }
         // SAFETY: FUTEX_WAKE on a valid, aligned word of a shared mapping.
         unsafe {
             libc::syscall(
@@ -177,6 +195,10 @@ impl Doorbells {
         if b.load(Ordering::SeqCst) != seen || timeout.is_zero() {
             return;
         }
+        let sleepers = self.sleepers(i);
+        sleepers.fetch_add(1, Ordering::SeqCst);
+        // a ring before the count was visible moved the bell: the kernel sees it and
+        // returns at once; a ring after it makes the wake call
         let ts = libc::timespec {
             tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
             tv_nsec: timeout.subsec_nanos() as libc::c_long,
@@ -192,6 +214,7 @@ impl Doorbells {
                 &ts as *const libc::timespec,
             );
         }
+        sleepers.fetch_sub(1, Ordering::SeqCst);
     }
 }
 
@@ -203,10 +226,21 @@ fn open_marker(prefix: &str) -> PathBuf {
     PathBuf::from(format!("{}/{prefix}dart_open", super::files::DEV_SHM))
 }
 
-/// The coordinator: every service of the run exists, nodes may open them.
+/// The coordinator: every service of the run exists, nodes may open them. The marker
+/// holds the coordinator's pid: a hand-started node watches it ([`coordinator_pid`]).
 pub fn mark_open(prefix: &str) -> Result<(), IpcError> {
     let p = open_marker(prefix);
-    std::fs::write(&p, b"").map_err(|source| IpcError::Io { path: p, source })
+    std::fs::write(&p, std::process::id().to_string())
+        .map_err(|source| IpcError::Io { path: p, source })
+}
+
+/// The pid of the coordinator that opened domain `prefix` ([`mark_open`]).
+pub fn coordinator_pid(prefix: &str) -> Option<u32> {
+    std::fs::read_to_string(open_marker(prefix))
+        .ok()?
+        .trim()
+        .parse()
+        .ok()
 }
 
 /// Whether the coordinator of domain `prefix` has created the run's services.

@@ -45,12 +45,18 @@ pub struct PublicationDigest {
 
 impl PublicationDigest {
     pub fn add(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
+        let h = self.hash(tick, channel, slot);
+        self.digest = self.digest.wrapping_add(h);
+        self.publications += 1;
+    }
+
+    /// The hash of one publication (what [`PublicationDigest::add`] adds).
+    pub fn hash(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) -> u64 {
         self.buf.clear();
         self.buf.extend_from_slice(&(channel as u64).to_le_bytes());
         self.buf.extend_from_slice(&tick.to_le_bytes());
         slot.encode(&mut self.buf);
-        self.digest = self.digest.wrapping_add(fnv1a(&self.buf));
-        self.publications += 1;
+        fnv1a(&self.buf)
     }
 }
 
@@ -61,7 +67,7 @@ impl Observer for PublicationDigest {
 }
 
 /// How a worker's share of a run ended.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct WorkerEnd {
     /// Every release before this tick has run.
     pub done: Tick,
@@ -74,6 +80,55 @@ pub struct WorkerEnd {
     pub digest: u64,
     pub publications: u64,
     pub windows: u64,
+    /// What the run cost this process from `Start` on (its own counters).
+    pub cost: Cost,
+}
+
+/// A process's CPU time and context switches over a span (`getrusage`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Cost {
+    /// User + system CPU time, seconds.
+    pub cpu_s: f64,
+    /// Voluntary context switches (sleeps: waits for a neighbour or the coordinator).
+    pub sleeps: u64,
+    /// Involuntary context switches (preemptions).
+    pub preempted: u64,
+}
+
+impl Cost {
+    /// This process's counters since it started.
+    pub fn now() -> Self {
+        // SAFETY: getrusage fills the struct it is given.
+        let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: a valid pointer to a rusage.
+        unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+        let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+        Self {
+            cpu_s: t(u.ru_utime) + t(u.ru_stime),
+            sleeps: u.ru_nvcsw as u64,
+            preempted: u.ru_nivcsw as u64,
+        }
+    }
+
+    /// The counters from `start` to now.
+    pub fn since(start: Self) -> Self {
+        let n = Self::now();
+        Self {
+            cpu_s: n.cpu_s - start.cpu_s,
+            sleeps: n.sleeps.saturating_sub(start.sleeps),
+            preempted: n.preempted.saturating_sub(start.preempted),
+        }
+    }
+}
+
+impl std::fmt::Display for Cost {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:.3} s CPU, {} sleeps, {} preemptions",
+            self.cpu_s, self.sleeps, self.preempted
+        )
+    }
 }
 
 /// Waits for the coordinator's `Start`; `false`: told to stop first.
@@ -142,12 +197,15 @@ impl Peers {
     /// Waits for worker `w`'s next window: `Some(limit)` once the others' progress lets
     /// it run its ticks up to `limit` (beyond what it has done), `None` when the run has ended (its end
     /// tick or a peer's stop reached). Reads the coordinator meanwhile ([`check_down`]).
+    /// `due(d, x, e)`: whether to run the window `[d, x)` now (a worker: whenever it
+    /// is not empty; the recorder: [`Plan::recorder_due`]).
     fn next_window(
         &mut self,
         worker: &mut Worker,
         plan: &Plan,
         w: usize,
         end: Tick,
+        due: impl Fn(Tick, Tick, Tick) -> bool,
     ) -> Result<Option<Tick>, IpcError> {
         loop {
             // the doorbell first: progress published after this read rings it
@@ -160,7 +218,7 @@ impl Peers {
                 return Ok(None);
             }
             let x = plan.limit(w, &self.done, e);
-            if x > d {
+            if due(d, x, e) {
                 return Ok(Some(x));
             }
             worker.wait(seen, NAP)?;
@@ -199,7 +257,12 @@ fn check_down(worker: &mut Worker) -> Result<(), IpcError> {
 struct Outlet<'a> {
     publishers: Vec<Option<Box<dyn AnyPublisher>>>,
     own: Vec<bool>,
+    /// The digest of this worker's own publications at ticks before the last flush
+    /// limit; `by_tick` holds (digest, count) per tick of those not yet known to be
+    /// before the end of the run (a stop elsewhere may end it first): the worker's final
+    /// figures count exactly the publications before the run's end tick.
     digest: PublicationDigest,
+    by_tick: BTreeMap<Tick, (u64, u64)>,
     record: Option<&'a mut dyn Observer>,
     /// Own publications waiting for the end of the run to be known up to their tick
     /// (a stop in another process may end the run before them).
@@ -209,8 +272,17 @@ struct Outlet<'a> {
 }
 
 impl Outlet<'_> {
-    /// Hands the pending publications stamped before `limit` to the recorder.
+    /// Counts the publications stamped before `limit` in the digest and hands them to
+    /// the recorder.
     fn flush(&mut self, limit: Tick) {
+        while let Some(e) = self.by_tick.first_entry() {
+            if *e.key() >= limit {
+                break;
+            }
+            let (h, k) = e.remove();
+            self.digest.digest = self.digest.digest.wrapping_add(h);
+            self.digest.publications += k;
+        }
         let Some(r) = self.record.as_deref_mut() else {
             return;
         };
@@ -228,7 +300,10 @@ impl Outlet<'_> {
 impl Observer for Outlet<'_> {
     fn published(&mut self, tick: Tick, channel: usize, slot: &dyn AnySlot) {
         if self.own.get(channel).copied().unwrap_or(false) {
-            self.digest.add(tick, channel, slot);
+            let h = self.digest.hash(tick, channel, slot);
+            let e = self.by_tick.entry(tick).or_default();
+            e.0 = e.0.wrapping_add(h);
+            e.1 += 1;
             if self.record.is_some() {
                 let mut copy = self.new_slot[channel].new_slot();
                 copy.copy_value_from(slot);
@@ -287,22 +362,36 @@ pub fn run_worker(
         publishers,
         own,
         digest: PublicationDigest::default(),
+        by_tick: BTreeMap::new(),
         record,
         pending: BTreeMap::new(),
         new_slot: plan.wiring.channels.iter().map(|c| c.msg).collect(),
         error: None,
     };
-    let wake = plan.neighbours(w);
+    // the recorder is rung only when it may have become due (Plan::recorder_due)
+    let recorder = plan.recorder.filter(|&r| r != w);
+    let mut wake = plan.neighbours(w);
+    wake.retain(|&i| Some(i) != recorder);
     worker.ready()?;
     if wait_start(worker)?.is_none() {
         return Ok(None);
     }
+    let started = Cost::now();
     let mut peers = Peers {
         done: vec![0; n],
         stop: None,
     };
     let mut windows = 0u64;
-    while let Some(x) = peers.next_window(worker, plan, w, end)? {
+    let mut last = Progress::new(0);
+    // the lowest progress of the processes that run blocks (the recorder stops nothing)
+    let low = |done: &[Tick]| {
+        (0..n)
+            .filter(|&j| Some(j) != plan.recorder)
+            .map(|j| done[j])
+            .min()
+            .unwrap_or(0)
+    };
+    while let Some(x) = peers.next_window(worker, plan, w, end, |d, x, _| x > d)? {
         for (ch, sub) in &mut subs {
             loop {
                 let Some(mut slot) = rt.feed_slot(*ch) else {
@@ -344,22 +433,52 @@ pub fn run_worker(
             }
             RunEnd::Fault(f) => return Err(IpcError::Invalid(f.to_string())),
         }
+        let before = peers.done[w];
         peers.done[w] = p.done;
         // every process is past these ticks: a stop before them would be known
-        outlet.flush(peers.done.iter().copied().min().unwrap_or(0));
+        outlet.flush(low(&peers.done));
         p.digest = outlet.digest.digest;
         p.publications = outlet.digest.publications;
         worker.publish_progress(&p, &wake)?;
+        last = p;
+        if let Some(r) = recorder
+            && (plan.crosses_chunk(before, p.done) || p.stop().is_some())
+        {
+            worker.ring(r);
+        }
     }
-    peers.read(worker)?;
-    outlet.flush(peers.end(end));
+    // this worker's last progress may be what the recorder waits for
+    if let Some(r) = recorder {
+        worker.ring(r);
+    }
+    // the run's end is known once every process is past it (a stop in a process behind
+    // this one may still lower it): count and record exactly the publications before it
+    let e = loop {
+        let seen = worker.bell();
+        peers.read(worker)?;
+        check_down(worker)?;
+        let e = peers.end(end);
+        if low(&peers.done) >= e {
+            break e;
+        }
+        // the processes behind need not be neighbours (they ring others): look again soon
+        worker.wait(seen, Duration::from_millis(1))?;
+    };
+    outlet.flush(e);
+    // the final figures, for the launcher's summary (the same progress otherwise)
+    if windows > 0 {
+        last.digest = outlet.digest.digest;
+        last.publications = outlet.digest.publications;
+        worker.publish_progress(&last, &[])?;
+    }
     Ok(Some(WorkerEnd {
         done: peers.done[w],
-        end: peers.end(end),
+        end: e,
         stop: peers.stop,
         digest: outlet.digest.digest,
         publications: outlet.digest.publications,
         windows,
+        cost: Cost::since(started),
     }))
 }
 
@@ -400,13 +519,16 @@ pub fn run_recorder(
     if wait_start(worker)?.is_none() {
         return Ok(None);
     }
+    let started = Cost::now();
     let mut peers = Peers {
         done: vec![0; n],
         stop: None,
     };
     let mut written = 0u64;
     let mut windows = 0u64;
-    while let Some(x) = peers.next_window(worker, plan, w, end)? {
+    while let Some(x) =
+        peers.next_window(worker, plan, w, end, |d, x, e| plan.recorder_due(d, x, e))?
+    {
         for (ch, sub) in &mut subs {
             loop {
                 let mut slot = pool[*ch]
@@ -458,6 +580,7 @@ pub fn run_recorder(
             digest: 0,
             publications: written,
             windows,
+            cost: Cost::since(started),
         },
     )))
 }

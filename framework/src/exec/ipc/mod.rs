@@ -36,16 +36,18 @@ mod supervise;
 mod wire;
 
 pub use control::{
-    Coordinator, Down, Event, GRAPH_ENV, Progress, Up, VERSION, WORKER_ENV, WORKERS_ENV, Worker,
+    COORDINATOR_ENV, Coordinator, Down, Event, GRAPH_ENV, Progress, Up, VERSION, WORKER_ENV,
+    WORKERS_ENV, Worker,
 };
 pub use domain::{Domain, PREFIX_ENV};
-pub use doorbell::{Doorbells, is_open, mark_open};
+pub use doorbell::{Doorbells, coordinator_pid, is_open, mark_open};
 pub use erased::{
     AnyPublisher, AnySubscriber, AnyWire, Carried, OpenWire, create_any, open_any, open_wire,
 };
 pub use files::leftovers;
 pub use lockstep::{
-    PublicationDigest, START_TIMEOUT, WorkerEnd, run_recorder, run_worker, wait_start, wait_stop,
+    Cost, PublicationDigest, START_TIMEOUT, WorkerEnd, run_recorder, run_worker, wait_start,
+    wait_stop,
 };
 pub use plan::{ChannelPlan, DEFAULT_RECORDER, Plan, graph_hash};
 pub use realtime::{
@@ -100,6 +102,11 @@ pub enum IpcError {
     Timeout { waiting: String, timeout: Duration },
     #[error("control protocol: {0}")]
     Protocol(String),
+    #[error(
+        "the coordinator (pid {pid}) died: the run cannot go on without it, this node stops \
+         (start the coordinator and the nodes again for a new run)"
+    )]
+    CoordinatorDied { pid: u32 },
 }
 
 /// Nanoseconds of CLOCK_MONOTONIC: one clock for every process of the machine (the

@@ -42,6 +42,9 @@ use crate::time::Tick;
 /// The recorder's process name when the graph names none.
 pub const DEFAULT_RECORDER: &str = "log";
 
+/// The recorder's lead in units of [`Plan::lead`].
+pub const RECORDER_LEAD: Tick = 8;
+
 /// One channel as the plan sees it.
 #[derive(Clone, Debug)]
 pub struct ChannelPlan {
@@ -67,6 +70,12 @@ pub struct Plan {
     pub hash: u64,
     /// How far (ticks) a lockstep worker may run ahead of its consumers.
     pub lead: Tick,
+    /// How far (ticks) a lockstep worker may run ahead of the recorder, a pure sink:
+    /// [`RECORDER_LEAD`] times `lead`, so that the producers never wait for the log.
+    pub recorder_lead: Tick,
+    /// The recorder runs windows that end on multiples of this (or at the end of the
+    /// run): it wakes once per chunk, not on every producer window (`recorder_lead / 4`).
+    pub recorder_chunk: Tick,
     pub wiring: Wiring,
     /// Per block: its period (ticks).
     periods: Vec<Tick>,
@@ -140,6 +149,7 @@ impl Plan {
         h.extend_from_slice(processes.join("\0").as_bytes());
         let hash = fnv1a(&h);
         let lead = (2 * longest).max(graph.time.base_hz / 10).max(1);
+        let recorder_lead = RECORDER_LEAD * lead;
         Ok(Self {
             processes,
             recorder,
@@ -147,6 +157,8 @@ impl Plan {
             channels,
             hash,
             lead,
+            recorder_lead,
+            recorder_chunk: (recorder_lead / 4).max(1),
             wiring,
             periods,
             constraints,
@@ -222,13 +234,24 @@ impl Plan {
     /// The queue of channel `ch` in lockstep: a consumer drains it at the start of every
     /// window; between two drains its producer runs at most `lead` beyond the
     /// consumer's progress, which was at most `lead + d + p` behind the producer's
-    /// releases at the previous drain: `(2 lead + d) / p + 3` samples.
+    /// releases at the previous drain: `(2 lead + d) / p + 3` samples. When the recorder
+    /// reads it, its lead and chunk count instead: the producer runs at most
+    /// `recorder_lead` beyond the recorder's progress, which was at most
+    /// `recorder_lead + chunk + d + p` behind at the previous drain.
     pub fn lockstep_qos(&self, ch: usize) -> Qos {
         let c = &self.wiring.channels[ch];
         let p = c.period.max(1);
         let n = self.channels[ch].remote.len().max(1);
+        let span = if self
+            .recorder
+            .is_some_and(|r| self.channels[ch].remote.contains(&r))
+        {
+            (2 * self.recorder_lead + self.recorder_chunk).max(2 * self.lead)
+        } else {
+            2 * self.lead
+        };
         Qos {
-            buffer: usize::try_from((2 * self.lead + c.deadline) / p + 3).unwrap_or(1 << 16),
+            buffer: usize::try_from((span + c.deadline) / p + 3).unwrap_or(1 << 16),
             max_publishers: 1,
             max_subscribers: n,
             borrowed: 2,
@@ -319,10 +342,35 @@ impl Plan {
         }
         for o in self.outputs_of(w) {
             for &cons in &self.channels[o].remote {
-                x = x.min(done[cons].saturating_add(self.lead));
+                let lead = if Some(cons) == self.recorder {
+                    self.recorder_lead
+                } else {
+                    self.lead
+                };
+                x = x.min(done[cons].saturating_add(lead));
             }
         }
         x
+    }
+
+    /// Whether the recorder, having written every tick before `done`, should run a
+    /// window up to `x` (its [`Plan::limit`]) now: once `x` reaches the next multiple
+    /// of [`Plan::recorder_chunk`] after `done`, or the end of the run. A producer
+    /// rings the recorder only when its progress crosses such a multiple
+    /// ([`Plan::crosses_chunk`]), reports a stop or ends, so the recorder sleeps between.
+    /// No deadlock: a producer waits for the recorder only when it is
+    /// `recorder_lead >= chunk` ahead of it, and then every producer is past the
+    /// recorder's next multiple.
+    pub fn recorder_due(&self, done: Tick, x: Tick, end: Tick) -> bool {
+        let next = (done / self.recorder_chunk + 1) * self.recorder_chunk;
+        // x = min_P D_P + 1: due once every producer has run the releases before `next`
+        x > done && (x > next || x >= end)
+    }
+
+    /// Whether a producer's progress from `from` to `to` crosses a multiple of the
+    /// recorder's chunk (the recorder may have become due).
+    pub fn crosses_chunk(&self, from: Tick, to: Tick) -> bool {
+        from / self.recorder_chunk != to / self.recorder_chunk
     }
 
     /// The period of block `b`, ticks.
@@ -349,6 +397,8 @@ mod tests {
             channels: Vec::new(),
             hash: 0,
             lead,
+            recorder_lead: RECORDER_LEAD * lead,
+            recorder_chunk: (RECORDER_LEAD * lead / 4).max(1),
             wiring: Wiring::default(),
             periods: Vec::new(),
             constraints,

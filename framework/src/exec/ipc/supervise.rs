@@ -88,6 +88,21 @@ impl PidFd {
     }
 }
 
+impl PidFd {
+    /// Whether the process has ended (the pidfd is readable), without waiting.
+    pub fn has_ended(&self) -> bool {
+        let mut p = libc::pollfd {
+            // SAFETY: the descriptor is only polled, never closed here.
+            fd: unsafe { self.0.native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd, no wait.
+        let n = unsafe { libc::poll(&mut p, 1, 0) };
+        n > 0 && p.revents & libc::POLLIN != 0
+    }
+}
+
 impl FileDescriptorBased for PidFd {
     fn file_descriptor(&self) -> &FileDescriptor {
         &self.0
