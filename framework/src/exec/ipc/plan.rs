@@ -473,4 +473,70 @@ mod tests {
         }
         assert!(rounds < 5000);
     }
+
+    #[test]
+    fn the_recorder_rung_only_on_chunk_crossings_never_deadlocks_the_run() {
+        // two workers in a loop (0 -> 1 at period 5, deadline 5; 1 -> 0 at 3, 2), both
+        // read by the recorder 2; actors are picked pseudo-randomly; the recorder acts
+        // only when rung since it last found nothing to do (a producer crossed a chunk,
+        // or ended), as in `run_worker` / `run_recorder`
+        let mut pl = plan(3, &[(0, 5, 5, 1, 3), (1, 3, 2, 0, 5)], 20);
+        pl.recorder = Some(2);
+        pl.channels = vec![
+            ChannelPlan {
+                producer: 0,
+                remote: vec![1, 2],
+            },
+            ChannelPlan {
+                producer: 1,
+                remote: vec![0, 2],
+            },
+        ];
+        assert_eq!((pl.recorder_lead, pl.recorder_chunk), (160, 40));
+        for seed in 1..40u64 {
+            let mut rng = seed;
+            let mut done = [0u64; 3];
+            let mut rung = true;
+            let end = 3001;
+            let mut steps = 0;
+            while done.iter().any(|&d| d < end) {
+                let can = |w: usize, done: &[u64; 3]| {
+                    let x = pl.limit(w, done, end);
+                    if w == 2 {
+                        pl.recorder_due(done[2], x, end)
+                    } else {
+                        x > done[w]
+                    }
+                };
+                let eligible: Vec<usize> = (0..3)
+                    .filter(|&w| can(w, &done) && (w != 2 || rung))
+                    .collect();
+                assert!(
+                    !eligible.is_empty(),
+                    "seed {seed}: stuck at {done:?} (rung {rung})"
+                );
+                rng = rng
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let w = eligible[(rng >> 33) as usize % eligible.len()];
+                let x = pl.limit(w, &done, end);
+                if w == 2 {
+                    done[2] = x;
+                } else {
+                    if pl.crosses_chunk(done[w], x) || x >= end {
+                        rung = true;
+                    }
+                    done[w] = x;
+                    // a producer never runs more than the recorder's lead ahead of it
+                    assert!(done[w] <= done[2] + pl.recorder_lead, "{done:?}");
+                }
+                // the recorder looks when rung: finding nothing due, it sleeps
+                if rung && !can(2, &done) {
+                    rung = false;
+                }
+                steps += 1;
+            }
+            assert!(steps < 10_000, "seed {seed}: {steps} steps");
+        }
+    }
 }
