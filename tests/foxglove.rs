@@ -4,7 +4,9 @@
 //! log recorded by the same run: the schemas are the log's, every message received is
 //! the log's message of that wire at that time, bit for bit, in order, every wire that
 //! publishes while the client listens is received, and the overlay video arrives as
-//! JPEG frames of the camera's size.
+//! JPEG frames of the camera's size. A client that stops reading loses messages and the
+//! run counts them exactly, per client: what was published on its channels from its
+//! subscription on, less what it finally received.
 
 mod common;
 use common::tmp;
@@ -20,6 +22,21 @@ type Log = (
     BTreeMap<String, Vec<(u64, Vec<u8>)>>,
     BTreeMap<String, (String, String)>,
 );
+
+/// A message as a client receives it: (topic, log time, payload).
+type Received = (String, u64, Vec<u8>);
+
+/// Every message of a log in the order it was recorded (the order the run published).
+fn log_sequence(path: &str) -> Vec<Received> {
+    let buf = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&buf)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (m.channel.topic.clone(), m.log_time, m.data.into_owned())
+        })
+        .collect()
+}
 
 fn read_log(path: &str) -> Log {
     let buf = std::fs::read(path).unwrap();
@@ -99,6 +116,10 @@ struct Watched {
     got: BTreeMap<String, Vec<(u64, Vec<u8>)>>,
     said: Vec<String>,
     summary: String,
+    /// the run's standard output
+    out: String,
+    /// this client's address, as the run's report names it
+    addr: String,
 }
 
 /// Forwards the child's stderr lines into a channel and waits for its `foxglove:
@@ -151,6 +172,10 @@ fn watch(args: &[&str], log: &str) -> Watched {
     req.headers_mut()
         .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
     let (mut ws, resp) = tungstenite::connect(req).unwrap();
+    let addr = match ws.get_ref() {
+        tungstenite::stream::MaybeTlsStream::Plain(s) => s.local_addr().unwrap().to_string(),
+        _ => unreachable!("ws://"),
+    };
     assert_eq!(
         resp.headers()["sec-websocket-protocol"],
         "foxglove.sdk.v1",
@@ -200,6 +225,8 @@ fn watch(args: &[&str], log: &str) -> Watched {
             Ok(_) => {}
         }
     }
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
     let status = child.wait().unwrap();
     reader.join().unwrap();
     said.extend(lines.try_iter());
@@ -214,7 +241,29 @@ fn watch(args: &[&str], log: &str) -> Watched {
         got,
         said,
         summary,
+        out,
+        addr,
     }
+}
+
+/// (offered, sent, dropped) of the client at `addr` in the `foxglove: served` line:
+/// `...; client ADDR: offered O, sent S, dropped D...`.
+fn client_counts(summary: &str, addr: &str) -> (u64, u64, u64) {
+    let at = summary
+        .find(&format!("client {addr}: "))
+        .unwrap_or_else(|| panic!("no client {addr}: {summary}"));
+    let n: Vec<u64> = summary[at..]
+        .split(';')
+        .next()
+        .unwrap()
+        .split(", ")
+        .map(|f| {
+            let f = f.trim_end_matches(|c: char| !c.is_ascii_digit());
+            let f = f.split(" (").next().unwrap();
+            f.rsplit(' ').next().unwrap().parse().unwrap()
+        })
+        .collect();
+    (n[0], n[1], n[2])
 }
 
 /// Checks what a client received against the log of the same run: every wire
@@ -313,12 +362,31 @@ fn a_live_client_receives_every_wire_of_a_simulated_mission() {
         assert_eq!(fields[&3], b"jpeg");
         assert_eq!(jpeg_size(&fields[&2]), (660, 660));
     }
-    // the server says what it served (at least what this client received)
+    // the server says what it served (at least what this client received), and that
+    // this client, which kept reading, was offered exactly what it received and lost
+    // nothing: on stderr and in --json
     assert!(
         served(&w.summary) >= received,
         "{}: received {received}",
         w.summary
     );
+    let all = received + frames.len() as u64;
+    assert_eq!(
+        client_counts(&w.summary, &w.addr),
+        (all, all, 0),
+        "{}",
+        w.summary
+    );
+    assert!(w.summary.contains("none dropped"), "{}", w.summary);
+    let json: serde_json::Value = serde_json::from_str(&w.out).unwrap();
+    let c = &json["live_view"]["clients"][0];
+    assert_eq!(c["addr"], w.addr.as_str(), "{json}");
+    assert_eq!(
+        (&c["offered"], &c["sent"], &c["dropped"], &c["left_behind"]),
+        (&all.into(), &all.into(), &0.into(), &false.into()),
+        "{json}"
+    );
+    assert_eq!(json["live_view"]["clients"].as_array().unwrap().len(), 1);
     eprintln!(
         "{}; this client received {received} messages on {} wires and {} frames",
         w.summary,
@@ -350,6 +418,14 @@ fn a_live_client_receives_every_wire_of_a_real_time_run() {
     assert!(w.got.len() >= 6, "{:?}", w.got.keys());
     assert!(received > 1000, "{received}: {}", w.summary);
     assert!(served(&w.summary) >= received, "{}", w.summary);
+    // offered exactly what it received (the wires and the overlay), none dropped
+    let all: u64 = w.got.values().map(|v| v.len() as u64).sum();
+    assert_eq!(
+        client_counts(&w.summary, &w.addr),
+        (all, all, 0),
+        "{}",
+        w.summary
+    );
     let _ = std::fs::remove_file(&log);
 }
 
@@ -397,14 +473,111 @@ fn peak_rss(pid: u32) -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// A client that subscribes to everything and then stops reading, on a 4 kB receive
-/// buffer, during a real-time mission with the overlay video: its queue overflows and
-/// it misses messages. The run does not wait for it (its own verdict: nothing lost
-/// between the real-time threads and the observers, the log replays as the run says
-/// it should), memory stays bounded, and the end of the run says that a client fell
-/// behind instead of "none dropped".
+/// Connects to `url` on `stream`, subscribes to every advertised wire (not the overlay,
+/// whose frames are not in the log) and returns the socket and (subscription id ->
+/// topic).
+fn subscribe_wires(
+    url: &str,
+    stream: std::net::TcpStream,
+) -> (tungstenite::WebSocket<std::net::TcpStream>, Vec<String>) {
+    let mut req = url.into_client_request().unwrap();
+    req.headers_mut()
+        .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, _) = tungstenite::client(req, stream).unwrap();
+    ws.get_ref()
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let mut topics: Vec<(u64, String)> = Vec::new();
+    while topics.is_empty() {
+        if let Message::Text(t) = ws.read().unwrap() {
+            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                topics.extend(
+                    v["channels"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .filter(|c| c["topic"] != "/camera/overlay")
+                        .map(|c| {
+                            (
+                                c["id"].as_u64().unwrap(),
+                                c["topic"].as_str().unwrap().to_string(),
+                            )
+                        }),
+                );
+            }
+        }
+    }
+    let subs: Vec<serde_json::Value> = topics
+        .iter()
+        .enumerate()
+        .map(|(i, (id, _))| serde_json::json!({"id": i, "channelId": id}))
+        .collect();
+    ws.send(Message::text(
+        serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+    ))
+    .unwrap();
+    (ws, topics.into_iter().map(|(_, t)| t).collect())
+}
+
+/// Reads message data until the server closes (or the connection ends, possibly in
+/// the middle of a message, which then is not received).
+fn read_all(
+    ws: &mut tungstenite::WebSocket<std::net::TcpStream>,
+    topics: &[String],
+) -> Vec<Received> {
+    let mut got = Vec::new();
+    loop {
+        match ws.read() {
+            Ok(Message::Binary(b)) => {
+                assert_eq!(b[0], 1, "message data opcode");
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as usize;
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                got.push((topics[sub].clone(), t, b[13..].to_vec()));
+            }
+            Ok(Message::Close(_)) | Err(_) => break,
+            Ok(_) => {}
+        }
+    }
+    got
+}
+
+/// What a client subscribed to every wire should have been offered: every message of
+/// the log from the first one it received on (a client's queue keeps the oldest and
+/// drops the newest, so its first message is never dropped). Also checks that what it
+/// received is a part of the log, in the log's order.
+fn expected(log: &[Received], got: &[Received]) -> u64 {
+    let first = got.first().expect("the client received nothing");
+    let start = log
+        .iter()
+        .position(|m| m == first)
+        .expect("the first message received is not in the log");
+    let mut k = start;
+    for m in got {
+        while k < log.len() && log[k] != *m {
+            k += 1;
+        }
+        assert!(
+            k < log.len(),
+            "{} at {} ns: not in the log, or out of order",
+            m.0,
+            m.1
+        );
+    }
+    (log.len() - start) as u64
+}
+
+/// Two clients during a real-time mission with the overlay video, both subscribed to
+/// every wire: one reads everything, the other stops reading after it subscribed (a
+/// 4 kB receive buffer) and reads what is left only after the run. The run counts what
+/// each lost, exactly: the slow one's count equals the messages published on its
+/// channels from its subscription on (the log's) less what it finally received, the
+/// fast one's is zero and it received all of them. The run does not wait for the slow
+/// one (its own verdict: nothing lost between the real-time threads and the observers,
+/// the log replays as the run says it should), memory stays bounded, and the end of the
+/// run names the slow client as left behind.
 #[test]
-fn a_client_that_stops_reading_loses_messages_the_run_says_so_and_does_not_wait() {
+fn a_client_that_stops_reading_loses_messages_counted_exactly_and_the_run_does_not_wait() {
     let log = tmp("foxglove", "slow.mcap");
     let log = log.to_str().unwrap().to_string();
     let mut child = Command::new(env!("CARGO_BIN_EXE_dart"))
@@ -428,37 +601,19 @@ fn a_client_that_stops_reading_loses_messages_the_run_says_so_and_does_not_wait(
         .unwrap();
     let pid = child.id();
     let (lines, reader, mut said, url) = serving(&mut child);
-    let mut req = url.as_str().into_client_request().unwrap();
-    req.headers_mut()
-        .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
-    let (mut ws, _) = tungstenite::client(req, slow_socket(&url)).unwrap();
-    ws.get_ref()
-        .set_read_timeout(Some(Duration::from_secs(30)))
-        .unwrap();
-    let mut channels = Vec::new();
-    while channels.is_empty() {
-        if let Message::Text(t) = ws.read().unwrap() {
-            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
-            if v["op"] == "advertise" {
-                channels.extend(
-                    v["channels"]
-                        .as_array()
-                        .unwrap()
-                        .iter()
-                        .map(|c| c["id"].clone()),
-                );
-            }
-        }
-    }
-    let subs: Vec<serde_json::Value> = channels
-        .iter()
-        .enumerate()
-        .map(|(i, id)| serde_json::json!({"id": i, "channelId": id}))
-        .collect();
-    ws.send(Message::text(
-        serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
-    ))
-    .unwrap();
+    // the fast client reads in a thread of its own
+    let fast = {
+        let url = url.clone();
+        std::thread::spawn(move || {
+            let addr = url.trim_start_matches("ws://");
+            let (mut ws, topics) =
+                subscribe_wires(&url, std::net::TcpStream::connect(addr).unwrap());
+            let me = ws.get_ref().local_addr().unwrap().to_string();
+            (me, read_all(&mut ws, &topics))
+        })
+    };
+    let (mut ws, topics) = subscribe_wires(&url, slow_socket(&url));
+    let slow_addr = ws.get_ref().local_addr().unwrap().to_string();
     // read nothing while the mission flies; watch the process's memory. The run must
     // end by itself (it once waited for this client forever at its end); the bound only
     // turns such a hang into a failure
@@ -475,15 +630,9 @@ fn a_client_that_stops_reading_loses_messages_the_run_says_so_and_does_not_wait(
         peak = peak.max(peak_rss(pid).unwrap_or(0));
         std::thread::sleep(Duration::from_millis(50));
     };
-    // then what is left in the buffers, until the server closes
-    let mut received = 0u64;
-    loop {
-        match ws.read() {
-            Ok(Message::Binary(_)) => received += 1,
-            Ok(Message::Close(_)) | Err(_) => break,
-            Ok(_) => {}
-        }
-    }
+    // then what is left in the buffers, until the connection ends
+    let slow = read_all(&mut ws, &topics);
+    let (fast_addr, fast) = fast.join().unwrap();
     reader.join().unwrap();
     said.extend(lines.try_iter());
     let all = said.join("\n");
@@ -492,13 +641,32 @@ fn a_client_that_stops_reading_loses_messages_the_run_says_so_and_does_not_wait(
         .iter()
         .find(|l| l.starts_with("foxglove: served"))
         .unwrap_or_else(|| panic!("{all}"));
-    // the client missed messages, and the run says so
-    assert!(received < served(summary), "received {received}: {summary}");
-    assert!(summary.contains("A CLIENT FELL BEHIND"), "{summary}");
+    // nothing was dropped before the clients' queues (else the log could not say what
+    // each client was offered)
+    assert!(!summary.contains("before any client"), "{summary}");
+    let seq = log_sequence(&log);
+    // the slow client missed messages, and the run counted them exactly
+    let (offered, sent, dropped) = client_counts(summary, &slow_addr);
+    let want = expected(&seq, &slow);
+    assert_eq!(offered, want, "{summary}");
+    assert_eq!(sent, slow.len() as u64, "{summary}");
+    assert_eq!(dropped, want - slow.len() as u64, "{summary}");
+    assert!(dropped > 0, "the slow client lost nothing: {summary}");
     assert!(!summary.contains("none dropped"), "{summary}");
-    // and it did not wait for the client at the end
-    assert!(summary.contains("not reading): left behind"), "{summary}");
-    // the real-time side did not wait for it: nothing was lost on the way from the
+    // and the run did not wait for it at the end
+    assert!(
+        summary.contains(&format!("client {slow_addr}: offered {offered}, sent {sent}, dropped {dropped} (IT FELL BEHIND, and did not take the rest within 3 s of the end: left behind)")),
+        "{summary}"
+    );
+    // the fast client lost nothing
+    let want_fast = expected(&seq, &fast);
+    assert_eq!(fast.len() as u64, want_fast, "{summary}");
+    assert_eq!(
+        client_counts(summary, &fast_addr),
+        (want_fast, want_fast, 0),
+        "{summary}"
+    );
+    // the real-time side did not wait for either: nothing was lost on the way from the
     // rate threads to the observers, and the log is complete (it replays, and bit for
     // bit when the run says it is reproducible)
     assert!(!all.contains("RECORDING INCOMPLETE"), "{all}");
@@ -509,11 +677,12 @@ fn a_client_that_stops_reading_loses_messages_the_run_says_so_and_does_not_wait(
     } else {
         assert!(matches!(code, 0 | 1), "{out}{err}");
     }
-    // bounded: the live view's queue (64 MB), the SDK's 1024 messages for the client,
-    // the rest of the run
+    // bounded: the live view's queue (64 MB), 32 MB per client, the rest of the run
     assert!(peak > 0 && peak < 768 << 20, "peak RSS {} MB", peak >> 20);
     eprintln!(
-        "{summary}; the slow client received {received}; peak RSS {} MB",
+        "{summary}; the slow client received {}, the fast one {}; peak RSS {} MB",
+        slow.len(),
+        fast.len(),
         peak >> 20
     );
     let _ = std::fs::remove_file(&log);

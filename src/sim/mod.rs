@@ -228,6 +228,9 @@ pub struct Summary {
     /// How the flight ended (`--monte-carlo` names it for a mission not completed).
     #[serde(skip)]
     pub end: monte_carlo::End,
+    /// What `--foxglove` served, per client (absent without it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live_view: Option<crate::foxglove::LiveReport>,
 }
 
 #[derive(serde::Serialize)]
@@ -521,19 +524,13 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
                 .map_err(|e| Error::Run(format!("--record {e}")))?;
         }
         display::close(video, a.video.as_deref())?;
-        crate::foxglove::close(live);
+        let live = crate::foxglove::close(live);
         if let RunEnd::Fault(f) = &end {
             return Err(Error::run(f));
         }
-        return Ok(summarize(
-            a,
-            graph_name,
-            &tracker,
-            watch.as_ref(),
-            &end,
-            base_hz,
-            wall,
-        ));
+        let mut s = summarize(a, graph_name, &tracker, watch.as_ref(), &end, base_hz, wall);
+        s.0.live_view = live;
+        return Ok(s);
     }
     let bar = progress_bar(a, end_tick, base_hz);
     let chunk = base_hz; // one logical second per chunk
@@ -566,19 +563,13 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             .map_err(|e| Error::Run(format!("--record {e}")))?;
     }
     display::close(video, a.video.as_deref())?;
-    crate::foxglove::close(live);
+    let live = crate::foxglove::close(live);
     if let RunEnd::Fault(f) = &end {
         return Err(Error::run(f));
     }
-    Ok(summarize(
-        a,
-        graph_name,
-        &tracker,
-        watch.as_ref(),
-        &end,
-        base_hz,
-        wall,
-    ))
+    let mut s = summarize(a, graph_name, &tracker, watch.as_ref(), &end, base_hz, wall);
+    s.0.live_view = live;
+    Ok(s)
 }
 
 /// The summary and samples of a finished flight.
@@ -643,6 +634,7 @@ pub(crate) fn summary_of(
         realism: "ideal".into(),
         faults: Vec::new(),
         end: monte_carlo::End::of(tracker, end),
+        live_view: None,
     };
     (summary, tracker.samples.clone())
 }

@@ -640,6 +640,7 @@ mod tests {
             realism: "ideal".into(),
             faults: Vec::new(),
             end,
+            live_view: None,
         }
     }
 
