@@ -44,7 +44,7 @@ use foxglove::ws_protocol::{BinaryMessage, JsonMessage};
 use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::io::ErrorKind;
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::{TcpListener, TcpStream};
 use std::rc::Rc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
@@ -199,8 +199,11 @@ impl Conn {
     }
 }
 
-/// The connections so far (a finished one stays, for its report).
-type Conns = Arc<Mutex<Vec<(Arc<Conn>, Option<JoinHandle<()>>)>>>;
+/// The connections so far, with their threads (a finished one stays, for its report).
+type ConnList = Mutex<Vec<(Arc<Conn>, Option<JoinHandle<()>>)>>;
+type Conns = Arc<ConnList>;
+/// serverInfo and advertise, as sent to every client.
+type Hello = Arc<[String; 2]>;
 
 /// The live view: an executor [`Observer`] feeding a WebSocket server thread.
 pub struct LiveView {
@@ -283,7 +286,16 @@ impl LiveView {
         // none when there is nothing to draw (no image channel)
         let mut display = Display::new(graph, prefer).ok();
         let image_id = display.as_ref().map(|_| wiring.len() as u64 + 1);
-        let advertise = Arc::new(advertisement(graph, &wiring, image_id.is_some())?);
+        // what every client gets first: serverInfo (the session: this run) and advertise
+        let session = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let advertise: Hello = Arc::new([
+            ServerInfo::new("dart")
+                .with_session_id(session.to_string())
+                .to_string(),
+            advertisement(graph, &wiring, image_id.is_some())?,
+        ]);
         let listener = TcpListener::bind((host.as_str(), port))
             .and_then(|l| l.set_nonblocking(true).map(|()| l))
             .map_err(|e| format!("--foxglove {addr}: cannot serve: {e}"))?;
@@ -454,7 +466,7 @@ fn serve(
     rx: Receiver<Item>,
     image: Option<u64>,
     shared: &Shared,
-    conns: &Mutex<Vec<(Arc<Conn>, Option<JoinHandle<()>>)>>,
+    conns: &ConnList,
 ) -> (u64, u64, u64) {
     let (mut messages, mut frames, mut errors) = (0, 0, 0);
     let offer = |channel: u64, ns: u64, payload: &[u8]| {
@@ -500,12 +512,7 @@ fn serve(
 
 /// The accepting thread: a thread per connection, until the run ends. Returns the
 /// connections refused.
-fn accept(
-    listener: &TcpListener,
-    shared: &Arc<Shared>,
-    conns: &Conns,
-    advertise: &Arc<String>,
-) -> u64 {
+fn accept(listener: &TcpListener, shared: &Arc<Shared>, conns: &Conns, advertise: &Hello) -> u64 {
     let mut refused = 0;
     while !shared.stop.load(Ordering::Acquire) {
         let (stream, addr) = match listener.accept() {
@@ -540,7 +547,7 @@ fn accept(
         let h = std::thread::Builder::new()
             .name("foxglove-client".into())
             .spawn(move || {
-                if !client(stream, addr, &c, &shared, &advertise) {
+                if !client(stream, &c, &shared, &advertise[..]) {
                     lock(&c).closed = true;
                 }
             });
@@ -614,19 +621,14 @@ fn flush(ws: &mut WebSocket<TcpStream>, msg: Option<Message>) -> Wrote {
 /// one message at a time (a message counts as sent once wholly written to the socket),
 /// and at the end of the run sends the rest and closes, or gives up after [`STOP_WAIT`]
 /// and counts the rest as dropped. Returns false when the handshake failed.
-fn client(stream: TcpStream, addr: SocketAddr, c: &Conn, shared: &Shared, advertise: &str) -> bool {
+fn client(stream: TcpStream, c: &Conn, shared: &Shared, hello: &[String]) -> bool {
     let Some(mut ws) = handshake(stream) else {
         return false;
     };
     {
         let mut s = lock(c);
         s.upgraded = true;
-        s.control.push_back(
-            ServerInfo::new("dart")
-                .with_session_id(addr.to_string())
-                .to_string(),
-        );
-        s.control.push_back(advertise.to_string());
+        s.control.extend(hello.iter().cloned());
     }
     // the message being written: (is data, not yet wholly on the socket)
     let mut pending: Option<bool> = None;
@@ -809,10 +811,11 @@ pub fn close(v: Option<LiveView>) -> Option<LiveReport> {
 /// The end-of-run line.
 pub fn summary(r: &LiveReport, url: &str) -> String {
     let mut s = format!(
-        "foxglove: served {} messages and {} overlay frames on {url} to {} clients",
+        "foxglove: served {} messages and {} overlay frames on {url} to {} client{}",
         r.messages,
         r.frames,
-        r.clients.len()
+        r.clients.len(),
+        if r.clients.len() == 1 { "" } else { "s" }
     );
     if r.dropped() == 0 {
         s.push_str("; none dropped");
@@ -895,5 +898,113 @@ mod tests {
         assert_eq!(u64::from_le_bytes(s.queue[5][5..13].try_into().unwrap()), 5);
         assert_eq!(s.queue[5][13..], [1, 2, 3]);
         assert_eq!(s.bytes, CLIENT_BACKLOG * 16);
+    }
+
+    /// A client that reads nothing while more is offered than its queue and the sockets
+    /// hold, then reads: it receives part of the messages, in order, then a status
+    /// warning whose count is exactly what it did not receive; the end of the run then
+    /// closes it, and its report says the same.
+    #[test]
+    fn a_client_that_catches_up_is_told_exactly_what_it_missed() {
+        use tungstenite::client::IntoClientRequest;
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let at = listener.local_addr().unwrap();
+        let shared = Arc::new(Shared {
+            bytes: AtomicUsize::new(0),
+            frames: AtomicUsize::new(0),
+            subscriptions: AtomicUsize::new(0),
+            stop: AtomicBool::new(false),
+        });
+        let conn = Arc::new(Conn {
+            state: Mutex::new(ConnState::default()),
+            wake: Condvar::new(),
+        });
+        let server = {
+            let (c, shared) = (conn.clone(), shared.clone());
+            std::thread::spawn(move || {
+                let (s, _) = listener.accept().unwrap();
+                socket2::SockRef::from(&s)
+                    .set_send_buffer_size(SOCKET_SEND_BUFFER)
+                    .unwrap();
+                let hello = [
+                    ServerInfo::new("t").to_string(),
+                    Advertise::new([]).to_string(),
+                ];
+                client(s, &c, &shared, &hello)
+            })
+        };
+        // a client on a 4 kB receive buffer (set before connecting: a small window)
+        let sock =
+            socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
+        sock.set_recv_buffer_size(4096).unwrap();
+        sock.connect(&at.into()).unwrap();
+        let mut req = format!("ws://{at}").into_client_request().unwrap();
+        req.headers_mut()
+            .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+        let (mut ws, resp) = tungstenite::client(req, TcpStream::from(sock)).unwrap();
+        assert_eq!(resp.headers()["sec-websocket-protocol"], "foxglove.sdk.v1");
+        ws.get_ref()
+            .set_read_timeout(Some(Duration::from_secs(30)))
+            .unwrap();
+        let ops: Vec<String> = (0..2)
+            .map(|_| {
+                let t = ws.read().unwrap().into_text().unwrap();
+                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                v["op"].as_str().unwrap().to_string()
+            })
+            .collect();
+        assert_eq!(ops, ["serverInfo", "advertise"]);
+        ws.send(Message::text(
+            r#"{"op":"subscribe","subscriptions":[{"id":9,"channelId":1}]}"#,
+        ))
+        .unwrap();
+        let t0 = Instant::now();
+        while shared.subscriptions.load(Ordering::Acquire) == 0 {
+            assert!(t0.elapsed() < Duration::from_secs(30), "never subscribed");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // 20 MB: far beyond the queue (4096 messages) and the sockets' buffers
+        const N: u64 = 20_000;
+        for i in 0..N {
+            conn.offer(1, i, &[7; 1000]);
+            conn.offer(2, i, &[7; 1000]); // not subscribed: not offered
+        }
+        let (mut got, mut last) = (0u64, None);
+        let missed: u64 = loop {
+            match ws.read().unwrap() {
+                Message::Binary(b) => {
+                    assert_eq!(b[..5], [1, 9, 0, 0, 0]);
+                    let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                    assert!(t < N && last.is_none_or(|l| t > l), "{t} after {last:?}");
+                    assert_eq!(b.len(), 1013);
+                    last = Some(t);
+                    got += 1;
+                }
+                Message::Text(t) => {
+                    let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                    assert_eq!(v["op"], "status");
+                    assert_eq!(v["level"], 1, "a warning");
+                    assert_eq!(v["id"], "dart.dropped");
+                    let m = v["message"].as_str().unwrap();
+                    let n = m.split("missed ").nth(1).unwrap();
+                    break n.split(' ').next().unwrap().parse().unwrap();
+                }
+                m => panic!("{m:?}"),
+            }
+        };
+        assert!(missed > 0 && got > 0, "got {got}, missed {missed}");
+        assert_eq!(got + missed, N);
+        // the end of the run: nothing queued, so a close
+        shared.stop.store(true, Ordering::Release);
+        conn.wake.notify_one();
+        assert!(matches!(ws.read(), Ok(Message::Close(_))));
+        assert!(server.join().unwrap());
+        let s = lock(&conn);
+        assert_eq!(
+            (s.report.offered, s.report.sent, s.report.dropped),
+            (N, got, missed)
+        );
+        assert!(!s.report.left_behind);
+        assert_eq!(shared.subscriptions.load(Ordering::Acquire), 0);
     }
 }
