@@ -146,6 +146,10 @@ struct Shared {
     /// whenever any client could be offered it: a client's offered count is then exactly
     /// what was published on its channels from its subscription on.
     subscriptions: AtomicUsize,
+    /// Subscriptions to the overlay: no frame is encoded to JPEG while there are none.
+    image_subscriptions: AtomicUsize,
+    /// The overlay's channel id.
+    image: Option<u64>,
     stop: AtomicBool,
 }
 
@@ -313,6 +317,8 @@ impl LiveView {
             bytes: AtomicUsize::new(0),
             frames: AtomicUsize::new(0),
             subscriptions: AtomicUsize::new(0),
+            image_subscriptions: AtomicUsize::new(0),
+            image: image_id,
             stop: AtomicBool::new(false),
         });
         let dropped_frames = Rc::new(Cell::new(0));
@@ -320,7 +326,7 @@ impl LiveView {
             let (tx, shared, dropped) = (tx.clone(), shared.clone(), dropped_frames.clone());
             let time = graph.time;
             d.stream(Box::new(move |tick: Tick, w, h, bgr: &[u8]| {
-                if shared.subscriptions.load(Ordering::Acquire) == 0 {
+                if shared.image_subscriptions.load(Ordering::Acquire) == 0 {
                     return;
                 }
                 if shared.frames.fetch_add(1, Ordering::AcqRel) >= FRAMES_IN_FLIGHT {
@@ -528,6 +534,15 @@ fn accept(listener: &TcpListener, shared: &Arc<Shared>, conns: &Conns, advertise
         };
         let _ = socket2::SockRef::from(&stream).set_send_buffer_size(SOCKET_SEND_BUFFER);
         let mut all = conns.lock().unwrap_or_else(|e| e.into_inner());
+        // the threads of connections that ended are joined now, not at the end of the
+        // run (a viewer that reconnects often leaves no threads behind)
+        for (_, h) in all.iter_mut() {
+            if h.as_ref().is_some_and(JoinHandle::is_finished)
+                && let Some(h) = h.take()
+            {
+                let _ = h.join();
+            }
+        }
         let open = all.iter().filter(|(c, _)| !lock(c).closed).count();
         if open >= MAX_CLIENTS {
             refused += 1;
@@ -739,8 +754,11 @@ fn client(stream: TcpStream, c: &Conn, shared: &Shared, hello: &[String]) -> boo
     s.queue.clear();
     s.control.clear();
     s.bytes = 0;
-    let subs = std::mem::take(&mut s.subs).len();
-    shared.subscriptions.fetch_sub(subs, Ordering::AcqRel);
+    let subs = std::mem::take(&mut s.subs);
+    shared.subscriptions.fetch_sub(subs.len(), Ordering::AcqRel);
+    if shared.image.is_some_and(|i| subs.contains_key(&i)) {
+        shared.image_subscriptions.fetch_sub(1, Ordering::AcqRel);
+    }
     true
 }
 
@@ -757,15 +775,22 @@ fn subscriptions(c: &Conn, shared: &Shared, text: &str) {
             for sub in m.subscriptions {
                 if s.subs.insert(sub.channel_id, sub.id).is_none() {
                     shared.subscriptions.fetch_add(1, Ordering::AcqRel);
+                    if Some(sub.channel_id) == shared.image {
+                        shared.image_subscriptions.fetch_add(1, Ordering::AcqRel);
+                    }
                 }
             }
         }
         ClientMessage::Unsubscribe(m) => {
             let before = s.subs.len();
+            let image = shared.image.and_then(|i| s.subs.get(&i).copied());
             s.subs.retain(|_, id| !m.subscription_ids.contains(id));
             shared
                 .subscriptions
                 .fetch_sub(before - s.subs.len(), Ordering::AcqRel);
+            if image.is_some_and(|id| m.subscription_ids.contains(&id)) {
+                shared.image_subscriptions.fetch_sub(1, Ordering::AcqRel);
+            }
         }
         _ => {}
     }
@@ -913,6 +938,8 @@ mod tests {
             bytes: AtomicUsize::new(0),
             frames: AtomicUsize::new(0),
             subscriptions: AtomicUsize::new(0),
+            image_subscriptions: AtomicUsize::new(0),
+            image: None,
             stop: AtomicBool::new(false),
         });
         let conn = Arc::new(Conn {
