@@ -252,6 +252,9 @@ pub struct Summary {
     /// How the flight ended (`--monte-carlo` names it for a mission not completed).
     #[serde(skip)]
     pub end: monte_carlo::End,
+    /// What `--foxglove` served, per client (absent without it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live_view: Option<crate::foxglove::LiveReport>,
 }
 
 #[derive(serde::Serialize)]
@@ -547,11 +550,11 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
                 .map_err(|e| Error::Run(format!("--record {e}")))?;
         }
         display::close(video, a.video.as_deref())?;
-        crate::foxglove::close(live);
+        let live = crate::foxglove::close(live);
         if let RunEnd::Fault(f) = &end {
             return Err(Error::run(f));
         }
-        return Ok(summarize(
+        let mut s = summarize(
             a,
             (graph_name, scenario, end_tick),
             &tracker,
@@ -559,7 +562,9 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             &end,
             base_hz,
             wall,
-        ));
+        );
+        s.0.live_view = live;
+        return Ok(s);
     }
     let bar = progress_bar(a, end_tick, base_hz);
     let chunk = base_hz; // one logical second per chunk
@@ -592,11 +597,11 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
             .map_err(|e| Error::Run(format!("--record {e}")))?;
     }
     display::close(video, a.video.as_deref())?;
-    crate::foxglove::close(live);
+    let live = crate::foxglove::close(live);
     if let RunEnd::Fault(f) = &end {
         return Err(Error::run(f));
     }
-    Ok(summarize(
+    let mut s = summarize(
         a,
         (graph_name, scenario, end_tick),
         &tracker,
@@ -604,7 +609,9 @@ pub fn simulate(a: &SimArgs) -> Result<(Summary, Vec<metrics::Sample>), Error> {
         &end,
         base_hz,
         wall,
-    ))
+    );
+    s.0.live_view = live;
+    Ok(s)
 }
 
 /// `--scenario hover`: the line graph `name` with its line started after the run ends
@@ -716,6 +723,7 @@ pub(crate) fn summary_of(
         realism: "ideal".into(),
         faults: Vec::new(),
         end: monte_carlo::End::of(tracker, end),
+        live_view: None,
     };
     (summary, tracker.samples.clone())
 }
