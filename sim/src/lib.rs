@@ -15,6 +15,7 @@
 //!   [`link_fault`]: a serial wire with loss and corruption (docs/faults.md).
 //! * Weather and realism of the plant (docs/simulator.md): [`wind`] (steady wind,
 //!   [`dryden`] turbulence, [`discrete_gust`]s), [`battery`] sag, [`thrust_spread`],
+//!   [`rotor_torque_turbulence`],
 //!   [`ground_effect`]; [`rotor_vibration`] of the IMU.
 //! * [`world`]: the world description (markers and gates) shared by the above.
 //! * [`noise_table`], [`noise_fit`]: the modelled camera's noise table and its fit to
@@ -42,6 +43,7 @@ pub mod noise_fit;
 pub mod noise_table;
 pub mod pilot;
 pub mod quadrotor;
+pub mod rotor_torque_turbulence;
 pub mod rotor_vibration;
 pub mod scene;
 pub mod t265;

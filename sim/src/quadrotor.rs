@@ -50,6 +50,7 @@
 
 use super::airframe::{Airframe, G, PRESETS, SPIN};
 use super::battery::{Battery, MotorTable};
+use super::rotor_torque_turbulence::TorqueTurbulence;
 use super::thrust_spread::Spread;
 use super::wind::{Wind, WindParams};
 use super::{ground_effect, thrust_spread};
@@ -133,6 +134,7 @@ pub const SPEC: BlockSpec = BlockSpec {
         ParamSpec::new("turbulence_speed", ParamKind::Float { min: 0.01, max: 100.0 }, "m/s")
             .default("1.0")
             .doc("lowest speed at which the frozen turbulence is carried past the drone"),
+        pos("turbulence_horizontal", 10.0, "1", "Dryden horizontal intensity sigma_u = sigma_v as a multiple of sigma_w (0 = the low-altitude form's ratio; 1 = isotropic)"),
         pos("gust_amplitude", 50.0, "m/s", "1-cosine discrete gust amplitude V_m (MIL-F-8785C; 0 = none)"),
         ParamSpec::new("gust_length", ParamKind::Float { min: 0.01, max: 1000.0 }, "m")
             .default("5.0")
@@ -150,6 +152,10 @@ pub const SPEC: BlockSpec = BlockSpec {
             .doc("the start state is drawn uniformly in [battery_soc - spread, battery_soc]"),
         pos("thrust_spread", 0.5, "1", "std of the per-rotor thrust gain, drawn per flight"),
         pos("moment_spread", 0.5, "1", "std of the per-rotor yaw-moment gain, drawn per flight"),
+        pos("torque_turbulence", 0.5, "1", "std of each rotor's relative drag-torque fluctuation from rotor-scale inflow turbulence (sim/rotor_torque_turbulence.rs; 0 = none)"),
+        ParamSpec::new("torque_turbulence_scale", ParamKind::Float { min: 0.01, max: 100.0 }, "m")
+            .default("1.0")
+            .doc("eddy scale L of the torque turbulence, carried past at turbulence_speed"),
         ParamSpec::new("ground_effect", ParamKind::Bool, "1")
             .default("false")
             .doc("Cheeseman-Bennett ground effect, bounded at z = R/2"),
@@ -356,7 +362,10 @@ impl Quadrotor {
         let moment = self
             .weather
             .as_ref()
-            .map_or(Spread::NONE.moment, |w| w.spread.moment);
+            .map_or(Spread::NONE.moment, |w| match &w.torque {
+                None => w.spread.moment,
+                Some(q) => std::array::from_fn(|i| w.spread.moment[i] * (1.0 + q.now[i])),
+            });
         for (((ri, ti), si), gi) in self.r.iter().zip(t).zip(SPIN).zip(moment) {
             tau += ri.cross(&Vector3::new(0.0, 0.0, -ti));
             tau.z += si * self.af.moment_constant * ti * gi;
@@ -471,7 +480,8 @@ impl Block for Quadrotor {
 /// spread and ground effect. Per-flight draws come from the plant's generator at the
 /// first release, in this order: rotor gains (8 normal draws, when a spread is set),
 /// battery start state (1 uniform, when battery_soc_spread > 0), then the wind's
-/// direction and turbulence state, then the wind's per-release draws.
+/// direction and turbulence state, then the wind's per-release draws, then the four draws
+/// of the rotor torque turbulence (sim/rotor_torque_turbulence.rs, when on).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Weather {
     pub wind: Option<Wind>,
@@ -479,6 +489,8 @@ pub struct Weather {
     soc_spread: f64,
     spread_sigma: (f64, f64),
     pub spread: Spread,
+    /// Rotor-scale inflow turbulence on the drag torques (None: off).
+    pub torque: Option<TorqueTurbulence>,
     /// Rotor radius of the ground effect, m (None: no ground effect).
     pub ground_radius: Option<f64>,
     /// Thrust factor of the battery for this release.
@@ -507,6 +519,7 @@ impl Weather {
                 _ => height0,
             },
             turbulence_speed: p.f64("turbulence_speed")?,
+            turbulence_horizontal: p.f64("turbulence_horizontal")?,
             gust_amplitude: p.f64("gust_amplitude")?,
             gust_length: p.f64("gust_length")?,
             gust_rate: p.f64("gust_rate")?,
@@ -525,6 +538,7 @@ impl Weather {
             None
         };
         let spread_sigma = (p.f64("thrust_spread")?, p.f64("moment_spread")?);
+        let sq = p.f64("torque_turbulence")?;
         let ground_radius = if p.bool("ground_effect")? {
             Some(match p.f64("rotor_radius")? {
                 r if r > 0.0 => r,
@@ -533,14 +547,27 @@ impl Weather {
         } else {
             None
         };
-        Ok(Self::new(
+        Self::new(
             wind,
             battery,
             p.f64("battery_soc_spread")?,
             spread_sigma,
             ground_radius,
             period,
-        ))
+        )
+        .or_else(|| (sq > 0.0).then(|| Self::off(period)))
+        .map(|mut w| {
+            if sq > 0.0 {
+                w.torque = Some(TorqueTurbulence::new(
+                    sq,
+                    p.f64("torque_turbulence_scale")?,
+                    p.f64("turbulence_speed")?,
+                    period,
+                ));
+            }
+            Ok(w)
+        })
+        .transpose()
     }
 
     /// The disturbances of a plant released every `period` seconds; None when all are
@@ -563,13 +590,26 @@ impl Weather {
             battery,
             soc_spread,
             spread_sigma,
-            spread: Spread::NONE,
             ground_radius,
+            ..Self::off(period)
+        })
+    }
+
+    /// Every disturbance off (the base of [`Self::new`]).
+    fn off(period: f64) -> Self {
+        Self {
+            wind: None,
+            battery: None,
+            soc_spread: 0.0,
+            spread_sigma: (0.0, 0.0),
+            spread: Spread::NONE,
+            torque: None,
+            ground_radius: None,
             battery_gain: 1.0,
             drawn: false,
             period,
             releases: 0,
-        })
+        }
     }
 
     /// The wind of this release, fixed frame.
@@ -609,6 +649,9 @@ impl Weather {
         }
         if let Some(w) = self.wind.as_mut() {
             w.sample(self.releases as f64 * self.period, rng);
+        }
+        if let Some(q) = self.torque.as_mut() {
+            q.sample(rng);
         }
         if let Some(b) = self.battery.as_mut() {
             let with_spread: [f64; 4] =
@@ -918,6 +961,37 @@ mod tests {
         q2.weather.as_mut().unwrap().battery_gain = low.gain();
         let d = q2.derivative(&q2.x);
         assert!((d.v.y - G * (gain - 1.0)).abs() < 1e-9, "{}", d.v.y);
+    }
+
+    #[test]
+    fn torque_turbulence_is_a_yaw_moment_of_two_sigma_c_m_t() {
+        use rand::SeedableRng;
+        let mut q = plant(DART2, 1000, 1000);
+        let mut w = Weather::off(0.001);
+        w.torque = Some(TorqueTurbulence::new(0.078, 0.18, 1.0, 0.001));
+        q.weather = Some(w);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let t0 = q.k_f * q.x.rotor[0] * q.x.rotor[0];
+        let (n, mut s2) = (200_000, 0.0);
+        for _ in 0..n {
+            q.update_weather(&mut rng);
+            let tau = q.derivative(&q.x).w.component_mul(&q.af.inertia);
+            let m = q.weather.as_ref().unwrap().torque.unwrap().now;
+            // the reaction torques of the four rotors with their own fluctuation
+            let want: f64 = SPIN
+                .iter()
+                .zip(m)
+                .map(|(si, ni)| si * q.af.moment_constant * t0 * (1.0 + ni))
+                .sum();
+            assert!((tau.z - want).abs() < 1e-12, "{} vs {want}", tau.z);
+            assert!(tau.x.abs() < 1e-12 && tau.y.abs() < 1e-12, "{tau}");
+            s2 += tau.z * tau.z;
+        }
+        // four independent rotors, two of each spin: RMS 2 σ c_m T̄ (200 s of a 0.18 s
+        // process: about 2 % standard error)
+        let rms = (s2 / f64::from(n)).sqrt();
+        let expect = 2.0 * 0.078 * q.af.moment_constant * t0;
+        assert!((rms / expect - 1.0).abs() < 0.08, "{rms} vs {expect}");
     }
 
     #[test]

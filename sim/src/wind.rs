@@ -21,7 +21,7 @@
 //! The wind is sampled once per plant release and held over its RK4 substeps.
 
 use super::discrete_gust::GustTrain;
-use super::dryden::Dryden;
+use super::dryden::{Dryden, LowAltitude};
 use nalgebra::Vector3;
 
 /// The wind parameters (all off by default).
@@ -39,6 +39,10 @@ pub struct WindParams {
     pub turbulence_height: f64,
     /// Lowest advection speed of the frozen field, m/s.
     pub turbulence_speed: f64,
+    /// Horizontal-to-vertical intensity ratio σ_u/σ_w = σ_v/σ_w (0: the low-altitude
+    /// form's 1/(0.177 + 0.000823 h)^0.4; 1: isotropic, MIL-F-8785C's form above
+    /// 2000 ft).
+    pub turbulence_horizontal: f64,
     /// Gust amplitude V_m, m/s (0: no gusts).
     pub gust_amplitude: f64,
     /// Gust length d_m, m.
@@ -75,8 +79,14 @@ impl Wind {
         Self {
             params,
             direction: None,
-            dryden: (params.turbulence_w20 > 0.0)
-                .then(|| Dryden::new(params.turbulence_height, params.turbulence_w20, speed, dt)),
+            dryden: (params.turbulence_w20 > 0.0).then(|| {
+                let mut s = LowAltitude::new(params.turbulence_height, params.turbulence_w20);
+                if params.turbulence_horizontal > 0.0 {
+                    s.sigma_u = params.turbulence_horizontal * s.sigma_w;
+                    s.sigma_v = s.sigma_u;
+                }
+                Dryden::with_scales(s, speed, dt)
+            }),
             gusts: (params.gust_amplitude > 0.0 && params.gust_rate > 0.0).then(|| {
                 GustTrain::new(
                     params.gust_amplitude,
@@ -180,6 +190,35 @@ mod tests {
         // L_u = 23 m at 20 m/s: 1.2 s correlation, 4000 s: about 2 % standard error
         assert!((eu / s.0 - 1.0).abs() < 0.08, "{eu} vs {}", s.0);
         assert!((ew / s.1 - 1.0).abs() < 0.08, "{ew} vs {}", s.1);
+    }
+
+    #[test]
+    fn the_horizontal_ratio_sets_sigma_u_and_sigma_v_from_sigma_w() {
+        // W20 = 5 m/s at 10 ft: σ_w = 0.5; ratio 1.6: σ_u = σ_v = 0.8, σ_w unchanged
+        let p = WindParams {
+            turbulence_w20: 5.0,
+            turbulence_height: 1.0,
+            turbulence_speed: 20.0,
+            turbulence_horizontal: 1.6,
+            ..Default::default()
+        };
+        let w = Wind::new(p, 0.01);
+        let s = w.dryden.unwrap().scales;
+        assert_eq!(
+            (s.sigma_u, s.sigma_v, s.sigma_w),
+            (1.6 * 0.5, 1.6 * 0.5, 0.5)
+        );
+        // 0 keeps the low-altitude form
+        let std = Wind::new(
+            WindParams {
+                turbulence_horizontal: 0.0,
+                ..p
+            },
+            0.01,
+        );
+        let s0 = std.dryden.unwrap().scales;
+        assert!((s0.sigma_u - LowAltitudeRef::at_10ft(5.0).0).abs() < 1e-12);
+        assert_eq!((s0.l_u, s0.l_w), (s.l_u, s.l_w));
     }
 
     /// The formulas of the standard at 10 ft, written out independently.
