@@ -133,22 +133,34 @@ fn thesis_profile_gate_mission_is_within_30_percent_of_the_real_flights() {
 }
 
 /// Thesis 4.6.2, hover 4 m in front of the marker (`--scenario hover`, estimate −
-/// set-point), the axis: σ_y FCF-CF 5.35, FCF-MF 4.01, SCF-MF-2DOF 1.77 cm;
-/// median over 8 seeds of each variant's hover. (σ_x of SCF-MF-2DOF 3.42 and -3DOF
-/// 2.54 cm: the two are the same flight along x here, docs/simulator.md.)
+/// set-point): σ_y FCF-CF 5.35, FCF-MF 4.01, SCF-MF-2DOF 1.77 cm (Fig. 4.14) and σ_x
+/// SCF-MF-2DOF 3.42, SCF-MF-3DOF 2.54 cm (Fig. 4.15: the yaw the 2DOF estimator
+/// ignores, 4.19); median over 8 seeds of each variant's hover.
 #[test]
 fn thesis_profile_hover_is_within_30_percent_of_the_real_flights() {
     let mut y = Vec::new();
-    for (graph, thesis) in [
-        ("dart10_fcf_cf", 5.35),
-        ("dart10_fcf_mf", 4.01),
-        ("dart11_scf_mf_2dof", 1.77),
+    let mut x = Vec::new();
+    for (graph, thesis_y, thesis_x) in [
+        ("dart10_fcf_cf", Some(5.35), None),
+        ("dart10_fcf_mf", Some(4.01), None),
+        ("dart11_scf_mf_2dof", Some(1.77), Some(3.42)),
+        ("dart12_scf_mf_3dof", None, Some(2.54)),
     ] {
         let s = study(&[graph, "--scenario", "hover", "--realism", "thesis"], 8);
-        let got = f(&s, &["sigma_estimate_cm", "y", "p50"]);
-        within(got, thesis, &format!("{graph} y"), &s["sigma_estimate_cm"]);
-        y.push(got);
+        if let Some(t) = thesis_y {
+            let got = f(&s, &["sigma_estimate_cm", "y", "p50"]);
+            within(got, t, &format!("{graph} y"), &s["sigma_estimate_cm"]);
+            y.push(got);
+        }
+        if let Some(t) = thesis_x {
+            let got = f(&s, &["sigma_estimate_cm", "x", "p50"]);
+            within(got, t, &format!("{graph} x"), &s["sigma_estimate_cm"]);
+            x.push(got);
+        }
     }
     // the thesis's ordering along y: the stabilised camera halves the error
     assert!(y[2] < y[1] / 2.0 && y[1] < y[0], "y: {y:?}");
+    // and along x: the yaw gimbal (3DOF) removes the heading error of the 2DOF
+    // estimator, by a third in the thesis (3.42 / 2.54 = 1.35)
+    assert!(x[0] > 1.2 * x[1], "x: {x:?}");
 }
