@@ -193,3 +193,108 @@ fn handshake(link: &mut Link, hello: &hil::Hello, timeout: Duration) -> Result<W
         }
     }
 }
+
+/// `dart launch GRAPH --lockstep --sim ADDR`: the handshake, made by the launcher
+/// before any node starts (docs/hil.md "The multi-process drone stack"). Sets the
+/// environment its nodes inherit: the `Welcome` (every node places the graph with it,
+/// `dart::hil::launch::place`) and the socket of the session (close-on-exec cleared:
+/// the bridge process takes it over). Returns the bridge's process name.
+pub fn launch_handshake(
+    name: &str,
+    graph: dart_framework::Graph,
+    seed: u64,
+    duration_s: f64,
+    addr: &str,
+    timeout: Duration,
+) -> Result<String, Error> {
+    use dart::hil::launch as hl;
+    use std::os::fd::IntoRawFd;
+    let peer: SocketAddr = addr
+        .to_socket_addrs()
+        .map_err(|e| Error::Input(format!("--sim {addr}: {e}")))?
+        .next()
+        .ok_or_else(|| Error::Input(format!("--sim {addr}: no address")))?;
+    let local = if peer.is_ipv4() {
+        "0.0.0.0:0"
+    } else {
+        "[::]:0"
+    };
+    let sock = UdpSocket::bind(local).map_err(|e| Error::Run(format!("udp socket: {e}")))?;
+    size_buffers(&sock, 8 << 20);
+    let rt = Runtime::new(graph, seed).map_err(Error::input)?;
+    let hello = hil::hello(&rt, name, seed, duration_s);
+    let session = std::process::id()
+        ^ (std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_nanos())
+            .unwrap_or(0));
+    let mut link = Link::new(
+        sock.try_clone()
+            .map_err(|e| Error::Run(format!("udp socket: {e}")))?,
+        peer,
+        session,
+        timeout,
+        NetFaults::default(),
+        seed,
+    );
+    let welcome = handshake(&mut link, &hello, timeout)?;
+    let (_, bridge) = hl::place(rt.graph.clone(), &welcome)
+        .map_err(|e| Error::Input(format!("--sim {addr}: {e}")))?;
+    drop(link);
+    let fd = sock.into_raw_fd();
+    // SAFETY: fd is the socket just made, left open for the nodes to inherit
+    if unsafe { libc::fcntl(fd, libc::F_SETFD, 0) } != 0 {
+        return Err(Error::Run(format!(
+            "--sim: cannot pass the socket on: {}",
+            std::io::Error::last_os_error()
+        )));
+    }
+    let json = serde_json::to_string(&welcome).map_err(Error::run)?;
+    // SAFETY: the launcher has started no thread yet (this runs before the Ctrl-C
+    // handler and the nodes)
+    unsafe {
+        std::env::set_var(hl::WELCOME_ENV, json);
+        std::env::set_var(hl::FD_ENV, fd.to_string());
+        std::env::set_var(hl::BRIDGE_ENV, &bridge);
+        std::env::set_var(hl::PEER_ENV, peer.to_string());
+        std::env::set_var(hl::SESSION_ENV, session.to_string());
+        std::env::set_var(hl::TIMEOUT_ENV, timeout.as_secs_f64().to_string());
+    }
+    eprintln!(
+        "{name} against the simulator at {peer}: lockstep, {} channels out, {} in, the HIL \
+         link in process `{bridge}`{}",
+        welcome.send.len(),
+        welcome.receive.len(),
+        if welcome.replace.is_empty() {
+            String::new()
+        } else {
+            format!("; modelled by the server: {}", welcome.replace.join(", "))
+        }
+    );
+    Ok(bridge)
+}
+
+/// `dart launch --sim ADDR`: loads the graph of the run and makes the handshake
+/// ([`launch_handshake`]).
+pub fn launch_for_sim(
+    shape: &super::node::RunShape,
+    addr: &str,
+    timeout_s: f64,
+) -> Result<(), Error> {
+    if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= 3600.0) {
+        return Err(Error::Input(format!(
+            "--sim-timeout {timeout_s} must be a positive number of seconds (at most 3600)"
+        )));
+    }
+    dart::load::positive_seconds("duration", shape.duration)?;
+    let graph = dart::load::load_runnable(&shape.graph, &shape.params)?;
+    launch_handshake(
+        &shape.graph,
+        graph,
+        shape.seed,
+        shape.duration,
+        addr,
+        Duration::from_secs_f64(timeout_s),
+    )
+    .map(|_| ())
+}

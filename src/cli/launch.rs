@@ -47,6 +47,13 @@ pub struct LaunchArgs {
     /// what the stack did, the largest deviation and the outcome).
     #[arg(long)]
     pub json: bool,
+    /// Hardware in the loop (with --lockstep): the drone graph against `dart sim-server`
+    /// at ADDR (host:port), its devices fed over UDP by one process (docs/hil.md).
+    #[arg(long, value_name = "ADDR", requires = "lockstep")]
+    pub sim: Option<String>,
+    /// With --sim: how long to wait for the simulator, seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0, requires = "sim")]
+    pub sim_timeout: f64,
 }
 
 /// `--fault kill:PROCESS@T` or `hang:PROCESS@T` (issue 15's "process killed").
@@ -155,6 +162,9 @@ pub fn launch(a: LaunchArgs) -> Result<Exit, Error> {
         .into());
     }
     let hang = Duration::from_secs_f64(hang);
+    if let Some(addr) = &a.sim {
+        super::hil_run::launch_for_sim(&a.shape, addr, a.sim_timeout)?;
+    }
     let (graph, plan, end) = a.shape.load()?;
     check_faults(&a, &plan)?;
     let prefix = a

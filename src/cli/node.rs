@@ -7,7 +7,7 @@ use dart::output::create_log;
 use dart::{Error, Exit};
 use dart_framework::exec::ipc::{
     self, IpcError, Plan, Up, Worker, run_realtime_recorder, run_realtime_worker, run_recorder,
-    run_worker, wait_stop,
+    wait_stop,
 };
 use dart_framework::exec::{Observer, RtConfig, Runtime};
 use dart_framework::graph::Override;
@@ -86,6 +86,8 @@ impl RunShape {
     pub fn load(&self) -> Result<(dart_framework::Graph, Plan, dart_framework::Tick), Error> {
         positive_seconds("duration", self.duration)?;
         let graph = load_runnable(&self.graph, &self.params)?;
+        // `dart launch --sim`: placed for the HIL link (docs/hil.md)
+        let graph = dart::hil::launch::place_from_env(graph).map_err(Error::Input)?;
         let end = duration_ticks(&graph.time, "duration", self.duration)?;
         let plan = Plan::new(&graph, self.seed, self.record.is_some())?;
         Ok((graph, plan, end))
@@ -308,10 +310,18 @@ fn run(
             .map_err(ipc)?;
     } else {
         let mut rec = own_log(a, &graph, plan, w)?;
-        let rt = Runtime::new_placed(graph, a.shape.seed, |b| plan.block_process[b] == w)
+        let mut rt = Runtime::new_placed(graph, a.shape.seed, |b| plan.block_process[b] == w)
             .map_err(Error::input)?;
         let obs = rec.as_mut().map(|r| r as &mut dyn Observer);
-        let Some(we) = run_worker(worker, plan, rt, end, obs).map_err(ipc)? else {
+        // `dart launch --sim`: the process that holds the HIL link
+        let mut bridge = dart::hil::launch::bridge_from_env(&mut rt, &plan.processes[w])
+            .map_err(Error::Input)?;
+        let hook = bridge.as_mut().map(|b| b as &mut dyn ipc::WindowHook);
+        let r = ipc::run_worker_hooked(worker, plan, rt, end, obs, hook);
+        if let Some(b) = &bridge {
+            eprintln!("{}", b.summary());
+        }
+        let Some(we) = r.map_err(ipc)? else {
             return Ok(());
         };
         if let Some(r) = rec {

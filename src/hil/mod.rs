@@ -17,6 +17,7 @@
 //! at its tick, as in one process, and the two logs equal the in-process run
 //! publication for publication. A lost datagram is asked for again ([`link`]).
 
+pub mod launch;
 pub mod link;
 pub mod proto;
 pub mod rt;

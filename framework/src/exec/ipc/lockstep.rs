@@ -246,6 +246,32 @@ impl Observer for Outlet<'_> {
     }
 }
 
+/// What a [`WindowHook`] lets its worker do next.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum HookStep {
+    /// Run windows up to (not past) this tick.
+    RunTo(Tick),
+    /// End the run at the tick the hook was called with (a stop request of `block`).
+    Stop { block: usize, reason: String },
+}
+
+/// A per-window hook of a lockstep worker (the hardware-in-the-loop bridge of `dart
+/// launch --sim`, docs/hil.md): called after `Start` with `done` 0 and after every
+/// window the worker ran to its end, when every release before `done` has run and
+/// before the worker publishes that progress. It may inject samples into `rt` (and
+/// send them to the other processes that read them through `out.released(tick, ch,
+/// slot)`, stamped with their publication tick) and bounds the next window.
+pub trait WindowHook {
+    fn window(
+        &mut self,
+        rt: &mut Runtime,
+        done: Tick,
+        out: &mut dyn Observer,
+    ) -> Result<HookStep, IpcError>;
+    /// The worker's share of the run has ended at `done` (its end, or a stop anywhere).
+    fn finish(&mut self, rt: &mut Runtime, done: Tick) -> Result<(), IpcError>;
+}
+
 /// Runs worker `w`'s blocks (`rt`, built with [`Runtime::new_placed`] for them) until
 /// `end` or the earliest stop request of any worker. Opens the data ports, announces
 /// the worker, waits for `Start`; does not send `Done` (the caller does, with what it
@@ -254,9 +280,21 @@ impl Observer for Outlet<'_> {
 pub fn run_worker(
     worker: &mut Worker,
     plan: &Plan,
+    rt: Runtime,
+    end: Tick,
+    record: Option<&mut dyn Observer>,
+) -> Result<Option<WorkerEnd>, IpcError> {
+    run_worker_hooked(worker, plan, rt, end, record, None)
+}
+
+/// [`run_worker`] with a [`WindowHook`] around every window.
+pub fn run_worker_hooked(
+    worker: &mut Worker,
+    plan: &Plan,
     mut rt: Runtime,
     end: Tick,
     record: Option<&mut dyn Observer>,
+    mut hook: Option<&mut dyn WindowHook>,
 ) -> Result<Option<WorkerEnd>, IpcError> {
     let w = worker.index();
     let n = plan.processes.len();
@@ -302,7 +340,20 @@ pub fn run_worker(
         stop: None,
     };
     let mut windows = 0u64;
+    // the hook's bound on the windows
+    let mut cap = Tick::MAX;
+    if let Some(h) = hook.as_deref_mut() {
+        match h.window(&mut rt, 0, &mut outlet)? {
+            HookStep::RunTo(t) => cap = t,
+            HookStep::Stop { reason, .. } => {
+                return Err(IpcError::Protocol(format!(
+                    "worker {w}: the run ended before its first window: {reason}"
+                )));
+            }
+        }
+    }
     while let Some(x) = peers.next_window(worker, plan, w, end)? {
+        let x = x.min(cap);
         for (ch, sub) in &mut subs {
             loop {
                 let Some(mut slot) = rt.feed_slot(*ch) else {
@@ -344,6 +395,19 @@ pub fn run_worker(
             }
             RunEnd::Fault(f) => return Err(IpcError::Invalid(f.to_string())),
         }
+        if let (Some(h), true) = (hook.as_deref_mut(), p.stop().is_none()) {
+            match h.window(&mut rt, x, &mut outlet)? {
+                HookStep::RunTo(t) => cap = t,
+                HookStep::Stop { block, reason } => {
+                    // the run ends at x: a stop request at x - 1 (x > 0 here)
+                    earlier(&mut peers.stop, Some((x - 1, block, reason.clone())));
+                    p = Progress::new(x).with_stop(x - 1, block, &reason);
+                }
+            }
+            if let Some(e) = outlet.error.take() {
+                return Err(e);
+            }
+        }
         peers.done[w] = p.done;
         // every process is past these ticks: a stop before them would be known
         outlet.flush(peers.done.iter().copied().min().unwrap_or(0));
@@ -352,6 +416,9 @@ pub fn run_worker(
         worker.publish_progress(&p, &wake)?;
     }
     peers.read(worker)?;
+    if let Some(h) = hook {
+        h.finish(&mut rt, peers.done[w])?;
+    }
     outlet.flush(peers.end(end));
     Ok(Some(WorkerEnd {
         done: peers.done[w],

@@ -45,7 +45,8 @@ pub use erased::{
 };
 pub use files::leftovers;
 pub use lockstep::{
-    PublicationDigest, START_TIMEOUT, WorkerEnd, run_recorder, run_worker, wait_start, wait_stop,
+    HookStep, PublicationDigest, START_TIMEOUT, WindowHook, WorkerEnd, run_recorder, run_worker,
+    run_worker_hooked, wait_start, wait_stop,
 };
 pub use plan::{ChannelPlan, DEFAULT_RECORDER, Plan, graph_hash};
 pub use realtime::{

@@ -1,0 +1,151 @@
+//! `dart launch GRAPH --lockstep --sim ADDR` (docs/hil.md "The multi-process drone
+//! stack"): the drone's graph as several real processes (iceoryx2 between them) against
+//! a real `dart sim-server` over UDP loopback. Its recorded log equals, publication for
+//! publication, the single-process `dart run GRAPH --lockstep --sim ADDR` log of the
+//! same mission and seed, through the end of the mission the server decides.
+
+mod common;
+
+use dart_framework::record::Log;
+use std::collections::BTreeMap;
+use std::net::UdpSocket;
+use std::process::{Command, Stdio};
+
+const BIN: &str = env!("CARGO_BIN_EXE_dart");
+
+fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+type Topics = BTreeMap<String, Vec<(u64, Vec<u8>)>>;
+
+fn by_topic(log: &Log) -> Topics {
+    let mut m: Topics = BTreeMap::new();
+    for msg in &log.messages {
+        m.entry(log.topics[msg.topic].clone())
+            .or_default()
+            .push((msg.tick, msg.bytes.clone()));
+    }
+    m
+}
+
+/// One session: `dart sim-server --once --json` and the drone command `drone` (with
+/// `--sim ADDR` appended); returns the drone's exit code and stderr, the server's exit
+/// code and JSON summary.
+fn session(scenario: &str, drone: &[&str]) -> (i32, String, i32, serde_json::Value) {
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    // the nodes of `dart launch` take a while to start on a loaded machine: the server
+    // waits for the first window longer than its default 5 s
+    let srv = Command::new(BIN)
+        .args(["sim-server", "--once", "--json", "--timeout", "60"])
+        .args(["--scenario", scenario, "--bind", &addr])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // the server binds before it prints; give it a moment, the drone repeats Hello
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut args = drone.to_vec();
+    args.extend(["--sim", &addr, "--sim-timeout", "30"]);
+    let (code, out, err) = common::dart(&args);
+    let s = srv.wait_with_output().unwrap();
+    let summary = serde_json::from_slice(&s.stdout).unwrap_or_else(|e| {
+        panic!(
+            "server summary ({e}): {}{}",
+            String::from_utf8_lossy(&s.stdout),
+            String::from_utf8_lossy(&s.stderr)
+        )
+    });
+    (
+        code,
+        format!("{out}{err}"),
+        s.status.code().unwrap_or(-1),
+        summary,
+    )
+}
+
+/// The first divergence of `mp` from `single`, topic by topic.
+fn assert_same(single: &Topics, mp: &Topics, what: &str) {
+    let a: Vec<&String> = single.keys().collect();
+    let b: Vec<&String> = mp.keys().collect();
+    assert_eq!(a, b, "{what}: topics");
+    for (t, s) in single {
+        let m = &mp[t];
+        for (i, (x, y)) in s.iter().zip(m).enumerate() {
+            assert!(
+                x == y,
+                "{what}: publication {i} of `{t}` differs (tick {} vs {})",
+                x.0,
+                y.0
+            );
+        }
+        assert_eq!(s.len(), m.len(), "{what}: publications of `{t}`");
+    }
+}
+
+fn mission(scenario: &str, graph: &str, seconds: &str) -> (Topics, serde_json::Value) {
+    let dir = common::tmp("hil-launch", scenario);
+    let _ = std::fs::create_dir_all(&dir);
+    let single = dir.join("single.mcap");
+    let mp = dir.join("mp.mcap");
+    let common_args = ["--lockstep", "--seed", "1", "--duration", seconds];
+    let mut run = vec!["run", graph];
+    run.extend(common_args);
+    run.extend(["--record", single.to_str().unwrap()]);
+    let (code, err, s_code, s_single) = session(scenario, &run);
+    assert_eq!(code, 0, "dart run --sim: {err}");
+    let mut launch = vec!["launch", graph];
+    launch.extend(common_args);
+    launch.extend(["--record", mp.to_str().unwrap()]);
+    let (code, err, s_code_mp, s_mp) = session(scenario, &launch);
+    assert_eq!(code, 0, "dart launch --sim: {err}");
+    // the processes of the run, the HIL link in the one that holds the pose and the
+    // mixer link
+    assert!(
+        err.contains("the HIL link in process `nav`"),
+        "dart launch --sim: {err}"
+    );
+    assert!(err.contains("started process `vision`"), "{err}");
+    assert!(err.contains("started process `log`"), "{err}");
+    assert_eq!(s_code, s_code_mp, "the server's verdicts");
+    // the server ran the same mission against both
+    assert_eq!(s_single["windows"], s_mp["windows"]);
+    for k in [
+        "completed",
+        "gates_crossed",
+        "sigma_truth_cm",
+        "sigma_estimate_cm",
+        "estimator_rms_error_cm",
+        "sim_seconds",
+        "samples",
+    ] {
+        assert_eq!(s_single["mission"][k], s_mp["mission"][k], "mission `{k}`");
+    }
+    let single = by_topic(&Log::read_file(single.to_str().unwrap()).unwrap());
+    let mp_log = Log::read_file(mp.to_str().unwrap()).unwrap();
+    let mp = by_topic(&mp_log);
+    assert_same(&single, &mp, &format!("{graph} multi-process"));
+    let _ = std::fs::remove_dir_all(&dir);
+    (mp, s_mp)
+}
+
+/// The gate mission to its end: the server ends the session 3 s after the mission
+/// reports complete (a stop the bridge process hands to every process).
+#[test]
+fn launch_gates_against_the_sim_server_equals_the_single_process_run() {
+    let (mp, summary) = mission("gates", "dart2_drone", "60");
+    // the mission completed, and the device outputs crossed the link into `nav`
+    assert_eq!(summary["mission"]["completed"], true, "{summary}");
+    assert!(mp["vio.pose"].len() > 40 * 200, "{}", mp["vio.pose"].len());
+    assert!(!mp["detector.detections"].is_empty());
+    assert!(!mp["link.rx"].is_empty() && !mp["link_tx.frame"].is_empty());
+    // the run ended where the server ended it, short of the 60 s asked for
+    let last = mp["vio.pose"].last().unwrap().0;
+    let base = 33_000u64;
+    assert!(last < 55 * base, "last pose at tick {last}");
+}
