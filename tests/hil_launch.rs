@@ -88,7 +88,9 @@ fn assert_same(single: &Topics, mp: &Topics, what: &str) {
     }
 }
 
-fn mission(scenario: &str, graph: &str, seconds: &str) -> (Topics, serde_json::Value) {
+/// Both runs of a mission: the multi-process log by topic, the server's summary of
+/// that session and the log's time base.
+fn mission(scenario: &str, graph: &str, seconds: &str) -> (Topics, serde_json::Value, u64) {
     let dir = common::tmp("hil-launch", scenario);
     let _ = std::fs::create_dir_all(&dir);
     let single = dir.join("single.mcap");
@@ -131,14 +133,14 @@ fn mission(scenario: &str, graph: &str, seconds: &str) -> (Topics, serde_json::V
     let mp = by_topic(&mp_log);
     assert_same(&single, &mp, &format!("{graph} multi-process"));
     let _ = std::fs::remove_dir_all(&dir);
-    (mp, s_mp)
+    (mp, s_mp, mp_log.base_hz)
 }
 
 /// The gate mission to its end: the server ends the session 3 s after the mission
 /// reports complete (a stop the bridge process hands to every process).
 #[test]
 fn launch_gates_against_the_sim_server_equals_the_single_process_run() {
-    let (mp, summary) = mission("gates", "dart2_drone", "60");
+    let (mp, summary, base) = mission("gates", "dart2_drone", "60");
     // the mission completed, and the device outputs crossed the link into `nav`
     assert_eq!(summary["mission"]["completed"], true, "{summary}");
     assert!(mp["vio.pose"].len() > 40 * 200, "{}", mp["vio.pose"].len());
@@ -146,6 +148,20 @@ fn launch_gates_against_the_sim_server_equals_the_single_process_run() {
     assert!(!mp["link.rx"].is_empty() && !mp["link_tx.frame"].is_empty());
     // the run ended where the server ended it, short of the 60 s asked for
     let last = mp["vio.pose"].last().unwrap().0;
-    let base = 33_000u64;
     assert!(last < 55 * base, "last pose at tick {last}");
+}
+
+/// The DART-1.2 line mission of chapter 4 to its end (the drone flies sim_dart1.ron's
+/// hover thrust): it completes through HIL, single-process and multi-process alike.
+#[test]
+fn launch_line_mission_completes_and_equals_the_single_process_run() {
+    let (mp, summary, base) = mission("line", "dart12_drone", "90");
+    assert_eq!(summary["mission"]["completed"], true, "{summary}");
+    // the line flown level: the altitude tracks its set-point within a centimetre
+    let sy = summary["mission"]["sigma_truth_cm"]["y"].as_f64().unwrap();
+    assert!(sy < 1.0, "altitude error {sy} cm");
+    assert!(mp["imu.imu"].len() > 60 * 200, "{}", mp["imu.imu"].len());
+    assert!(!mp["detector.detections"].is_empty());
+    let last = mp["imu.imu"].last().unwrap().0;
+    assert!(last < 80 * base, "last IMU sample at tick {last}");
 }
