@@ -39,10 +39,10 @@ fn by_topic(log: &Log) -> Topics {
 fn session(scenario: &str, drone: &[&str]) -> (i32, String, i32, serde_json::Value) {
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
-    // the nodes of `dart launch` take a while to start on a loaded machine: the server
-    // waits for the first window longer than its default 5 s
+    // the server's silence timeout is 2 s: the nodes of `dart launch` take longer to
+    // start on a loaded machine, the launcher keeps the session alive meanwhile
     let srv = Command::new(BIN)
-        .args(["sim-server", "--once", "--json", "--timeout", "60"])
+        .args(["sim-server", "--once", "--json", "--timeout", "2"])
         .args(["--scenario", scenario, "--bind", &addr])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -164,4 +164,45 @@ fn launch_line_mission_completes_and_equals_the_single_process_run() {
     assert!(!mp["detector.detections"].is_empty());
     let last = mp["imu.imu"].last().unwrap().0;
     assert!(last < 80 * base, "last IMU sample at tick {last}");
+}
+
+/// Rendered frames would reach the drone's detector in `vision` from the bridge `nav`:
+/// a placement the bridge cannot keep exact, refused with what to change.
+#[test]
+fn launch_refuses_a_placement_that_reads_the_link_outside_the_bridge() {
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let mut srv = Command::new(BIN)
+        .args([
+            "sim-server",
+            "--once",
+            "--timeout",
+            "2",
+            "--vision",
+            "rendered",
+        ])
+        .args(["--bind", &addr])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let (code, _, err) = common::dart(&[
+        "launch",
+        "dart2_drone",
+        "--lockstep",
+        "--duration",
+        "2",
+        "--sim",
+        &addr,
+    ]);
+    let _ = srv.wait();
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(
+            "`detector` reads `camera.frame`, fed over the HIL link, but runs in process \
+             `vision`, the link in `nav`: place it in `nav`"
+        ),
+        "{err}"
+    );
 }

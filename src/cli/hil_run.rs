@@ -241,6 +241,9 @@ pub fn launch_handshake(
     let (_, bridge) = hl::place(rt.graph.clone(), &welcome)
         .map_err(|e| Error::Input(format!("--sim {addr}: {e}")))?;
     drop(link);
+    let keep = sock
+        .try_clone()
+        .map_err(|e| Error::Run(format!("udp socket: {e}")))?;
     let fd = sock.into_raw_fd();
     // SAFETY: fd is the socket just made, left open for the nodes to inherit
     if unsafe { libc::fcntl(fd, libc::F_SETFD, 0) } != 0 {
@@ -260,6 +263,32 @@ pub fn launch_handshake(
         std::env::set_var(hl::SESSION_ENV, session.to_string());
         std::env::set_var(hl::TIMEOUT_ENV, timeout.as_secs_f64().to_string());
     }
+    // until the run starts (the nodes take seconds to start on a loaded machine), ask
+    // the server every 250 ms for the End of its first window: it hears from the drone
+    // and does not time out (`--timeout`); the bridge drops the repeated End
+    std::thread::spawn(move || {
+        let mut p = Vec::new();
+        dart::hil::proto::Nack {
+            all: false,
+            missing: Vec::new(),
+        }
+        .encode(&mut p);
+        let mut dg = Vec::new();
+        let mut seq = 1u32 << 30;
+        while !LAUNCH_STARTED.load(std::sync::atomic::Ordering::Acquire) {
+            dg.clear();
+            let h = dart::hil::proto::Header {
+                kind: Kind::Nack,
+                session,
+                seq,
+                window: 0,
+            };
+            dart::hil::proto::encode(&h, &p, &mut dg);
+            let _ = dart::hil::link::send_to(&keep, &dg, peer);
+            seq = seq.wrapping_add(1);
+            std::thread::sleep(Duration::from_millis(250));
+        }
+    });
     eprintln!(
         "{name} against the simulator at {peer}: lockstep, {} channels out, {} in, the HIL \
          link in process `{bridge}`{}",
@@ -272,6 +301,15 @@ pub fn launch_handshake(
         }
     );
     Ok(bridge)
+}
+
+/// Set when the launcher has started the run: the bridge process has the link.
+static LAUNCH_STARTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// `dart launch --sim`: the run has started (the keep-alive of [`launch_handshake`]
+/// ends).
+pub fn launch_started() {
+    LAUNCH_STARTED.store(true, std::sync::atomic::Ordering::Release);
 }
 
 /// `dart launch --sim ADDR`: loads the graph of the run and makes the handshake

@@ -282,6 +282,7 @@ fn supervise(
     }
     let started = Instant::now();
     co.send(Down::Start { t0_ns: 0 })?;
+    super::hil_run::launch_started();
     let mut done = vec![false; n];
     let mut last = vec![0u64; n];
     let mut moved = Instant::now();
