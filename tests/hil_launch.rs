@@ -36,7 +36,11 @@ fn by_topic(log: &Log) -> Topics {
 /// One session: `dart sim-server --once --json` and the drone command `drone` (with
 /// `--sim ADDR` appended); returns the drone's exit code and stderr, the server's exit
 /// code and JSON summary.
-fn session(scenario: &str, drone: &[&str]) -> (i32, String, i32, serde_json::Value) {
+fn session(
+    scenario: &str,
+    server_args: &[&str],
+    drone: &[&str],
+) -> (i32, String, i32, serde_json::Value) {
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
     // the server's silence timeout is 2 s: the nodes of `dart launch` take longer to
@@ -44,6 +48,7 @@ fn session(scenario: &str, drone: &[&str]) -> (i32, String, i32, serde_json::Val
     let srv = Command::new(BIN)
         .args(["sim-server", "--once", "--json", "--timeout", "2"])
         .args(["--scenario", scenario, "--bind", &addr])
+        .args(server_args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -91,7 +96,16 @@ fn assert_same(single: &Topics, mp: &Topics, what: &str) {
 /// Both runs of a mission: the multi-process log by topic, the server's summary of
 /// that session and the log's time base.
 fn mission(scenario: &str, graph: &str, seconds: &str) -> (Topics, serde_json::Value, u64) {
-    let dir = common::tmp("hil-launch", scenario);
+    mission_with(scenario, &[], graph, seconds)
+}
+
+fn mission_with(
+    scenario: &str,
+    server_args: &[&str],
+    graph: &str,
+    seconds: &str,
+) -> (Topics, serde_json::Value, u64) {
+    let dir = common::tmp("hil-launch", &format!("{scenario}{}", server_args.len()));
     let _ = std::fs::create_dir_all(&dir);
     let single = dir.join("single.mcap");
     let mp = dir.join("mp.mcap");
@@ -99,12 +113,12 @@ fn mission(scenario: &str, graph: &str, seconds: &str) -> (Topics, serde_json::V
     let mut run = vec!["run", graph];
     run.extend(common_args);
     run.extend(["--record", single.to_str().unwrap()]);
-    let (code, err, s_code, s_single) = session(scenario, &run);
+    let (code, err, s_code, s_single) = session(scenario, server_args, &run);
     assert_eq!(code, 0, "dart run --sim: {err}");
     let mut launch = vec!["launch", graph];
     launch.extend(common_args);
     launch.extend(["--record", mp.to_str().unwrap()]);
-    let (code, err, s_code_mp, s_mp) = session(scenario, &launch);
+    let (code, err, s_code_mp, s_mp) = session(scenario, server_args, &launch);
     assert_eq!(code, 0, "dart launch --sim: {err}");
     // the processes of the run, the HIL link in the one that holds the pose and the
     // mixer link
@@ -205,4 +219,22 @@ fn launch_refuses_a_placement_that_reads_the_link_outside_the_bridge() {
         ),
         "{err}"
     );
+}
+
+/// Through a lossy link (the server drops 10 % of what it sends, reorders 5 %,
+/// duplicates 2 %): the bridge asks again for what is lost, the logs stay equal.
+#[test]
+fn launch_through_10_percent_loss_equals_the_single_process_run() {
+    let (mp, summary, _) = mission_with(
+        "gates",
+        &["--net-faults", "loss=0.1,reorder=0.05,dup=0.02"],
+        "dart2_drone",
+        "6",
+    );
+    let link = &summary["link"];
+    let lost = link["fault_lost"].as_u64().unwrap();
+    let sent = link["datagrams_sent"].as_u64().unwrap() + lost;
+    assert!(lost * 20 > sent && lost * 6 < sent, "{lost} of {sent} lost");
+    assert!(link["retransmitted"].as_u64().unwrap() > 0);
+    assert!(mp["vio.pose"].len() > 6 * 190, "{}", mp["vio.pose"].len());
 }

@@ -49,7 +49,12 @@ pub struct LaunchArgs {
     pub json: bool,
     /// Hardware in the loop (with --lockstep): the drone graph against `dart sim-server`
     /// at ADDR (host:port), its devices fed over UDP by one process (docs/hil.md).
-    #[arg(long, value_name = "ADDR", requires = "lockstep")]
+    #[arg(
+        long,
+        value_name = "ADDR",
+        requires = "lockstep",
+        conflicts_with = "attach"
+    )]
     pub sim: Option<String>,
     /// With --sim: how long to wait for the simulator, seconds.
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0, requires = "sim")]
