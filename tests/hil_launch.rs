@@ -210,7 +210,14 @@ fn launch_refuses_a_placement_that_reads_the_link_outside_the_bridge() {
         "--sim",
         &addr,
     ]);
+    // told Bye, the server ends the session without waiting for its 2 s timeout
+    let t = std::time::Instant::now();
     let _ = srv.wait();
+    assert!(
+        t.elapsed().as_secs_f64() < 2.0,
+        "the server waited {:?}",
+        t.elapsed()
+    );
     assert_eq!(code, 2, "{err}");
     assert!(
         err.contains(

@@ -238,8 +238,14 @@ pub fn launch_handshake(
         seed,
     );
     let welcome = handshake(&mut link, &hello, timeout)?;
-    let (_, bridge) = hl::place(rt.graph.clone(), &welcome)
-        .map_err(|e| Error::Input(format!("--sim {addr}: {e}")))?;
+    let (_, bridge) = match hl::place(rt.graph.clone(), &welcome) {
+        Ok(x) => x,
+        Err(e) => {
+            // the server need not wait for its timeout
+            let _ = link.close(0, Duration::ZERO);
+            return Err(Error::Input(format!("--sim {addr}: {e}")));
+        }
+    };
     drop(link);
     let keep = sock
         .try_clone()
