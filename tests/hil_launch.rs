@@ -245,3 +245,94 @@ fn launch_through_10_percent_loss_equals_the_single_process_run() {
     assert!(link["retransmitted"].as_u64().unwrap() > 0);
     assert!(mp["vio.pose"].len() > 6 * 190, "{}", mp["vio.pose"].len());
 }
+
+/// `dart launch dart2_drone --sim ADDR` in real time (no `--lockstep`): the processes
+/// nav, vision and log against a real-time `dart sim-server`, the HIL link's threads in
+/// `nav` (docs/hil.md "The multi-process drone stack"). The server's clock starts with
+/// the drone's (its first sample), not at the handshake seconds earlier: the drone
+/// flies the gate mission (gate 0 crossed in 15 s, position held within centimetres),
+/// and the recorded log's replay agrees with the run's own verdict (a loaded machine
+/// may miss deadlines: the test never asks that it did not).
+#[test]
+fn launch_in_real_time_flies_and_its_replay_agrees_with_the_verdict() {
+    let dir = common::tmp("hil-launch", "rt");
+    let _ = std::fs::create_dir_all(&dir);
+    let log = dir.join("rt.mcap");
+    let l = log.to_str().unwrap();
+    let (code, err, s_code, s) = session(
+        "gates",
+        &[],
+        &[
+            "launch",
+            "dart2_drone",
+            "--seed",
+            "1",
+            "--duration",
+            "15",
+            "--record",
+            l,
+        ],
+    );
+    assert_eq!(code, 0, "dart launch --sim: {err}");
+    assert!(s_code == 0 || s_code == 1, "server: {s}");
+    assert_eq!(s["realtime"], true, "{s}");
+    assert!(err.contains("real time, 3 channels out, 3 in, the HIL link in process `nav`"));
+    // the bridge's link line: samples both ways, none lost on loopback
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("HIL real time over UDP"))
+        .unwrap_or_else(|| panic!("no HIL line:\n{err}"));
+    assert!(line.contains("15.000 s;"), "{line}");
+    assert!(!line.contains(" 0 received"), "{line}");
+    // the mission flew: the server's tracking figures (truth against set-point) are
+    // within 20 cm, and the pose it fed (the T265's, through the bridge and the
+    // recorder: +y is up) shows the flight
+    let m = &s["mission"];
+    assert_eq!(m["sim_seconds"].as_f64().unwrap(), 15.0, "{m}");
+    for axis in ["x", "y", "z"] {
+        let sigma = m["sigma_truth_cm"][axis].as_f64().unwrap();
+        assert!(sigma < 20.0, "{axis}: {sigma} cm\n{m}");
+    }
+    // the log holds what the network fed the bridge (sent on to the recorder)
+    let rec = Log::read_file(l).unwrap();
+    let poses: Vec<(u64, dart_framework::msg::Pose)> = common::series(&rec, "vio.pose");
+    // it starts hovering at 1 m (hil_dart2.ron): it stays airborne, within 20 cm of
+    // that height, and flies the course (-z) for more than 3 m
+    let lowest = poses.iter().map(|p| p.1.p_fixed.y).fold(f64::MAX, f64::min);
+    let highest = poses.iter().map(|p| p.1.p_fixed.y).fold(f64::MIN, f64::max);
+    assert!(
+        lowest > 0.8 && highest < 1.2,
+        "height {lowest}..{highest} m"
+    );
+    let z0 = poses[0].1.p_fixed.z;
+    let flown = poses.iter().map(|p| z0 - p.1.p_fixed.z).fold(0.0, f64::max);
+    assert!(
+        flown > 3.0,
+        "flew {flown} m along the course in {} poses",
+        poses.len()
+    );
+    let topics = by_topic(&rec);
+    for t in [
+        "vio.pose",
+        "link.rx",
+        "detector.detections",
+        "control.command",
+    ] {
+        let n = topics.get(t).map_or(0, Vec::len);
+        assert!(n > 0, "no `{t}` in the log: {:?}", topics.keys());
+    }
+    // the run's own verdict agrees with the replay of its log (the network-fed nodes
+    // fed back, as for `dart run --sim`)
+    let verdict = err
+        .lines()
+        .find_map(|l| l.strip_prefix("verdict: "))
+        .unwrap_or_else(|| panic!("no verdict:\n{err}"));
+    let (rcode, out, rerr) = common::dart(&["replay", l, "--sources", "vio,camera,link,detector"]);
+    if verdict.starts_with("reproducible") || verdict.starts_with("outputs exact") {
+        assert_eq!(rcode, 0, "{verdict}\n{out}{rerr}");
+        assert!(out.contains("replay ok"), "{out}");
+    } else {
+        assert!(rcode == 0 || rcode == 1, "replay read the log: {out}{rerr}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

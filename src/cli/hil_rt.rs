@@ -19,7 +19,9 @@ use dart::hil::{self, Welcome};
 use dart::output::create_log;
 use dart::{Error, Exit};
 use dart_framework::Tick;
-use dart_framework::exec::{Fanout, Observer, RtConfig, RtExecutor, SinkHandle, SourceHandle};
+use dart_framework::exec::{
+    ClassLink, Fanout, Observer, RtConfig, RtExecutor, RtReport, SinkHandle, SourceHandle,
+};
 use dart_framework::msg::AnySlot;
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
@@ -86,6 +88,18 @@ impl Sender {
     }
 }
 
+/// An observer handed in (the worker's recorder), in a [`Fanout`].
+struct Passed<'a>(&'a mut dyn Observer);
+
+impl Observer for Passed<'_> {
+    fn published(&mut self, tick: Tick, ch: usize, slot: &dyn AnySlot) {
+        self.0.published(tick, ch, slot);
+    }
+    fn released(&mut self, stamp: Tick, ch: usize, slot: &dyn AnySlot) {
+        self.0.released(stamp, ch, slot);
+    }
+}
+
 /// Sends the drone channels no device node drains (the mission table's set-points),
 /// from the observer.
 struct Mirror<'a> {
@@ -118,17 +132,127 @@ pub fn run(
     for w in ex.warnings() {
         eprintln!("warning: {w}");
     }
+    let mut rec = match s.record {
+        Some(p) => Some(create_log(p, &ex.graph, seed, s.wires)?),
+        None => None,
+    };
+    dart::on_interrupt(ex.stop_handle());
+    let peer = link.peer();
+    eprintln!(
+        "{name} against the simulator at {peer}: real time, {} channels out, {} in",
+        welcome.send.len(),
+        welcome.receive.len()
+    );
+    let (report, served) = serve(
+        &mut ex,
+        name,
+        welcome,
+        link,
+        s.timeout,
+        None,
+        welcome.end_tick,
+        rec.as_mut().map(|r| r as &mut dyn Observer),
+    )?;
+    if let Some(r) = rec.as_mut() {
+        r.finish(&report.end)
+            .map_err(|e| Error::Run(format!("--record {e}")))?;
+    }
+    eprint!("{}", report.summary());
+    served.finish(&report, s.addr, base_hz)
+}
+
+/// What the link of a real-time HIL run counted, and what it needs for its last line.
+pub struct Served {
+    c: RtCounters,
+    silent: Option<f64>,
+    safe: SafeWatch,
+    peer: SocketAddr,
+    window: Tick,
+    timeout: Duration,
+}
+
+impl Served {
+    /// Prints the link's line and verdict; the run's error when the simulator went
+    /// silent or a block faulted.
+    pub fn finish(&self, report: &RtReport, addr: &str, base_hz: u64) -> Result<Exit, Error> {
+        let c = &self.c;
+        let silent = self.silent;
+        let reproducible = report.reproducible()
+            && c.late == 0
+            && c.lost == 0
+            && c.incomplete == 0
+            && silent.is_none();
+        let secs = |t: Tick| t as f64 / base_hz as f64;
+        eprintln!(
+            "HIL real time over UDP with {}: {:.3} s; samples {} received, {} sent; late {} \
+             (more than {:.1} ms after their tick), lost {}, incomplete {} (dropped: a chunk \
+             missing), stale {}, bad {}; longest silence {:.3} s; {}",
+            self.peer,
+            secs(report.end.tick()),
+            c.received,
+            c.sent,
+            c.late,
+            self.window as f64 * 1e3 / base_hz as f64,
+            c.lost,
+            c.incomplete,
+            c.stale,
+            c.bad,
+            c.longest_silence_s,
+            if reproducible {
+                "reproducible"
+            } else {
+                "NOT reproducible: late, lost or incomplete samples, a missed deadline, or a \
+                 silent simulator"
+            }
+        );
+        if let dart_framework::exec::RunEnd::Fault(f) = &report.end {
+            return Err(Error::run(f));
+        }
+        if let Some(quiet) = silent {
+            let heard = self.safe.heard();
+            return Err(Error::Run(format!(
+                "--sim {addr}: the simulator went silent at {:.3} s of the run (its last \
+                 datagram) and sent nothing for {quiet:.1} s (--sim-timeout {:.1}): the run \
+                 was ended at {:.3} s; safe behaviours on the stale inputs after {:.3} s: {}",
+                secs(heard),
+                self.timeout.as_secs_f64(),
+                secs(report.end.tick()),
+                secs(heard),
+                describe(&self.safe.after(heard), base_hz)
+            )));
+        }
+        Ok(Exit::Ok)
+    }
+}
+
+/// Runs `ex` until `end` with the HIL link's threads around it: a receiver that
+/// publishes what arrives on the device nodes' outputs, a sender per device node, the
+/// observer's mirror of the channels no device drains. `out`: the worker's link to the
+/// other processes of a `dart launch` run, through which the bridge also sends what its
+/// network-fed nodes publish, and their progress. Tells the server Bye at the end.
+#[allow(clippy::too_many_arguments)]
+pub fn serve(
+    ex: &mut RtExecutor,
+    name: &str,
+    welcome: &Welcome,
+    link: Link,
+    timeout: Duration,
+    out: Option<Arc<dyn dart_framework::exec::Link>>,
+    end: Tick,
+    extra: Option<&mut dyn Observer>,
+) -> Result<(RtReport, Served), Error> {
     let wiring = ex.wiring().clone();
     let chan = |n: &String| {
         wiring
             .channel(n)
             .ok_or_else(|| Error::Input(format!("the server names `{n}`, not a channel of {name}")))
     };
-    // what arrives: wire channel -> (source handle, output port)
+    // what arrives: wire channel -> (source handle, output port, channel)
     let mut sources: Vec<(usize, SourceHandle)> = Vec::new();
-    let mut recv: Vec<(usize, usize)> = Vec::new();
+    let mut recv: Vec<(usize, usize, usize)> = Vec::new();
     for n in &welcome.receive {
-        let c = &wiring.channels[chan(n)?];
+        let ch = chan(n)?;
+        let c = &wiring.channels[ch];
         let i = match sources.iter().position(|(b, _)| *b == c.block) {
             Some(i) => i,
             None => {
@@ -137,7 +261,7 @@ pub fn run(
                 sources.len() - 1
             }
         };
-        recv.push((i, c.port));
+        recv.push((i, c.port, ch));
     }
     // what leaves: through the sink of the device node that drains it, or the observer
     let mut sinks: Vec<Drain> = Vec::new();
@@ -174,15 +298,19 @@ pub fn run(
         sent: AtomicU64::new(0),
     });
     let stop = Arc::new(AtomicBool::new(false));
-    let mut rec = match s.record {
-        Some(p) => Some(create_log(p, &ex.graph, seed, s.wires)?),
-        None => None,
-    };
     let mut safe = SafeWatch::new(&ex.graph, &wiring);
     let last_heard = safe.last_heard.clone();
-    dart::on_interrupt(ex.stop_handle());
     let window = welcome.window;
-    let timeout = s.timeout;
+    let fed_blocks: Vec<usize> = sources.iter().map(|(b, _)| *b).collect();
+    // (block, period, deadline) of each network-fed node, from its first channel
+    let fed_progress: Vec<(usize, Tick, Tick)> = fed_blocks
+        .iter()
+        .filter_map(|&b| {
+            let ch = wiring.outputs(b).next()?;
+            let c = &wiring.channels[ch];
+            Some((b, c.period, c.deadline))
+        })
+        .collect();
     let (report, (mut c, silent)) = std::thread::scope(|scope| {
         // receiver: publish what arrives, whole, on the device nodes' outputs
         let rx_stop = stop.clone();
@@ -193,8 +321,36 @@ pub fn run(
             let mut re: Vec<Reassembly> = recv.iter().map(|_| Reassembly::default()).collect();
             let mut heard = Instant::now();
             let mut silent = None;
+            // `dart launch`: what the network-fed nodes publish goes to the other
+            // processes too (the recorder), with their progress: every release before
+            // now less the channel's deadline is complete (a later sample is stamped
+            // after now)
+            let ch_of: Vec<usize> = recv.iter().map(|r| r.2).collect();
+            let mut fwd = match out.as_deref().map(|l| l.open(0, &fed_blocks, &[])) {
+                Some(Ok(cl)) => Some((
+                    cl,
+                    ch_of
+                        .iter()
+                        .map(|&ch| wiring.channels[ch].msg.new_slot())
+                        .collect::<Vec<_>>(),
+                )),
+                Some(Err(e)) => {
+                    eprintln!("warning: the HIL bridge cannot reach the other processes: {e}");
+                    None
+                }
+                None => None,
+            };
+            let progress = |fwd: &mut Option<(Box<dyn ClassLink>, Vec<Box<dyn AnySlot>>)>,
+                            now: Tick| {
+                if let Some((cl, _)) = fwd.as_mut() {
+                    for &(b, period, deadline) in &fed_progress {
+                        cl.completed(b, now.saturating_sub(deadline) / period.max(1));
+                    }
+                }
+            };
             while !rx_stop.load(Ordering::Acquire) {
                 let got = link.recv(Duration::from_millis(20));
+                progress(&mut fwd, sources.first().map_or(0, |(_, s)| s.now_tick()));
                 let quiet = heard.elapsed().as_secs_f64();
                 let Ok(Some((h, p))) = got else {
                     c.longest_silence_s = c.longest_silence_s.max(quiet);
@@ -223,16 +379,23 @@ pub fn run(
                     continue;
                 };
                 let w = usize::from(d.channel);
-                let Some(&(hi, port)) = recv.get(w) else {
+                let Some(&(hi, port, _)) = recv.get(w) else {
                     c.bad += 1;
                     continue;
                 };
                 if let Some((tick, bytes)) = re[w].push(&d)
                     && let Some(stamp) = sources[hi].1.publish_bytes(port, &bytes)
-                    && stamp > tick + window
                 {
-                    c.late += 1;
+                    if stamp > tick + window {
+                        c.late += 1;
+                    }
+                    if let Some((cl, slots)) = fwd.as_mut()
+                        && slots[w].decode(&bytes).is_ok()
+                    {
+                        cl.output(sources[hi].0, ch_of[w], stamp, &*slots[w]);
+                    }
                 }
+                progress(&mut fwd, sources.first().map_or(0, |(_, s)| s.now_tick()));
             }
             for r in &mut re {
                 r.finish();
@@ -275,16 +438,12 @@ pub fn run(
             tx: &tx,
             buf: Vec::new(),
         };
-        eprintln!(
-            "{name} against the simulator at {peer}: real time, {} channels out, {} in",
-            welcome.send.len(),
-            welcome.receive.len()
-        );
+        let mut extra = extra.map(Passed);
         let mut obs = Fanout::new()
-            .with(rec.as_mut())
+            .with(extra.as_mut())
             .with(&mut mirror)
             .with(&mut safe);
-        let report = ex.run(welcome.end_tick, Some(&mut obs));
+        let report = ex.run(end, Some(&mut obs));
         stop.store(true, Ordering::Release);
         let counts = rx.join().unwrap_or_default();
         (report, counts)
@@ -304,55 +463,88 @@ pub fn run(
     for _ in 0..3 {
         let _ = dart::hil::link::send_to(&sock, &bye, peer);
     }
-    if let Some(r) = rec.as_mut() {
-        r.finish(&report.end)
-            .map_err(|e| Error::Run(format!("--record {e}")))?;
-    }
     c.sent = tx.sent.load(Ordering::Relaxed);
-    eprint!("{}", report.summary());
-    let reproducible = report.reproducible()
-        && c.late == 0
-        && c.lost == 0
-        && c.incomplete == 0
-        && silent.is_none();
-    let secs = |t: Tick| t as f64 / base_hz as f64;
-    eprintln!(
-        "HIL real time over UDP with {peer}: {:.3} s; samples {} received, {} sent; late {} \
-         (more than {:.1} ms after their tick), lost {}, incomplete {} (dropped: a chunk \
-         missing), stale {}, bad {}; longest silence {:.3} s; {}",
-        secs(report.end.tick()),
-        c.received,
-        c.sent,
-        c.late,
-        window as f64 * 1e3 / base_hz as f64,
-        c.lost,
-        c.incomplete,
-        c.stale,
-        c.bad,
-        c.longest_silence_s,
-        if reproducible {
-            "reproducible"
-        } else {
-            "NOT reproducible: late, lost or incomplete samples, a missed deadline, or a \
-             silent simulator"
+    Ok((
+        report,
+        Served {
+            c,
+            silent,
+            safe,
+            peer,
+            window,
+            timeout,
+        },
+    ))
+}
+
+/// `dart launch GRAPH --sim ADDR` in real time: the bridge process's run
+/// ([`dart_framework::exec::ipc::RunHook`]), the threads of [`serve`] around its
+/// worker's run, with what its network-fed nodes publish sent to the other processes.
+pub struct RtBridge {
+    welcome: Welcome,
+    link: Option<Link>,
+    addr: String,
+    served: Option<Served>,
+}
+
+impl RtBridge {
+    /// The bridge of process `process` when it is the one of a HIL run
+    /// (`dart::hil::launch::link_from_env`).
+    pub fn from_env(process: &str) -> Result<Option<RtBridge>, Error> {
+        let Some((welcome, link)) =
+            dart::hil::launch::link_from_env(process).map_err(Error::Input)?
+        else {
+            return Ok(None);
+        };
+        Ok(Some(RtBridge {
+            addr: link.peer().to_string(),
+            welcome,
+            link: Some(link),
+            served: None,
+        }))
+    }
+
+    /// Prints the link's line and verdict (see [`Served::finish`]).
+    pub fn finish(&self, report: &RtReport, base_hz: u64) -> Result<Exit, Error> {
+        match &self.served {
+            Some(s) => s.finish(report, &self.addr, base_hz),
+            None => Err(Error::Run("the HIL link did not run".into())),
         }
-    );
-    if let dart_framework::exec::RunEnd::Fault(f) = &report.end {
-        return Err(Error::run(f));
     }
-    if let Some(quiet) = silent {
-        let heard = safe.heard();
-        return Err(Error::Run(format!(
-            "--sim {}: the simulator went silent at {:.3} s of the run (its last datagram) \
-             and sent nothing for {quiet:.1} s (--sim-timeout {:.1}): the run was ended at \
-             {:.3} s; safe behaviours on the stale inputs after {:.3} s: {}",
-            s.addr,
-            secs(heard),
-            timeout.as_secs_f64(),
-            secs(report.end.tick()),
-            secs(heard),
-            describe(&safe.after(heard), base_hz)
-        )));
+}
+
+impl dart_framework::exec::ipc::RunHook for RtBridge {
+    fn run(
+        &mut self,
+        ex: &mut RtExecutor,
+        link: Arc<dyn dart_framework::exec::Link>,
+        end: Tick,
+        obs: Option<&mut dyn Observer>,
+    ) -> RtReport {
+        let Some(hil) = self.link.take() else {
+            return ex.run(end, obs);
+        };
+        let timeout = hil.timeout();
+        let welcome = self.welcome.clone();
+        match serve(
+            ex,
+            "the bridge",
+            &welcome,
+            hil,
+            timeout,
+            Some(link),
+            end,
+            obs,
+        ) {
+            Ok((report, served)) => {
+                self.served = Some(served);
+                report
+            }
+            Err(e) => {
+                eprintln!("HIL link: {e}");
+                // (the executor has not run: its report says so, no release done)
+                ex.run(0, None)
+            }
+        }
     }
-    Ok(Exit::Ok)
 }

@@ -206,6 +206,7 @@ pub fn launch_handshake(
     duration_s: f64,
     addr: &str,
     timeout: Duration,
+    realtime: bool,
 ) -> Result<String, Error> {
     use dart::hil::launch as hl;
     use std::os::fd::IntoRawFd;
@@ -222,7 +223,8 @@ pub fn launch_handshake(
     let sock = UdpSocket::bind(local).map_err(|e| Error::Run(format!("udp socket: {e}")))?;
     size_buffers(&sock, 8 << 20);
     let rt = Runtime::new(graph, seed).map_err(Error::input)?;
-    let hello = hil::hello(&rt, name, seed, duration_s);
+    let mut hello = hil::hello(&rt, name, seed, duration_s);
+    hello.realtime = realtime;
     let session = std::process::id()
         ^ (std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -296,8 +298,9 @@ pub fn launch_handshake(
         }
     });
     eprintln!(
-        "{name} against the simulator at {peer}: lockstep, {} channels out, {} in, the HIL \
+        "{name} against the simulator at {peer}: {}, {} channels out, {} in, the HIL \
          link in process `{bridge}`{}",
+        if realtime { "real time" } else { "lockstep" },
         welcome.send.len(),
         welcome.receive.len(),
         if welcome.replace.is_empty() {
@@ -339,6 +342,7 @@ pub fn launch_for_sim(
         shape.duration,
         addr,
         Duration::from_secs_f64(timeout_s),
+        !shape.lockstep,
     )
     .map(|_| ())
 }

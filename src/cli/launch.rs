@@ -47,14 +47,10 @@ pub struct LaunchArgs {
     /// what the stack did, the largest deviation and the outcome).
     #[arg(long)]
     pub json: bool,
-    /// Hardware in the loop (with --lockstep): the drone graph against `dart sim-server`
-    /// at ADDR (host:port), its devices fed over UDP by one process (docs/hil.md).
-    #[arg(
-        long,
-        value_name = "ADDR",
-        requires = "lockstep",
-        conflicts_with = "attach"
-    )]
+    /// Hardware in the loop: the drone graph against `dart sim-server` at ADDR
+    /// (host:port), its devices fed over UDP by one process (docs/hil.md); in lockstep
+    /// with --lockstep, else in real time.
+    #[arg(long, value_name = "ADDR", conflicts_with = "attach")]
     pub sim: Option<String>,
     /// With --sim: how long to wait for the simulator, seconds.
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0, requires = "sim")]

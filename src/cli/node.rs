@@ -6,8 +6,8 @@ use dart::load::{duration_ticks, load_runnable, positive_seconds};
 use dart::output::create_log;
 use dart::{Error, Exit};
 use dart_framework::exec::ipc::{
-    self, IpcError, Plan, Up, Worker, run_realtime_recorder, run_realtime_worker, run_recorder,
-    wait_stop,
+    self, IpcError, Plan, Up, Worker, run_realtime_recorder, run_realtime_worker_hooked,
+    run_recorder, wait_stop,
 };
 use dart_framework::exec::{Observer, RtConfig, Runtime};
 use dart_framework::graph::Override;
@@ -163,7 +163,12 @@ pub fn node(a: NodeArgs) -> Result<Exit, Error> {
     unsafe {
         libc::signal(libc::SIGINT, libc::SIG_IGN);
     }
-    let (graph, plan, end) = a.shape.load()?;
+    let (mut graph, plan, end) = a.shape.load()?;
+    if !a.shape.lockstep {
+        // `dart launch --sim` in real time: the blocks the server models are fed (after
+        // the plan, which every process and the launcher make alike)
+        dart::hil::launch::feed_from_env(&mut graph).map_err(Error::Input)?;
+    }
     let Some(w) = plan.index(&a.process) else {
         let recorder = if a.shape.record.is_none() && graph.recorder.as_deref() == Some(&a.process)
         {
@@ -211,7 +216,10 @@ pub fn node(a: NodeArgs) -> Result<Exit, Error> {
             ..RtConfig::default()
         };
         let mut rec = own_log(&a, &graph, &plan, w)?;
-        let r = run_realtime_worker(
+        let base_hz = graph.time.base_hz;
+        // `dart launch --sim`: the process that holds the HIL link
+        let mut bridge = super::hil_rt::RtBridge::from_env(&plan.processes[w])?;
+        let r = run_realtime_worker_hooked(
             &plan,
             w,
             graph,
@@ -219,11 +227,16 @@ pub fn node(a: NodeArgs) -> Result<Exit, Error> {
             cfg,
             end,
             rec.as_mut().map(|r| r as &mut dyn Observer),
+            bridge.as_mut().map(|b| b as &mut dyn ipc::RunHook),
         );
         return match r {
             Ok(Some(e)) => {
                 for line in e.report.summary().lines() {
                     eprintln!("{tag} {line}");
+                }
+                if let Some(b) = &bridge {
+                    b.finish(&e.report, base_hz)
+                        .map_err(|e| Error::Run(format!("{tag} {e}")))?;
                 }
                 if let Some(r) = rec {
                     finish_own_log(r, &e.report.end, &a, &plan, w)?;

@@ -480,9 +480,59 @@ fn run_realtime<O: Observer + ?Sized>(
     };
     let mut index = vec![0u32; plan.feeds.len()];
     let mut re: Vec<Reassembly> = plan.fed.iter().map(|_| Reassembly::default()).collect();
-    let start = Instant::now();
     let mut heard = Instant::now();
     let timeout = link.timeout();
+    // the clock starts with the drone's (docs/hil.md "Real time over UDP"): tick 0 is
+    // put at the arrival of the drone's first `Data` chunk less that sample's tick
+    // (moved earlier by any later chunk that arrives sooner after its tick), so
+    // a drone that starts its run seconds after the handshake (`dart launch`, whose
+    // nodes take that long to start) is not flown without commands meanwhile; until
+    // then any datagram (the launcher's keep-alive) only keeps the session open, and
+    // `--timeout` applies
+    let mut start = loop {
+        let Some((h, p)) = link.recv(Duration::from_millis(20))? else {
+            if heard.elapsed() > timeout {
+                return Err(dart::hil::link::LinkError::Silent {
+                    peer: link.peer(),
+                    timeout,
+                    tick: 0,
+                    base_hz: base,
+                    seconds: 0.0,
+                });
+            }
+            continue;
+        };
+        heard = Instant::now();
+        match h.kind {
+            Kind::Bye => {
+                return Ok(hil::SessionEnd {
+                    end: RunEnd::Duration { tick: 0 },
+                    windows: 0,
+                });
+            }
+            Kind::Data => {}
+            _ => continue,
+        }
+        let Ok(d) = Data::decode(&p) else {
+            link.counters.truncated += 1;
+            continue;
+        };
+        // (at most 1 s back: the drone sends its first commands in its first control
+        // periods; a larger tick is not believed)
+        let back = Duration::from_secs_f64(d.tick.min(base) as f64 / base as f64);
+        let start = heard.checked_sub(back).unwrap_or(heard);
+        let wi = usize::from(d.channel);
+        if wi >= plan.fed.len() {
+            link.counters.unknown_channel += 1;
+        } else if let Some((_, bytes)) = re[wi].push(&d) {
+            rt.inject([Injection {
+                tick: rt.now(),
+                channel: plan.fed[wi],
+                bytes,
+            }]);
+        }
+        break start;
+    };
     loop {
         let a = rt.now();
         if a >= w.end_tick || (a.is_multiple_of(w.chunk) && stopper.stop_at(a)) {
@@ -520,6 +570,16 @@ fn run_realtime<O: Observer + ?Sized>(
                 link.counters.truncated += 1;
                 continue;
             };
+            // a sample leaves the drone at or after its tick: the earliest arrival less
+            // tick is the drone's start (the first sample may have waited, e.g. a
+            // set-point sent from the drone's observer); a tick more than 1 s ahead of
+            // this clock is not believed
+            if d.tick <= rt.now() + base {
+                let back = Duration::from_secs_f64(d.tick as f64 / base as f64);
+                if let Some(s) = heard.checked_sub(back) {
+                    start = start.min(s);
+                }
+            }
             let wi = usize::from(d.channel);
             if wi >= plan.fed.len() {
                 link.counters.unknown_channel += 1;

@@ -124,6 +124,16 @@ pub fn place_from_env(graph: Graph) -> Result<Graph, String> {
     }
 }
 
+/// A real-time node's graph (every process, the recorder's log among them): the blocks
+/// the server models become network-fed nodes ([`super::feed_from_network`]), as in
+/// `dart run --sim`, so that `dart replay` feeds their recorded outputs back.
+pub fn feed_from_env(graph: &mut Graph) -> Result<(), String> {
+    if let Some(w) = welcome_from_env()? {
+        super::feed_from_network(graph, &w.replace);
+    }
+    Ok(())
+}
+
 fn welcome_from_env() -> Result<Option<Welcome>, String> {
     match std::env::var(WELCOME_ENV) {
         Ok(j) => serde_json::from_str(&j)
@@ -141,6 +151,39 @@ fn env(name: &str) -> Result<String, String> {
 /// The HIL bridge of the process `process`, when it is the bridge of a HIL run: the
 /// link on the launcher's socket; the blocks the server models are fed in `rt`.
 pub fn bridge_from_env(rt: &mut Runtime, process: &str) -> Result<Option<Bridge>, String> {
+    let Some((welcome, link)) = link_from_env(process)? else {
+        return Ok(None);
+    };
+    for b in &welcome.replace {
+        if let Some(i) = rt.graph.block(b) {
+            rt.replace_with_feed(i);
+        }
+    }
+    let find = |n: &String| {
+        rt.channel(n)
+            .ok_or_else(|| format!("the server names `{n}`, not a channel of the graph"))
+    };
+    let side = Side {
+        send: welcome.send.iter().map(find).collect::<Result<_, _>>()?,
+        recv: welcome.receive.iter().map(find).collect::<Result<_, _>>()?,
+        scale: 1,
+    };
+    let block = side.recv.first().map_or(0, |&ch| rt.channel_owner(ch).0);
+    Ok(Some(Bridge {
+        link,
+        side,
+        welcome,
+        k: 0,
+        a: 0,
+        closed: false,
+        block,
+        started: Instant::now(),
+    }))
+}
+
+/// The `Welcome` and the HIL link (the launcher's socket) of process `process`, when it
+/// is the bridge of a `dart launch --sim` run.
+pub fn link_from_env(process: &str) -> Result<Option<(Welcome, Link)>, String> {
     let Some(welcome) = welcome_from_env()? else {
         return Ok(None);
     };
@@ -164,34 +207,10 @@ pub fn bridge_from_env(rt: &mut Runtime, process: &str) -> Result<Option<Bridge>
     let sock = unsafe { <UdpSocket as std::os::fd::FromRawFd>::from_raw_fd(fd) };
     sock.local_addr()
         .map_err(|e| format!("${FD_ENV} {fd} is not the launcher's UDP socket: {e}"))?;
-    for b in &welcome.replace {
-        if let Some(i) = rt.graph.block(b) {
-            rt.replace_with_feed(i);
-        }
-    }
-    let find = |n: &String| {
-        rt.channel(n)
-            .ok_or_else(|| format!("the server names `{n}`, not a channel of the graph"))
-    };
-    let side = Side {
-        send: welcome.send.iter().map(find).collect::<Result<_, _>>()?,
-        recv: welcome.receive.iter().map(find).collect::<Result<_, _>>()?,
-        scale: 1,
-    };
-    let block = side.recv.first().map_or(0, |&ch| rt.channel_owner(ch).0);
     let timeout = Duration::from_secs_f64(timeout);
     let mut link = Link::new(sock, peer, session, timeout, NetFaults::default(), 0);
     link.base_hz = welcome.base_hz;
-    Ok(Some(Bridge {
-        link,
-        side,
-        welcome,
-        k: 0,
-        a: 0,
-        closed: false,
-        block,
-        started: Instant::now(),
-    }))
+    Ok(Some((welcome, link)))
 }
 
 /// The HIL link of the bridge process, window by window (the loop of

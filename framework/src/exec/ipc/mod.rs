@@ -50,8 +50,9 @@ pub use lockstep::{
 };
 pub use plan::{ChannelPlan, DEFAULT_RECORDER, Plan, graph_hash};
 pub use realtime::{
-    BlockProgress, HEARTBEAT, RECORDER_POLL, RtRecorderEnd, RtWorkerEnd, Services, create_services,
-    recorder_poll_ticks, run_realtime_recorder, run_realtime_worker,
+    BlockProgress, HEARTBEAT, RECORDER_POLL, RtRecorderEnd, RtWorkerEnd, RunHook, Services,
+    create_services, recorder_poll_ticks, run_realtime_recorder, run_realtime_worker,
+    run_realtime_worker_hooked,
 };
 pub use shm::{DOCKER_DEFAULT_SHM, ShmUsage, shm_free};
 pub use supervise::{Child, ExitReport, PidFd};

@@ -265,6 +265,21 @@ pub struct RtWorkerEnd {
     pub link_errors: u64,
 }
 
+/// What a process that also talks to the outside runs in place of the bare executor
+/// run (`dart launch --sim`'s bridge, docs/hil.md): given the executor at the run's
+/// start time (its device nodes' sources and sinks still to take) and the worker's link
+/// to the other processes (through which it sends what those nodes publish), it runs
+/// `ex.run(end, ..)` among its own threads and returns the report.
+pub trait RunHook {
+    fn run(
+        &mut self,
+        ex: &mut RtExecutor,
+        link: Arc<dyn Link>,
+        end: Tick,
+        obs: Option<&mut dyn Observer>,
+    ) -> RtReport;
+}
+
 /// Runs worker `w`'s blocks in real time from the launcher's start time until `end`,
 /// a stop request (its own blocks', or another process's through the launcher) or the
 /// launcher's `Stop`. The control thread announces the worker, relays the start time,
@@ -279,6 +294,21 @@ pub fn run_realtime_worker(
     end: Tick,
     record: Option<&mut dyn Observer>,
 ) -> Result<Option<RtWorkerEnd>, IpcError> {
+    run_realtime_worker_hooked(plan, w, graph, seed, cfg, end, record, None)
+}
+
+/// [`run_realtime_worker`], the run made by `hook` ([`RunHook`]) when there is one.
+#[allow(clippy::too_many_arguments)]
+pub fn run_realtime_worker_hooked(
+    plan: &Plan,
+    w: usize,
+    graph: Graph,
+    seed: u64,
+    cfg: RtConfig,
+    end: Tick,
+    record: Option<&mut dyn Observer>,
+    hook: Option<&mut dyn RunHook>,
+) -> Result<Option<RtWorkerEnd>, IpcError> {
     let domain = Domain::from_env()?;
     let node = Arc::new(domain.node(&format!("dart-data-{w}"))?);
     let mut ex = RtExecutor::new_placed(graph, seed, cfg, |b| plan.block_process[b] == w)
@@ -287,12 +317,13 @@ pub fn run_realtime_worker(
         eprintln!("[{}] warning: {warn}", plan.processes[w]);
     }
     let errors = Arc::new(AtomicU64::new(0));
-    ex.set_link(Arc::new(IpcLink {
+    let link: Arc<dyn Link> = Arc::new(IpcLink {
         plan: plan.clone(),
         node,
         poll: recorder_poll_ticks(ex.graph.time.base_hz),
         errors: errors.clone(),
-    }));
+    });
+    ex.set_link(link.clone());
     let stop = ex.stop_handle();
     let hash = plan.hash;
     let (tx_start, rx_start) = std::sync::mpsc::channel::<Result<Option<u64>, IpcError>>();
@@ -371,7 +402,11 @@ pub fn run_realtime_worker(
             .collect(),
         inner,
     });
-    let report = ex.run(end, own.as_mut().map(|o| o as &mut dyn Observer));
+    let obs = own.as_mut().map(|o| o as &mut dyn Observer);
+    let report = match hook {
+        Some(h) => h.run(&mut ex, link, end, obs),
+        None => ex.run(end, obs),
+    };
     if let RunEnd::Stopped { tick, reason } = &report.end
         && reason != "interrupted"
     {
