@@ -336,3 +336,72 @@ fn launch_in_real_time_flies_and_its_replay_agrees_with_the_verdict() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A server stopped (SIGSTOP) during a real-time `dart launch --sim`: in `nav`, the
+/// bridge, the pose goes stale and the controller holds, the telemetry goes stale and
+/// the mode turns manual; after `--sim-timeout` the bridge ends the run with the
+/// message of the single-process HIL, `nav` exits with status 4, and so the launcher
+/// with 2 (a process failed at the end of the run).
+#[test]
+fn launch_in_real_time_against_a_stopped_server_fails_safe() {
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let srv = Command::new(BIN)
+        .args(["sim-server", "--once", "--json", "--timeout", "2"])
+        .args(["--scenario", "gates", "--bind", &addr])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut launch = Command::new(BIN)
+        .args(["launch", "dart2_drone", "--seed", "1", "--duration", "60"])
+        .args(["--sim", &addr, "--sim-timeout", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // the launcher's stderr, line by line; once the processes are ready the flight
+    // goes on for 5 s
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let pipe = launch.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        let mut all = String::new();
+        for line in std::io::BufReader::new(pipe).lines().map_while(Result::ok) {
+            let _ = tx.send(line.clone());
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    while let Ok(line) = rx.recv_timeout(std::time::Duration::from_secs(120)) {
+        if line.contains("processes ready") {
+            break;
+        }
+    }
+    std::thread::sleep(std::time::Duration::from_secs(5));
+    let sig = |s: &str| {
+        let _ = Command::new("kill")
+            .args([s, &srv.id().to_string()])
+            .status();
+    };
+    sig("-STOP");
+    let status = launch.wait().unwrap();
+    sig("-CONT");
+    let mut srv = srv;
+    let _ = srv.wait();
+    let err = reader.join().unwrap();
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("process `nav` exited with status 4 at the end of the run"),
+        "{err}"
+    );
+    assert!(err.contains("the simulator went silent at"), "{err}");
+    assert!(
+        err.contains("safe behaviours on the stale inputs")
+            && err.contains("control.held_steps")
+            && err.contains("mode.link_timeouts"),
+        "{err}"
+    );
+}

@@ -51,6 +51,9 @@ pub struct RtCounters {
     pub longest_silence_s: f64,
 }
 
+/// The bridge's port to the other processes, and a slot per wire channel received.
+type Forward = (Box<dyn ClassLink>, Vec<Box<dyn AnySlot>>);
+
 /// A device node's sink: (block, handle, (input port, wire channel) it drains).
 type Drain = (usize, SinkHandle, Vec<(usize, u16)>);
 
@@ -340,8 +343,7 @@ pub fn serve(
                 }
                 None => None,
             };
-            let progress = |fwd: &mut Option<(Box<dyn ClassLink>, Vec<Box<dyn AnySlot>>)>,
-                            now: Tick| {
+            let progress = |fwd: &mut Option<Forward>, now: Tick| {
                 if let Some((cl, _)) = fwd.as_mut() {
                     for &(b, period, deadline) in &fed_progress {
                         cl.completed(b, now.saturating_sub(deadline) / period.max(1));
@@ -350,7 +352,13 @@ pub fn serve(
             };
             while !rx_stop.load(Ordering::Acquire) {
                 let got = link.recv(Duration::from_millis(20));
-                progress(&mut fwd, sources.first().map_or(0, |(_, s)| s.now_tick()));
+                let now = sources.first().map_or(0, |(_, s)| s.now_tick());
+                progress(&mut fwd, now);
+                if now == 0 {
+                    // the run has not started (a launched run's start time is ahead):
+                    // the server's silence counts from the start
+                    heard = Instant::now();
+                }
                 let quiet = heard.elapsed().as_secs_f64();
                 let Ok(Some((h, p))) = got else {
                     c.longest_silence_s = c.longest_silence_s.max(quiet);
