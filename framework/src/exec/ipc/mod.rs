@@ -46,13 +46,14 @@ pub use erased::{
 };
 pub use files::leftovers;
 pub use lockstep::{
-    Cost, PublicationDigest, START_TIMEOUT, WorkerEnd, run_recorder, run_worker, wait_start,
-    wait_stop,
+    Cost, HookStep, PublicationDigest, START_TIMEOUT, WindowHook, WorkerEnd, run_recorder,
+    run_worker, run_worker_hooked, wait_start, wait_stop,
 };
 pub use plan::{ChannelPlan, DEFAULT_RECORDER, Plan, graph_hash};
 pub use realtime::{
-    BlockProgress, HEARTBEAT, RECORDER_POLL, RtRecorderEnd, RtWorkerEnd, Services, create_services,
-    recorder_poll_ticks, run_realtime_recorder, run_realtime_worker,
+    BlockProgress, HEARTBEAT, RECORDER_POLL, RtRecorderEnd, RtWorkerEnd, RunHook, Services,
+    create_services, recorder_poll_ticks, run_realtime_recorder, run_realtime_worker,
+    run_realtime_worker_hooked,
 };
 pub use shm::{DOCKER_DEFAULT_SHM, ShmUsage, shm_free};
 pub use supervise::{Child, ExitReport, PidFd};
