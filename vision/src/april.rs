@@ -251,15 +251,23 @@ pub struct RawTag {
     pub corners: [[f64; 2]; 4],
 }
 
-/// The AprilTag 3 detector with a preallocated image buffer.
+/// The AprilTag 3 detector with its image buffer.
+///
+/// The family's decoding table (`apriltag_detector_add_family_bits`: about 65 000
+/// entries at `max_hamming` 1, 2.3 M at 2, 76 M at 3) and the image buffer are made at
+/// the first image, not in [`AprilDetector::new`]: a detector is built to validate its
+/// settings too (`graph check` builds every block), and the table is the costly part.
+/// The detector is the same either way.
 pub struct AprilDetector {
     det: NonNull<sys::apriltag_detector_t>,
+    /// Whether the family has been added to `det` (at the first image).
+    family_added: bool,
     buf: Vec<u8>,
     width: usize,
     height: usize,
     max_hamming: u32,
     // dropped after the detector
-    _family: Family,
+    family: Family,
 }
 
 // SAFETY: the detector is used from one thread at a time (&mut self); nthreads = 1.
@@ -277,11 +285,6 @@ impl AprilDetector {
         let det = unsafe { NonNull::new(sys::apriltag_detector_create()) }
             .ok_or("apriltag_detector_create failed")?;
         unsafe {
-            sys::apriltag_detector_add_family_bits(
-                det.as_ptr(),
-                fam.ptr.as_ptr(),
-                p.max_hamming.min(3) as i32,
-            );
             let d = &mut *det.as_ptr();
             d.nthreads = 1;
             d.quad_decimate = p.quad_decimate;
@@ -293,11 +296,12 @@ impl AprilDetector {
         }
         Ok(Self {
             det,
-            buf: vec![0; width * height],
+            family_added: false,
+            buf: Vec::new(),
             width,
             height,
             max_hamming: p.max_hamming,
-            _family: fam,
+            family: fam,
         })
     }
 
@@ -307,6 +311,18 @@ impl AprilDetector {
     pub fn detect(&mut self, pixels: &[u8], mut f: impl FnMut(&RawTag)) -> Option<usize> {
         let n = self.width * self.height;
         let src = pixels.get(..n)?;
+        if !self.family_added {
+            // SAFETY: both pointers valid; the family outlives the detector (field order)
+            unsafe {
+                sys::apriltag_detector_add_family_bits(
+                    self.det.as_ptr(),
+                    self.family.ptr.as_ptr(),
+                    self.max_hamming.min(3) as i32,
+                );
+            }
+            self.family_added = true;
+            self.buf = vec![0; n];
+        }
         self.buf.copy_from_slice(src);
         let mut im = sys::image_u8_t {
             width: self.width as i32,
