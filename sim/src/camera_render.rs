@@ -226,13 +226,13 @@ struct Prepared {
     sub: usize,
 }
 
-/// The renderer with its preallocated buffers.
+/// The renderer with its buffers (allocated once, at the first frame).
 pub struct Renderer {
     pub scene: Scene,
     img: Vec<f32>,
     tmp: Vec<f32>,
     prepared: Vec<Prepared>,
-    /// Sensor noise table and the noisy background levels (allocated here, drawn at
+    /// Sensor noise table and the noisy background levels (allocated and drawn at
     /// the first frame: the generator is only available in `step`).
     noise: Vec<f32>,
     noise_bg: Vec<u8>,
@@ -297,19 +297,33 @@ pub fn tag_in_camera(tag: &WorldTag, pose: &CameraPose) -> (UnitQuaternion<f64>,
 }
 
 impl Renderer {
+    /// The buffers (two frames of `f32` and the noise tables, ~4 MB at 660x660) are
+    /// allocated at the first frame, like the noise is drawn then: a build is cheap,
+    /// and `graph check` builds every block of a graph to validate it.
     pub fn new(scene: Scene) -> Self {
-        let n = scene.camera.width as usize * scene.camera.height as usize;
         let k = scene.tags.len();
-        let table = NOISE_TABLE + scene.camera.width as usize;
         Self {
             scene,
-            img: vec![0.0; n],
-            tmp: vec![0.0; n],
+            img: Vec::new(),
+            tmp: Vec::new(),
             prepared: Vec::with_capacity(k),
-            noise: vec![0.0; table],
-            noise_bg: vec![0; table],
+            noise: Vec::new(),
+            noise_bg: Vec::new(),
             noise_drawn: false,
         }
+    }
+
+    /// Allocates the buffers (zeroed) before the first frame; a no-op after it.
+    fn allocate(&mut self) {
+        if !self.noise.is_empty() {
+            return;
+        }
+        let n = self.scene.camera.width as usize * self.scene.camera.height as usize;
+        let table = NOISE_TABLE + self.scene.camera.width as usize;
+        self.img = vec![0.0; n];
+        self.tmp = vec![0.0; n];
+        self.noise = vec![0.0; table];
+        self.noise_bg = vec![0; table];
     }
 
     fn prepare(&mut self, pose: &CameraPose) {
@@ -431,6 +445,7 @@ impl Renderer {
         rng: &mut rand_chacha::ChaCha8Rng,
         frame: &mut GrayFrame,
     ) {
+        self.allocate();
         self.prepare(pose);
         let cam = self.scene.camera;
         let (w, h) = (cam.width as usize, cam.height as usize);
