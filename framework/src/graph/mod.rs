@@ -86,8 +86,19 @@ pub fn load_runnable(
 ) -> Result<Graph, Vec<GraphError>> {
     let mut merged = load(source, name);
     merged.apply(overrides);
-    let partial = merged.partial && merged.errors().is_empty();
     let checked = merged.check(registry);
+    runnable(&merged, name, checked)
+}
+
+/// What [`load_runnable`] makes of `checked`, the result of `merged.check`: the same,
+/// except that a partial base is refused. Public so that a caller holding both (the
+/// fuzz target) checks once and gets exactly what `dart run` gets.
+pub fn runnable(
+    merged: &Merged,
+    name: &str,
+    checked: Result<Graph, Vec<GraphError>>,
+) -> Result<Graph, Vec<GraphError>> {
+    let partial = merged.partial && merged.errors().is_empty();
     match (partial, &checked) {
         (true, Ok(_)) => Err(vec![GraphError {
             loc: None,

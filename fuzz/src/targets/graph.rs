@@ -1,7 +1,9 @@
 //! Graph loader (framework/src/graph): `load` with includes between in-memory files,
 //! `--param` overrides, `check` against the binary's real registry
 //! (`dart::registry()`; `check` builds every block, as `dart graph check` does), then
-//! what `dart run` does with the same files: `load_runnable` and `Runtime::new`.
+//! what `dart run` does with the same files: `load_runnable` (here `graph::runnable`
+//! on the same check's result, which is how `load_runnable` is written) and
+//! `Runtime::new`.
 //!
 //! Input: a bundle of files (`support::split_bundle`): the text up to the first
 //! `//@file NAME` line is `main.ron`, each such line starts another file; lines
@@ -36,8 +38,12 @@ pub fn run(data: &[u8]) {
     };
     let mut merged = graph::load(&src, MAIN);
     merged.apply(&overrides);
-    let runnable = graph::load_runnable(&src, MAIN, registry(), &overrides);
-    let g = match merged.check(registry()) {
+    // `load_runnable` is `load`, `apply`, `check` and `runnable`: checking once and
+    // passing the result through `runnable` is what `dart run` gets, without building
+    // every block a second time
+    let checked = merged.check(registry());
+    let runnable = graph::runnable(&merged, MAIN, checked.clone());
+    let g = match checked {
         Ok(g) => g,
         Err(es) => {
             clear(&es);
