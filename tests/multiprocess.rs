@@ -442,39 +442,59 @@ fn a_real_time_run_across_processes_records_a_log_whose_replay_agrees_with_the_v
     eprintln!("machine too loaded: no run met its deadlines; equality not asserted");
 }
 
-/// A domain in use by a live run is refused; once that run's launcher is killed (its
-/// nodes die with it: PR_SET_PDEATHSIG) what it left in /dev/shm and /tmp/iceoryx2 is
-/// removed by the next launch of the domain, which runs and leaves nothing.
-#[test]
-fn a_live_domain_is_refused_and_a_crashed_one_is_cleaned_up_by_the_next_launch() {
+/// A real-time `dart launch GRAPH --duration S` on domain `dom`, its stderr read up to
+/// "processes ready": (the launcher, the rest of its stderr, the started processes'
+/// (name, pid), the lines read).
+fn launch_until_ready(
+    graph: &str,
+    duration: &str,
+    dom: &str,
+) -> (
+    std::process::Child,
+    std::io::Lines<std::io::BufReader<std::process::ChildStderr>>,
+    Vec<(String, i32)>,
+    String,
+) {
     use std::io::BufRead;
-    let dom = domain("reuse");
-    let mut first = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
         .args([
             "launch",
-            "dart12_scf_mf_3dof",
+            graph,
             "--duration",
-            "30",
+            duration,
             "--rt-priority",
             "0",
         ])
-        .args(["--domain", &dom])
+        .args(["--domain", dom])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let mut lines = std::io::BufReader::new(first.stderr.take().unwrap()).lines();
-    let mut pids = Vec::new();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    let (mut pids, mut seen) = (Vec::new(), String::new());
     for l in lines.by_ref() {
         let l = l.unwrap();
+        seen.push_str(&l);
+        seen.push('\n');
         if let Some(rest) = l.strip_prefix("started process `") {
-            let pid = rest.split("(pid ").nth(1).unwrap().trim_end_matches(')');
-            pids.push(pid.parse::<i32>().unwrap());
+            let (name, pid) = rest.split_once("` (pid ").unwrap();
+            pids.push((name.to_string(), pid.trim_end_matches(')').parse().unwrap()));
         }
         if l.contains("processes ready") {
             break;
         }
     }
+    (child, lines, pids, seen)
+}
+
+/// A domain in use by a live run is refused; once that run's launcher is killed (its
+/// nodes die with it: PR_SET_PDEATHSIG) what it left in /dev/shm and /tmp/iceoryx2 is
+/// removed by the next launch of the domain, which runs and leaves nothing.
+#[test]
+fn a_live_domain_is_refused_and_a_crashed_one_is_cleaned_up_by_the_next_launch() {
+    let dom = domain("reuse");
+    let (mut first, _lines, pids, _) = launch_until_ready("dart12_scf_mf_3dof", "30", &dom);
+    let pids: Vec<i32> = pids.into_iter().map(|(_, pid)| pid).collect();
     assert_eq!(pids.len(), 3, "nav, sim, vision");
     let (code, _, err) = dart(&[
         "launch",
@@ -866,36 +886,9 @@ fn nodes_started_by_hand_in_any_order_join_their_coordinator_and_run_the_same_bi
 /// and a message naming the process and the signal; nothing of the run is left.
 #[test]
 fn a_process_killed_from_outside_makes_the_launcher_exit_4_naming_it() {
-    use std::io::BufRead;
     let dom = domain("outside");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
-        .args([
-            "launch",
-            "dart2_gates",
-            "--duration",
-            "4",
-            "--rt-priority",
-            "0",
-        ])
-        .args(["--domain", &dom])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
-    let mut sim = None;
-    let mut seen = String::new();
-    for l in lines.by_ref() {
-        let l = l.unwrap();
-        seen.push_str(&l);
-        seen.push('\n');
-        if let Some(rest) = l.strip_prefix("started process `sim` (pid ") {
-            sim = Some(rest.trim_end_matches(')').parse::<i32>().unwrap());
-        }
-        if l.contains("processes ready") {
-            break;
-        }
-    }
+    let (mut child, lines, pids, seen) = launch_until_ready("dart2_gates", "4", &dom);
+    let sim = pids.iter().find(|(name, _)| name == "sim").map(|p| p.1);
     let sim = sim.unwrap_or_else(|| panic!("no sim process: {seen}"));
     // some time into the run (it starts 1 s after "ready"), not at a tick anyone chose
     std::thread::sleep(std::time::Duration::from_millis(1700));
