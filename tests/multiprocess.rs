@@ -442,19 +442,17 @@ fn a_real_time_run_across_processes_records_a_log_whose_replay_agrees_with_the_v
     eprintln!("machine too loaded: no run met its deadlines; equality not asserted");
 }
 
-/// A real-time `dart launch GRAPH --duration S` on domain `dom`, its stderr read up to
-/// "processes ready": (the launcher, the rest of its stderr, the started processes'
-/// (name, pid), the lines read).
-fn launch_until_ready(
-    graph: &str,
-    duration: &str,
-    dom: &str,
-) -> (
+type Ready = (
     std::process::Child,
     std::io::Lines<std::io::BufReader<std::process::ChildStderr>>,
     Vec<(String, i32)>,
     String,
-) {
+);
+
+/// A real-time `dart launch GRAPH --duration S` on domain `dom`, its stderr read up to
+/// "processes ready": (the launcher, the rest of its stderr, the started processes'
+/// (name, pid), the lines read).
+fn launch_until_ready(graph: &str, duration: &str, dom: &str) -> Ready {
     use std::io::BufRead;
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dart"))
         .args([
