@@ -22,19 +22,22 @@ pub struct SimLink<'a> {
     pub realtime: bool,
 }
 
-pub fn run(
-    name: &str,
+/// The drone side's start of a session with the server at `addr`: its address, a UDP
+/// socket (buffers sized for a frame burst), the graph's runtime, the `Hello` and a
+/// session number (pid and clock: another run's stale datagrams are told apart).
+fn open_session(
+    addr: &str,
     graph: dart_framework::Graph,
+    name: &str,
     seed: u64,
     duration_s: f64,
-    s: &SimLink<'_>,
-) -> Result<Exit, Error> {
-    let peer: SocketAddr = s
-        .addr
+    realtime: bool,
+) -> Result<(UdpSocket, SocketAddr, Runtime, hil::Hello, u32), Error> {
+    let peer: SocketAddr = addr
         .to_socket_addrs()
-        .map_err(|e| Error::Input(format!("--sim {}: {e}", s.addr)))?
+        .map_err(|e| Error::Input(format!("--sim {addr}: {e}")))?
         .next()
-        .ok_or_else(|| Error::Input(format!("--sim {}: no address", s.addr)))?;
+        .ok_or_else(|| Error::Input(format!("--sim {addr}: no address")))?;
     let local = if peer.is_ipv4() {
         "0.0.0.0:0"
     } else {
@@ -44,12 +47,24 @@ pub fn run(
     size_buffers(&sock, 8 << 20);
     let rt = Runtime::new(graph, seed).map_err(Error::input)?;
     let mut hello = hil::hello(&rt, name, seed, duration_s);
-    hello.realtime = s.realtime;
+    hello.realtime = realtime;
     let session = std::process::id()
         ^ (std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.subsec_nanos())
             .unwrap_or(0));
+    Ok((sock, peer, rt, hello, session))
+}
+
+pub fn run(
+    name: &str,
+    graph: dart_framework::Graph,
+    seed: u64,
+    duration_s: f64,
+    s: &SimLink<'_>,
+) -> Result<Exit, Error> {
+    let (sock, peer, rt, hello, session) =
+        open_session(s.addr, graph, name, seed, duration_s, s.realtime)?;
     let mut link = Link::new(sock, peer, session, s.timeout, s.faults, seed ^ 0x5eed);
     let welcome = handshake(&mut link, &hello, s.timeout)?;
     let graph =
@@ -210,26 +225,8 @@ pub fn launch_handshake(
 ) -> Result<String, Error> {
     use dart::hil::launch as hl;
     use std::os::fd::IntoRawFd;
-    let peer: SocketAddr = addr
-        .to_socket_addrs()
-        .map_err(|e| Error::Input(format!("--sim {addr}: {e}")))?
-        .next()
-        .ok_or_else(|| Error::Input(format!("--sim {addr}: no address")))?;
-    let local = if peer.is_ipv4() {
-        "0.0.0.0:0"
-    } else {
-        "[::]:0"
-    };
-    let sock = UdpSocket::bind(local).map_err(|e| Error::Run(format!("udp socket: {e}")))?;
-    size_buffers(&sock, 8 << 20);
-    let rt = Runtime::new(graph, seed).map_err(Error::input)?;
-    let mut hello = hil::hello(&rt, name, seed, duration_s);
-    hello.realtime = realtime;
-    let session = std::process::id()
-        ^ (std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.subsec_nanos())
-            .unwrap_or(0));
+    let (sock, peer, rt, hello, session) =
+        open_session(addr, graph, name, seed, duration_s, realtime)?;
     let mut link = Link::new(
         sock.try_clone()
             .map_err(|e| Error::Run(format!("udp socket: {e}")))?,
