@@ -5,24 +5,15 @@
 //! graph is refused; a server that stops answering ends the run with a clear message.
 
 mod common;
-use common::series;
+use common::{Topics, by_topic, free_port, series};
 
 use dart_framework::record::Log;
-use std::collections::BTreeMap;
 use std::net::UdpSocket;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 const BIN: &str = env!("CARGO_BIN_EXE_dart");
 const SECONDS: &str = "6";
-
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// Starts `dart sim-server --once --json` on `port` and waits until it listens.
 fn server(port: u16, extra: &[&str]) -> (Child, Stderr) {
@@ -85,19 +76,6 @@ fn wait((mut c, err): (Child, Stderr), secs: u64) -> (i32, String, String) {
         "no exit within {secs} s: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-}
-
-/// Per topic: (time as tick * (ref base / log base), bytes), in order.
-fn by_topic(log: &Log, ref_base: u64) -> Topics {
-    assert_eq!(ref_base % log.base_hz, 0);
-    let scale = ref_base / log.base_hz;
-    let mut m: Topics = BTreeMap::new();
-    for msg in &log.messages {
-        m.entry(log.topics[msg.topic].clone())
-            .or_default()
-            .push((msg.tick * scale, msg.bytes.clone()));
-    }
-    m
 }
 
 /// The drone's device outputs are the mission's simulator outputs.
@@ -223,8 +201,6 @@ fn hil_mission(
         summary,
     )
 }
-
-type Topics = BTreeMap<String, Vec<(u64, Vec<u8>)>>;
 
 /// The in-process reference: `dart sim GRAPH --seed 1 --duration SECONDS ARGS --record`,
 /// by topic, with its base rate.

@@ -5,33 +5,12 @@
 //! same mission and seed, through the end of the mission the server decides.
 
 mod common;
+use common::{Topics, by_topic, free_port};
 
 use dart_framework::record::Log;
-use std::collections::BTreeMap;
-use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 
 const BIN: &str = env!("CARGO_BIN_EXE_dart");
-
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-type Topics = BTreeMap<String, Vec<(u64, Vec<u8>)>>;
-
-fn by_topic(log: &Log) -> Topics {
-    let mut m: Topics = BTreeMap::new();
-    for msg in &log.messages {
-        m.entry(log.topics[msg.topic].clone())
-            .or_default()
-            .push((msg.tick, msg.bytes.clone()));
-    }
-    m
-}
 
 /// One session: `dart sim-server --once --json` and the drone command `drone` (with
 /// `--sim ADDR` appended); returns the drone's exit code and stderr, the server's exit
@@ -142,9 +121,10 @@ fn mission_with(
     ] {
         assert_eq!(s_single["mission"][k], s_mp["mission"][k], "mission `{k}`");
     }
-    let single = by_topic(&Log::read_file(single.to_str().unwrap()).unwrap());
+    let single = Log::read_file(single.to_str().unwrap()).unwrap();
+    let single = by_topic(&single, single.base_hz);
     let mp_log = Log::read_file(mp.to_str().unwrap()).unwrap();
-    let mp = by_topic(&mp_log);
+    let mp = by_topic(&mp_log, mp_log.base_hz);
     assert_same(&single, &mp, &format!("{graph} multi-process"));
     let _ = std::fs::remove_dir_all(&dir);
     (mp, s_mp, mp_log.base_hz)
@@ -311,7 +291,7 @@ fn launch_in_real_time_flies_and_its_replay_agrees_with_the_verdict() {
         "flew {flown} m along the course in {} poses",
         poses.len()
     );
-    let topics = by_topic(&rec);
+    let topics = by_topic(&rec, rec.base_hz);
     for t in [
         "vio.pose",
         "link.rx",

@@ -129,3 +129,29 @@ pub fn series<T: dart_framework::msg::Fields + Default>(
         })
         .collect()
 }
+
+/// A UDP port free on loopback now (the OS's pick).
+pub fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A log's publications per topic: (tick, CDR bytes), in order.
+pub type Topics = std::collections::BTreeMap<String, Vec<(u64, Vec<u8>)>>;
+
+/// Per topic: (time as tick * (ref base / log base), bytes), in order: logs of two bases
+/// compared on one time axis.
+pub fn by_topic(log: &dart_framework::record::Log, ref_base: u64) -> Topics {
+    assert_eq!(ref_base % log.base_hz, 0);
+    let scale = ref_base / log.base_hz;
+    let mut m = Topics::new();
+    for msg in &log.messages {
+        m.entry(log.topics[msg.topic].clone())
+            .or_default()
+            .push((msg.tick * scale, msg.bytes.clone()));
+    }
+    m
+}
